@@ -1,0 +1,21 @@
+//! The player's side of distributed robust Nash equilibrium seeking (Ye, "Distributed Robust
+//! Seeking of Nash Equilibrium for Networked Games: An Extended State Observer based Approach").
+//!
+//! This library is the pure core a player needs, with no middleware in it: the formula language
+//! ([`expr`]), scenario files ([`scenario`]), the communication graph ([`graph`]), costs and the
+//! equilibrium ([`game`]), the stage-by-stage integrator ([`integrator`]) and the player itself
+//! ([`player`]: consensus, PI and RISE observers, control law). The `nash_agent` binary wraps a
+//! [`Player`] in a ROS 2 node.
+
+pub mod expr;
+pub mod game;
+pub mod graph;
+pub mod integrator;
+pub mod player;
+pub mod scenario;
+
+pub use game::{Cost, Game, NashEquilibrium};
+pub use graph::Graph;
+pub use integrator::Stepper;
+pub use player::{ControlInput, Estimates, PiObserver, Player, RiseObserver};
+pub use scenario::{PlayerSpec, Scenario, ScenarioError};

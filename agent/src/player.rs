@@ -1,0 +1,278 @@
+//! One player: its consensus estimator (eq9/eq12, first line), its extended state observer (PI,
+//! eq9; RISE, eq12) and its control law (eq8 = eq11). It knows only its [`PlayerSpec`]: its own
+//! cost and gains, its neighbours, N and n.
+//!
+//! A player's state is [y_i (N·n) | x̂_i (n) | ẑ_i (n)] (no observer part for the gradient
+//! baseline). At every stage of the integrator it publishes its [`Estimates`], takes its
+//! neighbours' ones and its measured action x_i, and answers a [`ControlInput`].
+
+use crate::expr::sgn;
+use crate::integrator::Stepper;
+use crate::scenario::{ObserverGains, PlayerSpec, SelfEstimate};
+
+/// What player j publishes to its neighbours at one stage: its action x_j and its estimates
+/// y_j = (y_j1, ..., y_jN) of everybody's actions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimates {
+    pub player: usize,
+    pub action: Vec<f64>,
+    pub estimates: Vec<f64>,
+}
+
+/// What a player sends the plant at one stage: u_i and its observer's ẑ_i.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlInput {
+    pub player: usize,
+    pub u: Vec<f64>,
+    pub z_hat: Vec<f64>,
+}
+
+/// Why a player could not compute a stage.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StageError {
+    #[error("player {player}: no estimates from neighbour {neighbour} for this stage")]
+    MissingNeighbour { player: usize, neighbour: usize },
+    #[error("player {player}: estimates from {from} have the wrong length ({got}, expected {expected})")]
+    WrongLength { player: usize, from: usize, got: usize, expected: usize },
+}
+
+/// eq9 / eq12, first line: the consensus estimate of player j's action kept by player i,
+///   dy_ij/dt = -θ_ij ( Σ_k a_ik (y_ij - y_kj) + a_ij (y_ij - x_j) ),
+/// per coordinate. `disagreement` is Σ_k a_ik (y_ij - y_kj) over the neighbours k whose link is
+/// up; `direct` is a_ij (y_ij - x_j) (0 when j is not a live neighbour).
+#[inline]
+pub fn consensus_derivative(theta_ij: f64, disagreement: f64, direct: f64) -> f64 {
+    -theta_ij * (disagreement + direct)
+}
+
+/// eq8 = eq11: u_i = -∂f_i/∂x_i (y_i) - ẑ_i, per coordinate.
+#[inline]
+pub fn control_law(gradient_at_estimate: f64, z_hat: f64) -> f64 {
+    -gradient_at_estimate - z_hat
+}
+
+/// The PI-based extended state observer of eq9, with k̄_i1 = σ k_i1 and k̄_i2 = σ² k_i2.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PiObserver {
+    pub k1_bar: f64,
+    pub k2_bar: f64,
+}
+
+impl PiObserver {
+    pub fn new(sigma: f64, k1: f64, k2: f64) -> PiObserver {
+        PiObserver { k1_bar: sigma * k1, k2_bar: sigma * sigma * k2 }
+    }
+
+    /// eq9, lines 2-3: dx̂_i/dt = u_i + ẑ_i + k̄_i1 (x_i - x̂_i), dẑ_i/dt = k̄_i2 (x_i - x̂_i).
+    #[inline]
+    pub fn derivative(&self, u: f64, x: f64, x_hat: f64, z_hat: f64) -> (f64, f64) {
+        let e = x - x_hat;
+        (u + z_hat + self.k1_bar * e, self.k2_bar * e)
+    }
+}
+
+/// The RISE-based extended state observer of eq12.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RiseObserver {
+    pub ks: f64,
+    pub c: f64,
+    pub beta: f64,
+}
+
+impl RiseObserver {
+    /// eq12, lines 2-3: dx̂_i/dt = u_i + ẑ_i + (k_i^s + c_i)(x_i - x̂_i),
+    /// dẑ_i/dt = k_i^s c_i (x_i - x̂_i) + β_i sgn(x_i - x̂_i), with sgn(0) = 0.
+    #[inline]
+    pub fn derivative(&self, u: f64, x: f64, x_hat: f64, z_hat: f64) -> (f64, f64) {
+        let e = x - x_hat;
+        (u + z_hat + (self.ks + self.c) * e, self.ks * self.c * e + self.beta * sgn(e))
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Observer {
+    Pi(PiObserver),
+    Rise(RiseObserver),
+    None,
+}
+
+/// One player of the game.
+#[derive(Debug, Clone)]
+pub struct Player {
+    spec: PlayerSpec,
+    observer: Observer,
+    stepper: Stepper,
+    /// Scratch: y_i with y_ii filled in per the self-estimate convention.
+    y_eval: Vec<f64>,
+    gradient: Vec<f64>,
+    derivative: Vec<f64>,
+}
+
+impl Player {
+    pub fn new(spec: PlayerSpec) -> Player {
+        let nd = spec.players * spec.dim;
+        let observer = match spec.gains {
+            ObserverGains::Pi { sigma, k1, k2 } => Observer::Pi(PiObserver::new(sigma, k1, k2)),
+            ObserverGains::Rise { ks, c, beta } => Observer::Rise(RiseObserver { ks, c, beta }),
+            ObserverGains::Gradient => Observer::None,
+        };
+        // Initial values (docs, "Defaults"): y_ij(0) from the scenario, x̂_i(0) = x_i(0), ẑ_i(0) = 0.
+        let mut state = spec.initial_estimates.clone();
+        if observer != Observer::None {
+            state.extend_from_slice(&spec.initial_action);
+            state.extend(std::iter::repeat_n(0.0, spec.dim));
+        }
+        let len = state.len();
+        Player {
+            stepper: Stepper::new(spec.method, spec.dt, state),
+            observer,
+            y_eval: vec![0.0; nd],
+            gradient: vec![0.0; spec.dim],
+            derivative: vec![0.0; len],
+            spec,
+        }
+    }
+
+    pub fn spec(&self) -> &PlayerSpec {
+        &self.spec
+    }
+
+    pub fn index(&self) -> usize {
+        self.spec.index
+    }
+
+    /// The neighbours whose estimates this player uses at time t: those whose link is up. A
+    /// message from a neighbour whose link is down is dropped.
+    pub fn live_neighbours(&self, t: f64) -> impl Iterator<Item = usize> + '_ {
+        self.spec.neighbours.iter().map(|&(k, _)| k).filter(move |&k| self.spec.schedule.link_up(self.spec.index, k, t))
+    }
+
+    /// What the player publishes at the current stage, given its measured action x_i: x_i and
+    /// y_i (with y_ii := x_i under the default convention).
+    pub fn estimates(&self, x_i: &[f64]) -> Estimates {
+        let nd = self.spec.players * self.spec.dim;
+        let mut y = self.stepper.state()[..nd].to_vec();
+        if self.spec.self_estimate == SelfEstimate::Measured {
+            let (i, n) = (self.spec.index, self.spec.dim);
+            y[i * n..(i + 1) * n].copy_from_slice(x_i);
+        }
+        Estimates { player: self.spec.index, action: x_i.to_vec(), estimates: y }
+    }
+
+    /// ẑ_i at the current stage (zero for the gradient baseline).
+    pub fn z_hat(&self) -> Vec<f64> {
+        let (nd, n) = (self.spec.players * self.spec.dim, self.spec.dim);
+        match self.observer {
+            Observer::None => vec![0.0; n],
+            _ => self.stepper.state()[nd + n..nd + 2 * n].to_vec(),
+        }
+    }
+
+    /// Computes the stage: the derivative of the player's whole state and its control input,
+    /// from its measured action x_i and the estimates received from its live neighbours (any
+    /// others in `received` are ignored). Call [`Player::commit`] to advance the integrator.
+    pub fn evaluate(&mut self, t: f64, x_i: &[f64], received: &[&Estimates]) -> Result<ControlInput, StageError> {
+        let (i, n, np) = (self.spec.index, self.spec.dim, self.spec.players);
+        let nd = np * n;
+        // Collect the neighbour messages this stage uses, in neighbour order.
+        let mut live: Vec<(f64, &Estimates)> = Vec::with_capacity(self.spec.neighbours.len());
+        for &(k, a_ik) in &self.spec.neighbours {
+            if !self.spec.schedule.link_up(i, k, t) {
+                continue;
+            }
+            let Some(msg) = received.iter().find(|m| m.player == k) else {
+                return Err(StageError::MissingNeighbour { player: i + 1, neighbour: k + 1 });
+            };
+            if msg.estimates.len() != nd || msg.action.len() != n {
+                return Err(StageError::WrongLength { player: i + 1, from: k + 1, got: msg.estimates.len(), expected: nd });
+            }
+            live.push((a_ik, msg));
+        }
+        let state = self.stepper.state();
+        // y_i as the control law sees it.
+        self.y_eval.copy_from_slice(&state[..nd]);
+        if self.spec.self_estimate == SelfEstimate::Measured {
+            self.y_eval[i * n..(i + 1) * n].copy_from_slice(x_i);
+        }
+        // Consensus (eq9/eq12, first line), for every j and coordinate.
+        for j in 0..np {
+            let own = j == i;
+            for a in 0..n {
+                let c = j * n + a;
+                if own && self.spec.self_estimate == SelfEstimate::Measured {
+                    self.derivative[c] = 0.0; // y_ii := x_i is not a state
+                    continue;
+                }
+                let y_ij = self.y_eval[c];
+                let mut neighbour_terms = 0.0;
+                let mut direct = 0.0;
+                for &(a_ik, msg) in &live {
+                    neighbour_terms += a_ik * (y_ij - msg.estimates[c]);
+                    if msg.player == j {
+                        // a_ij (y_ij - x_j): a neighbour's action is directly accessible.
+                        direct = a_ik * (y_ij - msg.action[a]);
+                    }
+                }
+                self.derivative[c] = consensus_derivative(self.spec.theta[j], neighbour_terms, direct);
+            }
+        }
+        // Control law (eq8/eq11) at the estimate y_i.
+        self.spec.cost.own_gradient(&self.y_eval, &mut self.gradient);
+        let mut u = vec![0.0; n];
+        let mut z_hat = vec![0.0; n];
+        for a in 0..n {
+            let (xh, zh) = match self.observer {
+                Observer::None => (0.0, 0.0),
+                _ => (state[nd + a], state[nd + n + a]),
+            };
+            z_hat[a] = zh;
+            u[a] = control_law(self.gradient[a], zh);
+            let (dxh, dzh) = match self.observer {
+                Observer::Pi(o) => o.derivative(u[a], x_i[a], xh, zh),
+                Observer::Rise(o) => o.derivative(u[a], x_i[a], xh, zh),
+                Observer::None => continue,
+            };
+            self.derivative[nd + a] = dxh;
+            self.derivative[nd + n + a] = dzh;
+        }
+        Ok(ControlInput { player: i, u, z_hat })
+    }
+
+    /// Advances the integrator with the derivative of the last [`Player::evaluate`].
+    pub fn commit(&mut self) {
+        self.stepper.feed(&self.derivative);
+    }
+
+    /// The integrator stage this player expects next.
+    pub fn stage(&self) -> usize {
+        self.stepper.stage()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pi_observer_is_eq9() {
+        let o = PiObserver::new(10.0, 2.0, 3.0);
+        assert_eq!((o.k1_bar, o.k2_bar), (20.0, 300.0));
+        let (dx, dz) = o.derivative(1.0, 0.5, 0.25, -2.0);
+        assert_eq!(dx, 1.0 - 2.0 + 20.0 * 0.25);
+        assert_eq!(dz, 300.0 * 0.25);
+    }
+
+    #[test]
+    fn rise_observer_is_eq12() {
+        let o = RiseObserver { ks: 5.0, c: 4.0, beta: 3.0 };
+        let (dx, dz) = o.derivative(1.0, 0.5, 0.75, 2.0);
+        assert_eq!(dx, 1.0 + 2.0 + 9.0 * -0.25);
+        assert_eq!(dz, 20.0 * -0.25 - 3.0);
+        assert_eq!(o.derivative(0.0, 1.0, 1.0, 0.0).1, 0.0, "sgn(0) = 0");
+    }
+
+    #[test]
+    fn control_law_is_eq8() {
+        assert_eq!(control_law(2.0, 0.5), -2.5);
+    }
+}

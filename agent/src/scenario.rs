@@ -1,0 +1,838 @@
+//! Scenario files: the YAML description of a game and a run, loaded and validated once.
+//!
+//! A [`Scenario`] holds everything about a run: the players' costs, the communication graph and
+//! its outage schedule, the strategy and its gains, the plant's unmodeled terms and disturbances,
+//! and the integrator. A player process loads the file (it must confirm the file's hash) but
+//! builds its [`crate::Player`] from [`Scenario::player_spec`], which hands over only what
+//! player i may know: its own cost and gains, its neighbours, N and n.
+//!
+//! Every problem found while loading is a [`ScenarioError`] that names the file, the field and
+//! what is wrong. Loading never panics, whatever the input.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::expr::{self, Expr, Tape};
+use crate::game::Cost;
+use crate::graph::Graph;
+
+/// What is wrong with a scenario file.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("{file}: cannot read the scenario: {source}")]
+    Io { file: String, source: std::io::Error },
+    #[error("{file}: not a valid scenario: {message}")]
+    Syntax { file: String, message: String },
+    #[error("{file}: field `{field}`: {message}")]
+    Invalid { file: String, field: String, message: String },
+}
+
+// ---------------------------------------------------------------------------------------------
+// The file as written (serde). Field docs are the user documentation of the format.
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: Option<String>,
+    #[allow(dead_code)]
+    description: Option<String>,
+    players: i64,
+    dim: i64,
+    initial_action: Vec<f64>,
+    /// y_ij(0): one list of N*n values per player (default: 0 for j != i, x_i(0) for j = i).
+    initial_estimates: Option<Vec<Vec<f64>>>,
+    costs: Vec<RawCost>,
+    graph: RawGraph,
+    #[serde(default)]
+    plant: RawPlant,
+    strategy: RawStrategy,
+    #[serde(default)]
+    communication: RawCommunication,
+    integration: RawIntegration,
+    #[serde(default)]
+    self_estimate: SelfEstimate,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+enum RawCost {
+    /// A formula over the action coordinates.
+    Formula(String),
+    /// The connectivity game of eq16 (with eq14): x_iᵀ r_ii x_i + x_iᵀ r_i + b_i + Σ_j c_ij ||x_i - x_j||².
+    Connectivity(RawConnectivity),
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawConnectivity {
+    /// A scalar (r·I) or an n×n matrix.
+    r_ii: ScalarOrMatrix,
+    r_i: Vec<f64>,
+    b_i: f64,
+    #[serde(default)]
+    coupling: Vec<RawCoupling>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+enum ScalarOrMatrix {
+    Scalar(f64),
+    Matrix(Vec<Vec<f64>>),
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCoupling {
+    player: i64,
+    c: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGraph {
+    edges: Vec<RawEdge>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+enum RawEdge {
+    Pair([i64; 2]),
+    Weighted(RawWeightedEdge),
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawWeightedEdge {
+    between: [i64; 2],
+    a: f64,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPlant {
+    /// g_i(x), one formula per coordinate (x11, x12, x21, ...). Absent: zero.
+    unmodeled: Option<Vec<String>>,
+    /// d_i(t), one formula per coordinate. Absent: zero.
+    disturbance: Option<Vec<String>>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStrategy {
+    observer: ObserverKind,
+    theta: Option<f64>,
+    theta_bar: Option<Vec<Vec<f64>>>,
+    sigma: Option<f64>,
+    k1: Option<PerPlayer>,
+    k2: Option<PerPlayer>,
+    ks: Option<PerPlayer>,
+    c: Option<PerPlayer>,
+    beta: Option<PerPlayer>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+enum PerPlayer {
+    Scalar(f64),
+    List(Vec<f64>),
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCommunication {
+    #[serde(default)]
+    outages: Vec<RawOutage>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawOutage {
+    from: f64,
+    to: f64,
+    /// Absent: every link is down.
+    links: Option<Vec<[i64; 2]>>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawIntegration {
+    method: Method,
+    dt: f64,
+    horizon: f64,
+    output_every: Option<f64>,
+    period: Option<f64>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// The validated scenario.
+
+/// Which extended state observer the players run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObserverKind {
+    /// The PI-based observer of eq9 (control law eq8).
+    Pi,
+    /// The RISE-based observer of eq12 (control law eq11).
+    Rise,
+    /// No observer (ẑ = 0): plain distributed gradient play, the baseline.
+    Gradient,
+}
+
+impl ObserverKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ObserverKind::Pi => "pi",
+            ObserverKind::Rise => "rise",
+            ObserverKind::Gradient => "gradient",
+        }
+    }
+}
+
+/// The integrator of the closed loop (fixed step).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    Euler,
+    Rk4,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Euler => "euler",
+            Method::Rk4 => "rk4",
+        }
+    }
+}
+
+/// What y_ii, a player's estimate of its own action, is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SelfEstimate {
+    /// y_ii := x_i, the player's own measured action (default; see README).
+    #[default]
+    Measured,
+    /// eq9/eq12 read literally: a_ii = 0, y_ii is a consensus state like the others.
+    Literal,
+}
+
+/// One player's observer gains, as eq9 or eq12 uses them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum ObserverGains {
+    /// k̄_i1 = σ k_i1, k̄_i2 = σ² k_i2 (eq9).
+    Pi { sigma: f64, k1: f64, k2: f64 },
+    /// k_i^s, c_i, β_i (eq12).
+    Rise { ks: f64, c: f64, beta: f64 },
+    Gradient,
+}
+
+/// A time window in which links are down (a_ij = 0 while `from < t < to`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Outage {
+    pub from: f64,
+    pub to: f64,
+    /// Zero-based player pairs; `None` means all links.
+    pub links: Option<Vec<(usize, usize)>>,
+}
+
+/// The communication schedule.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Schedule {
+    pub outages: Vec<Outage>,
+}
+
+impl Schedule {
+    /// Is the undirected link between players `i` and `j` (zero-based) up at time `t`?
+    pub fn link_up(&self, i: usize, j: usize, t: f64) -> bool {
+        !self.outages.iter().any(|o| {
+            o.from < t
+                && t < o.to
+                && o.links
+                    .as_ref()
+                    .is_none_or(|l| l.iter().any(|&(a, b)| (a, b) == (i, j) || (a, b) == (j, i)))
+        })
+    }
+}
+
+/// Integrator settings.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Integration {
+    pub method: Method,
+    pub dt: f64,
+    pub horizon: f64,
+    /// Number of integration steps.
+    pub steps: u64,
+    /// An output sample every this many steps.
+    pub output_stride: u64,
+    /// The period of the disturbances, for the `ne_error_max_last_period` metric.
+    pub period: Option<f64>,
+}
+
+/// The plant's formulas, compiled. Variables: x coordinates 0..N*n, then t.
+#[derive(Debug, Clone)]
+pub struct PlantSpec {
+    pub unmodeled: Vec<Tape>,
+    pub disturbance: Vec<Tape>,
+    pub unmodeled_src: Vec<String>,
+    pub disturbance_src: Vec<String>,
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub name: String,
+    /// The file it was loaded from, if any.
+    pub file: Option<PathBuf>,
+    /// SHA-256 of the file's bytes, hex: the identity players confirm at start-up.
+    pub hash: String,
+    pub players: usize,
+    pub dim: usize,
+    pub initial_action: Vec<f64>,
+    pub initial_estimates: Vec<Vec<f64>>,
+    pub costs: Vec<Cost>,
+    pub graph: Graph,
+    pub plant: PlantSpec,
+    pub observer: ObserverKind,
+    pub theta: f64,
+    /// θ̄_ij for every player i and every player j whose action it estimates (N×N).
+    pub theta_bar: Vec<Vec<f64>>,
+    pub gains: Vec<ObserverGains>,
+    pub schedule: Schedule,
+    pub integration: Integration,
+    pub self_estimate: SelfEstimate,
+}
+
+/// What player `index` may know: its own cost, gains and neighbours, N and n.
+#[derive(Debug, Clone)]
+pub struct PlayerSpec {
+    /// Zero-based.
+    pub index: usize,
+    pub players: usize,
+    pub dim: usize,
+    pub cost: Cost,
+    /// (neighbour, a_ij), zero-based, from the communication graph.
+    pub neighbours: Vec<(usize, f64)>,
+    /// θ_ij = θ θ̄_ij for every j.
+    pub theta: Vec<f64>,
+    pub gains: ObserverGains,
+    pub initial_action: Vec<f64>,
+    pub initial_estimates: Vec<f64>,
+    pub self_estimate: SelfEstimate,
+    pub schedule: Schedule,
+    pub method: Method,
+    pub dt: f64,
+}
+
+/// The default gains of the docs (README, "Defaults"): θ = 20; PI σ = 200, k1 = 2, k2 = 1;
+/// RISE k^s = c = 50, β = 30. They apply only where a scenario leaves a gain out.
+pub mod defaults {
+    pub const THETA: f64 = 20.0;
+    pub const SIGMA: f64 = 200.0;
+    pub const K1: f64 = 2.0;
+    pub const K2: f64 = 1.0;
+    pub const KS: f64 = 50.0;
+    pub const C: f64 = 50.0;
+    pub const BETA: f64 = 30.0;
+}
+
+impl Scenario {
+    /// Loads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let file = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| ScenarioError::Io { file: file.clone(), source })?;
+        let text = String::from_utf8(bytes).map_err(|e| ScenarioError::Syntax {
+            file: file.clone(),
+            message: format!("not UTF-8 text ({e})"),
+        })?;
+        let mut s = Scenario::from_yaml(&text, &file)?;
+        s.file = Some(path.to_path_buf());
+        Ok(s)
+    }
+
+    /// Parses and validates scenario text; `file` names it in error messages.
+    pub fn from_yaml(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
+        let raw: RawScenario = serde_yaml::from_str(text).map_err(|e| ScenarioError::Syntax {
+            file: file.to_string(),
+            message: e.to_string(),
+        })?;
+        let hash = hex(&Sha256::digest(text.as_bytes()));
+        Validator { file }.scenario(raw, hash)
+    }
+
+    /// The variable names of coordinate `c` (zero-based, player-major), canonical first.
+    pub fn coordinate_name(&self, c: usize) -> String {
+        coordinate_name(self.players, self.dim, c)
+    }
+
+    /// What player `index` (zero-based) may know.
+    pub fn player_spec(&self, index: usize) -> PlayerSpec {
+        PlayerSpec {
+            index,
+            players: self.players,
+            dim: self.dim,
+            cost: self.costs[index].clone(),
+            neighbours: self.graph.neighbours(index).to_vec(),
+            theta: self.theta_bar[index].iter().map(|tb| self.theta * tb).collect(),
+            gains: self.gains[index],
+            initial_action: self.initial_action[index * self.dim..(index + 1) * self.dim].to_vec(),
+            initial_estimates: self.initial_estimates[index].clone(),
+            self_estimate: self.self_estimate,
+            schedule: self.schedule.clone(),
+            method: self.integration.method,
+            dt: self.integration.dt,
+        }
+    }
+
+    /// A short description of the gains, for titles and summaries.
+    pub fn gains_label(&self) -> String {
+        let g = &self.gains[0];
+        let uniform = self.gains.iter().all(|x| x == g);
+        let body = match g {
+            ObserverGains::Pi { sigma, k1, k2 } => format!("σ={sigma} k1={k1} k2={k2}"),
+            ObserverGains::Rise { ks, c, beta } => format!("ks={ks} c={c} β={beta}"),
+            ObserverGains::Gradient => "no observer".to_string(),
+        };
+        let body = if uniform { body } else { format!("{body} (player 1; gains differ per player)") };
+        format!("θ={} {}", self.theta, body)
+    }
+}
+
+/// The canonical name of coordinate `c`: `x{i}_{k}`, or `x{i}` when n = 1.
+pub fn coordinate_name(players: usize, dim: usize, c: usize) -> String {
+    let _ = players;
+    let (i, k) = (c / dim + 1, c % dim + 1);
+    if dim == 1 {
+        format!("x{i}")
+    } else {
+        format!("x{i}_{k}")
+    }
+}
+
+/// Resolves a variable name to a coordinate index: `x{i}_{k}` always; `x{i}{k}` when N ≤ 9 and
+/// n ≤ 9 (the paper's x11, x12, ...); `x{i}` when n = 1; `t` when `with_time`.
+pub fn resolve_variable(players: usize, dim: usize, with_time: bool, name: &str) -> Result<usize, String> {
+    let hint = || {
+        let mut h = format!(
+            "variables are x<i>_<k> with player i in 1..={players} and coordinate k in 1..={dim}"
+        );
+        if dim == 1 {
+            h.push_str(", or x<i>");
+        } else if players <= 9 && dim <= 9 {
+            h.push_str(", or x<i><k> such as x12");
+        }
+        if with_time {
+            h.push_str(", and t");
+        } else {
+            h.push_str("; a cost may not use t");
+        }
+        h
+    };
+    if name == "t" {
+        return if with_time { Ok(players * dim) } else { Err(hint()) };
+    }
+    let Some(rest) = name.strip_prefix('x') else { return Err(hint()) };
+    let (i, k): (usize, usize) = if let Some((a, b)) = rest.split_once('_') {
+        match (a.parse(), b.parse()) {
+            (Ok(a), Ok(b)) => (a, b),
+            _ => return Err(hint()),
+        }
+    } else if dim == 1 {
+        match rest.parse() {
+            Ok(a) => (a, 1),
+            Err(_) => return Err(hint()),
+        }
+    } else if players <= 9 && dim <= 9 && rest.len() == 2 && rest.chars().all(|c| c.is_ascii_digit()) {
+        let b = rest.as_bytes();
+        ((b[0] - b'0') as usize, (b[1] - b'0') as usize)
+    } else {
+        return Err(hint());
+    };
+    if i == 0 || i > players || k == 0 || k > dim {
+        return Err(hint());
+    }
+    Ok((i - 1) * dim + (k - 1))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+struct Validator<'a> {
+    file: &'a str,
+}
+
+impl Validator<'_> {
+    fn err(&self, field: impl Into<String>, message: impl Into<String>) -> ScenarioError {
+        ScenarioError::Invalid { file: self.file.to_string(), field: field.into(), message: message.into() }
+    }
+
+    fn player(&self, field: &str, p: i64, n: usize) -> Result<usize, ScenarioError> {
+        if p < 1 || p as usize > n {
+            return Err(self.err(field, format!("player {p} is out of range (players are 1..={n})")));
+        }
+        Ok(p as usize - 1)
+    }
+
+    fn finite(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
+        if !v.is_finite() {
+            return Err(self.err(field, format!("{v} is not a finite number")));
+        }
+        Ok(v)
+    }
+
+    fn positive(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(self.err(field, format!("must be a positive number, got {v}")));
+        }
+        Ok(v)
+    }
+
+    fn per_player(&self, field: &str, v: Option<&PerPlayer>, default: f64, n: usize) -> Result<Vec<f64>, ScenarioError> {
+        let values = match v {
+            None => vec![default; n],
+            Some(PerPlayer::Scalar(x)) => vec![*x; n],
+            Some(PerPlayer::List(xs)) => {
+                if xs.len() != n {
+                    return Err(self.err(field, format!("has {} values, expected one per player ({n})", xs.len())));
+                }
+                xs.clone()
+            }
+        };
+        for (i, &x) in values.iter().enumerate() {
+            let f = if matches!(v, Some(PerPlayer::List(_))) { format!("{field}[{i}]") } else { field.to_string() };
+            self.positive(&f, x)?;
+        }
+        Ok(values)
+    }
+
+    fn formula(&self, field: &str, src: &str, n: usize, dim: usize, with_time: bool) -> Result<Expr, ScenarioError> {
+        expr::parse(src, &|name| resolve_variable(n, dim, with_time, name))
+            .map_err(|e| self.err(field, format!("formula `{src}`: {e}")))
+    }
+
+    fn scenario(&self, raw: RawScenario, hash: String) -> Result<Scenario, ScenarioError> {
+        if raw.players < 2 {
+            return Err(self.err("players", format!("must be at least 2, got {}", raw.players)));
+        }
+        if raw.dim < 1 {
+            return Err(self.err("dim", format!("must be at least 1, got {}", raw.dim)));
+        }
+        let (n, dim) = (raw.players as usize, raw.dim as usize);
+        if n > 10_000 || dim > 100 {
+            return Err(self.err("players", "too large (at most 10000 players of dimension at most 100)"));
+        }
+        let nd = n * dim;
+
+        if raw.initial_action.len() != nd {
+            return Err(self.err(
+                "initial_action",
+                format!("has {} values, expected players × dim = {n} × {dim} = {nd}", raw.initial_action.len()),
+            ));
+        }
+        for (c, &v) in raw.initial_action.iter().enumerate() {
+            self.finite(&format!("initial_action[{c}]"), v)?;
+        }
+        let initial_estimates = match &raw.initial_estimates {
+            None => (0..n)
+                .map(|i| {
+                    let mut y = vec![0.0; nd];
+                    y[i * dim..(i + 1) * dim].copy_from_slice(&raw.initial_action[i * dim..(i + 1) * dim]);
+                    y
+                })
+                .collect(),
+            Some(rows) => {
+                if rows.len() != n {
+                    return Err(self.err("initial_estimates", format!("has {} rows, expected one per player ({n})", rows.len())));
+                }
+                for (i, r) in rows.iter().enumerate() {
+                    if r.len() != nd {
+                        return Err(self.err(format!("initial_estimates[{i}]"), format!("has {} values, expected {nd}", r.len())));
+                    }
+                    for (c, &v) in r.iter().enumerate() {
+                        self.finite(&format!("initial_estimates[{i}][{c}]"), v)?;
+                    }
+                }
+                rows.clone()
+            }
+        };
+
+        // Costs.
+        if raw.costs.len() != n {
+            return Err(self.err("costs", format!("has {} entries, expected one per player ({n})", raw.costs.len())));
+        }
+        let mut costs = Vec::with_capacity(n);
+        for (i, rc) in raw.costs.iter().enumerate() {
+            let (field, e, src) = match rc {
+                RawCost::Formula(src) => {
+                    let field = format!("costs[{i}].formula");
+                    let e = self.formula(&field, src, n, dim, false)?;
+                    (field, e, src.clone())
+                }
+                RawCost::Connectivity(c) => {
+                    let field = format!("costs[{i}].connectivity");
+                    let e = self.connectivity(&field, c, i, n, dim)?;
+                    (field, e, format!("connectivity game (eq16) of player {}", i + 1))
+                }
+            };
+            let cost = Cost::new(i, dim, n, src, e).map_err(|m| self.err(&field, m))?;
+            costs.push(cost);
+        }
+
+        // Graph (Assumption 3).
+        let mut edges = Vec::new();
+        for (e, re) in raw.graph.edges.iter().enumerate() {
+            let field = format!("graph.edges[{e}]");
+            let (pair, a) = match re {
+                RawEdge::Pair(p) => (*p, 1.0),
+                RawEdge::Weighted(w) => (w.between, w.a),
+            };
+            let i = self.player(&field, pair[0], n)?;
+            let j = self.player(&field, pair[1], n)?;
+            if i == j {
+                return Err(self.err(&field, format!("a self-loop on player {} (a_ii = 0 in the paper)", i + 1)));
+            }
+            let a = self.positive(&format!("{field}.a"), a)?;
+            edges.push((i, j, a));
+        }
+        let graph = Graph::new(n, &edges).map_err(|m| self.err("graph.edges", m))?;
+        if let Some(missing) = graph.unreachable_from_first() {
+            return Err(self.err(
+                "graph.edges",
+                format!(
+                    "the communication graph is not connected (Assumption 3): player {} cannot be reached from player 1",
+                    missing + 1
+                ),
+            ));
+        }
+
+        // Plant.
+        let plant_formulas = |field: &str, v: &Option<Vec<String>>| -> Result<(Vec<Tape>, Vec<String>), ScenarioError> {
+            let Some(v) = v else { return Ok((vec![Expr::c(0.0).compile(); nd], vec!["0".into(); nd])) };
+            if v.len() != nd {
+                return Err(self.err(field, format!("has {} formulas, expected one per coordinate ({nd}: x11, x12, ..., player-major)", v.len())));
+            }
+            let mut tapes = Vec::with_capacity(nd);
+            for (c, src) in v.iter().enumerate() {
+                tapes.push(self.formula(&format!("{field}[{c}]"), src, n, dim, true)?.compile());
+            }
+            Ok((tapes, v.clone()))
+        };
+        let (unmodeled, unmodeled_src) = plant_formulas("plant.unmodeled", &raw.plant.unmodeled)?;
+        let (disturbance, disturbance_src) = plant_formulas("plant.disturbance", &raw.plant.disturbance)?;
+        let plant = PlantSpec { unmodeled, disturbance, unmodeled_src, disturbance_src };
+
+        // Strategy.
+        let st = &raw.strategy;
+        let theta = self.positive("strategy.theta", st.theta.unwrap_or(defaults::THETA))?;
+        let theta_bar = match &st.theta_bar {
+            None => vec![vec![1.0; n]; n],
+            Some(rows) => {
+                if rows.len() != n || rows.iter().any(|r| r.len() != n) {
+                    return Err(self.err("strategy.theta_bar", format!("must be an N×N matrix ({n}×{n}), one row per player")));
+                }
+                for (i, r) in rows.iter().enumerate() {
+                    for (j, &v) in r.iter().enumerate() {
+                        self.positive(&format!("strategy.theta_bar[{i}][{j}]"), v)?;
+                    }
+                }
+                rows.clone()
+            }
+        };
+        let refuse = |names: &[(&str, bool)], kind: &str| -> Result<(), ScenarioError> {
+            for (name, present) in names {
+                if *present {
+                    return Err(self.err(format!("strategy.{name}"), format!("is not a gain of the `{kind}` observer")));
+                }
+            }
+            Ok(())
+        };
+        let gains: Vec<ObserverGains> = match st.observer {
+            ObserverKind::Pi => {
+                refuse(&[("ks", st.ks.is_some()), ("c", st.c.is_some()), ("beta", st.beta.is_some())], "pi")?;
+                let sigma = self.positive("strategy.sigma", st.sigma.unwrap_or(defaults::SIGMA))?;
+                let k1 = self.per_player("strategy.k1", st.k1.as_ref(), defaults::K1, n)?;
+                let k2 = self.per_player("strategy.k2", st.k2.as_ref(), defaults::K2, n)?;
+                (0..n).map(|i| ObserverGains::Pi { sigma, k1: k1[i], k2: k2[i] }).collect()
+            }
+            ObserverKind::Rise => {
+                refuse(&[("sigma", st.sigma.is_some()), ("k1", st.k1.is_some()), ("k2", st.k2.is_some())], "rise")?;
+                let ks = self.per_player("strategy.ks", st.ks.as_ref(), defaults::KS, n)?;
+                let c = self.per_player("strategy.c", st.c.as_ref(), defaults::C, n)?;
+                let beta = self.per_player("strategy.beta", st.beta.as_ref(), defaults::BETA, n)?;
+                (0..n).map(|i| ObserverGains::Rise { ks: ks[i], c: c[i], beta: beta[i] }).collect()
+            }
+            ObserverKind::Gradient => {
+                refuse(
+                    &[
+                        ("sigma", st.sigma.is_some()),
+                        ("k1", st.k1.is_some()),
+                        ("k2", st.k2.is_some()),
+                        ("ks", st.ks.is_some()),
+                        ("c", st.c.is_some()),
+                        ("beta", st.beta.is_some()),
+                    ],
+                    "gradient",
+                )?;
+                vec![ObserverGains::Gradient; n]
+            }
+        };
+
+        // Communication schedule.
+        let mut outages = Vec::new();
+        for (k, o) in raw.communication.outages.iter().enumerate() {
+            let field = format!("communication.outages[{k}]");
+            self.finite(&format!("{field}.from"), o.from)?;
+            self.finite(&format!("{field}.to"), o.to)?;
+            if o.to <= o.from {
+                return Err(self.err(&field, format!("`to` ({}) must be after `from` ({})", o.to, o.from)));
+            }
+            let links = match &o.links {
+                None => None,
+                Some(ls) => {
+                    let mut v = Vec::new();
+                    for (l, p) in ls.iter().enumerate() {
+                        let f = format!("{field}.links[{l}]");
+                        let i = self.player(&f, p[0], n)?;
+                        let j = self.player(&f, p[1], n)?;
+                        if graph.weight(i, j) == 0.0 {
+                            return Err(self.err(&f, format!("players {} and {} are not linked in the graph", i + 1, j + 1)));
+                        }
+                        v.push((i, j));
+                    }
+                    Some(v)
+                }
+            };
+            outages.push(Outage { from: o.from, to: o.to, links });
+        }
+
+        // Integration.
+        let it = &raw.integration;
+        let dt = self.positive("integration.dt", it.dt)?;
+        let horizon = self.positive("integration.horizon", it.horizon)?;
+        let steps_f = (horizon / dt).round();
+        if (steps_f * dt - horizon).abs() > 1e-9 * horizon.max(1.0) {
+            return Err(self.err("integration.horizon", format!("{horizon} is not a whole number of steps of dt = {dt}")));
+        }
+        if steps_f > 1e10 {
+            return Err(self.err("integration.dt", format!("{steps_f} steps is too many")));
+        }
+        let steps = steps_f as u64;
+        let output_every = self.positive("integration.output_every", it.output_every.unwrap_or(dt))?;
+        let stride_f = (output_every / dt).round();
+        if stride_f < 1.0 || (stride_f * dt - output_every).abs() > 1e-9 * output_every.max(1.0) {
+            return Err(self.err("integration.output_every", format!("{output_every} is not a whole number of steps of dt = {dt}")));
+        }
+        let period = match it.period {
+            None => None,
+            Some(p) => Some(self.positive("integration.period", p)?),
+        };
+
+        Ok(Scenario {
+            name: raw.name.clone().unwrap_or_else(|| {
+                Path::new(self.file).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scenario".into())
+            }),
+            file: None,
+            hash,
+            players: n,
+            dim,
+            initial_action: raw.initial_action.clone(),
+            initial_estimates,
+            costs,
+            graph,
+            plant,
+            observer: st.observer,
+            theta,
+            theta_bar,
+            gains,
+            schedule: Schedule { outages },
+            integration: Integration { method: it.method, dt, horizon, steps, output_stride: stride_f as u64, period },
+            self_estimate: raw.self_estimate,
+        })
+    }
+
+    /// Builds the eq16 cost x_iᵀ r_ii x_i + x_iᵀ r_i + b_i + Σ_j c_ij ||x_i - x_j||² as a formula.
+    fn connectivity(&self, field: &str, c: &RawConnectivity, i: usize, n: usize, dim: usize) -> Result<Expr, ScenarioError> {
+        let r_ii: Vec<Vec<f64>> = match &c.r_ii {
+            ScalarOrMatrix::Scalar(r) => (0..dim).map(|a| (0..dim).map(|b| if a == b { *r } else { 0.0 }).collect()).collect(),
+            ScalarOrMatrix::Matrix(m) => {
+                if m.len() != dim || m.iter().any(|r| r.len() != dim) {
+                    return Err(self.err(format!("{field}.r_ii"), format!("must be a scalar or a {dim}×{dim} matrix")));
+                }
+                m.clone()
+            }
+        };
+        for row in &r_ii {
+            for &v in row {
+                self.finite(&format!("{field}.r_ii"), v)?;
+            }
+        }
+        if c.r_i.len() != dim {
+            return Err(self.err(format!("{field}.r_i"), format!("has {} values, expected dim = {dim}", c.r_i.len())));
+        }
+        self.finite(&format!("{field}.b_i"), c.b_i)?;
+        let x = |p: usize, k: usize| Expr::var(p * dim + k);
+        let mut f = Expr::c(c.b_i);
+        for a in 0..dim {
+            for b in 0..dim {
+                f = Expr::add(f, Expr::mul(Expr::c(r_ii[a][b]), Expr::mul(x(i, a), x(i, b))));
+            }
+            f = Expr::add(f, Expr::mul(Expr::c(self.finite(&format!("{field}.r_i"), c.r_i[a])?), x(i, a)));
+        }
+        let mut seen = BTreeMap::new();
+        for (k, cp) in c.coupling.iter().enumerate() {
+            let cf = format!("{field}.coupling[{k}]");
+            let j = self.player(&format!("{cf}.player"), cp.player, n)?;
+            if j == i {
+                return Err(self.err(format!("{cf}.player"), "a player cannot be coupled to itself"));
+            }
+            if seen.insert(j, ()).is_some() {
+                return Err(self.err(format!("{cf}.player"), format!("player {} is listed twice", j + 1)));
+            }
+            let w = self.positive(&format!("{cf}.c"), cp.c)?;
+            for a in 0..dim {
+                f = Expr::add(f, Expr::mul(Expr::c(w), Expr::pow(Expr::sub(x(i, a), x(j, a)), Expr::c(2.0))));
+            }
+        }
+        Ok(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn variable_names() {
+        assert_eq!(resolve_variable(5, 2, false, "x11"), Ok(0));
+        assert_eq!(resolve_variable(5, 2, false, "x52"), Ok(9));
+        assert_eq!(resolve_variable(5, 2, false, "x3_1"), Ok(4));
+        assert_eq!(resolve_variable(5, 2, true, "t"), Ok(10));
+        assert!(resolve_variable(5, 2, false, "t").is_err());
+        assert!(resolve_variable(5, 2, false, "x61").is_err());
+        assert!(resolve_variable(5, 2, false, "x13").is_err());
+        assert!(resolve_variable(5, 2, false, "x1").is_err());
+        assert_eq!(resolve_variable(12, 1, false, "x12"), Ok(11));
+        assert!(resolve_variable(12, 2, false, "x11").is_err(), "ambiguous compact form is refused");
+        assert_eq!(resolve_variable(12, 2, false, "x11_2"), Ok(21));
+        assert_eq!(coordinate_name(5, 2, 3), "x2_2");
+    }
+
+    #[test]
+    fn schedule_windows_are_open_intervals() {
+        let s = Schedule {
+            outages: vec![
+                Outage { from: 0.01, to: 2.0, links: None },
+                Outage { from: 5.0, to: 6.0, links: Some(vec![(0, 1)]) },
+            ],
+        };
+        assert!(s.link_up(0, 1, 0.01));
+        assert!(!s.link_up(0, 1, 0.011));
+        assert!(!s.link_up(3, 4, 1.99));
+        assert!(s.link_up(3, 4, 2.0));
+        assert!(!s.link_up(1, 0, 5.5));
+        assert!(s.link_up(1, 2, 5.5));
+    }
+}
