@@ -56,13 +56,14 @@ struct RawScenario {
     self_estimate: SelfEstimate,
 }
 
+/// Exactly one of the two.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(rename_all = "snake_case", deny_unknown_fields)]
-enum RawCost {
+#[serde(deny_unknown_fields)]
+struct RawCost {
     /// A formula over the action coordinates.
-    Formula(String),
+    formula: Option<String>,
     /// The connectivity game of eq16 (with eq14): x_iᵀ r_ii x_i + x_iᵀ r_i + b_i + Σ_j c_ij ||x_i - x_j||².
-    Connectivity(RawConnectivity),
+    connectivity: Option<RawConnectivity>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -565,13 +566,16 @@ impl Validator<'_> {
         }
         let mut costs = Vec::with_capacity(n);
         for (i, rc) in raw.costs.iter().enumerate() {
-            let (field, e, src) = match rc {
-                RawCost::Formula(src) => {
+            let (field, e, src) = match (&rc.formula, &rc.connectivity) {
+                (Some(_), Some(_)) | (None, None) => {
+                    return Err(self.err(format!("costs[{i}]"), "give exactly one of `formula` and `connectivity`"));
+                }
+                (Some(src), None) => {
                     let field = format!("costs[{i}].formula");
                     let e = self.formula(&field, src, n, dim, false)?;
                     (field, e, src.clone())
                 }
-                RawCost::Connectivity(c) => {
+                (None, Some(c)) => {
                     let field = format!("costs[{i}].connectivity");
                     let e = self.connectivity(&field, c, i, n, dim)?;
                     (field, e, format!("connectivity game (eq16) of player {}", i + 1))

@@ -1,0 +1,55 @@
+//! The in-process simulator: N players and the plant in one loop, exchanging exactly the values
+//! a distributed run exchanges, stage by stage, so that a lockstep distributed run reproduces it
+//! bit for bit.
+
+use std::time::Instant;
+
+use nash_agent::player::{Estimates, Player};
+use nash_agent::scenario::Scenario;
+
+use crate::lockstep::{Lockstep, RunError};
+
+/// A finished run.
+pub struct Finished {
+    pub lockstep: Lockstep,
+    pub wall_seconds: f64,
+}
+
+/// Runs the scenario to its horizon. `progress` is called once per simulated second with (t, ||x - x*||).
+pub fn run(s: &Scenario, x_star: Vec<f64>, mut progress: impl FnMut(f64, f64)) -> Result<Finished, RunError> {
+    let start = Instant::now();
+    let mut ls = Lockstep::new(s, x_star);
+    let mut players: Vec<Player> = (0..s.players).map(|i| Player::new(s.player_spec(i))).collect();
+    let n = s.dim;
+    let every = (1.0 / s.integration.dt).round().max(1.0) as u64;
+    let mut published: Vec<Estimates> = Vec::with_capacity(s.players);
+    let mut controls = Vec::with_capacity(s.players);
+    loop {
+        let r = ls.round();
+        let x = ls.measured().to_vec();
+        published.clear();
+        published.extend(players.iter().enumerate().map(|(i, p)| p.estimates(&x[i * n..(i + 1) * n])));
+        let refs: Vec<&Estimates> = published.iter().collect();
+        controls.clear();
+        for (i, p) in players.iter_mut().enumerate() {
+            let c = p
+                .evaluate(r.t, &x[i * n..(i + 1) * n], &refs)
+                .map_err(|e| RunError::Round { step: r.step, stage: r.stage, message: e.to_string() })?;
+            controls.push(c);
+        }
+        if !r.last {
+            for p in &mut players {
+                p.commit();
+            }
+        }
+        if r.stage == 0 && r.step % every == 0 {
+            let e = x.iter().zip(&ls.recorder.x_star).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+            progress(r.t, e);
+        }
+        let est: Vec<&[f64]> = published.iter().map(|e| e.estimates.as_slice()).collect();
+        if ls.complete(&controls, &est)? {
+            break;
+        }
+    }
+    Ok(Finished { lockstep: ls, wall_seconds: start.elapsed().as_secs_f64() })
+}
