@@ -327,17 +327,9 @@ pub struct PlayerSpec {
     pub dt: f64,
 }
 
-/// The default gains of the docs (README, "Defaults"): θ = 20; PI σ = 200, k1 = 2, k2 = 1;
-/// RISE k^s = c = 50, β = 30. They apply only where a scenario leaves a gain out.
-pub mod defaults {
-    pub const THETA: f64 = 20.0;
-    pub const SIGMA: f64 = 200.0;
-    pub const K1: f64 = 2.0;
-    pub const K2: f64 = 1.0;
-    pub const KS: f64 = 50.0;
-    pub const C: f64 = 50.0;
-    pub const BETA: f64 = 30.0;
-}
+/// The documented default gains (README, "Defaults"), quoted in the error for a missing gain.
+/// A scenario must state its gains; these are what the shipped paper scenarios use.
+pub const DEFAULT_GAINS: &str = "theta: 20; pi: sigma: 200, k1: 2, k2: 1; rise: ks: 50, c: 50, beta: 30";
 
 impl Scenario {
     /// Loads and validates a scenario file.
@@ -491,9 +483,16 @@ impl Validator<'_> {
         Ok(v)
     }
 
-    fn per_player(&self, field: &str, v: Option<&PerPlayer>, default: f64, n: usize) -> Result<Vec<f64>, ScenarioError> {
+    fn required(&self, field: &str, v: Option<f64>) -> Result<f64, ScenarioError> {
+        match v {
+            None => Err(self.err(field, format!("missing; the observer needs it (documented defaults: {DEFAULT_GAINS})"))),
+            Some(x) => self.positive(field, x),
+        }
+    }
+
+    fn per_player(&self, field: &str, v: Option<&PerPlayer>, n: usize) -> Result<Vec<f64>, ScenarioError> {
         let values = match v {
-            None => vec![default; n],
+            None => return Err(self.err(field, format!("missing; the observer needs it, as one value or one per player (documented defaults: {DEFAULT_GAINS})"))),
             Some(PerPlayer::Scalar(x)) => vec![*x; n],
             Some(PerPlayer::List(xs)) => {
                 if xs.len() != n {
@@ -630,7 +629,7 @@ impl Validator<'_> {
 
         // Strategy.
         let st = &raw.strategy;
-        let theta = self.positive("strategy.theta", st.theta.unwrap_or(defaults::THETA))?;
+        let theta = self.required("strategy.theta", st.theta)?;
         let theta_bar = match &st.theta_bar {
             None => vec![vec![1.0; n]; n],
             Some(rows) => {
@@ -656,16 +655,16 @@ impl Validator<'_> {
         let gains: Vec<ObserverGains> = match st.observer {
             ObserverKind::Pi => {
                 refuse(&[("ks", st.ks.is_some()), ("c", st.c.is_some()), ("beta", st.beta.is_some())], "pi")?;
-                let sigma = self.positive("strategy.sigma", st.sigma.unwrap_or(defaults::SIGMA))?;
-                let k1 = self.per_player("strategy.k1", st.k1.as_ref(), defaults::K1, n)?;
-                let k2 = self.per_player("strategy.k2", st.k2.as_ref(), defaults::K2, n)?;
+                let sigma = self.required("strategy.sigma", st.sigma)?;
+                let k1 = self.per_player("strategy.k1", st.k1.as_ref(), n)?;
+                let k2 = self.per_player("strategy.k2", st.k2.as_ref(), n)?;
                 (0..n).map(|i| ObserverGains::Pi { sigma, k1: k1[i], k2: k2[i] }).collect()
             }
             ObserverKind::Rise => {
                 refuse(&[("sigma", st.sigma.is_some()), ("k1", st.k1.is_some()), ("k2", st.k2.is_some())], "rise")?;
-                let ks = self.per_player("strategy.ks", st.ks.as_ref(), defaults::KS, n)?;
-                let c = self.per_player("strategy.c", st.c.as_ref(), defaults::C, n)?;
-                let beta = self.per_player("strategy.beta", st.beta.as_ref(), defaults::BETA, n)?;
+                let ks = self.per_player("strategy.ks", st.ks.as_ref(), n)?;
+                let c = self.per_player("strategy.c", st.c.as_ref(), n)?;
+                let beta = self.per_player("strategy.beta", st.beta.as_ref(), n)?;
                 (0..n).map(|i| ObserverGains::Rise { ks: ks[i], c: c[i], beta: beta[i] }).collect()
             }
             ObserverKind::Gradient => {

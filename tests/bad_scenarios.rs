@@ -1,0 +1,137 @@
+//! Every kind of bad scenario gets the error meant for it, naming the field and the problem;
+//! the binary exits non-zero with the file's name and never panics.
+
+use std::process::Command;
+
+use nash_agent::scenario::{Scenario, ScenarioError};
+use nash_tests::{binary, scenario_text, with_field};
+
+fn base() -> String {
+    scenario_text("example1_rise")
+}
+
+/// Loads `yaml` and returns (field, message) of the validation error.
+fn invalid(yaml: &str) -> (String, String) {
+    match Scenario::from_yaml(yaml, "bad.yaml") {
+        Err(ScenarioError::Invalid { file, field, message }) => {
+            assert_eq!(file, "bad.yaml");
+            (field, message)
+        }
+        Err(other) => panic!("expected a field error, got: {other}"),
+        Ok(_) => panic!("a bad scenario was accepted"),
+    }
+}
+
+fn assert_invalid(yaml: &str, field: &str, words: &str) {
+    let (f, m) = invalid(yaml);
+    assert_eq!(f, field, "message: {m}");
+    assert!(m.contains(words), "`{m}` should say `{words}`");
+}
+
+#[test]
+fn formula_that_does_not_parse() {
+    let y = base().replace("\"x21\", \"x22\"", "\"x21 +\", \"x22\"");
+    assert_invalid(&y, "plant.unmodeled[0]", "formula `x21 +`");
+    let y = base().replacen("connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}", "formula: \"x11^2 + (x12\"", 1);
+    assert_invalid(&y, "costs[0].formula", "expected `)`");
+}
+
+#[test]
+fn formula_with_unknown_variable_or_function() {
+    let y = base().replacen("connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}", "formula: \"x11^2 + x61\"", 1);
+    assert_invalid(&y, "costs[0].formula", "unknown variable `x61`");
+    let y = base().replacen("connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}", "formula: \"x11^2 + t\"", 1);
+    assert_invalid(&y, "costs[0].formula", "a cost may not use t");
+    let y = base().replace("\"sin(t)\", \"sin(t)\"", "\"sinh(t)\", \"sin(t)\"");
+    assert_invalid(&y, "plant.disturbance[0]", "unknown function `sinh`");
+}
+
+#[test]
+fn cost_that_is_not_smooth() {
+    let y = base().replacen("connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}", "formula: \"abs(x11) + x12^2\"", 1);
+    assert_invalid(&y, "costs[0].formula", "Assumption 1");
+}
+
+#[test]
+fn graph_that_is_not_connected() {
+    let y = base().replace("edges: [[1, 2], [2, 3], [3, 4], [4, 5], [5, 1]]", "edges: [[1, 2], [2, 3], [4, 5]]");
+    assert_invalid(&y, "graph.edges", "not connected (Assumption 3)");
+}
+
+#[test]
+fn player_index_out_of_range() {
+    let y = base().replace("[5, 1]]", "[5, 6]]");
+    assert_invalid(&y, "graph.edges[4]", "player 6 is out of range");
+    let y = base().replace("coupling: [{player: 2, c: 1}, {player: 5, c: 1}]", "coupling: [{player: 2, c: 1}, {player: 0, c: 1}]");
+    assert_invalid(&y, "costs[3].connectivity.coupling[1].player", "player 0 is out of range");
+    let y = base().replace("integration:", "communication:\n  outages:\n    - {from: 1, to: 2, links: [[1, 9]]}\nintegration:");
+    assert_invalid(&y, "communication.outages[0].links[0]", "player 9 is out of range");
+}
+
+#[test]
+fn missing_or_non_positive_gain() {
+    let y = base().replace("  beta: 30\n", "");
+    assert_invalid(&y, "strategy.beta", "missing");
+    let y = with_field(&base(), "ks", "0");
+    assert_invalid(&y, "strategy.ks", "positive");
+    let y = with_field(&base(), "c", "[50, 50, -1, 50, 50]");
+    assert_invalid(&y, "strategy.c[2]", "positive");
+    let y = with_field(&base(), "c", "[50, 50]");
+    assert_invalid(&y, "strategy.c", "one per player");
+    let y = with_field(&base(), "theta", "-20");
+    assert_invalid(&y, "strategy.theta", "positive");
+    let y = base().replace("  beta: 30\n", "  beta: 30\n  sigma: 200\n");
+    assert_invalid(&y, "strategy.sigma", "not a gain of the `rise` observer");
+}
+
+#[test]
+fn non_positive_step_and_bad_horizon() {
+    assert_invalid(&with_field(&base(), "dt", "0"), "integration.dt", "positive");
+    assert_invalid(&with_field(&base(), "dt", "-0.001"), "integration.dt", "positive");
+    assert_invalid(&with_field(&base(), "horizon", "20.0005"), "integration.horizon", "whole number of steps");
+    assert_invalid(&with_field(&base(), "output_every", "0.0015"), "integration.output_every", "whole number of steps");
+}
+
+#[test]
+fn vectors_of_the_wrong_length() {
+    let y = base().replace("initial_action: [-10, 2, -3, -8, -5, 6, 0, -8, -1, 10]", "initial_action: [-10, 2, -3]");
+    assert_invalid(&y, "initial_action", "expected players × dim");
+    let y = base().replace("\"x21\", \"x22\", ", "");
+    assert_invalid(&y, "plant.unmodeled", "has 8 formulas, expected one per coordinate (10");
+    let y = base().replace("r_i: [1, 1]", "r_i: [1]");
+    assert_invalid(&y, "costs[0].connectivity.r_i", "expected dim = 2");
+    let y = base().replace("players: 5", "players: 4");
+    assert_invalid(&y, "initial_action", "expected players × dim");
+}
+
+#[test]
+fn unknown_field_and_bad_yaml_name_the_place() {
+    let y = base().replace("  ks: 50", "  kss: 50");
+    match Scenario::from_yaml(&y, "bad.yaml") {
+        Err(ScenarioError::Syntax { file, message }) => {
+            assert_eq!(file, "bad.yaml");
+            assert!(message.contains("unknown field `kss`") && message.contains("line"), "{message}");
+        }
+        other => panic!("expected a syntax error, got {other:?}"),
+    }
+    assert!(matches!(Scenario::from_yaml("players: [", "bad.yaml"), Err(ScenarioError::Syntax { .. })));
+    assert!(matches!(Scenario::from_yaml("", "bad.yaml"), Err(ScenarioError::Syntax { .. })));
+}
+
+#[test]
+fn binary_refuses_a_bad_file_with_its_name_and_no_panic() {
+    let dir = std::env::temp_dir().join(format!("nash-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("disconnected.yaml");
+    std::fs::write(&file, base().replace("edges: [[1, 2], [2, 3], [3, 4], [4, 5], [5, 1]]", "edges: [[1, 2], [3, 4], [4, 5]]")).unwrap();
+    for args in [vec!["--scenario", file.to_str().unwrap(), "--in-process", "--out", dir.join("o").to_str().unwrap()], vec!["--scenario", "/nonexistent/x.yaml", "--in-process"]] {
+        let out = Command::new(binary("nash_coordinator")).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "stderr: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(err.contains(args[1]), "the error names the file: {err}");
+    }
+    let out = Command::new(binary("nash_coordinator")).args(["--scenario", file.to_str().unwrap(), "--in-process"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("graph.edges"));
+    std::fs::remove_dir_all(&dir).ok();
+}
