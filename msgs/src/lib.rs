@@ -1,1 +1,331 @@
+//! The wire contract of a distributed run: the message types (the same fields, in the same order,
+//! as the ROS 2 interface package `nash_msgs` beside this crate), the topic names, the QoS, the
+//! DDS participant (loopback only unless asked), and the `--ros-args` remappings we honour.
 
+use std::net::{IpAddr, Ipv4Addr};
+
+use ros2_client::{
+    qos::{Durability, History, QosProfile, WhenFull},
+    names::NameError,
+    MessageTypeName, Name,
+};
+use serde::{Deserialize, Serialize};
+
+pub use ros2_client;
+pub use rustdds;
+
+/// Declares a message struct and the list of its fields (name, Rust type) from the same tokens,
+/// so that a test can compare the struct with its `.msg` file field by field.
+macro_rules! wire_message {
+    ($(#[$doc:meta])* $name:ident : $ros:literal { $($(#[$fdoc:meta])* $field:ident : $ty:ty),* $(,)? }) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+        pub struct $name {
+            $($(#[$fdoc])* pub $field: $ty,)*
+        }
+        impl $name {
+            /// The ROS 2 type name.
+            pub const TYPE: &'static str = $ros;
+            /// (field, Rust type) in declaration order.
+            pub const FIELDS: &'static [(&'static str, &'static str)] = &[$((stringify!($field), stringify!($ty))),*];
+            pub fn type_name() -> MessageTypeName {
+                MessageTypeName::new("nash_msgs", $ros)
+            }
+        }
+    };
+}
+
+wire_message!(
+    /// `nash_msgs/msg/Join`: a player announces itself.
+    Join: "Join" { run_id: String, player: u32, scenario_hash: String, node_name: String }
+);
+wire_message!(
+    /// `nash_msgs/msg/RunStatus`: the coordinator's view of the run.
+    RunStatus: "RunStatus" {
+        run_id: String, scenario_hash: String, phase: String, step: u64, t: f64, ne_error: f64,
+        missing: Vec<u32>, message: String,
+    }
+);
+wire_message!(
+    /// `nash_msgs/msg/Measurement`: the plant gives a player its measured action.
+    Measurement: "Measurement" { run_id: String, player: u32, step: u64, stage: u8, last: bool, t: f64, action: Vec<f64> }
+);
+wire_message!(
+    /// `nash_msgs/msg/Estimates`: a player's action and consensus estimates, to its neighbours.
+    Estimates: "Estimates" { run_id: String, player: u32, step: u64, stage: u8, action: Vec<f64>, estimates: Vec<f64> }
+);
+wire_message!(
+    /// `nash_msgs/msg/Control`: a player's control input and observer estimate, to the coordinator.
+    Control: "Control" { run_id: String, player: u32, step: u64, stage: u8, u: Vec<f64>, z_hat: Vec<f64> }
+);
+
+/// `builtin_interfaces/msg/Time`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+/// `rosgraph_msgs/msg/Clock`: simulated time on `/clock`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct Clock {
+    pub clock: Time,
+}
+
+impl Clock {
+    pub fn from_seconds(t: f64) -> Clock {
+        let sec = t.floor();
+        let nanosec = ((t - sec) * 1e9).round().min(999_999_999.0);
+        Clock { clock: Time { sec: sec as i32, nanosec: nanosec as u32 } }
+    }
+    pub fn type_name() -> MessageTypeName {
+        MessageTypeName::new("rosgraph_msgs", "Clock")
+    }
+}
+
+/// Run phases carried by [`RunStatus::phase`].
+pub mod phase {
+    pub const WAITING: &str = "waiting";
+    pub const RUNNING: &str = "running";
+    pub const DONE: &str = "done";
+    pub const FAILED: &str = "failed";
+}
+
+/// The default namespace of a run.
+pub const DEFAULT_NAMESPACE: &str = "/nash";
+
+/// Topic and node names of a run under a namespace.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Names {
+    pub namespace: String,
+}
+
+impl Names {
+    pub fn new(namespace: &str) -> Result<Names, String> {
+        let ns = namespace.trim_end_matches('/');
+        let ns = if ns.is_empty() { "/" } else { ns };
+        if !ns.starts_with('/') {
+            return Err(format!("namespace `{namespace}` must be absolute (start with /)"));
+        }
+        if ns.len() > 1 && !ns[1..].split('/').all(|p| !p.is_empty() && p.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_') && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')) {
+            return Err(format!("namespace `{namespace}` is not a valid ROS 2 namespace (tokens of letters, digits and _, not starting with a digit)"));
+        }
+        Ok(Names { namespace: ns.to_string() })
+    }
+
+    fn player_ns(&self, player: usize) -> String {
+        if self.namespace == "/" {
+            format!("/player_{player}")
+        } else {
+            format!("{}/player_{player}", self.namespace)
+        }
+    }
+
+    /// The node name of player i (1-based): `player_<i>`.
+    pub fn player_node(player: usize) -> String {
+        format!("player_{player}")
+    }
+
+    pub const COORDINATOR_NODE: &'static str = "coordinator";
+
+    pub fn measured_action(&self, player: usize) -> Result<Name, NameError> {
+        Name::new(&self.player_ns(player), "measured_action")
+    }
+    pub fn estimates(&self, player: usize) -> Result<Name, NameError> {
+        Name::new(&self.player_ns(player), "estimates")
+    }
+    pub fn control(&self, player: usize) -> Result<Name, NameError> {
+        Name::new(&self.player_ns(player), "control")
+    }
+    pub fn join(&self) -> Result<Name, NameError> {
+        Name::new(&self.namespace, "join")
+    }
+    pub fn status(&self) -> Result<Name, NameError> {
+        Name::new(&self.namespace, "status")
+    }
+    pub fn clock() -> Result<Name, NameError> {
+        Name::new("/", "clock")
+    }
+}
+
+/// Reliable, volatile, keep-last `depth`: the QoS of every topic of a run, on both ends.
+pub fn qos(depth: usize) -> QosProfile {
+    QosProfile::subscription_default()
+        .reliability_reliable(WhenFull::Wait(std::time::Duration::from_millis(100)))
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth })
+}
+
+/// History depths: a round has at most two rounds in flight, so 16 is ample for round topics.
+pub const ROUND_DEPTH: usize = 16;
+pub const STATUS_DEPTH: usize = 16;
+pub const JOIN_DEPTH: usize = 64;
+
+/// Which interfaces DDS may use.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Network {
+    /// 127.0.0.1 only (the default everywhere).
+    Loopback,
+    /// Only these interface addresses (multi-host runs).
+    Only(Vec<IpAddr>),
+}
+
+impl Network {
+    /// Parses `--dds-network`: `loopback`, or a comma-separated list of interface addresses.
+    pub fn parse(s: &str) -> Result<Network, String> {
+        if s == "loopback" || s == "127.0.0.1" {
+            return Ok(Network::Loopback);
+        }
+        let addrs: Result<Vec<IpAddr>, _> = s.split(',').map(|a| a.trim().parse::<IpAddr>()).collect();
+        match addrs {
+            Ok(a) if !a.is_empty() => Ok(Network::Only(a)),
+            _ => Err(format!("`{s}` is not `loopback` or a comma-separated list of IP addresses")),
+        }
+    }
+}
+
+/// The DDS domain id: `--domain-id`, else `ROS_DOMAIN_ID`, else 0. Valid range 0..=232.
+pub fn domain_id(cli: Option<u16>) -> Result<u16, String> {
+    let id = match cli {
+        Some(d) => d,
+        None => match std::env::var("ROS_DOMAIN_ID") {
+            Ok(v) if !v.trim().is_empty() => v.trim().parse::<u16>().map_err(|_| format!("ROS_DOMAIN_ID=`{v}` is not a domain id (0..=232)"))?,
+            _ => 0,
+        },
+    };
+    if id > 232 {
+        return Err(format!("domain id {id} is out of range (0..=232)"));
+    }
+    Ok(id)
+}
+
+/// Builds the DDS participant, bound to `network` only (never `Context::new()`, which uses every
+/// interface and domain 0), and wraps it in a ros2-client context.
+pub fn context(domain: u16, network: &Network) -> Result<ros2_client::Context, String> {
+    let b = rustdds::DomainParticipantBuilder::new(domain);
+    let b = match network {
+        Network::Loopback => b.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]),
+        Network::Only(a) => b.with_only_networks(a.clone()),
+    };
+    let dp = b.build().map_err(|e| format!("cannot create the DDS participant on domain {domain}: {e:?}"))?;
+    ros2_client::Context::from_domain_participant(dp).map_err(|e| format!("cannot create the ROS 2 context: {e:?}"))
+}
+
+/// The `--ros-args` we honour: `-r __ns:=/ns` and `-r __node:=name` (also `--remap`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RosArgs {
+    pub namespace: Option<String>,
+    pub node_name: Option<String>,
+}
+
+/// Splits the command line at `--ros-args` and parses what follows (up to a lone `--`).
+/// Returns the arguments for our own parser and the ROS arguments.
+pub fn split_ros_args(args: Vec<String>) -> Result<(Vec<String>, RosArgs), String> {
+    let Some(pos) = args.iter().position(|a| a == "--ros-args") else {
+        return Ok((args, RosArgs::default()));
+    };
+    let mut ours: Vec<String> = args[..pos].to_vec();
+    let mut ros = RosArgs::default();
+    let mut it = args[pos + 1..].iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--" => {
+                ours.extend(it.cloned());
+                break;
+            }
+            "-r" | "--remap" => {
+                let Some(rule) = it.next() else { return Err(format!("--ros-args: `{a}` needs a rule such as __ns:=/other")) };
+                let Some((from, to)) = rule.split_once(":=") else { return Err(format!("--ros-args: remap rule `{rule}` is not FROM:=TO")) };
+                match from {
+                    "__ns" => ros.namespace = Some(to.to_string()),
+                    "__node" | "__name" => ros.node_name = Some(to.to_string()),
+                    _ => return Err(format!("--ros-args: remapping `{from}` is not supported (only __ns and __node)")),
+                }
+            }
+            other => return Err(format!("--ros-args: `{other}` is not supported (only -r __ns:=... and -r __node:=...)")),
+        }
+    }
+    Ok((ours, ros))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Parses a .msg file into (field, ROS type), skipping comments and blank lines.
+    fn msg_fields(text: &str) -> Vec<(String, String)> {
+        text.lines()
+            .map(|l| l.split('#').next().unwrap().trim())
+            .filter(|l| !l.is_empty())
+            .map(|l| {
+                let mut p = l.split_whitespace();
+                let ty = p.next().unwrap().to_string();
+                let name = p.next().unwrap().to_string();
+                (name, ty)
+            })
+            .collect()
+    }
+
+    fn ros_type(rust: &str) -> String {
+        let r = rust.replace(' ', "");
+        match r.as_str() {
+            "String" => "string".into(),
+            "u8" => "uint8".into(),
+            "u32" => "uint32".into(),
+            "u64" => "uint64".into(),
+            "i32" => "int32".into(),
+            "f64" => "float64".into(),
+            "bool" => "bool".into(),
+            s if s.starts_with("Vec<") => format!("{}[]", ros_type(&s[4..s.len() - 1])),
+            s => panic!("no ROS type for Rust type {s}"),
+        }
+    }
+
+    fn check(name: &str, fields: &[(&str, &str)]) {
+        let path = format!("{}/nash_msgs/msg/{name}.msg", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let msg = msg_fields(&text);
+        let rust: Vec<(String, String)> = fields.iter().map(|(f, t)| (f.to_string(), ros_type(t))).collect();
+        assert_eq!(rust, msg, "{path} and the Rust type {name} differ");
+        let cmake = std::fs::read_to_string(format!("{}/nash_msgs/CMakeLists.txt", env!("CARGO_MANIFEST_DIR"))).unwrap();
+        assert!(cmake.contains(&format!("\"msg/{name}.msg\"")), "CMakeLists.txt does not generate {name}");
+    }
+
+    #[test]
+    fn rust_types_match_msg_files_field_by_field() {
+        check(Join::TYPE, Join::FIELDS);
+        check(RunStatus::TYPE, RunStatus::FIELDS);
+        check(Measurement::TYPE, Measurement::FIELDS);
+        check(Estimates::TYPE, Estimates::FIELDS);
+        check(Control::TYPE, Control::FIELDS);
+        let dir = format!("{}/nash_msgs/msg", env!("CARGO_MANIFEST_DIR"));
+        assert_eq!(std::fs::read_dir(dir).unwrap().count(), 5, "every .msg file has a Rust type here");
+    }
+
+    #[test]
+    fn ros_args() {
+        let v = |s: &str| s.split_whitespace().map(String::from).collect::<Vec<_>>();
+        let (ours, ros) = split_ros_args(v("nash_agent --player 2 --ros-args -r __ns:=/other --remap __node:=p2")).unwrap();
+        assert_eq!(ours, v("nash_agent --player 2"));
+        assert_eq!(ros, RosArgs { namespace: Some("/other".into()), node_name: Some("p2".into()) });
+        assert!(split_ros_args(v("x --ros-args -r chatter:=foo")).is_err());
+        assert!(split_ros_args(v("x --ros-args -r")).is_err());
+        assert!(split_ros_args(v("x --ros-args --params-file f")).is_err());
+        let (ours, _) = split_ros_args(v("x --ros-args -r __ns:=/a -- --player 3")).unwrap();
+        assert_eq!(ours, v("x --player 3"));
+    }
+
+    #[test]
+    fn names_and_clock() {
+        let n = Names::new("/nash").unwrap();
+        assert_eq!(n.namespace, "/nash");
+        assert!(Names::new("nash").is_err());
+        assert!(Names::new("/1bad").is_err());
+        assert_eq!(Names::new("/a/b/").unwrap().namespace, "/a/b");
+        assert_eq!(Clock::from_seconds(1.25), Clock { clock: Time { sec: 1, nanosec: 250_000_000 } });
+        assert_eq!(domain_id(Some(7)), Ok(7));
+        assert!(domain_id(Some(300)).is_err());
+        assert_eq!(Network::parse("loopback"), Ok(Network::Loopback));
+        assert!(Network::parse("nope").is_err());
+    }
+}
