@@ -2,8 +2,12 @@
 //! process) or distributed (one `nash_agent` process per player, over ROS 2 / DDS), and writes
 //! `summary.json`, `trajectory.csv` and the figures into `--out`.
 
+mod node;
+mod progress;
+
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -30,16 +34,44 @@ struct Cli {
     /// Print only the summary line.
     #[arg(long, short)]
     quiet: bool,
+    /// DDS domain id (default: ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    domain_id: Option<u16>,
+    /// The run id every message carries (default: a fresh one).
+    #[arg(long)]
+    run_id: Option<String>,
+    /// End the run if a round stays unanswered this long [s].
+    #[arg(long, default_value_t = 5.0)]
+    timeout: f64,
+    /// End the run if the players have not all joined within this time [s].
+    #[arg(long, default_value_t = 60.0)]
+    startup_timeout: f64,
+    /// Retransmit a round unanswered for this long [ms] (lost messages at start-up).
+    #[arg(long, default_value_t = 50)]
+    retransmit_ms: u64,
+    /// Pace simulated time at R times the wall clock (default: as fast as possible).
+    #[arg(long)]
+    real_time_factor: Option<f64>,
+    /// Network interfaces DDS may use: `loopback` (default) or a comma-separated address list.
+    #[arg(long, default_value = "loopback")]
+    dds_network: String,
 }
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,rustdds=error,ros2_client=error".into()))
         .with_writer(std::io::stderr)
         .init();
-    let cli = Cli::parse();
-    match run(&cli) {
-        Ok(()) => ExitCode::SUCCESS,
+    let (args, ros) = match nash_msgs::split_ros_args(std::env::args().collect()) {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("nash_coordinator: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let cli = Cli::parse_from(args);
+    match run(&cli, &ros) {
+        Ok(code) => code,
         Err(e) => {
             eprintln!("nash_coordinator: error: {e:#}");
             ExitCode::FAILURE
@@ -47,7 +79,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: &Cli) -> Result<()> {
+fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
     let scenario = Scenario::load(&cli.scenario)?;
     let game = Game { players: scenario.players, dim: scenario.dim, costs: &scenario.costs };
     let nash = game.solve_nash(&scenario.initial_action).with_context(|| format!("{}: computing the Nash equilibrium", cli.scenario.display()))?;
@@ -58,12 +90,60 @@ fn run(cli: &Cli) -> Result<()> {
             nash.monotonicity
         );
     }
-    if !cli.in_process {
-        anyhow::bail!("the distributed mode is not available yet; use --in-process");
+    if cli.in_process {
+        let finished = in_process::run(&scenario, nash.x.clone(), |t, e| tracing::debug!(t, ne_error = e, "progress"))?;
+        let summary = finished.lockstep.recorder.summary(&scenario, "in_process", finished.wall_seconds, &nash);
+        write_outputs(cli, &scenario, &finished.lockstep.recorder, &summary)?;
+        return Ok(ExitCode::SUCCESS);
     }
-    let finished = in_process::run(&scenario, nash.x.clone(), |t, e| tracing::debug!(t, ne_error = e, "progress"))?;
-    let summary = finished.lockstep.recorder.summary(&scenario, "in_process", finished.wall_seconds, &nash);
-    write_outputs(cli, &scenario, &finished.lockstep.recorder, &summary)
+    for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {
+        if !(v > 0.0 && v.is_finite()) {
+            anyhow::bail!("{name}: must be a positive number of seconds, got {v}");
+        }
+    }
+    if let Some(r) = cli.real_time_factor {
+        if !(r > 0.0 && r.is_finite()) {
+            anyhow::bail!("--real-time-factor: must be a positive number, got {r}");
+        }
+    }
+    let namespace = ros.namespace.clone().unwrap_or_else(|| nash_msgs::DEFAULT_NAMESPACE.to_string());
+    let cfg = node::Config {
+        domain: nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?,
+        network: nash_msgs::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?,
+        names: nash_msgs::Names::new(&namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?,
+        node_name: ros.node_name.clone().unwrap_or_else(|| nash_msgs::Names::COORDINATOR_NODE.to_string()),
+        run_id: cli.run_id.clone().unwrap_or_else(fresh_run_id),
+        timeout: Duration::from_secs_f64(cli.timeout),
+        startup_timeout: Duration::from_secs_f64(cli.startup_timeout),
+        retransmit: Duration::from_millis(cli.retransmit_ms.max(1)),
+        real_time_factor: cli.real_time_factor,
+        progress: progress::Progress::new(cli.quiet),
+    };
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
+    let outcome = rt.block_on(node::run(&scenario, nash.x.clone(), cfg))?;
+    let mut summary = outcome.lockstep.recorder.summary(&scenario, "distributed", outcome.wall_seconds, &nash);
+    summary.messages = Some(outcome.messages.clone());
+    summary.rounds = Some(outcome.rounds);
+    summary.rounds_per_second = Some(outcome.rounds as f64 / outcome.wall_seconds.max(1e-9));
+    summary.failure = outcome.failure.clone();
+    write_outputs(cli, &scenario, &outcome.lockstep.recorder, &summary)?;
+    match (&outcome.failure, outcome.interrupted) {
+        (None, _) => Ok(ExitCode::SUCCESS),
+        (Some(f), true) => {
+            eprintln!("nash_coordinator: {f}; wrote what the run had");
+            Ok(ExitCode::from(130))
+        }
+        (Some(f), false) => {
+            eprintln!("nash_coordinator: error: {f}; wrote what the run had");
+            Ok(ExitCode::FAILURE)
+        }
+    }
+}
+
+/// A run id that differs between runs: the time and the process id.
+fn fresh_run_id() -> String {
+    let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros()).unwrap_or(0);
+    format!("run-{:x}-{:x}", t, std::process::id())
 }
 
 fn write_outputs(cli: &Cli, scenario: &Scenario, rec: &Recorder, summary: &Summary) -> Result<()> {

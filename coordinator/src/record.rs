@@ -125,6 +125,9 @@ impl Recorder {
             wall_seconds,
             steps_per_second: steps as f64 / wall_seconds.max(1e-9),
             messages: None,
+            rounds: None,
+            rounds_per_second: None,
+            failure: None,
         }
     }
 
@@ -194,6 +197,11 @@ pub struct Summary {
     pub wall_seconds: f64,
     pub steps_per_second: f64,
     pub messages: Option<MessageCounts>,
+    /// Lockstep rounds (distributed runs).
+    pub rounds: Option<u64>,
+    pub rounds_per_second: Option<f64>,
+    /// Why a run ended early.
+    pub failure: Option<String>,
 }
 
 impl Summary {
@@ -214,8 +222,14 @@ impl Summary {
         s += &format!("  settles below 0.05 at {}, below 0.01 at {}\n", fmt_t(self.time_to_0_05), fmt_t(self.time_to_0_01));
         s += &format!("  ||z - ẑ|| at T {:.3e} (max over last 10%: {:.3e})\n", self.observer_error_final, self.observer_error_max_last_10pct);
         s += &format!("  {} steps in {:.3} s wall ({:.0} steps/s)", self.steps, self.wall_seconds, self.steps_per_second);
+        if let (Some(r), Some(rps)) = (self.rounds, self.rounds_per_second) {
+            s += &format!("\n  {r} lockstep rounds ({rps:.0} rounds/s)");
+        }
         if let Some(m) = &self.messages {
             s += &format!("\n  messages: {} sent, {} received, {} refused", m.sent, m.received, m.refused);
+        }
+        if let Some(f) = &self.failure {
+            s += &format!("\n  FAILED: {f}");
         }
         s
     }

@@ -329,3 +329,25 @@ mod tests {
         assert!(Network::parse("nope").is_err());
     }
 }
+
+/// Creates a node `name` in namespace `namespace` with our defaults (no rosout, no parameter
+/// services: a run's nodes have no parameters to set at run time).
+pub fn new_node(ctx: &ros2_client::Context, namespace: &str, name: &str) -> Result<ros2_client::Node, String> {
+    let node_name = ros2_client::NodeName::new(namespace, name).map_err(|e| format!("node name `{namespace}/{name}`: {e:?}"))?;
+    ctx.new_node(node_name, ros2_client::NodeOptions::new().enable_rosout(false).start_parameter_services(false))
+        .map_err(|e| format!("cannot create node `{namespace}/{name}`: {e:?}"))
+}
+
+/// Creates a publisher on `name` with [`qos`]`(depth)`.
+pub fn publisher<M: Serialize>(node: &mut ros2_client::Node, name: &Name, type_name: MessageTypeName, depth: usize) -> Result<ros2_client::Publisher<M>, String> {
+    let q = qos(depth);
+    let topic = node.create_topic(name, type_name, &q).map_err(|e| format!("topic {name}: {e:?}"))?;
+    node.create_publisher(&topic, Some(q)).map_err(|e| format!("publisher on {name}: {e:?}"))
+}
+
+/// Creates a subscription on `name` with [`qos`]`(depth)`.
+pub fn subscription<M: 'static>(node: &mut ros2_client::Node, name: &Name, type_name: MessageTypeName, depth: usize) -> Result<ros2_client::Subscription<M>, String> {
+    let q = qos(depth);
+    let topic = node.create_topic(name, type_name, &q).map_err(|e| format!("topic {name}: {e:?}"))?;
+    node.create_subscription(&topic, Some(q)).map_err(|e| format!("subscription to {name}: {e:?}"))
+}

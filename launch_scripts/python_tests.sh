@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Runs the rclpy tests (tests/python) with the venv's Python, after launch_scripts/setup_python.sh.
+# They start real player and coordinator processes from target/release (build them first:
+# cargo build --release --workspace --bins). Each test picks its own ROS_DOMAIN_ID; DDS stays on
+# loopback. Extra arguments go to pytest (e.g. -k inspect). Exits non-zero on failure.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+bash launch_scripts/setup_python.sh
+# shellcheck disable=SC1091
+. .venv/bin/nash-env
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+for exe in nash_agent nash_coordinator; do
+  [ -x "${NASH_BIN_DIR:-target/release}/$exe" ] || {
+    echo "python_tests: ${NASH_BIN_DIR:-target/release}/$exe not found; build first: cargo build --release --workspace --bins" >&2
+    exit 1
+  }
+done
+exec .venv/bin/python -m pytest -p no:cacheprovider -v tests/python "$@"
