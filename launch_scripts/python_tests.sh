@@ -15,4 +15,8 @@ for exe in nash_agent nash_coordinator; do
     exit 1
   }
 done
-exec .venv/bin/python -m pytest -p no:cacheprovider -v tests/python "$@"
+# -s: the tests' one-line run summaries show. lark (a rosidl dependency) warns on import.
+exec .venv/bin/python -m pytest -p no:cacheprovider -v -s \
+  -W "ignore:module 'sre_parse' is deprecated:DeprecationWarning" \
+  -W "ignore:module 'sre_constants' is deprecated:DeprecationWarning" \
+  tests/python "$@"

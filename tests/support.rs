@@ -61,3 +61,104 @@ pub fn binary(name: &str) -> PathBuf {
     assert!(p.exists(), "{} is not built; run `cargo build --release --workspace --bins` first", p.display());
     p
 }
+
+/// A scenario copied to a fresh temporary directory, with `horizon` replaced, so that a test can
+/// run a shorter version of a paper case. Returns the path of the copy.
+pub fn shortened(name: &str, horizon: f64, dir: &Path) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let text = with_field(&scenario_text(name), "horizon", &horizon.to_string());
+    let p = dir.join(format!("{name}.yaml"));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// A fresh directory under the system's temp dir.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nash-test-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The processes of one distributed run; every child is killed when this is dropped.
+pub struct DistributedRun {
+    pub coordinator: std::process::Child,
+    pub agents: Vec<std::process::Child>,
+    pub out: PathBuf,
+}
+
+impl DistributedRun {
+    /// Starts the coordinator (with `coordinator_args` added) and one agent per player.
+    /// `agent_scenario` lets a test start an agent with another file.
+    pub fn start(scenario: &Path, players: usize, domain: u16, out: &Path, coordinator_args: &[&str], agent_args: &[&str], agent_scenario: &dyn Fn(usize) -> PathBuf) -> DistributedRun {
+        use std::process::{Command, Stdio};
+        let coord_log = std::fs::File::create(out.with_extension("coordinator.log")).unwrap();
+        let coordinator = Command::new(binary("nash_coordinator"))
+            .args(["--scenario", scenario.to_str().unwrap(), "--out", out.to_str().unwrap(), "--domain-id", &domain.to_string(), "--quiet", "--no-plots"])
+            .args(coordinator_args)
+            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            .stdout(Stdio::piped())
+            .stderr(coord_log)
+            .spawn()
+            .expect("start nash_coordinator");
+        let agents = (1..=players)
+            .map(|p| {
+                let log = std::fs::File::create(out.with_extension(format!("agent{p}.log"))).unwrap();
+                Command::new(binary("nash_agent"))
+                    .args(["--scenario", agent_scenario(p).to_str().unwrap(), "--player", &p.to_string(), "--domain-id", &domain.to_string()])
+                    .args(agent_args)
+                    .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+                    .stdout(Stdio::null())
+                    .stderr(log)
+                    .spawn()
+                    .expect("start nash_agent")
+            })
+            .collect();
+        DistributedRun { coordinator, agents, out: out.to_path_buf() }
+    }
+
+    /// Waits for the coordinator, at most `limit`; returns its exit code (None: killed on timeout).
+    pub fn wait_coordinator(&mut self, limit: std::time::Duration) -> Option<i32> {
+        wait_child(&mut self.coordinator, limit)
+    }
+
+    pub fn coordinator_log(&self) -> String {
+        std::fs::read_to_string(self.out.with_extension("coordinator.log")).unwrap_or_default()
+    }
+
+    pub fn agent_log(&self, p: usize) -> String {
+        std::fs::read_to_string(self.out.with_extension(format!("agent{p}.log"))).unwrap_or_default()
+    }
+}
+
+/// Waits for a child at most `limit`; kills it and returns None when it overstays.
+pub fn wait_child(c: &mut std::process::Child, limit: std::time::Duration) -> Option<i32> {
+    let start = std::time::Instant::now();
+    loop {
+        if let Ok(Some(st)) = c.try_wait() {
+            return Some(st.code().unwrap_or(-1));
+        }
+        if start.elapsed() > limit {
+            let _ = c.kill();
+            let _ = c.wait();
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+impl Drop for DistributedRun {
+    fn drop(&mut self) {
+        for c in std::iter::once(&mut self.coordinator).chain(self.agents.iter_mut()) {
+            if let Ok(None) = c.try_wait() {
+                let _ = c.kill();
+            }
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Sends SIGINT (what Ctrl-C sends) to a child.
+pub fn interrupt(c: &std::process::Child) {
+    let _ = std::process::Command::new("kill").args(["-INT", &c.id().to_string()]).status();
+}

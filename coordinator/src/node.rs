@@ -4,7 +4,8 @@
 //! Waiting: it publishes the run status (with the players still missing) until every player has
 //! joined with the same scenario hash; a player with another scenario, or another run id, is
 //! refused and logged. Running: each round it gives every player its measured action, collects
-//! every player's control input (and, at stage 0, its estimates for the consensus error) and
+//! every player's control input (which carries, at stage 0, its estimates for the consensus
+//! error) and
 //! advances the plant; it never advances without all of them. Late answers make it retransmit
 //! the round; a round that stays incomplete for `timeout` ends the run with the names of the
 //! players that did not answer.
@@ -62,17 +63,18 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
     for p in 1..=np {
         pub_meas.push(nash_msgs::publisher::<Measurement>(&mut node, &nm(cfg.names.measured_action(p))?, Measurement::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?);
         sub_ctl.push(nash_msgs::subscription::<Control>(&mut node, &nm(cfg.names.control(p))?, Control::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?);
+        // Only to tell, when a round times out, which player went silent and which were waiting for it.
         sub_est.push(nash_msgs::subscription::<Estimates>(&mut node, &nm(cfg.names.estimates(p))?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?);
     }
     let pub_status = nash_msgs::publisher::<RunStatus>(&mut node, &nm(cfg.names.status())?, RunStatus::type_name(), nash_msgs::STATUS_DEPTH).map_err(|e| anyhow!(e))?;
     let pub_clock = nash_msgs::publisher::<Clock>(&mut node, &nm(Names::clock())?, Clock::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?;
     let sub_join = nash_msgs::subscription::<Join>(&mut node, &nm(cfg.names.join())?, Join::type_name(), nash_msgs::JOIN_DEPTH).map_err(|e| anyhow!(e))?;
-    let spinner = node.spinner().map_err(|e| anyhow!("node spinner: {e:?}"))?;
-    let spin = tokio::spawn(spinner.spin());
+    // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes
+    // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
 
     let mut join_stream = sub_join.async_stream().boxed();
-    let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
     let mut est_stream = select_all(sub_est.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
+    let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
 
     let mut counts = MessageCounts::default();
     let status = |phase: &str, step: u64, t: f64, e: f64, missing: Vec<u32>, message: String| RunStatus {
@@ -149,6 +151,8 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
         wall_start = Instant::now();
         let mut controls: Vec<Option<ControlInput>> = vec![None; np];
         let mut estimates: Vec<Option<Vec<f64>>> = vec![None; np];
+        // The latest round each player published estimates for.
+        let mut published: Vec<Option<(u64, usize)>> = vec![None; np];
         let mut round_started = Instant::now();
         let mut last_resend = Instant::now();
         let mut status_tick = tokio::time::interval(Duration::from_millis(200));
@@ -177,8 +181,17 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                 _ = check.tick() => {
                     let waiting: Vec<usize> = (0..np).filter(|&i| controls[i].is_none() || (r.stage == 0 && estimates[i].is_none())).map(|i| i + 1).collect();
                     if round_started.elapsed() > cfg.timeout {
-                        let names: Vec<String> = waiting.iter().map(|p| format!("player {p}")).collect();
-                        failure = Some(format!("{} stopped answering: no answer to round step {} stage {} (t = {} s) within {:?}", names.join(", "), r.step, r.stage, r.t, cfg.timeout));
+                        // A player that did not even publish its estimates is the one that went
+                        // silent; the others that did not answer were waiting for it.
+                        let silent: Vec<usize> = waiting.iter().copied().filter(|&p| published[p - 1] != Some((r.step, r.stage))).collect();
+                        let blocked: Vec<usize> = waiting.iter().copied().filter(|p| !silent.contains(p)).collect();
+                        let list = |v: &[usize]| v.iter().map(|p| format!("player {p}")).collect::<Vec<_>>().join(", ");
+                        let culprits = if silent.is_empty() { &waiting } else { &silent };
+                        let mut m = format!("{} stopped answering: no answer to round step {} stage {} (t = {} s) within {:?}", list(culprits), r.step, r.stage, r.t, cfg.timeout);
+                        if !silent.is_empty() && !blocked.is_empty() {
+                            m += &format!(" ({} waited for it)", list(&blocked));
+                        }
+                        failure = Some(m);
                         let _ = pub_status.publish(status(phase::FAILED, r.step, r.t, dist(ls.measured(), &x_star), waiting.iter().map(|&p| p as u32).collect(), failure.clone().unwrap()));
                         counts.sent += 1;
                         break;
@@ -195,21 +208,25 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                 }
                 Some((i, c)) = ctl_stream.next() => {
                     let c = match c { Ok((c, _)) => c, Err(e) => { counts.refused += 1; warn!("malformed control input on player {}'s topic refused: {e:?}", i + 1); continue; } };
-                    if c.run_id != cfg.run_id || c.player as usize != i + 1 || c.u.len() != n || c.z_hat.len() != n {
+                    if c.run_id != cfg.run_id || c.player as usize != i + 1 || c.u.len() != n || c.z_hat.len() != n || (c.stage == 0 && c.estimates.len() != nd) {
                         counts.refused += 1; warn!("control input on player {}'s topic refused (run `{}`, player {}, {} values)", i + 1, c.run_id, c.player, c.u.len()); continue;
                     }
                     counts.received += 1;
                     if (c.step, c.stage as usize) != (r.step, r.stage) { continue; } // a retransmission
+                    if c.stage == 0 {
+                        estimates[i] = Some(c.estimates);
+                    }
                     controls[i] = Some(ControlInput { player: i, u: c.u, z_hat: c.z_hat });
                 }
                 Some((i, e)) = est_stream.next() => {
-                    let e = match e { Ok((e, _)) => e, Err(err) => { counts.refused += 1; warn!("malformed estimates on player {}'s topic refused: {err:?}", i + 1); continue; } };
-                    if e.run_id != cfg.run_id || e.player as usize != i + 1 || e.estimates.len() != nd {
-                        counts.refused += 1; warn!("estimates on player {}'s topic refused (run `{}`, player {}, {} values)", i + 1, e.run_id, e.player, e.estimates.len()); continue;
+                    match e {
+                        Ok((e, _)) if e.run_id == cfg.run_id && e.player as usize == i + 1 => {
+                            published[i] = Some((e.step, e.stage as usize));
+                        }
+                        Ok(_) => counts.refused += 1,
+                        Err(err) => { counts.refused += 1; warn!("malformed estimates on player {}'s topic refused: {err:?}", i + 1); }
                     }
-                    counts.received += 1;
-                    if (e.step, e.stage as usize) != (r.step, r.stage) { continue; }
-                    estimates[i] = Some(e.estimates);
+                    continue;
                 }
             }
             let complete = controls.iter().all(Option::is_some) && (r.stage != 0 || estimates.iter().all(Option::is_some));
@@ -260,6 +277,5 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
         counts.sent += 1;
         tokio::time::sleep(Duration::from_millis(60)).await;
     }
-    drop(spin);
     Ok(Outcome { lockstep: ls, wall_seconds, rounds, messages: counts, failure, interrupted })
 }

@@ -56,7 +56,7 @@ wire_message!(
 );
 wire_message!(
     /// `nash_msgs/msg/Control`: a player's control input and observer estimate, to the coordinator.
-    Control: "Control" { run_id: String, player: u32, step: u64, stage: u8, u: Vec<f64>, z_hat: Vec<f64> }
+    Control: "Control" { run_id: String, player: u32, step: u64, stage: u8, u: Vec<f64>, z_hat: Vec<f64>, estimates: Vec<f64> }
 );
 
 /// `builtin_interfaces/msg/Time`.

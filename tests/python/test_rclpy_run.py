@@ -302,6 +302,7 @@ class FivePlayerRun(unittest.TestCase):
         deadline = started + RUN_TIMEOUT
         cls.all_nodes_at_once = None
         cls.nodes_seen = set()
+        cls.publishers_seen = {}
         next_graph = 0.0
         d = ["--domain-id", str(cls.domain)]
         while time.monotonic() < deadline:
@@ -313,12 +314,19 @@ class FivePlayerRun(unittest.TestCase):
                 cls.nodes_seen |= nodes
                 if cls.all_nodes_at_once is None and EXPECTED_NODES <= nodes:
                     cls.all_nodes_at_once = now - started
+                if cls.all_nodes_at_once is None:
+                    # For the failure message: who publishes the player topics, as the graph
+                    # has it (a node missing from the graph shows as _NODE_NAME_UNKNOWN_).
+                    cls.publishers_seen = {
+                        i: sorted({f"{p.node_namespace}/{p.node_name}" for p in
+                                   cls.node.get_publishers_info_by_topic(f"{NS}/player_{i}/estimates")})
+                        for i in range(1, PLAYERS + 1)}
             # Once the run is on, the user tool looks at it too (each ends by itself).
             if not cls.inspects and cls.logs[f"{NS}/player_1/estimates"].count > 0:
                 cls.inspects = {
                     "list": Inspect(d + ["list", "--json", "--wait", "1.5"], env),
                     "echo": Inspect(d + ["echo", f"{NS}/player_3/estimates", "--count", "3",
-                                         "--json", "--timeout", "20"], env),
+                                         "--json", "--wait", "15", "--timeout", "20"], env),
                     "unknown": Inspect(d + ["echo", f"{NS}/player_9/estimates", "--wait", "1"], env),
                 }
             if cls.coordinator.popen.poll() is not None:
@@ -336,6 +344,11 @@ class FivePlayerRun(unittest.TestCase):
         for ins in cls.inspects.values():
             ins.collect(timeout=max(0.1, min(30.0, deadline + 30 - time.monotonic())))
         cls.returncodes = {p.name: p.popen.poll() for p in cls.procs}
+        counts = sum(log.count for log in cls.logs.values())
+        print(f"\nrun {cls.run_id} on domain {cls.domain}: {cls.wall:.1f} s wall for {HORIZON:g} s "
+              f"simulated (real-time factor {REAL_TIME_FACTOR:g}); all six nodes seen after "
+              f"{cls.all_nodes_at_once if cls.all_nodes_at_once is None else round(cls.all_nodes_at_once, 2)} s; "
+              f"{counts} messages decoded; exit codes {cls.returncodes}", file=sys.stderr)
 
     @classmethod
     def _cleanup(cls):
@@ -369,7 +382,8 @@ class FivePlayerRun(unittest.TestCase):
 
     def test_sees_all_six_nodes(self):
         self.assertIsNotNone(self.all_nodes_at_once,
-                             f"never saw all of {sorted(EXPECTED_NODES)} at once; saw {sorted(self.nodes_seen)}")
+                             f"never saw all of {sorted(EXPECTED_NODES)} at once; saw {sorted(self.nodes_seen)}; "
+                             f"publishers of the estimates topics: {self.publishers_seen}")
 
     def test_decodes_player_topics(self):
         for i in range(1, PLAYERS + 1):
@@ -393,7 +407,10 @@ class FivePlayerRun(unittest.TestCase):
 
     def test_join_status_clock(self):
         self.assertEqual(self.logs[f"{NS}/join"].problems, [])
-        self.assertEqual(self.joined, set(range(1, PLAYERS + 1)), "players whose Join was seen")
+        # A player announces itself until admitted, which can be before the observer matched
+        # its writer: not every Join need be seen, but some are.
+        self.assertTrue(self.joined, "no Join seen")
+        self.assertLessEqual(self.joined, set(range(1, PLAYERS + 1)))
         self.assertEqual(self.logs[f"{NS}/status"].problems, [])
         self.assertIn("running", self.phases)
         self.assertEqual(self.phases[-1], "done", f"phases seen: {self.phases}")
@@ -408,13 +425,18 @@ class FivePlayerRun(unittest.TestCase):
         data = json.loads(ins.out)
         self.assertEqual(data["domain_id"], self.domain)
         self.assertLessEqual(EXPECTED_NODES, set(data["nodes"]))
-        types = {t["name"]: t["types"] for t in data["topics"]}
+        topics = {t["name"]: t for t in data["topics"]}
+        expected = {f"{NS}/status": "nash_msgs/msg/RunStatus", "/clock": "rosgraph_msgs/msg/Clock"}
         for i in range(1, PLAYERS + 1):
-            self.assertEqual(types.get(f"{NS}/player_{i}/estimates"), ["nash_msgs/msg/Estimates"])
-            self.assertEqual(types.get(f"{NS}/player_{i}/measured_action"), ["nash_msgs/msg/Measurement"])
-            self.assertEqual(types.get(f"{NS}/player_{i}/control"), ["nash_msgs/msg/Control"])
-        self.assertEqual(types.get(f"{NS}/status"), ["nash_msgs/msg/RunStatus"])
-        self.assertIn("rosgraph_msgs/msg/Clock", types.get("/clock", []))
+            expected[f"{NS}/player_{i}/estimates"] = "nash_msgs/msg/Estimates"
+            expected[f"{NS}/player_{i}/measured_action"] = "nash_msgs/msg/Measurement"
+            expected[f"{NS}/player_{i}/control"] = "nash_msgs/msg/Control"
+        for name, type_name in expected.items():
+            with self.subTest(topic=name):
+                self.assertIn(name, topics)
+                self.assertIn(type_name, topics[name]["types"])
+                # The Rust node's publisher, not only this test's own subscription.
+                self.assertGreaterEqual(topics[name]["publishers"], 1)
 
     def test_inspect_echo(self):
         ins = self.inspects["echo"]

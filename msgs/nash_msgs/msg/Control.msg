@@ -6,3 +6,4 @@ uint64 step
 uint8 stage
 float64[] u            # u_i, n values (eq8 / eq11)
 float64[] z_hat        # ẑ_i, n values (eq9 / eq12)
+float64[] estimates    # y_i (N*n values) at stage 0, for the coordinator's consensus error; empty at other stages

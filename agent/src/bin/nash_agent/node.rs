@@ -66,8 +66,8 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
     for &k in &neighbours {
         sub_neigh.push((k, nash_msgs::subscription::<Estimates>(&mut node, &nm(cfg.names.estimates(k + 1))?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?));
     }
-    let spinner = node.spinner().map_err(|e| anyhow!("node spinner: {e:?}"))?;
-    let spin = tokio::spawn(spinner.spin());
+    // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes
+    // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
     info!(node = %fq_name, domain = cfg.domain, neighbours = ?neighbours.iter().map(|k| k + 1).collect::<Vec<_>>(), "player {me} up; joining");
 
     let mut meas_stream = sub_meas.async_stream().boxed();
@@ -75,6 +75,7 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
     let mut neigh_stream = select_all(sub_neigh.iter().map(|(k, s)| s.async_stream().map(move |r| (*k, r)).boxed()));
 
     let mut run_id: Option<String> = cfg.run_id.clone();
+    let mut other_runs: std::collections::BTreeSet<String> = Default::default();
     let mut admitted = false;
     let mut started = false;
     let mut expected: Round = (0, 0);
@@ -101,8 +102,11 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
                 break Ok(ExitCode::from(130));
             }
             _ = join_tick.tick(), if !admitted => {
-                if let Some(id) = &run_id {
-                    let j = Join { run_id: id.clone(), player: me, scenario_hash: hash.clone(), node_name: fq_name.clone() };
+                // Join our run; before we know it, ask every waiting coordinator we have heard of
+                // (one with another scenario then refuses us, and says so in its log).
+                let targets: Vec<String> = match &run_id { Some(id) => vec![id.clone()], None => other_runs.iter().cloned().collect() };
+                for id in targets {
+                    let j = Join { run_id: id, player: me, scenario_hash: hash.clone(), node_name: fq_name.clone() };
                     if let Err(e) = pub_join.publish(j) {
                         debug!("join publish: {e:?}");
                     }
@@ -122,7 +126,9 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
                     Err(e) => { refused += 1; warn!("player {me}: malformed status message refused: {e:?}"); continue; }
                 };
                 if st.scenario_hash != hash {
-                    if !started { debug!("a coordinator with another scenario ({}) is on this domain; ignored", st.scenario_hash); }
+                    if run_id.is_none() && st.phase == phase::WAITING && other_runs.len() < 16 && other_runs.insert(st.run_id.clone()) {
+                        warn!("player {me}: coordinator of run {} has scenario hash {}…, this player's file has {}…: not the same scenario file", st.run_id, &st.scenario_hash[..st.scenario_hash.len().min(12)], &hash[..12]);
+                    }
                     continue;
                 }
                 match &run_id {
@@ -209,7 +215,8 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
                     Ok(c) => c,
                     Err(e) => break Err(anyhow!("round {}.{}: {e}", expected.0, expected.1)),
                 };
-                let msg = Control { run_id: run_id.clone().unwrap_or_default(), player: me, step: expected.0, stage: expected.1, u: c.u, z_hat: c.z_hat };
+                let est = if expected.1 == 0 { cached.as_ref().map(|c| c.estimates.estimates.clone()).unwrap_or_default() } else { Vec::new() };
+                let msg = Control { run_id: run_id.clone().unwrap_or_default(), player: me, step: expected.0, stage: expected.1, u: c.u, z_hat: c.z_hat, estimates: est };
                 let _ = pub_ctl.publish(msg.clone());
                 if !last_flag {
                     player.commit();
@@ -228,7 +235,6 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
     if evaluated_last {
         debug!("player {me}: evaluated the final round");
     }
-    drop(spin);
     match &outcome {
         Ok(_) => {}
         Err(e) => error!("{e:#}"),

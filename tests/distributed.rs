@@ -1,0 +1,198 @@
+//! Distributed runs of the real binaries: a coordinator and five `nash_agent` processes over
+//! ROS 2 / DDS on loopback. Each test has its own DDS domain, so they can run in parallel.
+//!
+//! The paper's cases are shortened to T = 2.5 s (the communication loss is 0.01 < t < 2), so the
+//! suite stays fast; the trajectory of the distributed run must equal the in-process one byte for
+//! byte (every coordinate of every sample, as f64).
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use nash_tests::{binary, interrupt, shortened, temp_dir, wait_child, DistributedRun};
+
+const HORIZON: f64 = 2.5;
+
+fn in_process(scenario: &Path, out: &Path) {
+    let st = std::process::Command::new(binary("nash_coordinator"))
+        .args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", out.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary.json")).unwrap()
+}
+
+fn bit_equal(name: &str, domain: u16) {
+    let dir = temp_dir(name);
+    let scenario = shortened(name, HORIZON, &dir);
+    let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
+    let mut run = DistributedRun::start(&scenario, 5, domain, &dist, &["--timeout", "10"], &[], &|_| scenario.clone());
+    let code = run.wait_coordinator(Duration::from_secs(240));
+    assert_eq!(code, Some(0), "coordinator failed:\n{}", run.coordinator_log());
+    for (p, a) in run.agents.iter_mut().enumerate() {
+        assert_eq!(wait_child(a, Duration::from_secs(10)), Some(0), "player {} did not end cleanly:\n{}", p + 1, run.agent_log(p + 1));
+    }
+    in_process(&scenario, &local);
+    let (d, l) = (summary(&dist), summary(&local));
+    assert_eq!(d["mode"], "distributed");
+    let (dx, lx) = (d["final_action"].as_array().unwrap(), l["final_action"].as_array().unwrap());
+    for (a, b) in dx.iter().zip(lx) {
+        assert_eq!(a.as_f64().unwrap().to_bits(), b.as_f64().unwrap().to_bits(), "x(T) differs: {dx:?} vs {lx:?}");
+    }
+    let dt = std::fs::read(dist.join("trajectory.csv")).unwrap();
+    let lt = std::fs::read(local.join("trajectory.csv")).unwrap();
+    assert!(dt == lt, "{name}: the distributed trajectory differs from the in-process one");
+    assert_eq!(d["messages"]["refused"], 0);
+    assert_eq!(d["rounds"].as_u64().unwrap(), 4 * 2500 + 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn example1_pi_is_bit_equal() {
+    bit_equal("example1_pi", 11);
+}
+#[test]
+fn example1_pi_loss_is_bit_equal() {
+    bit_equal("example1_pi_loss", 12);
+}
+#[test]
+fn example1_rise_is_bit_equal() {
+    bit_equal("example1_rise", 13);
+}
+#[test]
+fn example1_rise_loss_is_bit_equal() {
+    bit_equal("example1_rise_loss", 14);
+}
+#[test]
+fn example2_pi_is_bit_equal() {
+    bit_equal("example2_pi", 15);
+}
+#[test]
+fn example2_pi_loss_is_bit_equal() {
+    bit_equal("example2_pi_loss", 16);
+}
+#[test]
+fn example2_rise_is_bit_equal() {
+    bit_equal("example2_rise", 17);
+}
+#[test]
+fn example2_rise_loss_is_bit_equal() {
+    bit_equal("example2_rise_loss", 18);
+}
+
+#[test]
+fn a_killed_player_ends_the_run_within_the_timeout_naming_it() {
+    let dir = temp_dir("killed");
+    let scenario = shortened("example1_rise", 20.0, &dir);
+    let out = dir.join("run");
+    let mut run = DistributedRun::start(&scenario, 5, 21, &out, &["--timeout", "2", "--real-time-factor", "2"], &[], &|_| scenario.clone());
+    // Wait until the run is under way, then kill player 3.
+    let start = Instant::now();
+    while !run.coordinator_log().contains("running") && start.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    run.agents[2].kill().unwrap();
+    let killed = Instant::now();
+    let code = run.wait_coordinator(Duration::from_secs(30));
+    let waited = killed.elapsed();
+    let log = run.coordinator_log();
+    assert_eq!(code, Some(1), "{log}");
+    assert!(waited < Duration::from_secs(6), "the coordinator took {waited:?} to notice (timeout 2 s)");
+    assert!(log.contains("player 3 stopped answering"), "{log}");
+    // It wrote what it had, and says it failed.
+    let s = summary(&out);
+    assert!(s["failure"].as_str().unwrap().contains("player 3"));
+    assert!(s["steps"].as_u64().unwrap() > 0);
+    // The other players end too (they hear the failure, or notice the silence) and do not hang.
+    for p in [0, 1, 3, 4] {
+        let c = wait_child(&mut run.agents[p], Duration::from_secs(10));
+        assert!(c.is_some(), "player {} hangs after the run failed", p + 1);
+        assert_ne!(c, Some(0), "player {} reports success for a failed run", p + 1);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_agent_with_another_scenario_is_refused() {
+    let dir = temp_dir("other-scenario");
+    let scenario = shortened("example1_rise", HORIZON, &dir);
+    let other = dir.join("other.yaml");
+    std::fs::write(&other, std::fs::read_to_string(&scenario).unwrap().replace("beta: 30", "beta: 31")).unwrap();
+    let out = dir.join("run");
+    let mut run = DistributedRun::start(&scenario, 5, 22, &out, &["--startup-timeout", "4"], &["--startup-timeout", "6"], &|p| if p == 2 { other.clone() } else { scenario.clone() });
+    let code = run.wait_coordinator(Duration::from_secs(30));
+    let log = run.coordinator_log();
+    assert_eq!(code, Some(1), "{log}");
+    assert!(log.contains("join of player 2") && log.contains("refused") && log.contains("another scenario file"), "{log}");
+    assert!(log.contains("players [2] did not join"), "{log}");
+    let s = summary(&out);
+    assert!(s["messages"]["refused"].as_u64().unwrap() > 0);
+    assert_eq!(s["steps"], 2500);
+    assert!(s["final_action"].as_array().unwrap()[0].as_f64().unwrap() == -10.0, "no step was taken");
+    let c = wait_child(&mut run.agents[1], Duration::from_secs(15));
+    assert_eq!(c, Some(1), "the refused agent gives up with an error: {}", run.agent_log(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn two_runs_in_parallel_on_one_domain_do_not_disturb_each_other() {
+    // Same domain, same namespace, same scenario: only the run id tells them apart.
+    let dir = temp_dir("parallel");
+    let scenario = shortened("example2_rise_loss", 1.0, &dir);
+    let (a, b, local) = (dir.join("a"), dir.join("b"), dir.join("local"));
+    let mut ra = DistributedRun::start(&scenario, 5, 23, &a, &["--run-id", "run-a", "--timeout", "20"], &["--run-id", "run-a"], &|_| scenario.clone());
+    let mut rb = DistributedRun::start(&scenario, 5, 23, &b, &["--run-id", "run-b", "--timeout", "20"], &["--run-id", "run-b"], &|_| scenario.clone());
+    assert_eq!(ra.wait_coordinator(Duration::from_secs(240)), Some(0), "{}", ra.coordinator_log());
+    assert_eq!(rb.wait_coordinator(Duration::from_secs(240)), Some(0), "{}", rb.coordinator_log());
+    in_process(&scenario, &local);
+    let lt = std::fs::read(local.join("trajectory.csv")).unwrap();
+    for d in [&a, &b] {
+        assert!(std::fs::read(d.join("trajectory.csv")).unwrap() == lt, "{} differs from the in-process run", d.display());
+    }
+    // Each saw the other's traffic on the shared topics and refused it.
+    let refused = summary(&a)["messages"]["refused"].as_u64().unwrap() + summary(&b)["messages"]["refused"].as_u64().unwrap();
+    assert!(refused > 0, "the runs did not see each other at all; the test proves nothing");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn ctrl_c_on_the_coordinator_ends_every_process_cleanly() {
+    let dir = temp_dir("ctrl-c");
+    let scenario = shortened("example1_pi", 20.0, &dir);
+    let out = dir.join("run");
+    let mut run = DistributedRun::start(&scenario, 5, 24, &out, &["--real-time-factor", "1"], &[], &|_| scenario.clone());
+    let start = Instant::now();
+    while !run.coordinator_log().contains("running") && start.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(800));
+    interrupt(&run.coordinator);
+    assert_eq!(run.wait_coordinator(Duration::from_secs(10)), Some(130), "{}", run.coordinator_log());
+    let s = summary(&out);
+    assert!(s["failure"].as_str().unwrap().contains("interrupted"));
+    for p in 0..5 {
+        assert!(wait_child(&mut run.agents[p], Duration::from_secs(10)).is_some(), "player {} hangs after Ctrl-C", p + 1);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn ctrl_c_on_a_player_ends_the_run() {
+    let dir = temp_dir("ctrl-c-player");
+    let scenario = shortened("example1_pi", 20.0, &dir);
+    let out = dir.join("run");
+    let mut run = DistributedRun::start(&scenario, 5, 25, &out, &["--real-time-factor", "1", "--timeout", "2"], &[], &|_| scenario.clone());
+    let start = Instant::now();
+    while !run.coordinator_log().contains("running") && start.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(800));
+    interrupt(&run.agents[0]);
+    assert_eq!(wait_child(&mut run.agents[0], Duration::from_secs(5)), Some(130), "{}", run.agent_log(1));
+    assert_eq!(run.wait_coordinator(Duration::from_secs(10)), Some(1));
+    assert!(run.coordinator_log().contains("player 1 stopped answering"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
