@@ -1,0 +1,70 @@
+#!/usr/bin/env bash
+# Runs one scenario distributed: the coordinator and one nash_agent process per player, each its
+# own ROS 2 node, on DDS over loopback. Builds what is missing first. Ctrl-C stops every process.
+#
+#   launch_scripts/run.sh [SCENARIO.yaml] [--out DIR] [-- extra nash_coordinator options]
+#
+# With no scenario it runs the paper's Example 1 with the RISE observer. The summary is printed
+# at the end; summary.json, trajectory.csv and the figures are written to DIR
+# (default out/<scenario name>). ROS_DOMAIN_ID picks the DDS domain (default 0).
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+root="$(cd "$here/.." && pwd)"
+scenario="$here/scenarios/example1_rise.yaml"
+out=""
+extra=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --out) out="$2"; shift 2 ;;
+    --) shift; extra=("$@"); break ;;
+    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
+    *) scenario="$1"; shift ;;
+  esac
+done
+[ -f "$scenario" ] || { echo "run.sh: no scenario file $scenario" >&2; exit 2; }
+players=$(awk '/^players:/ {print $2; exit}' "$scenario")
+case "$players" in ''|*[!0-9]*) echo "run.sh: $scenario: no 'players: N' line" >&2; exit 2 ;; esac
+name=$(awk '/^name:/ {print $2; exit}' "$scenario"); name=${name:-$(basename "$scenario" .yaml)}
+out=${out:-"$root/out/$name"}
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+domain=${ROS_DOMAIN_ID:-0}
+
+if ! command -v cargo >/dev/null; then
+  [ -f "$HOME/.cargo/env" ] && . "$HOME/.cargo/env"
+fi
+command -v cargo >/dev/null || { echo "run.sh: cargo not found; install Rust with rustup (https://rustup.rs)" >&2; exit 1; }
+echo "== building (release; quick when up to date)"
+(cd "$root" && cargo build --release --locked --bins -q)
+bin="$root/target/release"
+run_id="run-$(date +%s)-$$"
+logs="$out/logs"; mkdir -p "$logs"
+
+pids=()
+cleanup() {
+  for p in "${pids[@]}"; do kill -INT "$p" 2>/dev/null || true; done
+  sleep 0.5
+  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+}
+trap 'echo; echo "run.sh: interrupted; stopping every process"; cleanup; exit 130' INT TERM
+
+echo "== $name: coordinator + $players players (domain $domain, run $run_id); logs in $logs"
+"$bin/nash_coordinator" --scenario "$scenario" --out "$out" --domain-id "$domain" --run-id "$run_id" "${extra[@]}" 2> "$logs/coordinator.log" &
+coord=$!; pids+=("$coord")
+for i in $(seq 1 "$players"); do
+  "$bin/nash_agent" --scenario "$scenario" --player "$i" --domain-id "$domain" --run-id "$run_id" 2> "$logs/player_$i.log" &
+  pids+=("$!")
+done
+set +e
+wait "$coord"; rc=$?
+set -e
+# Players end by themselves when the coordinator says the run is over; give them a moment.
+for p in "${pids[@]:1}"; do
+  for _ in $(seq 1 50); do kill -0 "$p" 2>/dev/null || break; sleep 0.1; done
+done
+cleanup
+trap - INT TERM
+if [ $rc -ne 0 ]; then
+  echo "run.sh: the coordinator failed (exit $rc); last lines of its log:" >&2
+  tail -n 5 "$logs/coordinator.log" >&2
+fi
+exit $rc
