@@ -59,12 +59,9 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
     let nm = |r: Result<nash_msgs::ros2_client::Name, nash_msgs::ros2_client::names::NameError>| r.map_err(|e| anyhow!("topic name: {e}"));
     let mut pub_meas = Vec::with_capacity(np);
     let mut sub_ctl = Vec::with_capacity(np);
-    let mut sub_est = Vec::with_capacity(np);
     for p in 1..=np {
         pub_meas.push(nash_msgs::publisher::<Measurement>(&mut node, &nm(cfg.names.measured_action(p))?, Measurement::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?);
         sub_ctl.push(nash_msgs::subscription::<Control>(&mut node, &nm(cfg.names.control(p))?, Control::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?);
-        // Only to tell, when a round times out, which player went silent and which were waiting for it.
-        sub_est.push(nash_msgs::subscription::<Estimates>(&mut node, &nm(cfg.names.estimates(p))?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?);
     }
     let pub_status = nash_msgs::publisher::<RunStatus>(&mut node, &nm(cfg.names.status())?, RunStatus::type_name(), nash_msgs::STATUS_DEPTH).map_err(|e| anyhow!(e))?;
     let pub_clock = nash_msgs::publisher::<Clock>(&mut node, &nm(Names::clock())?, Clock::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?;
@@ -73,7 +70,11 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
 
     let mut join_stream = sub_join.async_stream().boxed();
-    let mut est_stream = select_all(sub_est.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
+    // The players' estimates topics are subscribed to only when a round is overdue, to tell which
+    // player went silent and which were waiting for it (every live player re-publishes its
+    // estimates when the round is retransmitted). In steady state this costs nothing.
+    let mut est_stream = select_all(Vec::<futures::stream::BoxStream<'static, (usize, nash_msgs::ros2_client::ReadResult<(Estimates, nash_msgs::ros2_client::MessageInfo)>)>>::new());
+    let mut watching = false;
     let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
 
     let mut counts = MessageCounts::default();
@@ -195,6 +196,18 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                         let _ = pub_status.publish(status(phase::FAILED, r.step, r.t, dist(ls.measured(), &x_star), waiting.iter().map(|&p| p as u32).collect(), failure.clone().unwrap()));
                         counts.sent += 1;
                         break;
+                    }
+                    if !watching && round_started.elapsed() > (cfg.timeout / 4).max(cfg.retransmit) {
+                        watching = true;
+                        let mut subs = Vec::with_capacity(np);
+                        for p in 1..=np {
+                            subs.push(nash_msgs::subscription::<Estimates>(&mut node, &nm(cfg.names.estimates(p))?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?);
+                        }
+                        // Lives until the process ends (at most once per run).
+                        let subs: &'static [nash_msgs::ros2_client::Subscription<Estimates>] = Box::leak(subs.into_boxed_slice());
+                        for (i, s) in subs.iter().enumerate() {
+                            est_stream.push(s.async_stream().map(move |r| (i, r)).boxed());
+                        }
                     }
                     if round_started.elapsed() > cfg.retransmit && last_resend.elapsed() > cfg.retransmit {
                         debug!("round {}.{}: waiting for players {waiting:?}; retransmitting", r.step, r.stage);

@@ -2,6 +2,10 @@
 //!
 //! `nash_bench in-process`: RK4 steps per second of the in-process simulator for the paper's
 //! eight cases and for generated ring games of N = 5, 10, 20, 50 players (median of repeats).
+//!
+//! `nash_bench distributed`: lockstep rounds per second of distributed runs of the five-player
+//! cases (coordinator + five `nash_agent` processes, shortened to `--horizon`), beside the median
+//! round trip of a ping-pong between two of our nodes measured in the same run, and their ratio.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -21,6 +25,26 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum What {
+    /// Distributed rounds per second, and a ping-pong round trip between two nodes.
+    Distributed {
+        #[arg(long, default_value = "launch_scripts/scenarios")]
+        scenarios: PathBuf,
+        /// Simulated seconds per case (4000 rounds per second of horizon with RK4 at 1 ms).
+        #[arg(long, default_value_t = 2.0)]
+        horizon: f64,
+        /// DDS domain for the benchmark processes.
+        #[arg(long, default_value_t = 90)]
+        domain_id: u16,
+        /// Ping-pong round trips to time (after 200 of warm-up).
+        #[arg(long, default_value_t = 2000)]
+        pings: usize,
+    },
+    /// The echo side of the ping-pong (started by `distributed`).
+    #[command(hide = true)]
+    Pong {
+        #[arg(long)]
+        domain_id: u16,
+    },
     /// In-process steps per second.
     InProcess {
         /// Directory of the paper's scenarios.
@@ -36,6 +60,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.what {
         What::InProcess { scenarios, repeats } => in_process_bench(&scenarios, repeats.max(1)),
+        What::Distributed { scenarios, horizon, domain_id, pings } => distributed_bench(&scenarios, horizon, domain_id, pings),
+        What::Pong { domain_id } => pong(domain_id),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -102,4 +128,154 @@ fn in_process_bench(dir: &std::path::Path, repeats: usize) -> anyhow::Result<()>
         println!("{:<22} {:>8} {:>10} {:>14.0}   cost per step × {:.1} vs N = 5", s.name, n, s.integration.steps, rate, b / rate);
     }
     Ok(())
+}
+
+fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let p = std::env::current_exe()?.with_file_name(name);
+    anyhow::ensure!(p.exists(), "{} is not built (cargo build --release --bins)", p.display());
+    Ok(p)
+}
+
+/// One distributed run of `scenario`; returns its summary.
+fn distributed_run(scenario: &std::path::Path, players: usize, domain: u16, out: &std::path::Path) -> anyhow::Result<serde_json::Value> {
+    use std::process::{Command, Stdio};
+    let mut coord = Command::new(sibling("nash_coordinator")?)
+        .args(["--scenario", scenario.to_str().unwrap(), "--out", out.to_str().unwrap(), "--domain-id", &domain.to_string(), "--quiet", "--no-plots"])
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?;
+    let mut agents = Vec::new();
+    for p in 1..=players {
+        agents.push(
+            Command::new(sibling("nash_agent")?)
+                .args(["--scenario", scenario.to_str().unwrap(), "--player", &p.to_string(), "--domain-id", &domain.to_string()])
+                .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()?,
+        );
+    }
+    let st = coord.wait()?;
+    for mut a in agents {
+        let _ = a.wait();
+    }
+    anyhow::ensure!(st.success(), "the distributed run of {} failed", scenario.display());
+    Ok(serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?)
+}
+
+fn distributed_bench(dir: &std::path::Path, horizon: f64, domain: u16, pings: usize) -> anyhow::Result<()> {
+    let tmp = std::env::temp_dir().join(format!("nash-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp)?;
+    // The floor under one round: a ping-pong between two of our nodes, in this same run.
+    let rtt = ping_pong(domain, pings)?;
+    println!("ping-pong between two nodes (reliable, loopback, {pings} round trips): median {:.1} µs, p10 {:.1} µs, p90 {:.1} µs", rtt.0, rtt.1, rtt.2);
+    println!("distributed lockstep, 5 players, horizon {horizon} s");
+    println!("{:<22} {:>8} {:>12} {:>10} {:>14} {:>18}", "case", "rounds", "rounds/s", "steps/s", "µs per round", "round / ping RTT");
+    let mut names: Vec<_> = std::fs::read_dir(dir)?.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "yaml")).collect();
+    names.sort();
+    let mut rates = Vec::new();
+    for p in names {
+        let text = std::fs::read_to_string(&p)?;
+        let short: String = text.lines().map(|l| if l.trim_start().starts_with("horizon:") { format!("  horizon: {horizon}") } else { l.to_string() }).collect::<Vec<_>>().join("\n") + "\n";
+        let s = Scenario::from_yaml(&short, &p.display().to_string())?;
+        let file = tmp.join(p.file_name().unwrap());
+        std::fs::write(&file, &short)?;
+        let sum = distributed_run(&file, s.players, domain, &tmp.join(&s.name))?;
+        let rps = sum["rounds_per_second"].as_f64().unwrap_or(f64::NAN);
+        let sps = sum["steps_per_second"].as_f64().unwrap_or(f64::NAN);
+        let us = 1e6 / rps;
+        rates.push(rps);
+        println!("{:<22} {:>8} {:>12.0} {:>10.0} {:>14.1} {:>18.1}", s.name, sum["rounds"], rps, sps, us, us / rtt.0);
+    }
+    let m = median(rates);
+    println!("median over the cases: {m:.0} rounds/s ({:.1} µs per round = {:.1} × the ping-pong RTT)", 1e6 / m, 1e6 / m / rtt.0);
+    let _ = std::fs::remove_dir_all(&tmp);
+    Ok(())
+}
+
+fn bench_names(domain: u16) -> anyhow::Result<(nash_msgs::ros2_client::Context, nash_msgs::Names)> {
+    let ctx = nash_msgs::context(domain, &nash_msgs::Network::Loopback).map_err(anyhow::Error::msg)?;
+    Ok((ctx, nash_msgs::Names::new("/nash_bench").map_err(anyhow::Error::msg)?))
+}
+
+/// Median, p10 and p90 round trip in µs of `count` pings (Estimates messages of the five-player
+/// size) to a `pong` child process.
+fn ping_pong(domain: u16, count: usize) -> anyhow::Result<(f64, f64, f64)> {
+    use futures::StreamExt;
+    use nash_msgs::Estimates;
+    let mut child = std::process::Command::new(std::env::current_exe()?)
+        .args(["pong", "--domain-id", &domain.to_string()])
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .spawn()?;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let r = rt.block_on(async {
+        let (ctx, names) = bench_names(domain)?;
+        let mut node = nash_msgs::new_node(&ctx, "/nash_bench", "ping").map_err(anyhow::Error::msg)?;
+        let ping = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(1)?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(anyhow::Error::msg)?;
+        let pong = nash_msgs::subscription::<Estimates>(&mut node, &names.estimates(2)?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(anyhow::Error::msg)?;
+        let mut stream = pong.async_stream().boxed();
+        let warm = 200;
+        let mut rtts = Vec::with_capacity(count);
+        let mut k: u64 = 0;
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        while rtts.len() < count {
+            anyhow::ensure!(std::time::Instant::now() < deadline, "ping-pong did not finish within 60 s");
+            let msg = Estimates { run_id: "bench".into(), player: 1, step: k, stage: 0, action: vec![0.5; 2], estimates: vec![0.25; 10] };
+            let t0 = std::time::Instant::now();
+            let _ = ping.publish(msg);
+            // Wait for the echo of k (at start-up, until the endpoints match, resend every 20 ms).
+            loop {
+                match tokio::time::timeout(std::time::Duration::from_millis(20), stream.next()).await {
+                    Ok(Some(Ok((m, _)))) if m.step == k => break,
+                    Ok(Some(_)) => continue,
+                    Ok(None) => anyhow::bail!("pong stream ended"),
+                    Err(_) => {
+                        let _ = ping.publish(Estimates { run_id: "bench".into(), player: 1, step: k, stage: 0, action: vec![0.5; 2], estimates: vec![0.25; 10] });
+                    }
+                }
+            }
+            let dt = t0.elapsed().as_secs_f64() * 1e6;
+            if k >= warm {
+                rtts.push(dt);
+            }
+            k += 1;
+        }
+        let _ = ping.publish(Estimates { run_id: "bench".into(), player: 1, step: u64::MAX, stage: 0, action: vec![], estimates: vec![] });
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        rtts.sort_by(|a, b| a.total_cmp(b));
+        let q = |f: f64| rtts[((rtts.len() - 1) as f64 * f) as usize];
+        Ok((q(0.5), q(0.1), q(0.9)))
+    });
+    let _ = child.kill();
+    let _ = child.wait();
+    r
+}
+
+/// Echoes every ping back until the stop message (step = u64::MAX) or 120 s.
+fn pong(domain: u16) -> anyhow::Result<()> {
+    use futures::StreamExt;
+    use nash_msgs::Estimates;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async {
+        let (ctx, names) = bench_names(domain)?;
+        let mut node = nash_msgs::new_node(&ctx, "/nash_bench", "pong").map_err(anyhow::Error::msg)?;
+        let sub = nash_msgs::subscription::<Estimates>(&mut node, &names.estimates(1)?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(anyhow::Error::msg)?;
+        let echo = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(2)?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(anyhow::Error::msg)?;
+        let mut stream = sub.async_stream().boxed();
+        let end = tokio::time::sleep(std::time::Duration::from_secs(120));
+        tokio::pin!(end);
+        loop {
+            tokio::select! {
+                _ = &mut end => break,
+                m = stream.next() => match m {
+                    Some(Ok((m, _))) if m.step == u64::MAX => break,
+                    Some(Ok((mut m, _))) => { m.player = 2; let _ = echo.publish(m); }
+                    Some(Err(_)) => continue,
+                    None => break,
+                }
+            }
+        }
+        Ok(())
+    })
 }
