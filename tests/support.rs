@@ -4,7 +4,6 @@
 use std::path::{Path, PathBuf};
 
 use nash_agent::scenario::Scenario;
-use nash_agent::Game;
 use nash_coordinator::{in_process, Summary};
 
 /// The repository root.
@@ -46,10 +45,7 @@ pub fn with_field(yaml: &str, key: &str, value: &str) -> String {
 
 /// Runs a scenario in process; returns its summary and final x.
 pub fn run(s: &Scenario) -> Summary {
-    let game = Game { players: s.players, dim: s.dim, costs: &s.costs };
-    let nash = game.solve_nash(&s.initial_action).expect("equilibrium");
-    let done = in_process::run(s, nash.x.clone(), |_, _| {}).expect("run");
-    done.lockstep.recorder.summary(s, "in_process", done.wall_seconds, &nash)
+    in_process::run_scenario(s).expect("run").0
 }
 
 /// A built binary of the workspace, next to the test executable's directory
@@ -94,7 +90,7 @@ impl DistributedRun {
         use std::process::{Command, Stdio};
         let coord_log = std::fs::File::create(out.with_extension("coordinator.log")).unwrap();
         let coordinator = Command::new(binary("nash_coordinator"))
-            .args(["--scenario", scenario.to_str().unwrap(), "--out", out.to_str().unwrap(), "--domain-id", &domain.to_string(), "--quiet", "--no-plots"])
+            .args(["--scenario", scenario.to_str().unwrap(), "--out", out.to_str().unwrap(), "--domain-id", &domain.to_string(), "--quiet"])
             .args(coordinator_args)
             .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
             .stdout(Stdio::piped())

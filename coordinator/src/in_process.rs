@@ -53,3 +53,21 @@ pub fn run(s: &Scenario, x_star: Vec<f64>, mut progress: impl FnMut(f64, f64)) -
     }
     Ok(Finished { lockstep: ls, wall_seconds: start.elapsed().as_secs_f64() })
 }
+
+/// Why a scenario could not be run in process.
+#[derive(Debug, thiserror::Error)]
+pub enum InProcessError {
+    #[error(transparent)]
+    Nash(#[from] nash_agent::game::NashError),
+    #[error(transparent)]
+    Run(#[from] RunError),
+}
+
+/// Solves for x*, runs the scenario in process and summarises it.
+pub fn run_scenario(s: &Scenario) -> Result<(crate::Summary, Finished), InProcessError> {
+    let game = nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs };
+    let nash = game.solve_nash(&s.initial_action)?;
+    let done = run(s, nash.x.clone(), |_, _| {})?;
+    let summary = done.lockstep.recorder.summary(s, "in_process", done.wall_seconds, &nash);
+    Ok((summary, done))
+}

@@ -8,6 +8,8 @@ pub mod lockstep;
 pub mod plant;
 pub mod plot;
 pub mod record;
+pub mod report;
+pub mod sweep;
 
 pub use lockstep::{Lockstep, Round, RunError};
 pub use plant::Plant;

@@ -172,3 +172,86 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &R
     }
     Ok(())
 }
+
+/// A sweep's figure: `metric` against the first parameter (one line per value of the second),
+/// on log axes when the values are positive and span more than a decade.
+pub fn write_sweep_figure(params: &[crate::sweep::Param], rows: &[crate::sweep::Row], metric: &str, title: &str, dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
+    register_font();
+    let png = dir.join("sweep.png");
+    let svg = dir.join("sweep.svg");
+    let err = |p: &Path, e: String| PlotError { file: p.display().to_string(), message: e };
+    let series: Vec<(String, Vec<(f64, f64)>)> = match params.get(1) {
+        None => vec![(metric.to_string(), rows.iter().map(|r| (r.point[0], crate::sweep::metric(&r.summary, metric))).collect())],
+        Some(p2) => p2
+            .values
+            .iter()
+            .map(|&v2| {
+                (format!("{} = {v2}", p2.path), rows.iter().filter(|r| r.point[1] == v2).map(|r| (r.point[0], crate::sweep::metric(&r.summary, metric))).collect())
+            })
+            .collect(),
+    };
+    for (path, is_png) in [(&png, true), (&svg, false)] {
+        let r = if is_png {
+            let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+            draw_sweep(&root, &params[0].path, metric, title, &series).and_then(|_| root.present().map_err(|e| e.to_string()))
+        } else {
+            let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
+            draw_sweep(&root, &params[0].path, metric, title, &series).and_then(|_| root.present().map_err(|e| e.to_string()))
+        };
+        r.map_err(|e| err(path, e))?;
+    }
+    Ok(vec![png, svg])
+}
+
+fn draw_sweep<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, xname: &str, metric: &str, title: &str, series: &[(String, Vec<(f64, f64)>)]) -> Result<(), String> {
+    let e = |x: &dyn std::fmt::Display| x.to_string();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let pts: Vec<(f64, f64)> = series.iter().flat_map(|(_, v)| v.iter().copied()).filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+    if pts.is_empty() {
+        return Err(format!("no finite values of {metric} to plot"));
+    }
+    let (x0, x1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let (y0, y1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let logx = x0 > 0.0 && x1 / x0 > 10.0;
+    let logy = y0 > 0.0 && y1 / y0 > 10.0;
+    let widen = |a: f64, b: f64, log: bool| if log { (a / 1.5, b * 1.5) } else if b - a < 1e-300 { (a - 1.0, b + 1.0) } else { (a - 0.05 * (b - a), b + 0.05 * (b - a)) };
+    let (x0, x1) = widen(x0, x1, logx);
+    let (y0, y1) = widen(y0, y1, logy);
+    let mut cb = ChartBuilder::on(root);
+    cb.caption(title, ("sans-serif", 18)).margin(12).x_label_area_size(45).y_label_area_size(80);
+    macro_rules! body {
+        ($c:expr) => {{
+            let mut c = $c;
+            let fx = |v: &f64| compact(*v);
+            let fy = |v: &f64| compact(*v);
+            c.configure_mesh().x_desc(xname).y_desc(metric).x_labels(8).y_labels(8).x_label_formatter(&fx).y_label_formatter(&fy).light_line_style(WHITE).label_style(("sans-serif", 14)).draw().map_err(|x| e(&x))?;
+            for (k, (name, v)) in series.iter().enumerate() {
+                let col = palette(k);
+                let v: Vec<(f64, f64)> = v.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+                c.draw_series(LineSeries::new(v.clone(), col.stroke_width(2))).map_err(|x| e(&x))?.label(name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], col.stroke_width(2)));
+                c.draw_series(v.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(|x| e(&x))?;
+            }
+            c.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 13)).draw().map_err(|x| e(&x))?;
+        }};
+    }
+    match (logx, logy) {
+        (true, true) => body!(cb.build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale()).map_err(|x| e(&x))?),
+        (true, false) => body!(cb.build_cartesian_2d((x0..x1).log_scale(), y0..y1).map_err(|x| e(&x))?),
+        (false, true) => body!(cb.build_cartesian_2d(x0..x1, (y0..y1).log_scale()).map_err(|x| e(&x))?),
+        (false, false) => body!(cb.build_cartesian_2d(x0..x1, y0..y1).map_err(|x| e(&x))?),
+    }
+    Ok(())
+}
+
+/// A short tick label: 3 significant digits, scientific outside [1e-2, 1e4).
+fn compact(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 {
+        "0".into()
+    } else if !(1e-2..1e4).contains(&a) {
+        format!("{v:.2e}")
+    } else {
+        let s = format!("{v:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}

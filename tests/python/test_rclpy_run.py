@@ -302,6 +302,7 @@ class FivePlayerRun(unittest.TestCase):
         deadline = started + RUN_TIMEOUT
         cls.all_nodes_at_once = None
         cls.nodes_seen = set()
+        cls.first_seen = {}
         cls.publishers_seen = {}
         next_graph = 0.0
         d = ["--domain-id", str(cls.domain)]
@@ -311,6 +312,8 @@ class FivePlayerRun(unittest.TestCase):
             if now >= next_graph and cls.coordinator.popen.poll() is None:
                 next_graph = now + 0.2
                 nodes = cls._graph_nodes()
+                for n in nodes - cls.nodes_seen:
+                    cls.first_seen[n] = round(now - started, 2)
                 cls.nodes_seen |= nodes
                 if cls.all_nodes_at_once is None and EXPECTED_NODES <= nodes:
                     cls.all_nodes_at_once = now - started
@@ -322,7 +325,7 @@ class FivePlayerRun(unittest.TestCase):
                                    cls.node.get_publishers_info_by_topic(f"{NS}/player_{i}/estimates")})
                         for i in range(1, PLAYERS + 1)}
             # Once the run is on, the user tool looks at it too (each ends by itself).
-            if not cls.inspects and cls.logs[f"{NS}/player_1/estimates"].count > 0:
+            if not cls.inspects and ("running" in cls.phases or now - started > 10):
                 cls.inspects = {
                     "list": Inspect(d + ["list", "--json", "--wait", "1.5"], env),
                     "echo": Inspect(d + ["echo", f"{NS}/player_3/estimates", "--count", "3",
@@ -347,7 +350,8 @@ class FivePlayerRun(unittest.TestCase):
         counts = sum(log.count for log in cls.logs.values())
         print(f"\nrun {cls.run_id} on domain {cls.domain}: {cls.wall:.1f} s wall for {HORIZON:g} s "
               f"simulated (real-time factor {REAL_TIME_FACTOR:g}); all six nodes seen after "
-              f"{cls.all_nodes_at_once if cls.all_nodes_at_once is None else round(cls.all_nodes_at_once, 2)} s; "
+              f"{cls.all_nodes_at_once if cls.all_nodes_at_once is None else round(cls.all_nodes_at_once, 2)} s "
+              f"(first seen: {cls.first_seen}); "
               f"{counts} messages decoded; exit codes {cls.returncodes}", file=sys.stderr)
 
     @classmethod
@@ -383,7 +387,7 @@ class FivePlayerRun(unittest.TestCase):
     def test_sees_all_six_nodes(self):
         self.assertIsNotNone(self.all_nodes_at_once,
                              f"never saw all of {sorted(EXPECTED_NODES)} at once; saw {sorted(self.nodes_seen)}; "
-                             f"publishers of the estimates topics: {self.publishers_seen}")
+                             f"publishers of the estimates topics: {self.publishers_seen}; first seen [s]: {self.first_seen}")
 
     def test_decodes_player_topics(self):
         for i in range(1, PLAYERS + 1):
@@ -420,7 +424,8 @@ class FivePlayerRun(unittest.TestCase):
         self.assertAlmostEqual(self.last_clock[0], HORIZON, delta=0.05)
 
     def test_inspect_list(self):
-        ins = self.inspects["list"]
+        ins = self.inspects.get("list")
+        self.assertIsNotNone(ins, "the run never got going: nash_inspect was not started")
         self.assertEqual(ins.rc, 0, ins.err)
         data = json.loads(ins.out)
         self.assertEqual(data["domain_id"], self.domain)
@@ -439,7 +444,8 @@ class FivePlayerRun(unittest.TestCase):
                 self.assertGreaterEqual(topics[name]["publishers"], 1)
 
     def test_inspect_echo(self):
-        ins = self.inspects["echo"]
+        ins = self.inspects.get("echo")
+        self.assertIsNotNone(ins, "the run never got going: nash_inspect was not started")
         self.assertEqual(ins.rc, 0, ins.err)
         lines = ins.out.splitlines()
         self.assertEqual(len(lines), 3, ins.out)
@@ -451,7 +457,8 @@ class FivePlayerRun(unittest.TestCase):
             self.assertEqual(len(m["estimates"]), PLAYERS * DIM)
 
     def test_inspect_unknown_topic(self):
-        ins = self.inspects["unknown"]
+        ins = self.inspects.get("unknown")
+        self.assertIsNotNone(ins, "the run never got going: nash_inspect was not started")
         self.assertEqual(ins.rc, 1, ins.err)
         self.assertEqual(ins.out, "")
         self.assertIn(f"unknown topic {NS}/player_9/estimates", ins.err)

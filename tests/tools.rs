@@ -1,0 +1,108 @@
+//! What people look at: figures of every kind of run, the paper report, and sweeps, through the
+//! real binaries; bad arguments get clear errors.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use nash_tests::{binary, root, shortened, temp_dir, DistributedRun};
+
+fn assert_figures(dir: &Path) {
+    for stem in ["actions", "ne_error", "observer_error"] {
+        let png = std::fs::read(dir.join(format!("{stem}.png"))).unwrap_or_else(|_| panic!("{stem}.png missing in {}", dir.display()));
+        assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000, "{stem}.png is not a real figure ({} bytes)", png.len());
+        let svg = std::fs::read_to_string(dir.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("<polyline") && svg.len() > 5_000, "{stem}.svg is empty");
+        // The title says the scenario, the strategy and the gains.
+        assert!(svg.contains("θ=20"), "{stem}.svg has no gains in its title");
+    }
+}
+
+#[test]
+fn an_in_process_run_writes_figures() {
+    let dir = temp_dir("fig-inproc");
+    let scenario = shortened("example2_pi_loss", 3.0, &dir);
+    let out = dir.join("out");
+    let st = Command::new(binary("nash_coordinator")).args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--out", out.to_str().unwrap()]).output().unwrap();
+    assert!(st.status.success());
+    assert_figures(&out);
+    // The loss window is shaded and named in the legend.
+    assert!(std::fs::read_to_string(out.join("ne_error.svg")).unwrap().contains("communication lost"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_distributed_run_writes_figures() {
+    let dir = temp_dir("fig-dist");
+    let scenario = shortened("example1_rise", 0.5, &dir);
+    let out = dir.join("out");
+    let mut run = DistributedRun::start(&scenario, 5, 31, &out, &[], &[], &|_| scenario.clone());
+    assert_eq!(run.wait_coordinator(Duration::from_secs(120)), Some(0), "{}", run.coordinator_log());
+    assert_figures(&out);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_report_lists_the_eight_cases_with_numbers_from_the_runs() {
+    let dir = temp_dir("report");
+    let out = dir.join("report");
+    let st = Command::new(binary("nash_report")).args(["--scenarios", root().join("launch_scripts/scenarios").to_str().unwrap(), "--out", out.to_str().unwrap()]).output().unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let rows: Vec<&str> = md.lines().filter(|l| l.starts_with("| example")).collect();
+    assert_eq!(rows.len(), 16, "8 cases in the error table and 8 in the x* table");
+    for case in ["example1_pi", "example1_pi_loss", "example1_rise", "example1_rise_loss", "example2_pi", "example2_pi_loss", "example2_rise", "example2_rise_loss"] {
+        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join(case).join("summary.json")).unwrap()).unwrap();
+        let want = format!("| {case} | {} |", s["strategy"].as_str().unwrap());
+        let row = rows.iter().find(|r| r.starts_with(&want)).unwrap_or_else(|| panic!("no row for {case}"));
+        let e = format!("{:.3e}", s["ne_error_final"].as_f64().unwrap());
+        assert!(row.contains(&e), "{case}: row `{row}` lacks the run's final error {e}");
+        assert!(out.join(case).join("ne_error.png").exists());
+        assert!(md.contains(&format!("{case}/ne_error.png")));
+    }
+    // x* against the paper: Example 2 agrees to the paper's 4 digits.
+    let x = rows.iter().find(|r| r.starts_with("| example2_pi | [")).unwrap();
+    let diff: f64 = x.rsplit('|').nth(1).unwrap().trim().parse().unwrap();
+    assert!(diff < 5e-5, "{x}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_two_point_sweep_writes_its_table_and_figure() {
+    let dir = temp_dir("sweep");
+    let scenario = shortened("example1_pi", 10.0, &dir);
+    let out = dir.join("sweep");
+    let st = Command::new(binary("nash_sweep"))
+        .args(["--scenario", scenario.to_str().unwrap(), "--param", "strategy.sigma=100,400", "--metric", "ne_error_max_last_period", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 3, "{csv}");
+    assert!(lines[0].starts_with("strategy.sigma,ne_error_max_last_period,"));
+    let band = |l: &str| l.split(',').nth(1).unwrap().parse::<f64>().unwrap();
+    assert!(lines[1].starts_with("100,") && lines[2].starts_with("400,"));
+    assert!(band(lines[2]) < 0.5 * band(lines[1]), "the PI band shrinks with σ: {csv}");
+    assert!(std::fs::metadata(out.join("sweep.png")).unwrap().len() > 5_000);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sweep_refuses_bad_arguments_clearly() {
+    let s = root().join("launch_scripts/scenarios/example1_pi.yaml");
+    let cases: [(&[&str], &str); 5] = [
+        (&["--param", "strategy.sigmaa=1,2"], "unknown field `sigmaa`"),
+        (&["--param", "controller.sigma=1,2"], "no field `controller`"),
+        (&["--param", "strategy.sigma="], "the grid is empty"),
+        (&["--param", "strategy.sigma=1,2", "--metric", "speed"], "--metric `speed` is not a numeric summary field"),
+        (&["--param", "strategy.sigma=-1"], "strategy.sigma"),
+    ];
+    for (args, want) in cases {
+        let out = Command::new(binary("nash_sweep")).args(["--scenario", s.to_str().unwrap(), "--out", "/nonexistent-dir/never"]).args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: `{err}` should say `{want}`");
+        assert!(!err.contains("panicked"));
+    }
+}
