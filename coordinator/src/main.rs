@@ -2,6 +2,7 @@
 //! process) or distributed (one `nash_agent` process per player, over ROS 2 / DDS), and writes
 //! `summary.json`, `trajectory.csv` and the figures into `--out`.
 
+mod bag;
 mod node;
 mod progress;
 
@@ -55,6 +56,9 @@ struct Cli {
     /// Network interfaces DDS may use: `loopback` (default) or a comma-separated address list.
     #[arg(long, default_value = "loopback")]
     dds_network: String,
+    /// Record every topic of a distributed run to this MCAP file (rosbag2's format).
+    #[arg(long)]
+    record: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -92,6 +96,9 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
         );
     }
     if cli.in_process {
+        if cli.record.is_some() {
+            anyhow::bail!("--record records the topics of a distributed run; an --in-process run has none");
+        }
         let finished = in_process::run(&scenario, nash.x.clone(), |t, e| tracing::debug!(t, ne_error = e, "progress"))?;
         let summary = finished.lockstep.recorder.summary(&scenario, "in_process", finished.wall_seconds, &nash);
         write_outputs(cli, &scenario, &finished.lockstep.recorder, &summary)?;
@@ -119,6 +126,7 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
         retransmit: Duration::from_millis(cli.retransmit_ms.max(1)),
         real_time_factor: cli.real_time_factor,
         progress: progress::Progress::new(cli.quiet),
+        record: cli.record.clone(),
     };
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let outcome = rt.block_on(node::run(&scenario, nash.x.clone(), cfg))?;
@@ -128,6 +136,9 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
     summary.rounds_per_second = Some(outcome.rounds as f64 / outcome.wall_seconds.max(1e-9));
     summary.failure = outcome.failure.clone();
     write_outputs(cli, &scenario, &outcome.lockstep.recorder, &summary)?;
+    if let Some((path, n)) = &outcome.recording {
+        println!("  recorded {n} messages to {}", path.display());
+    }
     match (&outcome.failure, outcome.interrupted) {
         (None, _) => Ok(ExitCode::SUCCESS),
         (Some(f), true) => {

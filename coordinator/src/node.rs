@@ -33,6 +33,8 @@ pub struct Config {
     pub retransmit: Duration,
     pub real_time_factor: Option<f64>,
     pub progress: crate::progress::Progress,
+    /// Record every topic of the run to this MCAP file.
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// How a distributed run ended.
@@ -44,6 +46,8 @@ pub struct Outcome {
     /// Why the run ended early, if it did.
     pub failure: Option<String>,
     pub interrupted: bool,
+    /// The MCAP file written, and how many messages it holds.
+    pub recording: Option<(std::path::PathBuf, u64)>,
 }
 
 fn dist(a: &[f64], b: &[f64]) -> f64 {
@@ -70,14 +74,61 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
 
     let mut join_stream = sub_join.async_stream().boxed();
+    let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
+
+    let mut counts = MessageCounts::default();
+    let topic = |r: Result<nash_msgs::ros2_client::Name, nash_msgs::ros2_client::names::NameError>| r.map(|n| n.to_string()).map_err(|e| anyhow!("topic name: {e}"));
+    let meas_topic: Vec<String> = (1..=np).map(|p| topic(cfg.names.measured_action(p))).collect::<Result<_>>()?;
+    let ctl_topic: Vec<String> = (1..=np).map(|p| topic(cfg.names.control(p))).collect::<Result<_>>()?;
+    let est_topic: Vec<String> = (1..=np).map(|p| topic(cfg.names.estimates(p))).collect::<Result<_>>()?;
+    let status_topic = topic(cfg.names.status())?;
+    let join_topic = topic(cfg.names.join())?;
+    let clock_topic = topic(Names::clock())?;
+    let mut bag = match &cfg.record {
+        Some(p) => Some(crate::bag::Bag::create(p)?),
+        None => None,
+    };
+    macro_rules! rec {
+        ($topic:expr, $ty:expr, $msg:expr) => {
+            if let Some(b) = bag.as_mut() {
+                if let Err(e) = b.record($topic, $ty, $msg) {
+                    warn!("recording stopped: {e:#}");
+                    bag = None;
+                }
+            }
+        };
+    }
+    macro_rules! publish_status {
+        ($st:expr) => {{
+            let st = $st;
+            rec!(&status_topic, "nash_msgs/msg/RunStatus", &st);
+            let _ = pub_status.publish(st);
+            counts.sent += 1;
+        }};
+    }
     // The players' estimates topics are subscribed to only when a round is overdue, to tell which
     // player went silent and which were waiting for it (every live player re-publishes its
     // estimates when the round is retransmitted). In steady state this costs nothing.
     let mut est_stream = select_all(Vec::<futures::stream::BoxStream<'static, (usize, nash_msgs::ros2_client::ReadResult<(Estimates, nash_msgs::ros2_client::MessageInfo)>)>>::new());
     let mut watching = false;
-    let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
-
-    let mut counts = MessageCounts::default();
+    macro_rules! watch_estimates {
+        () => {{
+            watching = true;
+            let mut subs = Vec::with_capacity(np);
+            for p in 1..=np {
+                subs.push(nash_msgs::subscription::<Estimates>(&mut node, &nm(cfg.names.estimates(p))?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?);
+            }
+            // Lives until the process ends (at most once per run).
+            let subs: &'static [nash_msgs::ros2_client::Subscription<Estimates>] = Box::leak(subs.into_boxed_slice());
+            for (i, s) in subs.iter().enumerate() {
+                est_stream.push(s.async_stream().map(move |r| (i, r)).boxed());
+            }
+        }};
+    }
+    if bag.is_some() {
+        // A recording holds every topic, the players' estimates included.
+        watch_estimates!();
+    }
     let status = |phase: &str, step: u64, t: f64, e: f64, missing: Vec<u32>, message: String| RunStatus {
         run_id: cfg.run_id.clone(),
         scenario_hash: s.hash.clone(),
@@ -108,8 +159,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
         tokio::select! {
             _ = &mut ctrl_c => { interrupted = true; failure = Some("interrupted (Ctrl-C) while waiting for players".into()); break; }
             _ = tick.tick() => {
-                let _ = pub_status.publish(status(phase::WAITING, 0, 0.0, f64::NAN, missing.clone(), format!("waiting for players {missing:?}")));
-                counts.sent += 1;
+                publish_status!(status(phase::WAITING, 0, 0.0, f64::NAN, missing.clone(), format!("waiting for players {missing:?}")));
                 if begin.elapsed() > cfg.startup_timeout {
                     failure = Some(format!("players {missing:?} did not join within {:?}", cfg.startup_timeout));
                     break;
@@ -134,6 +184,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                     continue;
                 }
                 counts.received += 1;
+                rec!(&join_topic, "nash_msgs/msg/Join", &j);
                 if !present[p - 1] {
                     present[p - 1] = true;
                     info!("player {p} joined (`{}`)", j.node_name);
@@ -146,8 +197,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
     let mut rounds: u64 = 0;
     let mut wall_start = Instant::now();
     if failure.is_none() {
-        let _ = pub_status.publish(status(phase::RUNNING, 0, 0.0, dist(ls.measured(), &x_star), vec![], "running".into()));
-        counts.sent += 1;
+        publish_status!(status(phase::RUNNING, 0, 0.0, dist(ls.measured(), &x_star), vec![], "running".into()));
         info!("all {np} players present; running {} rounds", ls.total_rounds());
         wall_start = Instant::now();
         let mut controls: Vec<Option<ControlInput>> = vec![None; np];
@@ -166,6 +216,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                 .collect::<Vec<_>>()
         };
         for (i, m) in send_round(&ls).into_iter().enumerate() {
+            rec!(&meas_topic[i], "nash_msgs/msg/Measurement", &m);
             let _ = pub_meas[i].publish(m);
             counts.sent += 1;
         }
@@ -175,8 +226,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                 _ = &mut ctrl_c => { interrupted = true; failure = Some(format!("interrupted (Ctrl-C) at step {}, t = {}", r.step, r.t)); break; }
                 _ = status_tick.tick() => {
                     let e = dist(ls.measured(), &x_star);
-                    let _ = pub_status.publish(status(phase::RUNNING, r.step, r.t, e, vec![], String::new()));
-                    counts.sent += 1;
+                    publish_status!(status(phase::RUNNING, r.step, r.t, e, vec![], String::new()));
                     cfg.progress.update(r.t, s.integration.horizon, rounds as f64 / wall_start.elapsed().as_secs_f64().max(1e-9), e, np);
                 }
                 _ = check.tick() => {
@@ -193,25 +243,16 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                             m += &format!(" ({} waited for it)", list(&blocked));
                         }
                         failure = Some(m);
-                        let _ = pub_status.publish(status(phase::FAILED, r.step, r.t, dist(ls.measured(), &x_star), waiting.iter().map(|&p| p as u32).collect(), failure.clone().unwrap()));
-                        counts.sent += 1;
+                        publish_status!(status(phase::FAILED, r.step, r.t, dist(ls.measured(), &x_star), waiting.iter().map(|&p| p as u32).collect(), failure.clone().unwrap()));
                         break;
                     }
                     if !watching && round_started.elapsed() > (cfg.timeout / 4).max(cfg.retransmit) {
-                        watching = true;
-                        let mut subs = Vec::with_capacity(np);
-                        for p in 1..=np {
-                            subs.push(nash_msgs::subscription::<Estimates>(&mut node, &nm(cfg.names.estimates(p))?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(|e| anyhow!(e))?);
-                        }
-                        // Lives until the process ends (at most once per run).
-                        let subs: &'static [nash_msgs::ros2_client::Subscription<Estimates>] = Box::leak(subs.into_boxed_slice());
-                        for (i, s) in subs.iter().enumerate() {
-                            est_stream.push(s.async_stream().map(move |r| (i, r)).boxed());
-                        }
+                        watch_estimates!();
                     }
                     if round_started.elapsed() > cfg.retransmit && last_resend.elapsed() > cfg.retransmit {
                         debug!("round {}.{}: waiting for players {waiting:?}; retransmitting", r.step, r.stage);
                         for (i, m) in send_round(&ls).into_iter().enumerate() {
+                            rec!(&meas_topic[i], "nash_msgs/msg/Measurement", &m);
                             let _ = pub_meas[i].publish(m);
                             counts.sent += 1;
                         }
@@ -225,6 +266,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                         counts.refused += 1; warn!("control input on player {}'s topic refused (run `{}`, player {}, {} values)", i + 1, c.run_id, c.player, c.u.len()); continue;
                     }
                     counts.received += 1;
+                    rec!(&ctl_topic[i], "nash_msgs/msg/Control", &c);
                     if (c.step, c.stage as usize) != (r.step, r.stage) { continue; } // a retransmission
                     if c.stage == 0 {
                         estimates[i] = Some(c.estimates);
@@ -235,6 +277,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                     match e {
                         Ok((e, _)) if e.run_id == cfg.run_id && e.player as usize == i + 1 => {
                             published[i] = Some((e.step, e.stage as usize));
+                            rec!(&est_topic[i], "nash_msgs/msg/Estimates", &e);
                         }
                         Ok(_) => counts.refused += 1,
                         Err(err) => { counts.refused += 1; warn!("malformed estimates on player {}'s topic refused: {err:?}", i + 1); }
@@ -255,13 +298,15 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                 Ok(false) => {}
                 Err(e) => {
                     failure = Some(e.to_string());
-                    let _ = pub_status.publish(status(phase::FAILED, r.step, r.t, f64::NAN, vec![], e.to_string()));
+                    publish_status!(status(phase::FAILED, r.step, r.t, f64::NAN, vec![], e.to_string()));
                     break;
                 }
             }
             let next = ls.round();
             if next.stage == 0 && next.step % s.integration.output_stride == 0 {
-                let _ = pub_clock.publish(Clock::from_seconds(next.t));
+                let clock = Clock::from_seconds(next.t);
+                rec!(&clock_topic, "rosgraph_msgs/msg/Clock", &clock);
+                let _ = pub_clock.publish(clock);
                 counts.sent += 1;
             }
             if let (Some(rtf), 0) = (cfg.real_time_factor, next.stage) {
@@ -269,6 +314,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                 tokio::time::sleep_until(target.into()).await;
             }
             for (i, m) in send_round(&ls).into_iter().enumerate() {
+                rec!(&meas_topic[i], "nash_msgs/msg/Measurement", &m);
                 let _ = pub_meas[i].publish(m);
                 counts.sent += 1;
             }
@@ -286,9 +332,15 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
     };
     // Tell the players, a few times, and give DDS a moment to send before the process ends.
     for _ in 0..3 {
-        let _ = pub_status.publish(status(ph, r.step, r.t, e, vec![], msg.clone()));
-        counts.sent += 1;
+        publish_status!(status(ph, r.step, r.t, e, vec![], msg.clone()));
         tokio::time::sleep(Duration::from_millis(60)).await;
     }
-    Ok(Outcome { lockstep: ls, wall_seconds, rounds, messages: counts, failure, interrupted })
+    let recording = match bag {
+        Some(b) => {
+            let n = b.messages;
+            Some((b.finish()?, n))
+        }
+        None => None,
+    };
+    Ok(Outcome { lockstep: ls, wall_seconds, rounds, messages: counts, failure, interrupted, recording })
 }

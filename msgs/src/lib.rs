@@ -351,3 +351,23 @@ pub fn subscription<M: 'static>(node: &mut ros2_client::Node, name: &Name, type_
     let topic = node.create_topic(name, type_name, &q).map_err(|e| format!("topic {name}: {e:?}"))?;
     node.create_subscription(&topic, Some(q)).map_err(|e| format!("subscription to {name}: {e:?}"))
 }
+
+/// The `ros2msg` schema text of each type, as rosbag2 stores it in MCAP files (`.msg` text,
+/// with the definitions of nested types appended after a line of `=`).
+pub fn ros2msg_schema(type_name: &str) -> Option<&'static str> {
+    Some(match type_name {
+        "nash_msgs/msg/Join" => include_str!("../nash_msgs/msg/Join.msg"),
+        "nash_msgs/msg/RunStatus" => include_str!("../nash_msgs/msg/RunStatus.msg"),
+        "nash_msgs/msg/Measurement" => include_str!("../nash_msgs/msg/Measurement.msg"),
+        "nash_msgs/msg/Estimates" => include_str!("../nash_msgs/msg/Estimates.msg"),
+        "nash_msgs/msg/Control" => include_str!("../nash_msgs/msg/Control.msg"),
+        "rosgraph_msgs/msg/Clock" => concat!(
+            "builtin_interfaces/Time clock\n",
+            "================================================================================\n",
+            "MSG: builtin_interfaces/Time\n",
+            "int32 sec\n",
+            "uint32 nanosec\n"
+        ),
+        _ => return None,
+    })
+}
