@@ -1,0 +1,135 @@
+"""An MCAP recording of a distributed run, read with readers we did not write.
+
+Runs the coordinator with --record and five players (a shortened Example 2, RISE, with the
+communication loss), then decodes the file with the PyPI packages `mcap` and
+`mcap-ros2-support` (the schemas in the file are all they get) and checks that:
+- the file has the ros2 profile, one channel per topic, ros2msg schemas and cdr messages, and
+  every topic of the run (measured_action, estimates and control of every player, join,
+  status, /clock);
+- every round of the run is there: one Measurement and one Control per player and round;
+- the decoded values equal the trajectory CSV the coordinator wrote: at every output sample,
+  each player's measured action is the CSV's x columns, its Control's z_hat the zhat columns,
+  and the Estimates' action equals the Measurement's (exactly, as f64).
+DDS stays on loopback; the domain id is the test's own.
+"""
+
+import csv
+import os
+import shutil
+import subprocess
+import tempfile
+import unittest
+from collections import Counter, defaultdict
+from pathlib import Path
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+REPO = Path(__file__).resolve().parents[2]
+BIN_DIR = Path(os.environ.get("NASH_BIN_DIR", REPO / "target" / "release"))
+SCENARIO = REPO / "launch_scripts" / "scenarios" / "example2_rise_loss.yaml"
+PLAYERS, DIM, DT, STAGES = 5, 2, 0.001, 4
+HORIZON = 0.3
+STRIDE = 10  # output_every 0.01 s / dt
+
+
+def domain_id():
+    return 200 + os.getpid() % 30
+
+
+class McapRecording(unittest.TestCase):
+    def setUp(self):
+        self.tmp = Path(tempfile.mkdtemp(prefix="nash_mcap_"))
+        text = SCENARIO.read_text().replace("  horizon: 20", f"  horizon: {HORIZON}")
+        self.scenario = self.tmp / "scenario.yaml"
+        self.scenario.write_text(text)
+        self.procs = []
+
+    def tearDown(self):
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def run_distributed(self, out, bag):
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        d = str(domain_id())
+        coord = subprocess.Popen(
+            [str(BIN_DIR / "nash_coordinator"), "--scenario", str(self.scenario), "--out", str(out),
+             "--domain-id", d, "--record", str(bag), "--quiet", "--no-plots"],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.procs.append(coord)
+        for i in range(1, PLAYERS + 1):
+            self.procs.append(subprocess.Popen(
+                [str(BIN_DIR / "nash_agent"), "--scenario", str(self.scenario), "--player", str(i), "--domain-id", d],
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        stdout, stderr = coord.communicate(timeout=180)
+        self.assertEqual(coord.returncode, 0, stderr[-3000:])
+        for p in self.procs[1:]:
+            self.assertEqual(p.wait(timeout=20), 0)
+
+    def test_recording_decodes_and_equals_the_trajectory(self):
+        out, bag = self.tmp / "out", self.tmp / "run.mcap"
+        self.run_distributed(out, bag)
+
+        with open(bag, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            header = reader.get_header()
+            self.assertEqual(header.profile, "ros2")
+            summary = reader.get_summary()
+            schemas = {s.name: s for s in summary.schemas.values()}
+            channels = {c.topic: c for c in summary.channels.values()}
+            decoded = list(reader.iter_decoded_messages())
+
+        for s in schemas.values():
+            self.assertEqual(s.encoding, "ros2msg")
+        for c in channels.values():
+            self.assertEqual(c.message_encoding, "cdr")
+        expected = {"/nash/join", "/nash/status", "/clock"}
+        for i in range(1, PLAYERS + 1):
+            expected |= {f"/nash/player_{i}/{t}" for t in ("measured_action", "estimates", "control")}
+        self.assertEqual(set(channels), expected)
+        self.assertEqual(schemas["nash_msgs/msg/Estimates"].name, "nash_msgs/msg/Estimates")
+        self.assertIn("rosgraph_msgs/msg/Clock", schemas)
+
+        steps = round(HORIZON / DT)
+        rounds = steps * STAGES + 1
+        measured = {}  # (player, step, stage) -> action
+        zhat = {}
+        est_action = {}
+        count = Counter()
+        for schema, channel, message, ros in decoded:
+            count[channel.topic] += 1
+            if schema.name == "nash_msgs/msg/Measurement":
+                measured[(ros.player, ros.step, ros.stage)] = list(ros.action)
+                self.assertTrue(channel.topic.endswith(f"player_{ros.player}/measured_action"))
+            elif schema.name == "nash_msgs/msg/Control":
+                zhat[(ros.player, ros.step, ros.stage)] = list(ros.z_hat)
+                self.assertEqual(len(ros.u), DIM)
+            elif schema.name == "nash_msgs/msg/Estimates":
+                est_action[(ros.player, ros.step, ros.stage)] = list(ros.action)
+                self.assertEqual(len(ros.estimates), PLAYERS * DIM)
+            elif schema.name == "rosgraph_msgs/msg/Clock":
+                self.assertGreaterEqual(ros.clock.sec, 0)
+        for i in range(1, PLAYERS + 1):
+            self.assertEqual(len({k for k in measured if k[0] == i}), rounds, f"player {i}: rounds recorded")
+            self.assertEqual(len({k for k in zhat if k[0] == i}), rounds)
+        for k, a in est_action.items():
+            self.assertEqual(a, measured[k], f"estimates of {k} carry the measured action")
+
+        with open(out / "trajectory.csv") as f:
+            rows = list(csv.DictReader(f))
+        self.assertEqual(len(rows), steps // STRIDE + 1)
+        for n, row in enumerate(rows):
+            step = n * STRIDE
+            self.assertEqual(float(row["t"]), step * DT)
+            for i in range(1, PLAYERS + 1):
+                x = [float(row[f"x{i}_{k}"]) for k in range(1, DIM + 1)]
+                z = [float(row[f"zhat_{i}_{k}"]) for k in range(1, DIM + 1)]
+                self.assertEqual(measured[(i, step, 0)], x, f"x of player {i} at step {step}")
+                self.assertEqual(zhat[(i, step, 0)], z, f"zhat of player {i} at step {step}")
+
+
+if __name__ == "__main__":
+    unittest.main()
