@@ -105,7 +105,8 @@ fn a_killed_player_ends_the_run_within_the_timeout_naming_it() {
     // It wrote what it had, and says it failed.
     let s = summary(&out);
     assert!(s["failure"].as_str().unwrap().contains("player 3"));
-    assert!(s["steps"].as_u64().unwrap() > 0);
+    let done = s["steps_completed"].as_u64().unwrap();
+    assert!(done > 0 && done < 20_000, "steps completed: {done}");
     // The other players end too (they hear the failure, or notice the silence) and do not hang.
     for p in [0, 1, 3, 4] {
         let c = wait_child(&mut run.agents[p], Duration::from_secs(10));
@@ -131,6 +132,7 @@ fn an_agent_with_another_scenario_is_refused() {
     let s = summary(&out);
     assert!(s["messages"]["refused"].as_u64().unwrap() > 0);
     assert_eq!(s["steps"], 2500);
+    assert_eq!(s["steps_completed"], 0);
     assert!(s["final_action"].as_array().unwrap()[0].as_f64().unwrap() == -10.0, "no step was taken");
     let c = wait_child(&mut run.agents[1], Duration::from_secs(15));
     assert_eq!(c, Some(1), "the refused agent gives up with an error: {}", run.agent_log(2));

@@ -94,6 +94,8 @@ impl Recorder {
     pub fn summary(&self, s: &Scenario, mode: &str, wall_seconds: f64, nash: &nash_agent::NashEquilibrium) -> Summary {
         let horizon = s.integration.horizon;
         let steps = s.integration.steps;
+        // Steps actually integrated (fewer than `steps` when a run ended early).
+        let steps_completed = (self.ne_errors.len() as u64).saturating_sub(1).min(steps);
         Summary {
             scenario: s.name.clone(),
             scenario_file: s.file.as_ref().map(|p| p.display().to_string()),
@@ -107,6 +109,7 @@ impl Recorder {
             dt: s.integration.dt,
             horizon,
             steps,
+            steps_completed,
             self_estimate: format!("{:?}", s.self_estimate).to_lowercase(),
             nash_equilibrium: self.x_star.clone(),
             nash_residual: nash.residual,
@@ -123,7 +126,7 @@ impl Recorder {
             observer_error_max_last_10pct: self.max_since(&self.observer_errors, 0.9 * horizon),
             consensus_error_final: self.samples.last().map_or(f64::NAN, |s| s.consensus_error),
             wall_seconds,
-            steps_per_second: steps as f64 / wall_seconds.max(1e-9),
+            steps_per_second: steps_completed as f64 / wall_seconds.max(1e-9),
             messages: None,
             rounds: None,
             rounds_per_second: None,
@@ -179,6 +182,7 @@ pub struct Summary {
     pub dt: f64,
     pub horizon: f64,
     pub steps: u64,
+    pub steps_completed: u64,
     pub self_estimate: String,
     pub nash_equilibrium: Vec<f64>,
     pub nash_residual: f64,
@@ -221,7 +225,7 @@ impl Summary {
         s += "\n";
         s += &format!("  settles below 0.05 at {}, below 0.01 at {}\n", fmt_t(self.time_to_0_05), fmt_t(self.time_to_0_01));
         s += &format!("  ||z - ẑ|| at T {:.3e} (max over last 10%: {:.3e})\n", self.observer_error_final, self.observer_error_max_last_10pct);
-        s += &format!("  {} steps in {:.3} s wall ({:.0} steps/s)", self.steps, self.wall_seconds, self.steps_per_second);
+        s += &format!("  {} of {} steps in {:.3} s wall ({:.0} steps/s)", self.steps_completed, self.steps, self.wall_seconds, self.steps_per_second);
         if let (Some(r), Some(rps)) = (self.rounds, self.rounds_per_second) {
             s += &format!("\n  {r} lockstep rounds ({rps:.0} rounds/s)");
         }
