@@ -77,6 +77,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
     let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
 
     let mut counts = MessageCounts::default();
+    let mut pub_errors = nash_msgs::PublishErrors::default();
     let topic = |r: Result<nash_msgs::ros2_client::Name, nash_msgs::ros2_client::names::NameError>| r.map(|n| n.to_string()).map_err(|e| anyhow!("topic name: {e}"));
     let meas_topic: Vec<String> = (1..=np).map(|p| topic(cfg.names.measured_action(p))).collect::<Result<_>>()?;
     let ctl_topic: Vec<String> = (1..=np).map(|p| topic(cfg.names.control(p))).collect::<Result<_>>()?;
@@ -102,7 +103,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
         ($st:expr) => {{
             let st = $st;
             rec!(&status_topic, "nash_msgs/msg/RunStatus", &st);
-            let _ = pub_status.publish(st);
+            if let Some(m) = pub_errors.check(&status_topic, pub_status.publish(st)) { warn!("{m}"); }
             counts.sent += 1;
         }};
     }
@@ -217,7 +218,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
         };
         for (i, m) in send_round(&ls).into_iter().enumerate() {
             rec!(&meas_topic[i], "nash_msgs/msg/Measurement", &m);
-            let _ = pub_meas[i].publish(m);
+            if let Some(m) = pub_errors.check(&meas_topic[i], pub_meas[i].publish(m)) { warn!("{m}"); }
             counts.sent += 1;
         }
         loop {
@@ -253,7 +254,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                         debug!("round {}.{}: waiting for players {waiting:?}; retransmitting", r.step, r.stage);
                         for (i, m) in send_round(&ls).into_iter().enumerate() {
                             rec!(&meas_topic[i], "nash_msgs/msg/Measurement", &m);
-                            let _ = pub_meas[i].publish(m);
+                            if let Some(m) = pub_errors.check(&meas_topic[i], pub_meas[i].publish(m)) { warn!("{m}"); }
                             counts.sent += 1;
                         }
                         last_resend = Instant::now();
@@ -306,7 +307,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
             if next.stage == 0 && next.step % s.integration.output_stride == 0 {
                 let clock = Clock::from_seconds(next.t);
                 rec!(&clock_topic, "rosgraph_msgs/msg/Clock", &clock);
-                let _ = pub_clock.publish(clock);
+                if let Some(m) = pub_errors.check(&clock_topic, pub_clock.publish(clock)) { warn!("{m}"); }
                 counts.sent += 1;
             }
             if let (Some(rtf), 0) = (cfg.real_time_factor, next.stage) {
@@ -315,7 +316,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
             }
             for (i, m) in send_round(&ls).into_iter().enumerate() {
                 rec!(&meas_topic[i], "nash_msgs/msg/Measurement", &m);
-                let _ = pub_meas[i].publish(m);
+                if let Some(m) = pub_errors.check(&meas_topic[i], pub_meas[i].publish(m)) { warn!("{m}"); }
                 counts.sent += 1;
             }
             round_started = Instant::now();

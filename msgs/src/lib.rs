@@ -371,3 +371,28 @@ pub fn ros2msg_schema(type_name: &str) -> Option<&'static str> {
         _ => return None,
     })
 }
+
+/// Publish failures, reported once per topic. A reliable writer refuses (after blocking 100 ms)
+/// when 8192 samples are unacknowledged: a subscriber that matched but does not acknowledge (a
+/// stuck or half-discovered observer) stalls the topic, and the run then times out.
+#[derive(Debug, Default)]
+pub struct PublishErrors {
+    warned: std::collections::BTreeSet<String>,
+    pub count: u64,
+}
+
+impl PublishErrors {
+    /// Counts a failed publish on `topic` and says so once per topic (on stderr via `tracing`
+    /// of the caller: the message is returned when it is new).
+    pub fn check<E: std::fmt::Debug>(&mut self, topic: &str, r: Result<(), E>) -> Option<String> {
+        let e = r.err()?;
+        self.count += 1;
+        if self.warned.insert(topic.to_string()) {
+            let mut m = format!("publishing on {topic} failed: {e:?}");
+            m.truncate(300);
+            m.push_str(" — a reliable subscriber on this topic may have stopped acknowledging (RustDDS blocks a writer with 8192 unacknowledged samples)");
+            return Some(m);
+        }
+        None
+    }
+}

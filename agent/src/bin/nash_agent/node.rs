@@ -85,6 +85,9 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
     let mut cached: Option<Cached> = None;
     let mut previous: Option<Cached> = None;
     let mut refused: u64 = 0;
+    let mut pub_errors = nash_msgs::PublishErrors::default();
+    let est_topic = cfg.names.estimates(i + 1).map(|n| n.to_string()).unwrap_or_default();
+    let ctl_topic = cfg.names.control(i + 1).map(|n| n.to_string()).unwrap_or_default();
     let mut evaluated_last = false;
     let begin = Instant::now();
     let mut last_heard = Instant::now();
@@ -174,18 +177,18 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
                     if t.to_bits() != m.t.to_bits() { debug!("round {}.{}: coordinator time {} vs local {}", r.0, r.1, m.t, t); }
                     let e = player.estimates(&m.action);
                     let msg = Estimates { run_id: m.run_id.clone(), player: me, step: r.0, stage: r.1, action: e.action.clone(), estimates: e.estimates.clone() };
-                    let _ = pub_est.publish(msg.clone());
+                    if let Some(m) = pub_errors.check(&est_topic, pub_est.publish(msg.clone())) { warn!("{m}"); }
                     cached = Some(Cached { round: r, estimates: msg, control: None });
                     x_i = Some(m.action);
                     last_flag = m.last;
                 } else if cached.as_ref().is_some_and(|c| c.round == r) {
                     // Retransmission of the round in progress: publish our estimates again.
                     let c = cached.as_ref().unwrap();
-                    let _ = pub_est.publish(c.estimates.clone());
+                    if let Some(m) = pub_errors.check(&est_topic, pub_est.publish(c.estimates.clone())) { warn!("{m}"); }
                 } else if let Some(p) = previous.as_ref().filter(|p| p.round == r) {
                     // Retransmission of the round we finished: somebody missed our messages.
-                    let _ = pub_est.publish(p.estimates.clone());
-                    if let Some(c) = &p.control { let _ = pub_ctl.publish(c.clone()); }
+                    if let Some(m) = pub_errors.check(&est_topic, pub_est.publish(p.estimates.clone())) { warn!("{m}"); }
+                    if let Some(c) = &p.control { if let Some(m) = pub_errors.check(&ctl_topic, pub_ctl.publish(c.clone())) { warn!("{m}"); } }
                 } else {
                     debug!("player {me}: measurement of round {}.{} ignored (expecting {}.{})", r.0, r.1, expected.0, expected.1);
                     continue;
@@ -217,7 +220,7 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
                 };
                 let est = if expected.1 == 0 { cached.as_ref().map(|c| c.estimates.estimates.clone()).unwrap_or_default() } else { Vec::new() };
                 let msg = Control { run_id: run_id.clone().unwrap_or_default(), player: me, step: expected.0, stage: expected.1, u: c.u, z_hat: c.z_hat, estimates: est };
-                let _ = pub_ctl.publish(msg.clone());
+                if let Some(m) = pub_errors.check(&ctl_topic, pub_ctl.publish(msg.clone())) { warn!("{m}"); }
                 if !last_flag {
                     player.commit();
                 } else {
