@@ -198,3 +198,79 @@ fn ctrl_c_on_a_player_ends_the_run() {
     assert!(run.coordinator_log().contains("player 1 stopped answering"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn players_end_when_the_coordinator_is_killed() {
+    let dir = temp_dir("coordinator-killed");
+    let scenario = shortened("example1_rise", 20.0, &dir);
+    let out = dir.join("run");
+    let mut run = DistributedRun::start(&scenario, 5, 26, &out, &["--real-time-factor", "1"], &["--timeout", "2"], &|_| scenario.clone());
+    let start = Instant::now();
+    while !run.coordinator_log().contains("running") && start.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(800));
+    run.coordinator.kill().unwrap();
+    let killed = Instant::now();
+    for p in 0..5 {
+        let c = wait_child(&mut run.agents[p], Duration::from_secs(10));
+        assert_eq!(c, Some(1), "player {} did not give up on its own: {}", p + 1, run.agent_log(p + 1));
+        assert!(run.agent_log(p + 1).contains("the coordinator has been silent"), "{}", run.agent_log(p + 1));
+    }
+    assert!(killed.elapsed() < Duration::from_secs(6), "players took {:?} (timeout 2 s)", killed.elapsed());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A node of our own that floods a run's topics with messages that must be refused: another run
+/// id, the wrong player, wrong lengths, and bytes that are not the type at all.
+fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
+    use nash_msgs::{Control, Estimates, Measurement, Names};
+    #[derive(serde::Serialize)]
+    struct Garbage {
+        a: u8,
+    }
+    let ctx = nash_msgs::context(domain, &nash_msgs::Network::Loopback).unwrap();
+    let mut node = nash_msgs::new_node(&ctx, "/nash", "rogue").unwrap();
+    let names = Names::new("/nash").unwrap();
+    let est = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(1).unwrap(), Estimates::type_name(), 16).unwrap();
+    let meas = nash_msgs::publisher::<Measurement>(&mut node, &names.measured_action(2).unwrap(), Measurement::type_name(), 16).unwrap();
+    let ctl = nash_msgs::publisher::<Control>(&mut node, &names.control(3).unwrap(), Control::type_name(), 16).unwrap();
+    let junk = nash_msgs::publisher::<Garbage>(&mut node, &names.estimates(4).unwrap(), Estimates::type_name(), 16).unwrap();
+    let mut k = 0u64;
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        let _ = est.publish(Estimates { run_id: "rogue".into(), player: 1, step: k, stage: 0, action: vec![1e9; 2], estimates: vec![1e9; 10] });
+        let _ = est.publish(Estimates { run_id: String::new(), player: 7, step: k, stage: 0, action: vec![1.0], estimates: vec![] });
+        let _ = meas.publish(Measurement { run_id: "rogue".into(), player: 2, step: k, stage: 0, last: false, t: 0.0, action: vec![5.0; 2] });
+        let _ = meas.publish(Measurement { run_id: String::new(), player: 9, step: 0, stage: 9, last: true, t: -1.0, action: vec![] });
+        let _ = ctl.publish(Control { run_id: "rogue".into(), player: 3, step: k, stage: 0, u: vec![1e9; 2], z_hat: vec![0.0; 2], estimates: vec![] });
+        let _ = junk.publish(Garbage { a: 7 });
+        k += 1;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
+    let dir = temp_dir("rogue");
+    let scenario = shortened("example1_rise_loss", 1.0, &dir);
+    let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let s2 = stop.clone();
+    let flood = std::thread::spawn(move || rogue(27, s2));
+    let mut run = DistributedRun::start(&scenario, 5, 27, &dist, &["--timeout", "10"], &[], &|_| scenario.clone());
+    let code = run.wait_coordinator(Duration::from_secs(240));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    flood.join().unwrap();
+    assert_eq!(code, Some(0), "{}", run.coordinator_log());
+    for p in 0..5 {
+        assert_eq!(wait_child(&mut run.agents[p], Duration::from_secs(10)), Some(0), "{}", run.agent_log(p + 1));
+        assert!(!run.agent_log(p + 1).contains("panicked"));
+    }
+    in_process(&scenario, &local);
+    assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "foreign messages changed the run");
+    assert!(summary(&dist)["messages"]["refused"].as_u64().unwrap() > 0, "the coordinator saw none of the rogue control inputs");
+    // The players say what they refused.
+    assert!(run.agent_log(2).contains("refused"), "{}", run.agent_log(2));
+    assert!(run.agent_log(5).contains("refused") || run.agent_log(3).contains("refused"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
