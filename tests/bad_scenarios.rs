@@ -135,3 +135,68 @@ fn binary_refuses_a_bad_file_with_its_name_and_no_panic() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("graph.edges"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// No input makes loading panic: thousands of deterministic random mutations of a valid file
+/// (bytes replaced, deleted, duplicated, lines swapped) either load or give an error.
+#[test]
+fn mutated_files_never_panic() {
+    let base = base().into_bytes();
+    let mut seed: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let alphabet = b" -+*/^()[]{}:,.0123456789exty_\n#\"'!&|";
+    let mut errors = 0;
+    for _ in 0..3000 {
+        let mut b = base.clone();
+        for _ in 0..1 + next() % 4 {
+            let at = (next() as usize) % b.len();
+            match next() % 4 {
+                0 => b[at] = alphabet[(next() as usize) % alphabet.len()],
+                1 => {
+                    b.remove(at);
+                }
+                2 => {
+                    let len = (next() as usize % 20).min(b.len() - at);
+                    let piece = b[at..at + len].to_vec();
+                    b.splice(at..at, piece);
+                }
+                _ => b.insert(at, alphabet[(next() as usize) % alphabet.len()]),
+            }
+        }
+        let text = String::from_utf8_lossy(&b).into_owned();
+        let r = std::panic::catch_unwind(|| Scenario::from_yaml(&text, "mutated.yaml"));
+        match r {
+            Ok(Ok(_)) => {}
+            Ok(Err(e)) => {
+                errors += 1;
+                assert!(e.to_string().starts_with("mutated.yaml: "), "{e}");
+            }
+            Err(_) => panic!("loading panicked on:\n{text}"),
+        }
+    }
+    assert!(errors > 1000, "the mutations should mostly be refused ({errors} errors)");
+}
+
+#[test]
+fn random_formulas_never_panic() {
+    let mut seed: u64 = 12345;
+    let mut next = move || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed >> 33
+    };
+    let pieces = ["x11", "x52", "t", "sin(", "exp(", "ln(", "sqrt(", "abs(", ")", "(", "+", "-", "*", "/", "^", "2", "0", "1e308", "1e-308", ".5", "pi", "e", "x", "_", " "];
+    for _ in 0..5000 {
+        let f: String = (0..1 + next() % 12).map(|_| pieces[(next() % pieces.len() as u64) as usize]).collect();
+        let yaml = base().replace("\"x21\", \"x22\"", &format!("\"{f}\", \"x22\"")).replacen(
+            "connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}",
+            &format!("formula: \"x11^2 + {f}\""),
+            1,
+        );
+        let r = std::panic::catch_unwind(|| Scenario::from_yaml(&yaml, "f.yaml"));
+        assert!(r.is_ok(), "panicked on formula `{f}`");
+    }
+}

@@ -468,7 +468,12 @@ impl Tape {
 /// for the error message when the name is unknown).
 pub fn parse(src: &str, resolve: &dyn Fn(&str) -> Result<usize, String>) -> Result<Expr, ExprError> {
     let chars: Vec<char> = src.chars().collect();
-    let mut p = Parser { chars: &chars, pos: 0, resolve };
+    // Bounds that keep every recursive walk of the tree (derivatives, compilation) far from the
+    // stack's end, whatever the input.
+    if chars.len() > MAX_FORMULA_CHARS {
+        return Err(ExprError::Syntax { column: MAX_FORMULA_CHARS, message: format!("formula longer than {MAX_FORMULA_CHARS} characters") });
+    }
+    let mut p = Parser { chars: &chars, pos: 0, resolve, depth: 0 };
     p.skip_ws();
     if p.pos >= chars.len() {
         return Err(ExprError::Syntax { column: 1, message: "empty formula".into() });
@@ -481,10 +486,16 @@ pub fn parse(src: &str, resolve: &dyn Fn(&str) -> Result<usize, String>) -> Resu
     Ok(e)
 }
 
+/// The longest formula accepted.
+pub const MAX_FORMULA_CHARS: usize = 4000;
+/// The deepest nesting of parentheses, calls, powers and signs accepted.
+pub const MAX_NESTING: usize = 100;
+
 struct Parser<'a> {
     chars: &'a [char],
     pos: usize,
     resolve: &'a dyn Fn(&str) -> Result<usize, String>,
+    depth: usize,
 }
 
 impl Parser<'_> {
@@ -524,6 +535,16 @@ impl Parser<'_> {
     }
 
     fn unary(&mut self) -> Result<Expr, ExprError> {
+        self.depth += 1;
+        if self.depth > MAX_NESTING {
+            return Err(self.error(format!("formula nested deeper than {MAX_NESTING} levels")));
+        }
+        let r = self.unary_inner();
+        self.depth -= 1;
+        r
+    }
+
+    fn unary_inner(&mut self) -> Result<Expr, ExprError> {
         match self.peek() {
             Some('-') => {
                 self.pos += 1;
@@ -701,5 +722,12 @@ mod tests {
         assert_eq!(p("abs(a)").derivative(0), Err(ExprError::NotSmooth("abs")));
         // abs of something that does not depend on the variable is fine
         assert_eq!(p("abs(b) + a").derivative(0).unwrap(), Expr::c(1.0));
+        let deep = format!("{}a{}", "(".repeat(500), ")".repeat(500));
+        assert!(matches!(parse(&deep, &vars), Err(ExprError::Syntax { .. })));
+        assert!(matches!(parse(&"-".repeat(300), &vars), Err(ExprError::Syntax { .. })));
+        let long = vec!["a"; 3000].join("+");
+        assert!(matches!(parse(&long, &vars), Err(ExprError::Syntax { .. })));
+        let ok = vec!["a"; 1000].join("+");
+        assert_eq!(p(&ok).derivative(0).unwrap().compile().eval(&[1.0, 0.0, 0.0]), 1000.0);
     }
 }

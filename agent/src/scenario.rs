@@ -521,8 +521,9 @@ impl Validator<'_> {
             return Err(self.err("dim", format!("must be at least 1, got {}", raw.dim)));
         }
         let (n, dim) = (raw.players as usize, raw.dim as usize);
-        if n > 10_000 || dim > 100 {
-            return Err(self.err("players", "too large (at most 10000 players of dimension at most 100)"));
+        // Every player estimates every action: the state is N·N·n numbers.
+        if n > 1000 || dim > 100 || n * n * dim > 20_000_000 {
+            return Err(self.err("players", format!("{n} players of dimension {dim} is too large (at most 1000 players, and N·N·n ≤ 2e7: each player estimates all N·n actions)")));
         }
         let nd = n * dim;
 
