@@ -99,7 +99,13 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
         if cli.record.is_some() {
             anyhow::bail!("--record records the topics of a distributed run; an --in-process run has none");
         }
-        let finished = in_process::run(&scenario, nash.x.clone(), |t, e| tracing::debug!(t, ne_error = e, "progress"))?;
+        let progress = progress::Progress::new(cli.quiet);
+        let start = std::time::Instant::now();
+        let finished = in_process::run(&scenario, nash.x.clone(), |t, e| {
+            let rounds = t / scenario.integration.dt * nash_agent::Stepper::stages(scenario.integration.method) as f64;
+            progress.update(t, scenario.integration.horizon, rounds / start.elapsed().as_secs_f64().max(1e-9), e, scenario.players);
+        })?;
+        progress.finish();
         let summary = finished.lockstep.recorder.summary(&scenario, "in_process", finished.wall_seconds, &nash);
         write_outputs(cli, &scenario, &finished.lockstep.recorder, &summary)?;
         return Ok(ExitCode::SUCCESS);
