@@ -48,23 +48,23 @@ impl Drop for Hosts {
     }
 }
 
-#[test]
-fn a_run_across_two_network_namespaces_equals_the_in_process_run() {
-    let hosts = Hosts::new(std::process::id() % 1000);
-    let dir = temp_dir("multihost");
-    let scenario = shortened("example2_pi_loss", 0.5, &dir);
-    let s = scenario.to_str().unwrap();
-    let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
+/// Runs the coordinator on host a and the five players on host b (`net_*`: the `--dds-network`
+/// of each side, or none); returns the coordinator's and the players' exit codes and its log.
+fn run_two_hosts(hosts: &Hosts, scenario: &str, out: &std::path::Path, domain: &str, net_a: Option<&str>, net_b: Option<&str>, startup: &str) -> (Option<i32>, Vec<Option<i32>>, String) {
+    let net = |n: Option<&str>| n.map(|a| vec!["--dds-network".to_string(), a.to_string()]).unwrap_or_default();
+    let log = out.with_extension("coordinator.log");
     let mut coord = Command::new("ip")
-        .args(["netns", "exec", &hosts.a, binary("nash_coordinator").to_str().unwrap(), "--scenario", s, "--out", dist.to_str().unwrap(), "--domain-id", "5", "--dds-network", "10.201.0.1", "--quiet", "--no-plots", "--startup-timeout", "30"])
+        .args(["netns", "exec", &hosts.a, binary("nash_coordinator").to_str().unwrap(), "--scenario", scenario, "--out", out.to_str().unwrap(), "--domain-id", domain, "--quiet", "--no-plots", "--startup-timeout", startup])
+        .args(net(net_a))
         .stdout(Stdio::null())
-        .stderr(std::fs::File::create(dir.join("coordinator.log")).unwrap())
+        .stderr(std::fs::File::create(&log).unwrap())
         .spawn()
         .unwrap();
     let mut agents: Vec<_> = (1..=5)
         .map(|p| {
             Command::new("ip")
-                .args(["netns", "exec", &hosts.b, binary("nash_agent").to_str().unwrap(), "--scenario", s, "--player", &p.to_string(), "--domain-id", "5", "--dds-network", "10.201.0.2", "--startup-timeout", "30"])
+                .args(["netns", "exec", &hosts.b, binary("nash_agent").to_str().unwrap(), "--scenario", scenario, "--player", &p.to_string(), "--domain-id", domain, "--startup-timeout", startup])
+                .args(net(net_b))
                 .stdout(Stdio::null())
                 .stderr(Stdio::null())
                 .spawn()
@@ -72,11 +72,20 @@ fn a_run_across_two_network_namespaces_equals_the_in_process_run() {
         })
         .collect();
     let code = wait_child(&mut coord, Duration::from_secs(120));
-    for a in &mut agents {
-        let _ = wait_child(a, Duration::from_secs(10));
-    }
-    let log = std::fs::read_to_string(dir.join("coordinator.log")).unwrap_or_default();
+    let codes = agents.iter_mut().map(|a| wait_child(a, Duration::from_secs(20))).collect();
+    (code, codes, std::fs::read_to_string(&log).unwrap_or_default())
+}
+
+#[test]
+fn a_run_across_two_network_namespaces_equals_the_in_process_run() {
+    let hosts = Hosts::new(std::process::id() % 1000);
+    let dir = temp_dir("multihost");
+    let scenario = shortened("example2_pi_loss", 0.5, &dir);
+    let s = scenario.to_str().unwrap();
+    let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
+    let (code, players, log) = run_two_hosts(&hosts, s, &dist, "5", Some("10.201.0.1"), Some("10.201.0.2"), "30");
     assert_eq!(code, Some(0), "{log}");
+    assert!(players.iter().all(|c| *c == Some(0)), "{players:?}");
     let st = Command::new(binary("nash_coordinator")).args(["--scenario", s, "--in-process", "--quiet", "--no-plots", "--out", local.to_str().unwrap()]).status().unwrap();
     assert!(st.success());
     assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the two-host run differs from the in-process run");
@@ -90,30 +99,9 @@ fn by_default_dds_does_not_leave_loopback() {
     let hosts = Hosts::new(std::process::id() % 1000 + 1000);
     let dir = temp_dir("multihost-default");
     let scenario = shortened("example1_rise", 0.5, &dir);
-    let s = scenario.to_str().unwrap();
-    let out = dir.join("run");
-    let mut coord = Command::new("ip")
-        .args(["netns", "exec", &hosts.a, binary("nash_coordinator").to_str().unwrap(), "--scenario", s, "--out", out.to_str().unwrap(), "--domain-id", "6", "--quiet", "--no-plots", "--startup-timeout", "4"])
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(dir.join("coordinator.log")).unwrap())
-        .spawn()
-        .unwrap();
-    let mut agents: Vec<_> = (1..=5)
-        .map(|p| {
-            Command::new("ip")
-                .args(["netns", "exec", &hosts.b, binary("nash_agent").to_str().unwrap(), "--scenario", s, "--player", &p.to_string(), "--domain-id", "6", "--startup-timeout", "5"])
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap()
-        })
-        .collect();
-    let code = wait_child(&mut coord, Duration::from_secs(30));
-    for a in &mut agents {
-        assert_eq!(wait_child(a, Duration::from_secs(15)), Some(1), "a player on the other host found a coordinator");
-    }
-    let log = std::fs::read_to_string(dir.join("coordinator.log")).unwrap_or_default();
+    let (code, players, log) = run_two_hosts(&hosts, scenario.to_str().unwrap(), &dir.join("run"), "6", None, None, "4");
     assert_eq!(code, Some(1), "{log}");
     assert!(log.contains("players [1, 2, 3, 4, 5] did not join"), "{log}");
+    assert!(players.iter().all(|c| *c == Some(1)), "a player on the other host found a coordinator: {players:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -199,7 +199,7 @@ pub fn domain_id(cli: Option<u16>) -> Result<u16, String> {
     Ok(id)
 }
 
-/// Builds the DDS participant, bound to `network` only (never `Context::new()`, which uses every
+/// Builds the DDS participant, bound to `network` only (never ros2-client's default context, which uses every
 /// interface and domain 0), and wraps it in a ros2-client context.
 pub fn context(domain: u16, network: &Network) -> Result<ros2_client::Context, String> {
     let b = rustdds::DomainParticipantBuilder::new(domain);
