@@ -17,5 +17,5 @@ pub mod scenario;
 pub use game::{Cost, Game, NashEquilibrium};
 pub use graph::Graph;
 pub use integrator::Stepper;
-pub use player::{ControlInput, Estimates, PiObserver, Player, RiseObserver};
+pub use player::{Consensus, ControlInput, Estimates, PiObserver, Player, RiseObserver};
 pub use scenario::{PlayerSpec, Scenario, ScenarioError};

@@ -45,6 +45,47 @@ pub fn consensus_derivative(theta_ij: f64, disagreement: f64, direct: f64) -> f6
     -theta_ij * (disagreement + direct)
 }
 
+/// Player i's consensus estimator (eq9/eq12, first line): its estimates y_i = (y_i1, ..., y_iN)
+/// of everybody's actions, driven by its live neighbours' estimates and actions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Consensus {
+    /// Zero-based index of the player that owns it.
+    pub player: usize,
+    pub dim: usize,
+    /// θ_ij = θ θ̄_ij for every j.
+    pub theta: Vec<f64>,
+    pub self_estimate: SelfEstimate,
+}
+
+impl Consensus {
+    /// dy_i/dt for every j and coordinate, into `out` (N·n values), given y_i (with y_ii filled in
+    /// per the self-estimate convention) and (a_ik, estimates of k) for the live neighbours k.
+    /// Under the default convention y_ii := x_i is not a state and its derivative is 0.
+    pub fn derivative(&self, y_i: &[f64], live: &[(f64, &Estimates)], out: &mut [f64]) {
+        let (i, n) = (self.player, self.dim);
+        for (j, &theta_ij) in self.theta.iter().enumerate() {
+            for a in 0..n {
+                let c = j * n + a;
+                if j == i && self.self_estimate == SelfEstimate::Measured {
+                    out[c] = 0.0;
+                    continue;
+                }
+                let y_ij = y_i[c];
+                let mut disagreement = 0.0;
+                let mut direct = 0.0;
+                for &(a_ik, msg) in live {
+                    disagreement += a_ik * (y_ij - msg.estimates[c]);
+                    if msg.player == j {
+                        // a_ij (y_ij - x_j): a neighbour's action is directly accessible.
+                        direct = a_ik * (y_ij - msg.action[a]);
+                    }
+                }
+                out[c] = consensus_derivative(theta_ij, disagreement, direct);
+            }
+        }
+    }
+}
+
 /// eq8 = eq11: u_i = -∂f_i/∂x_i (y_i) - ẑ_i, per coordinate.
 #[inline]
 pub fn control_law(gradient_at_estimate: f64, z_hat: f64) -> f64 {
@@ -100,6 +141,7 @@ enum Observer {
 #[derive(Debug, Clone)]
 pub struct Player {
     spec: PlayerSpec,
+    consensus: Consensus,
     observer: Observer,
     stepper: Stepper,
     /// Scratch: y_i with y_ii filled in per the self-estimate convention.
@@ -125,6 +167,7 @@ impl Player {
         let len = state.len();
         Player {
             stepper: Stepper::new(spec.method, spec.dt, state),
+            consensus: Consensus { player: spec.index, dim: spec.dim, theta: spec.theta.clone(), self_estimate: spec.self_estimate },
             observer,
             y_eval: vec![0.0; nd],
             gradient: vec![0.0; spec.dim],
@@ -195,27 +238,7 @@ impl Player {
             self.y_eval[i * n..(i + 1) * n].copy_from_slice(x_i);
         }
         // Consensus (eq9/eq12, first line), for every j and coordinate.
-        for j in 0..np {
-            let own = j == i;
-            for a in 0..n {
-                let c = j * n + a;
-                if own && self.spec.self_estimate == SelfEstimate::Measured {
-                    self.derivative[c] = 0.0; // y_ii := x_i is not a state
-                    continue;
-                }
-                let y_ij = self.y_eval[c];
-                let mut neighbour_terms = 0.0;
-                let mut direct = 0.0;
-                for &(a_ik, msg) in &live {
-                    neighbour_terms += a_ik * (y_ij - msg.estimates[c]);
-                    if msg.player == j {
-                        // a_ij (y_ij - x_j): a neighbour's action is directly accessible.
-                        direct = a_ik * (y_ij - msg.action[a]);
-                    }
-                }
-                self.derivative[c] = consensus_derivative(self.spec.theta[j], neighbour_terms, direct);
-            }
-        }
+        self.consensus.derivative(&self.y_eval, &live, &mut self.derivative[..nd]);
         // Control law (eq8/eq11) at the estimate y_i.
         self.spec.cost.own_gradient(&self.y_eval, &mut self.gradient);
         let mut u = vec![0.0; n];
@@ -269,6 +292,24 @@ mod tests {
         assert_eq!(dx, 1.0 + 2.0 + 9.0 * -0.25);
         assert_eq!(dz, 20.0 * -0.25 - 3.0);
         assert_eq!(o.derivative(0.0, 1.0, 1.0, 0.0).1, 0.0, "sgn(0) = 0");
+    }
+
+    #[test]
+    fn consensus_is_eq9_first_line() {
+        // Player 0 of 3 (n = 1), neighbour 1 with a_01 = 2; θ_0j = 10.
+        let c = Consensus { player: 0, dim: 1, theta: vec![10.0; 3], self_estimate: SelfEstimate::Measured };
+        let nb = Estimates { player: 1, action: vec![0.5], estimates: vec![1.0, 0.5, -1.0] };
+        let y = [3.0, 2.0, 1.0]; // y_00 = x_0 = 3
+        let mut out = [9.0; 3];
+        c.derivative(&y, &[(2.0, &nb)], &mut out);
+        assert_eq!(out[0], 0.0, "y_ii := x_i is not a state");
+        // j = 1 (the neighbour): -10 (2 (2 - 0.5) + 2 (2 - 0.5))
+        assert_eq!(out[1], -10.0 * (2.0 * 1.5 + 2.0 * 1.5));
+        // j = 2 (not a neighbour): -10 (2 (1 - (-1)))
+        assert_eq!(out[2], -10.0 * (2.0 * 2.0));
+        let literal = Consensus { self_estimate: SelfEstimate::Literal, ..c };
+        literal.derivative(&y, &[(2.0, &nb)], &mut out);
+        assert_eq!(out[0], -10.0 * (2.0 * (3.0 - 1.0)), "literal: a_ii = 0, only the disagreement");
     }
 
     #[test]
