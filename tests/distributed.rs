@@ -25,8 +25,19 @@ fn summary(dir: &Path) -> serde_json::Value {
 }
 
 fn bit_equal(name: &str, domain: u16) {
-    let dir = temp_dir(name);
-    let scenario = shortened(name, HORIZON, &dir);
+    bit_equal_with(name, domain, HORIZON, None);
+}
+
+/// `method`: replace the integrator (None: the file's RK4).
+fn bit_equal_with(name: &str, domain: u16, horizon: f64, method: Option<&str>) {
+    let dir = temp_dir(&format!("{name}-{}", method.unwrap_or("rk4")));
+    let scenario = shortened(name, horizon, &dir);
+    if let Some(m) = method {
+        let text = std::fs::read_to_string(&scenario).unwrap().replace("method: rk4", &format!("method: {m}"));
+        std::fs::write(&scenario, text).unwrap();
+    }
+    let stages: u64 = if method == Some("euler") { 1 } else { 4 };
+    let steps = (horizon / 0.001).round() as u64;
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
     let mut run = DistributedRun::start(&scenario, 5, domain, &dist, &["--timeout", "10"], &[], &|_| scenario.clone());
     let code = run.wait_coordinator(Duration::from_secs(240));
@@ -45,8 +56,13 @@ fn bit_equal(name: &str, domain: u16) {
     let lt = std::fs::read(local.join("trajectory.csv")).unwrap();
     assert!(dt == lt, "{name}: the distributed trajectory differs from the in-process one");
     assert_eq!(d["messages"]["refused"], 0);
-    assert_eq!(d["rounds"].as_u64().unwrap(), 4 * 2500 + 1);
+    assert_eq!(d["rounds"].as_u64().unwrap(), stages * steps + 1);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn euler_is_bit_equal_too() {
+    bit_equal_with("example2_pi_loss", 19, 2.5, Some("euler"));
 }
 
 #[test]
@@ -272,5 +288,23 @@ fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
     // The players say what they refused.
     assert!(run.agent_log(2).contains("refused"), "{}", run.agent_log(2));
     assert!(run.agent_log(5).contains("refused") || run.agent_log(3).contains("refused"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn namespace_remapping_is_honoured() {
+    let dir = temp_dir("namespace");
+    let scenario = shortened("example1_pi", 0.3, &dir);
+    let out = dir.join("run");
+    let ros = ["--ros-args", "-r", "__ns:=/team_b"];
+    let mut run = DistributedRun::start(&scenario, 5, 28, &out, &ros, &ros, &|_| scenario.clone());
+    assert_eq!(run.wait_coordinator(Duration::from_secs(60)), Some(0), "{}", run.coordinator_log());
+    assert!(run.coordinator_log().contains("namespace=/team_b"), "{}", run.coordinator_log());
+    assert!(run.agent_log(1).contains("/team_b/player_1"), "{}", run.agent_log(1));
+    // Players in another namespace are not this run's: the coordinator waits for them in vain.
+    let out2 = dir.join("run2");
+    let mut other = DistributedRun::start(&scenario, 5, 29, &out2, &["--ros-args", "-r", "__ns:=/team_a", "--", "--startup-timeout", "3"], &["--startup-timeout", "4"], &|_| scenario.clone());
+    assert_eq!(other.wait_coordinator(Duration::from_secs(30)), Some(1));
+    assert!(other.coordinator_log().contains("did not join"), "{}", other.coordinator_log());
     let _ = std::fs::remove_dir_all(&dir);
 }
