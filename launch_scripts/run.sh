@@ -2,7 +2,7 @@
 # Runs one scenario distributed: the coordinator and one nash_agent process per player, each its
 # own ROS 2 node, on DDS over loopback. Builds what is missing first. Ctrl-C stops every process.
 #
-#   launch_scripts/run.sh [SCENARIO.yaml] [--out DIR] [-- extra nash_coordinator options]
+#   launch_scripts/run.sh [SCENARIO.yaml | NAME] [--out DIR] [-- extra nash_coordinator options]
 #
 # With no scenario it runs the paper's Example 1 with the RISE observer. The summary is printed
 # at the end; summary.json, trajectory.csv and the figures are written to DIR
@@ -21,7 +21,9 @@ while [ $# -gt 0 ]; do
     *) scenario="$1"; shift ;;
   esac
 done
-[ -f "$scenario" ] || { echo "run.sh: no scenario file $scenario" >&2; exit 2; }
+# A bare name (example2_pi_loss) means one of the shipped scenarios.
+if [ ! -f "$scenario" ] && [ -f "$here/scenarios/$scenario.yaml" ]; then scenario="$here/scenarios/$scenario.yaml"; fi
+[ -f "$scenario" ] || { echo "run.sh: no scenario file $scenario (nor $here/scenarios/$scenario.yaml)" >&2; exit 2; }
 players=$(awk '/^players:/ {print $2; exit}' "$scenario")
 case "$players" in ''|*[!0-9]*) echo "run.sh: $scenario: no 'players: N' line" >&2; exit 2 ;; esac
 name=$(awk '/^name:/ {print $2; exit}' "$scenario"); name=${name:-$(basename "$scenario" .yaml)}

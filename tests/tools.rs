@@ -106,3 +106,20 @@ fn sweep_refuses_bad_arguments_clearly() {
         assert!(!err.contains("panicked"));
     }
 }
+
+#[test]
+fn the_paper_cases_run_by_name_from_any_directory() {
+    let dir = temp_dir("by-name");
+    let out = Command::new(binary("nash_coordinator"))
+        .current_dir(&dir)
+        .args(["--scenario", "example2_rise", "--in-process", "--quiet", "--no-plots", "--out", "o"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("o/summary.json")).unwrap()).unwrap();
+    assert_eq!(s["scenario"], "example2_rise");
+    let bad = Command::new(binary("nash_coordinator")).current_dir(&dir).args(["--scenario", "example9", "--in-process"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("example9: cannot read the scenario"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

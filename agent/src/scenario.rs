@@ -22,8 +22,8 @@ use crate::graph::Graph;
 /// What is wrong with a scenario file.
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
-    #[error("{file}: cannot read the scenario: {source}")]
-    Io { file: String, source: std::io::Error },
+    #[error("{file}: cannot read the scenario: {error}")]
+    Io { file: String, error: std::io::Error },
     #[error("{file}: not a valid scenario: {message}")]
     Syntax { file: String, message: String },
     #[error("{file}: field `{field}`: {message}")]
@@ -335,7 +335,7 @@ impl Scenario {
     /// Loads and validates a scenario file.
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
         let file = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| ScenarioError::Io { file: file.clone(), source })?;
+        let bytes = std::fs::read(path).map_err(|error| ScenarioError::Io { file: file.clone(), error })?;
         let text = String::from_utf8(bytes).map_err(|e| ScenarioError::Syntax {
             file: file.clone(),
             message: format!("not UTF-8 text ({e})"),
@@ -391,6 +391,30 @@ impl Scenario {
         let body = if uniform { body } else { format!("{body} (player 1; gains differ per player)") };
         format!("θ={} {}", self.theta, body)
     }
+}
+
+/// Where the shipped scenarios live, relative to the repository root.
+pub const SHIPPED_DIR: &str = "launch_scripts/scenarios";
+
+/// Resolves a `--scenario` argument: an existing path as it is; otherwise a bare name such as
+/// `example1_rise` is looked up as `launch_scripts/scenarios/<name>.yaml` under the current
+/// directory and under the repository the running binary was built in (target/<profile>/..).
+pub fn resolve_path(arg: &Path) -> PathBuf {
+    if arg.exists() || arg.components().count() > 1 || arg.extension().is_some() {
+        return arg.to_path_buf();
+    }
+    let file = format!("{}.yaml", arg.display());
+    let mut roots = vec![PathBuf::from(".")];
+    if let Ok(exe) = std::env::current_exe() {
+        if let Some(repo) = exe.parent().and_then(|d| d.parent()).and_then(|d| d.parent()) {
+            roots.push(repo.to_path_buf());
+        }
+    }
+    roots
+        .into_iter()
+        .map(|r| r.join(SHIPPED_DIR).join(&file))
+        .find(|p| p.exists())
+        .unwrap_or_else(|| arg.to_path_buf())
 }
 
 /// The canonical name of coordinate `c`: `x{i}_{k}`, or `x{i}` when n = 1.

@@ -20,7 +20,7 @@ use nash_coordinator::{in_process, plot, record::Summary, Recorder};
 #[derive(Debug, Parser)]
 #[command(name = "nash_coordinator", version, about = "Simulates the plant and drives a distributed robust Nash equilibrium seeking run")]
 struct Cli {
-    /// The scenario file (YAML).
+    /// The scenario file (YAML), or the name of a shipped one (example1_rise, example2_pi_loss, ...).
     #[arg(long)]
     scenario: PathBuf,
     /// Run every player in this process (no middleware).
@@ -85,7 +85,7 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
-    let scenario = Scenario::load(&cli.scenario)?;
+    let scenario = Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
     let game = Game { players: scenario.players, dim: scenario.dim, costs: &scenario.costs };
     let nash = game.solve_nash(&scenario.initial_action).with_context(|| format!("{}: computing the Nash equilibrium", cli.scenario.display()))?;
     if !nash.strongly_monotone {

@@ -17,7 +17,7 @@ use clap::Parser;
 #[derive(Debug, Parser)]
 #[command(name = "nash_agent", version, about = "One player of a distributed robust Nash equilibrium seeking run (a ROS 2 node)")]
 pub struct Cli {
-    /// The scenario file (YAML); must be the coordinator's (same bytes).
+    /// The scenario file (YAML), or the name of a shipped one; must be the coordinator's (same bytes).
     #[arg(long)]
     pub scenario: PathBuf,
     /// Which player this is (1-based).
@@ -64,7 +64,7 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli, ros: nash_msgs::RosArgs) -> Result<ExitCode> {
-    let scenario = nash_agent::Scenario::load(&cli.scenario)?;
+    let scenario = nash_agent::Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
     if cli.player < 1 || cli.player > scenario.players {
         anyhow::bail!("--player {}: out of range (the scenario {} has players 1..={})", cli.player, cli.scenario.display(), scenario.players);
     }
