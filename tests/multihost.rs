@@ -22,8 +22,10 @@ fn ip(args: &[&str]) {
 impl Hosts {
     fn new(tag: u32) -> Hosts {
         let (a, b) = (format!("nash{tag}a"), format!("nash{tag}b"));
-        let _ = Command::new("ip").args(["netns", "del", &a]).status();
-        let _ = Command::new("ip").args(["netns", "del", &b]).status();
+        // Left over from an earlier run that was killed, if any.
+        for ns in [&a, &b] {
+            let _ = Command::new("ip").args(["netns", "del", ns]).stderr(Stdio::null()).status();
+        }
         ip(&["netns", "add", &a]);
         ip(&["netns", "add", &b]);
         let h = Hosts { a, b };
