@@ -105,11 +105,7 @@ fn a_killed_player_ends_the_run_within_the_timeout_naming_it() {
     let out = dir.join("run");
     let mut run = DistributedRun::start(&scenario, 5, 21, &out, &["--timeout", "2", "--real-time-factor", "2"], &[], &|_| scenario.clone());
     // Wait until the run is under way, then kill player 3.
-    let start = Instant::now();
-    while !run.coordinator_log().contains("running") && start.elapsed() < Duration::from_secs(30) {
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    std::thread::sleep(Duration::from_millis(1500));
+    run.wait_running(Duration::from_millis(1500));
     run.agents[2].kill().unwrap();
     let killed = Instant::now();
     let code = run.wait_coordinator(Duration::from_secs(30));
@@ -182,11 +178,7 @@ fn ctrl_c_on_the_coordinator_ends_every_process_cleanly() {
     let scenario = shortened("example1_pi", 20.0, &dir);
     let out = dir.join("run");
     let mut run = DistributedRun::start(&scenario, 5, 24, &out, &["--real-time-factor", "1"], &[], &|_| scenario.clone());
-    let start = Instant::now();
-    while !run.coordinator_log().contains("running") && start.elapsed() < Duration::from_secs(30) {
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    std::thread::sleep(Duration::from_millis(800));
+    run.wait_running(Duration::from_millis(800));
     interrupt(&run.coordinator);
     assert_eq!(run.wait_coordinator(Duration::from_secs(10)), Some(130), "{}", run.coordinator_log());
     let s = summary(&out);
@@ -203,11 +195,7 @@ fn ctrl_c_on_a_player_ends_the_run() {
     let scenario = shortened("example1_pi", 20.0, &dir);
     let out = dir.join("run");
     let mut run = DistributedRun::start(&scenario, 5, 25, &out, &["--real-time-factor", "1", "--timeout", "2"], &[], &|_| scenario.clone());
-    let start = Instant::now();
-    while !run.coordinator_log().contains("running") && start.elapsed() < Duration::from_secs(30) {
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    std::thread::sleep(Duration::from_millis(800));
+    run.wait_running(Duration::from_millis(800));
     interrupt(&run.agents[0]);
     assert_eq!(wait_child(&mut run.agents[0], Duration::from_secs(5)), Some(130), "{}", run.agent_log(1));
     assert_eq!(run.wait_coordinator(Duration::from_secs(10)), Some(1));
@@ -221,11 +209,7 @@ fn players_end_when_the_coordinator_is_killed() {
     let scenario = shortened("example1_rise", 20.0, &dir);
     let out = dir.join("run");
     let mut run = DistributedRun::start(&scenario, 5, 26, &out, &["--real-time-factor", "1"], &["--timeout", "2"], &|_| scenario.clone());
-    let start = Instant::now();
-    while !run.coordinator_log().contains("running") && start.elapsed() < Duration::from_secs(30) {
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    std::thread::sleep(Duration::from_millis(800));
+    run.wait_running(Duration::from_millis(800));
     run.coordinator.kill().unwrap();
     let killed = Instant::now();
     for p in 0..5 {

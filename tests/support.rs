@@ -118,6 +118,15 @@ impl DistributedRun {
         wait_child(&mut self.coordinator, limit)
     }
 
+    /// Waits (at most 30 s) until the coordinator says the run is under way, then `settle` more.
+    pub fn wait_running(&self, settle: std::time::Duration) {
+        let start = std::time::Instant::now();
+        while !self.coordinator_log().contains("running") && start.elapsed() < std::time::Duration::from_secs(30) {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        std::thread::sleep(settle);
+    }
+
     pub fn coordinator_log(&self) -> String {
         std::fs::read_to_string(self.out.with_extension("coordinator.log")).unwrap_or_default()
     }

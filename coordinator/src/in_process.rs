@@ -43,7 +43,7 @@ pub fn run(s: &Scenario, x_star: Vec<f64>, mut progress: impl FnMut(f64, f64)) -
             }
         }
         if r.stage == 0 && r.step % every == 0 {
-            let e = x.iter().zip(&ls.recorder.x_star).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+            let e = crate::record::distance(&x, &ls.recorder.x_star);
             progress(r.t, e);
         }
         let est: Vec<&[f64]> = published.iter().map(|e| e.estimates.as_slice()).collect();

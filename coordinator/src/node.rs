@@ -18,7 +18,7 @@ use tracing::{debug, info, warn};
 
 use nash_agent::player::ControlInput;
 use nash_agent::Scenario;
-use nash_coordinator::record::MessageCounts;
+use nash_coordinator::record::{distance as dist, MessageCounts};
 use nash_coordinator::Lockstep;
 use nash_msgs::{phase, Clock, Control, Estimates, Join, Measurement, Names, Network, RunStatus};
 
@@ -50,9 +50,6 @@ pub struct Outcome {
     pub recording: Option<(std::path::PathBuf, u64)>,
 }
 
-fn dist(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum::<f64>().sqrt()
-}
 
 pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome> {
     let np = s.players;

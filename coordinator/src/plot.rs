@@ -118,35 +118,12 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &R
     let mut chart_builder = ChartBuilder::on(root);
     chart_builder.caption(title, ("sans-serif", 20)).margin(12).x_label_area_size(45).y_label_area_size(70);
     let outages: Vec<(f64, f64)> = s.schedule.outages.iter().map(|o| (o.from.max(0.0), o.to.min(t_end))).collect();
-    match kind {
-        Kind::Error => {
-            let lo = lo.max(1e-12) * 0.5;
-            let hi = hi * 2.0;
-            let mut c = chart_builder.build_cartesian_2d(0.0..t_end, (lo..hi).log_scale()).map_err(|x| e(&x))?;
-            c.configure_mesh().x_desc("t [s]").y_desc("||x - x*|| (log)").label_style(("sans-serif", 14)).draw().map_err(|x| e(&x))?;
-            for &(a, b) in &outages {
-                c.draw_series(std::iter::once(Rectangle::new([(a, lo), (b, hi)], RGBColor(255, 200, 200).mix(0.5).filled())))
-                    .map_err(|x| e(&x))?
-                    .label("communication lost")
-                    .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], RGBColor(255, 200, 200).filled()));
-            }
-            for (k, (name, pts)) in series.iter().enumerate() {
-                let col = palette(k);
-                c.draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2))).map_err(|x| e(&x))?.label(name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], col.stroke_width(2)));
-            }
-            c.configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 13))
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()
-                .map_err(|x| e(&x))?;
-        }
-        _ => {
-            let (lo, hi) = (lo - pad, hi + pad);
-            let mut c = chart_builder.build_cartesian_2d(0.0..t_end, lo..hi).map_err(|x| e(&x))?;
-            let ydesc = if matches!(kind, Kind::Actions) { "action x_ik" } else { "z_ik - ẑ_ik" };
-            c.configure_mesh().x_desc("t [s]").y_desc(ydesc).label_style(("sans-serif", 14)).draw().map_err(|x| e(&x))?;
+    // One body for the log (error) and the linear (actions, observer) charts.
+    macro_rules! body {
+        ($c:expr, $lo:expr, $hi:expr, $ydesc:expr) => {{
+            let (lo, hi) = ($lo, $hi);
+            let mut c = $c;
+            c.configure_mesh().x_desc("t [s]").y_desc($ydesc).label_style(("sans-serif", 14)).draw().map_err(|x| e(&x))?;
             for &(a, b) in &outages {
                 c.draw_series(std::iter::once(Rectangle::new([(a, lo), (b, hi)], RGBColor(255, 200, 200).mix(0.5).filled())))
                     .map_err(|x| e(&x))?
@@ -168,6 +145,17 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &R
                 .position(SeriesLabelPosition::UpperRight)
                 .draw()
                 .map_err(|x| e(&x))?;
+        }};
+    }
+    match kind {
+        Kind::Error => {
+            let (lo, hi) = (lo.max(1e-12) * 0.5, hi * 2.0);
+            body!(chart_builder.build_cartesian_2d(0.0..t_end, (lo..hi).log_scale()).map_err(|x| e(&x))?, lo, hi, "||x - x*|| (log)");
+        }
+        Kind::Actions | Kind::Observer => {
+            let (lo, hi) = (lo - pad, hi + pad);
+            let ydesc = if matches!(kind, Kind::Actions) { "action x_ik" } else { "z_ik - ẑ_ik" };
+            body!(chart_builder.build_cartesian_2d(0.0..t_end, lo..hi).map_err(|x| e(&x))?, lo, hi, ydesc);
         }
     }
     Ok(())

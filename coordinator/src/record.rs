@@ -33,7 +33,8 @@ pub struct Recorder {
     pub final_action: Vec<f64>,
 }
 
-fn dist(a: &[f64], b: &[f64]) -> f64 {
+/// The Euclidean distance ||a - b||.
+pub fn distance(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum::<f64>().sqrt()
 }
 
@@ -54,12 +55,12 @@ impl Recorder {
     /// Records the state at the start of step `step` (stage 0). `estimates` are the players'
     /// published y_i, concatenated.
     pub fn record(&mut self, step: u64, last: bool, x: &[f64], z_hat: &[f64], z: &[f64], estimates: &[&[f64]]) {
-        let e = dist(x, &self.x_star);
+        let e = distance(x, &self.x_star);
         self.ne_errors.push(e);
-        self.observer_errors.push(dist(z, z_hat));
+        self.observer_errors.push(distance(z, z_hat));
         self.final_action.copy_from_slice(x);
         if step % self.stride == 0 || last {
-            let consensus_error = estimates.iter().map(|y| dist(y, x).powi(2)).sum::<f64>().sqrt();
+            let consensus_error = estimates.iter().map(|y| distance(y, x).powi(2)).sum::<f64>().sqrt();
             self.samples.push(Sample {
                 t: step as f64 * self.dt,
                 x: x.to_vec(),

@@ -396,3 +396,18 @@ impl PublishErrors {
         None
     }
 }
+
+/// What both binaries do first: log to stderr with `tracing` (RUST_LOG, default `info` with
+/// RustDDS and ros2-client quiet; colours only on a terminal), and split off `--ros-args`.
+/// On a bad `--ros-args` it prints the error and returns exit code 2.
+pub fn process_start(program: &str) -> Result<(Vec<String>, RosArgs), std::process::ExitCode> {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,rustdds=error,ros2_client=error".into()))
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
+    split_ros_args(std::env::args().collect()).map_err(|e| {
+        eprintln!("{program}: error: {e}");
+        std::process::ExitCode::from(2)
+    })
+}

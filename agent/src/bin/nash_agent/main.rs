@@ -41,17 +41,9 @@ pub struct Cli {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,rustdds=error,ros2_client=error".into()))
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
-    let (args, ros) = match nash_msgs::split_ros_args(std::env::args().collect()) {
+    let (args, ros) = match nash_msgs::process_start("nash_agent") {
         Ok(x) => x,
-        Err(e) => {
-            eprintln!("nash_agent: error: {e}");
-            return ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
     let cli = Cli::parse_from(args);
     match run(cli, ros) {
