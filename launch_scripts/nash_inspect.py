@@ -11,7 +11,7 @@ the Python class of the type the graph reports for it (nash_msgs/msg/*, rosgraph
 any other type whose Python package is installed) and prints each message, YAML-like or as JSON
 lines. `rate` measures how many messages per second arrive, like `ros2 topic hz`.
 
-Every command uses the QoS of the run's topics (reliable, volatile, keep last 16), keeps DDS on
+Every command reads best effort, volatile, keep last 16 (it matches every writer of a run), keeps DDS on
 loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and ends by itself (timeouts everywhere).
 Options common to all commands: --domain-id D (default: ROS_DOMAIN_ID, else 0), --wait S (how
 long to wait for discovery or for the topic to appear).
@@ -70,11 +70,12 @@ def _import_rclpy():
 
 
 def run_qos():
-    """Reliable, volatile, keep last 16: what the Rust nodes use for every topic of a run."""
+    """Best effort, volatile, keep last 16: it matches every writer of a run (the round topics
+    and /clock are best effort, the status and join topics reliable)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(
-        reliability=ReliabilityPolicy.RELIABLE,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.VOLATILE,
         history=HistoryPolicy.KEEP_LAST,
         depth=QOS_DEPTH,

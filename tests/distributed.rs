@@ -232,16 +232,16 @@ fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
     let ctx = nash_msgs::context(domain, &nash_msgs::Network::Loopback).unwrap();
     let mut node = nash_msgs::new_node(&ctx, "/nash", "rogue").unwrap();
     let names = Names::new("/nash").unwrap();
-    let est = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(1).unwrap(), Estimates::type_name(), 16).unwrap();
-    let meas = nash_msgs::publisher::<Measurement>(&mut node, &names.measured_action(2).unwrap(), Measurement::type_name(), 16).unwrap();
-    let ctl = nash_msgs::publisher::<Control>(&mut node, &names.control(3).unwrap(), Control::type_name(), 16).unwrap();
-    let junk = nash_msgs::publisher::<Garbage>(&mut node, &names.estimates(4).unwrap(), Estimates::type_name(), 16).unwrap();
+    let est = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(1).unwrap(), Estimates::type_name(), nash_msgs::Traffic::Round).unwrap();
+    let meas = nash_msgs::publisher::<Measurement>(&mut node, &names.measured_action(2).unwrap(), Measurement::type_name(), nash_msgs::Traffic::Round).unwrap();
+    let ctl = nash_msgs::publisher::<Control>(&mut node, &names.control(3).unwrap(), Control::type_name(), nash_msgs::Traffic::Round).unwrap();
+    let junk = nash_msgs::publisher::<Garbage>(&mut node, &names.estimates(4).unwrap(), Estimates::type_name(), nash_msgs::Traffic::Round).unwrap();
     let mut k = 0u64;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         let _ = est.publish(Estimates { run_id: "rogue".into(), player: 1, step: k, stage: 0, action: vec![1e9; 2], estimates: vec![1e9; 10] });
         let _ = est.publish(Estimates { run_id: String::new(), player: 7, step: k, stage: 0, action: vec![1.0], estimates: vec![] });
-        let _ = meas.publish(Measurement { run_id: "rogue".into(), player: 2, step: k, stage: 0, last: false, t: 0.0, action: vec![5.0; 2] });
-        let _ = meas.publish(Measurement { run_id: String::new(), player: 9, step: 0, stage: 9, last: true, t: -1.0, action: vec![] });
+        let _ = meas.publish(Measurement { run_id: "rogue".into(), player: 2, step: k, stage: 0, last: false, t: 0.0, action: vec![5.0; 2], neighbours: vec![1, 3], neighbour_actions: vec![5.0; 4] });
+        let _ = meas.publish(Measurement { run_id: String::new(), player: 9, step: 0, stage: 9, last: true, t: -1.0, action: vec![], neighbours: vec![], neighbour_actions: vec![] });
         let _ = ctl.publish(Control { run_id: "rogue".into(), player: 3, step: k, stage: 0, u: vec![1e9; 2], z_hat: vec![0.0; 2], estimates: vec![] });
         let _ = junk.publish(Garbage { a: 7 });
         k += 1;

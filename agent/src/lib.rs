@@ -4,14 +4,16 @@
 //! This library is the pure core a player needs, with no middleware in it: the formula language
 //! ([`expr`]), scenario files ([`scenario`]), the communication graph ([`graph`]), costs and the
 //! equilibrium ([`game`]), the stage-by-stage integrator ([`integrator`]) and the player itself
-//! ([`player`]: consensus, PI and RISE observers, control law). The `nash_agent` binary wraps a
-//! [`Player`] in a ROS 2 node.
+//! ([`player`]: consensus, PI and RISE observers, control law), and the player's side of the
+//! distributed protocol as a state machine without I/O ([`protocol`]). The `nash_agent` binary
+//! wraps a [`protocol::PlayerProtocol`] in a ROS 2 node.
 
 pub mod expr;
 pub mod game;
 pub mod graph;
 pub mod integrator;
 pub mod player;
+pub mod protocol;
 pub mod scenario;
 
 pub use game::{Cost, Game, NashEquilibrium};

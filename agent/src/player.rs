@@ -19,6 +19,22 @@ pub struct Estimates {
     pub estimates: Vec<f64>,
 }
 
+impl Estimates {
+    /// Neighbour k's [`Estimates`] at a round, as player i uses them, from the two halves that
+    /// reach it separately in a distributed round: the consensus estimates y_k that k published
+    /// for the round as soon as it had answered the previous one (they depend only on k's own
+    /// state), and x_k at this round, which the plant measures and gives i. Under the default
+    /// convention y_kk := x_k (what [`Player::estimates`] publishes in process); under
+    /// `literal` y_kk is k's own state. The result equals k's [`Player::estimates`] bit for bit.
+    pub fn assemble(player: usize, dim: usize, self_estimate: SelfEstimate, published: &[f64], x_k: &[f64]) -> Estimates {
+        let mut estimates = published.to_vec();
+        if self_estimate == SelfEstimate::Measured {
+            estimates[player * dim..(player + 1) * dim].copy_from_slice(x_k);
+        }
+        Estimates { player, action: x_k.to_vec(), estimates }
+    }
+}
+
 /// What a player sends the plant at one stage: u_i and its observer's ẑ_i.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlInput {

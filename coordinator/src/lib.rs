@@ -1,12 +1,13 @@
 //! The coordinator's side of distributed robust Nash equilibrium seeking: the plant (eq15, with
 //! the unmodeled terms and disturbances the players never see), the lockstep round machine, the
-//! in-process simulator, the run's bookkeeping (summary, trajectory) and its figures. The
+//! protocol machine of a distributed run (no I/O), the in-process simulator, the run's bookkeeping (summary, trajectory) and its figures. The
 //! `nash_coordinator` binary wraps this in a ROS 2 node, or runs everything in process.
 
 pub mod in_process;
 pub mod lockstep;
 pub mod plant;
 pub mod plot;
+pub mod protocol;
 pub mod record;
 pub mod report;
 pub mod sweep;

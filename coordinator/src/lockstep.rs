@@ -61,6 +61,11 @@ impl Lockstep {
         }
     }
 
+    /// The integration step [s].
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
     pub fn is_done(&self) -> bool {
         self.done
     }

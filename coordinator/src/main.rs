@@ -113,31 +113,36 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
         }
     }
     let namespace = ros.namespace.clone().unwrap_or_else(|| nash_msgs::DEFAULT_NAMESPACE.to_string());
+    let mut protocol = nash_coordinator::protocol::CoordinatorConfig::new(cli.run_id.clone().unwrap_or_else(fresh_run_id));
+    protocol.timeout = Duration::from_secs_f64(cli.timeout);
+    protocol.startup_timeout = Duration::from_secs_f64(cli.startup_timeout);
+    protocol.retransmit = Duration::from_millis(cli.retransmit_ms.max(1));
+    protocol.real_time_factor = cli.real_time_factor;
     let cfg = node::Config {
         domain: nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?,
         network: nash_msgs::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?,
         names: nash_msgs::Names::new(&namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?,
         node_name: ros.node_name.clone().unwrap_or_else(|| nash_msgs::Names::COORDINATOR_NODE.to_string()),
-        run_id: cli.run_id.clone().unwrap_or_else(fresh_run_id),
-        timeout: Duration::from_secs_f64(cli.timeout),
-        startup_timeout: Duration::from_secs_f64(cli.startup_timeout),
-        retransmit: Duration::from_millis(cli.retransmit_ms.max(1)),
-        real_time_factor: cli.real_time_factor,
+        protocol,
         progress: progress::Progress::new(cli.quiet),
         record: cli.record.clone(),
     };
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let outcome = rt.block_on(node::run(&scenario, nash.x.clone(), cfg))?;
-    let mut summary = outcome.lockstep.recorder.summary(&scenario, "distributed", outcome.wall_seconds, &nash);
-    summary.messages = Some(outcome.messages.clone());
-    summary.rounds = Some(outcome.rounds);
-    summary.rounds_per_second = Some(outcome.rounds as f64 / outcome.wall_seconds.max(1e-9));
-    summary.failure = outcome.failure.clone();
-    write_outputs(cli, &scenario, &outcome.lockstep.recorder, &summary)?;
+    let run = &outcome.run;
+    let mut summary = run.lockstep.recorder.summary(&scenario, "distributed", run.wall_seconds, &nash);
+    summary.messages = Some(run.messages.clone());
+    summary.rounds = Some(run.rounds);
+    summary.rounds_per_second = Some(run.rounds as f64 / run.wall_seconds.max(1e-9));
+    summary.retransmissions = Some(run.retransmissions);
+    summary.real_time_factor_achieved = Some(run.real_time_factor_achieved);
+    summary.pacing = run.pacing.clone();
+    summary.failure = run.failure.clone();
+    write_outputs(cli, &scenario, &run.lockstep.recorder, &summary)?;
     if let Some((path, n)) = &outcome.recording {
         println!("  recorded {n} messages to {}", path.display());
     }
-    match (&outcome.failure, outcome.interrupted) {
+    match (&run.failure, run.interrupted) {
         (None, _) => Ok(ExitCode::SUCCESS),
         (Some(f), true) => {
             eprintln!("nash_coordinator: {f}; wrote what the run had");

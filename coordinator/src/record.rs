@@ -131,6 +131,9 @@ impl Recorder {
             messages: None,
             rounds: None,
             rounds_per_second: None,
+            retransmissions: None,
+            real_time_factor_achieved: None,
+            pacing: None,
             failure: None,
         }
     }
@@ -205,6 +208,12 @@ pub struct Summary {
     /// Lockstep rounds (distributed runs).
     pub rounds: Option<u64>,
     pub rounds_per_second: Option<f64>,
+    /// Rounds sent again because an answer was late (distributed runs).
+    pub retransmissions: Option<u64>,
+    /// Simulated seconds per wall second (distributed runs).
+    pub real_time_factor_achieved: Option<f64>,
+    /// `--real-time-factor`: what was asked, how many steps began late, the largest lag.
+    pub pacing: Option<crate::protocol::Pacing>,
     /// Why a run ended early.
     pub failure: Option<String>,
 }
@@ -228,7 +237,13 @@ impl Summary {
         s += &format!("  ||z - ẑ|| at T {:.3e} (max over last 10%: {:.3e})\n", self.observer_error_final, self.observer_error_max_last_10pct);
         s += &format!("  {} of {} steps in {:.3} s wall ({:.0} steps/s)", self.steps_completed, self.steps, self.wall_seconds, self.steps_per_second);
         if let (Some(r), Some(rps)) = (self.rounds, self.rounds_per_second) {
-            s += &format!("\n  {r} lockstep rounds ({rps:.0} rounds/s)");
+            s += &format!("\n  {r} lockstep rounds ({rps:.0} rounds/s, {} retransmitted)", self.retransmissions.unwrap_or(0));
+        }
+        if let Some(f) = self.real_time_factor_achieved {
+            s += &format!("\n  real-time factor achieved {f:.3}");
+            if let Some(p) = &self.pacing {
+                s += &format!(" (asked {}; {} steps late, at most {:.3} s behind)", p.requested, p.overruns, p.max_lag_seconds);
+            }
         }
         if let Some(m) = &self.messages {
             s += &format!("\n  messages: {} sent, {} received, {} refused", m.sent, m.received, m.refused);

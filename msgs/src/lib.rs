@@ -48,7 +48,10 @@ wire_message!(
 );
 wire_message!(
     /// `nash_msgs/msg/Measurement`: the plant gives a player its measured action.
-    Measurement: "Measurement" { run_id: String, player: u32, step: u64, stage: u8, last: bool, t: f64, action: Vec<f64> }
+    Measurement: "Measurement" {
+        run_id: String, player: u32, step: u64, stage: u8, last: bool, t: f64, action: Vec<f64>,
+        neighbours: Vec<u32>, neighbour_actions: Vec<f64>,
+    }
 );
 wire_message!(
     /// `nash_msgs/msg/Estimates`: a player's action and consensus estimates, to its neighbours.
@@ -58,6 +61,29 @@ wire_message!(
     /// `nash_msgs/msg/Control`: a player's control input and observer estimate, to the coordinator.
     Control: "Control" { run_id: String, player: u32, step: u64, stage: u8, u: Vec<f64>, z_hat: Vec<f64>, estimates: Vec<f64> }
 );
+
+/// The DDS participant a message came from (the 12-byte GUID prefix of its writer): what the
+/// protocol pins a player's or the coordinator's identity to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+pub struct Peer(pub [u8; 12]);
+
+impl Peer {
+    /// The participant of the writer of a received sample.
+    pub fn of(info: &ros2_client::MessageInfo) -> Peer {
+        let mut p = [0u8; 12];
+        p.copy_from_slice(&info.publisher_gid().as_bytes()[..12]);
+        Peer(p)
+    }
+}
+
+impl std::fmt::Display for Peer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for b in self.0 {
+            write!(f, "{b:02x}")?;
+        }
+        Ok(())
+    }
+}
 
 /// `builtin_interfaces/msg/Time`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -148,12 +174,55 @@ impl Names {
     }
 }
 
-/// Reliable, volatile, keep-last `depth`: the QoS of every topic of a run, on both ends.
-pub fn qos(depth: usize) -> QosProfile {
-    QosProfile::subscription_default()
-        .reliability_reliable(WhenFull::Wait(std::time::Duration::from_millis(100)))
-        .durability(Durability::Volatile)
-        .history(History::KeepLast { depth })
+/// The kinds of traffic of a run, each with its QoS (on both ends).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Traffic {
+    /// Measurement, Estimates, Control: a few samples per round, thousands per second.
+    Round,
+    /// RunStatus: a few per second.
+    Status,
+    /// Join: a few per second per player until the run starts.
+    Join,
+    /// /clock: every output sample.
+    Clock,
+}
+
+/// The QoS of each kind of traffic: volatile, keep last `depth`; reliable except the round
+/// traffic under [`RoundReliability::BestEffort`].
+pub fn qos(traffic: Traffic) -> QosProfile {
+    let (depth, reliable) = match traffic {
+        Traffic::Round => (ROUND_DEPTH, round_reliability() == RoundReliability::Reliable),
+        Traffic::Status => (STATUS_DEPTH, true),
+        Traffic::Join => (JOIN_DEPTH, true),
+        // rclpy's time source (use_sim_time) reads /clock best effort, as simulators offer it.
+        Traffic::Clock => (ROUND_DEPTH, false),
+    };
+    let q = QosProfile::subscription_default().durability(Durability::Volatile).history(History::KeepLast { depth });
+    if reliable {
+        q.reliability_reliable(WhenFull::Wait(std::time::Duration::from_millis(100)))
+    } else {
+        q.reliability(ros2_client::qos::Reliability::BestEffort)
+    }
+}
+
+/// The reliability of the round traffic: the protocol retransmits late rounds itself, so DDS's
+/// acknowledgements are optional.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RoundReliability {
+    Reliable,
+    BestEffort,
+}
+
+/// Best effort unless `NASH_ROUND_QOS=reliable` (a benchmark knob: set it for every process of
+/// a run, or a reliable reader will not match a best-effort writer). Measured in `nash_bench
+/// distributed` (README, "Benchmarks"): best effort is faster, and a subscriber that stops
+/// acknowledging cannot block a best-effort writer.
+pub fn round_reliability() -> RoundReliability {
+    static R: std::sync::OnceLock<RoundReliability> = std::sync::OnceLock::new();
+    *R.get_or_init(|| match std::env::var("NASH_ROUND_QOS").as_deref() {
+        Ok("reliable") => RoundReliability::Reliable,
+        _ => RoundReliability::BestEffort,
+    })
 }
 
 /// History depths: a round has at most two rounds in flight, so 16 is ample for round topics.
@@ -338,16 +407,16 @@ pub fn new_node(ctx: &ros2_client::Context, namespace: &str, name: &str) -> Resu
         .map_err(|e| format!("cannot create node `{namespace}/{name}`: {e:?}"))
 }
 
-/// Creates a publisher on `name` with [`qos`]`(depth)`.
-pub fn publisher<M: Serialize>(node: &mut ros2_client::Node, name: &Name, type_name: MessageTypeName, depth: usize) -> Result<ros2_client::Publisher<M>, String> {
-    let q = qos(depth);
+/// Creates a publisher on `name` with the QoS of `traffic`.
+pub fn publisher<M: Serialize>(node: &mut ros2_client::Node, name: &Name, type_name: MessageTypeName, traffic: Traffic) -> Result<ros2_client::Publisher<M>, String> {
+    let q = qos(traffic);
     let topic = node.create_topic(name, type_name, &q).map_err(|e| format!("topic {name}: {e:?}"))?;
     node.create_publisher(&topic, Some(q)).map_err(|e| format!("publisher on {name}: {e:?}"))
 }
 
-/// Creates a subscription on `name` with [`qos`]`(depth)`.
-pub fn subscription<M: 'static>(node: &mut ros2_client::Node, name: &Name, type_name: MessageTypeName, depth: usize) -> Result<ros2_client::Subscription<M>, String> {
-    let q = qos(depth);
+/// Creates a subscription on `name` with the QoS of `traffic`.
+pub fn subscription<M: 'static>(node: &mut ros2_client::Node, name: &Name, type_name: MessageTypeName, traffic: Traffic) -> Result<ros2_client::Subscription<M>, String> {
+    let q = qos(traffic);
     let topic = node.create_topic(name, type_name, &q).map_err(|e| format!("topic {name}: {e:?}"))?;
     node.create_subscription(&topic, Some(q)).map_err(|e| format!("subscription to {name}: {e:?}"))
 }

@@ -9,7 +9,8 @@ communication loss), then decodes the file with the PyPI packages `mcap` and
 - every round of the run is there: one Measurement and one Control per player and round;
 - the decoded values equal the trajectory CSV the coordinator wrote: at every output sample,
   each player's measured action is the CSV's x columns, its Control's z_hat the zhat columns,
-  and the Estimates' action equals the Measurement's (exactly, as f64).
+  and the Estimates' action of a round equals the Measurement's of the round before (exactly,
+  as f64): a player publishes its estimates for a round as soon as it has answered the one before.
 DDS stays on loopback; the domain id is the test's own.
 """
 
@@ -115,8 +116,13 @@ class McapRecording(unittest.TestCase):
         for i in range(1, PLAYERS + 1):
             self.assertEqual(len({k for k in measured if k[0] == i}), rounds, f"player {i}: rounds recorded")
             self.assertEqual(len({k for k in zhat if k[0] == i}), rounds)
-        for k, a in est_action.items():
-            self.assertEqual(a, measured[k], f"estimates of {k} carry the measured action")
+        # The estimates of a round are published as soon as the player has answered the round
+        # before, so they carry the action it measured then (x_i(0) for the first round).
+        def previous(step, stage):
+            return (step, stage - 1) if stage > 0 else (step - 1, STAGES - 1)
+        for (p, step, stage), a in est_action.items():
+            before = (p, 0, 0) if (step, stage) == (0, 0) else (p,) + previous(step, stage)
+            self.assertEqual(a, measured[before], f"estimates of {(p, step, stage)} carry the action measured at {before}")
 
         with open(out / "trajectory.csv") as f:
             rows = list(csv.DictReader(f))

@@ -69,8 +69,10 @@ NS = "/nash"
 # every topic costs this process CPU time per message, and a busy observer slows the run.
 DETAILED_PLAYERS = (1, 5)
 EXPECTED_NODES = {f"{NS}/coordinator"} | {f"{NS}/player_{i}" for i in range(1, PLAYERS + 1)}
+# Best effort matches every writer of a run: the round topics and /clock are best effort, the
+# status and join topics reliable (a reliable reader would not match a best-effort writer).
 QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
     depth=16,

@@ -212,8 +212,8 @@ fn ping_pong(domain: u16, count: usize) -> anyhow::Result<(f64, f64, f64)> {
     let r = rt.block_on(async {
         let (ctx, names) = bench_names(domain)?;
         let mut node = nash_msgs::new_node(&ctx, "/nash_bench", "ping").map_err(anyhow::Error::msg)?;
-        let ping = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(1)?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(anyhow::Error::msg)?;
-        let pong = nash_msgs::subscription::<Estimates>(&mut node, &names.estimates(2)?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(anyhow::Error::msg)?;
+        let ping = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(1)?, Estimates::type_name(), nash_msgs::Traffic::Round).map_err(anyhow::Error::msg)?;
+        let pong = nash_msgs::subscription::<Estimates>(&mut node, &names.estimates(2)?, Estimates::type_name(), nash_msgs::Traffic::Round).map_err(anyhow::Error::msg)?;
         let mut stream = pong.async_stream().boxed();
         let warm = 200;
         let mut rtts = Vec::with_capacity(count);
@@ -260,8 +260,8 @@ fn pong(domain: u16) -> anyhow::Result<()> {
     rt.block_on(async {
         let (ctx, names) = bench_names(domain)?;
         let mut node = nash_msgs::new_node(&ctx, "/nash_bench", "pong").map_err(anyhow::Error::msg)?;
-        let sub = nash_msgs::subscription::<Estimates>(&mut node, &names.estimates(1)?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(anyhow::Error::msg)?;
-        let echo = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(2)?, Estimates::type_name(), nash_msgs::ROUND_DEPTH).map_err(anyhow::Error::msg)?;
+        let sub = nash_msgs::subscription::<Estimates>(&mut node, &names.estimates(1)?, Estimates::type_name(), nash_msgs::Traffic::Round).map_err(anyhow::Error::msg)?;
+        let echo = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(2)?, Estimates::type_name(), nash_msgs::Traffic::Round).map_err(anyhow::Error::msg)?;
         let mut stream = sub.async_stream().boxed();
         let end = tokio::time::sleep(std::time::Duration::from_secs(120));
         tokio::pin!(end);

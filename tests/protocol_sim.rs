@@ -1,0 +1,599 @@
+//! The protocol machines through a simulated network (the way `quinn-proto` tests itself): one
+//! [`CoordinatorProtocol`] and N [`PlayerProtocol`]s, no DDS, no threads, virtual time. Every
+//! round message can be lost, duplicated, delayed and reordered at random (seeded; the seed is
+//! printed on failure); status and join messages, which ride on reliable QoS, are delayed,
+//! duplicated and reordered but not lost. Properties, each over many seeds:
+//! - with any schedule that eventually delivers, the run equals the in-process run bit for bit;
+//! - a crashed player or coordinator makes every survivor end with a named failure within its
+//!   timeout;
+//! - no schedule makes a machine panic or wait forever (every run ends within a bound of
+//!   virtual time and of steps).
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+use std::time::{Duration, Instant};
+
+use nash_agent::protocol::{PlayerConfig, PlayerOutcome, PlayerProtocol, PlayerTransmit};
+use nash_agent::scenario::Scenario;
+use nash_coordinator::protocol::{CoordinatorConfig, CoordinatorEvent, CoordinatorProtocol, CoordinatorRun, CoordinatorTransmit};
+use nash_coordinator::Recorder;
+use nash_msgs::{Control, Estimates, Join, Measurement, Peer, RunStatus};
+use nash_tests::{load, with_field};
+
+/// A small deterministic generator (xorshift64*).
+struct Rng(u64);
+
+impl Rng {
+    fn new(seed: u64) -> Rng {
+        Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1)
+    }
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+    fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn chance(&mut self, p: f64) -> bool {
+        self.unit() < p
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n.max(1)
+    }
+}
+
+/// What the network does to messages.
+#[derive(Debug, Clone, Copy)]
+struct Faults {
+    loss: f64,
+    duplication: f64,
+    /// Delays are uniform in [min, max] µs; different delays reorder messages.
+    min_delay_us: u64,
+    max_delay_us: u64,
+}
+
+const CLEAN: Faults = Faults { loss: 0.0, duplication: 0.0, min_delay_us: 50, max_delay_us: 50 };
+
+/// Who receives what.
+#[derive(Debug, Clone)]
+enum Delivery {
+    Join(Peer, Join),
+    Control(usize, Peer, Control),
+    /// Estimates of player `.1` to the coordinator (while it watches).
+    EstimatesToCoordinator(usize, Peer, Estimates),
+    Status(usize, Peer, RunStatus),
+    Measurement(usize, Peer, Measurement),
+    /// Estimates of player `.1` to player `.0`.
+    Estimates(usize, usize, Estimates),
+}
+
+struct Sim {
+    base: Instant,
+    now_us: u64,
+    rng: Rng,
+    faults: Faults,
+    queue: BinaryHeap<Reverse<(u64, u64, usize)>>,
+    slots: Vec<Option<Delivery>>,
+    seq: u64,
+    coordinator: CoordinatorProtocol,
+    coordinator_alive: bool,
+    watching: bool,
+    players: Vec<PlayerProtocol>,
+    alive: Vec<bool>,
+    neighbours: Vec<Vec<usize>>,
+    /// When each machine ended (virtual µs).
+    coordinator_ended_at: Option<u64>,
+    player_ended_at: Vec<Option<u64>>,
+}
+
+const COORDINATOR: Peer = Peer([0xc0; 12]);
+
+fn player_peer(i: usize) -> Peer {
+    Peer([i as u8 + 1; 12])
+}
+
+impl Sim {
+    fn new(s: &Scenario, x_star: Vec<f64>, seed: u64, faults: Faults) -> Sim {
+        let base = Instant::now();
+        let timeout = Duration::from_secs(5);
+        let mut cc = CoordinatorConfig::new(format!("sim-{seed}"));
+        cc.timeout = timeout;
+        cc.startup_timeout = Duration::from_secs(30);
+        let coordinator = CoordinatorProtocol::new(s, x_star, cc, base);
+        let players = (0..s.players)
+            .map(|i| {
+                let cfg = PlayerConfig {
+                    scenario_hash: s.hash.clone(),
+                    node_name: format!("/sim/player_{}", i + 1),
+                    run_id: None,
+                    timeout,
+                    startup_timeout: Duration::from_secs(30),
+                    join_interval: Duration::from_millis(200),
+                };
+                PlayerProtocol::new(s.player_spec(i), cfg, base)
+            })
+            .collect();
+        Sim {
+            base,
+            now_us: 0,
+            rng: Rng::new(seed),
+            faults,
+            queue: BinaryHeap::new(),
+            slots: Vec::new(),
+            seq: 0,
+            coordinator,
+            coordinator_alive: true,
+            watching: false,
+            players,
+            alive: vec![true; s.players],
+            neighbours: (0..s.players).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| k).collect()).collect(),
+            coordinator_ended_at: None,
+            player_ended_at: vec![None; s.players],
+        }
+    }
+
+    fn now(&self) -> Instant {
+        self.base + Duration::from_micros(self.now_us)
+    }
+
+    /// Puts a delivery on the wire, with the network's faults (`lossy`: round traffic).
+    fn send(&mut self, d: Delivery, lossy: bool) {
+        if lossy && self.rng.chance(self.faults.loss) {
+            return;
+        }
+        let copies = if self.rng.chance(self.faults.duplication) { 2 } else { 1 };
+        for _ in 0..copies {
+            let span = self.faults.max_delay_us - self.faults.min_delay_us;
+            let at = self.now_us + self.faults.min_delay_us + self.rng.below(span + 1);
+            self.seq += 1;
+            self.slots.push(Some(d.clone()));
+            self.queue.push(Reverse((at, self.seq, self.slots.len() - 1)));
+        }
+    }
+
+    /// Moves everything the machines want to publish onto the wire.
+    fn flush(&mut self) {
+        if self.coordinator_alive {
+            while let Some(ev) = self.coordinator.poll_event() {
+                if ev == CoordinatorEvent::WatchEstimates {
+                    self.watching = true;
+                }
+            }
+            while let Some(t) = self.coordinator.poll_transmit() {
+                match t {
+                    CoordinatorTransmit::Measurement(i, m) => self.send(Delivery::Measurement(i, COORDINATOR, m), true),
+                    CoordinatorTransmit::Status(st) => {
+                        for i in 0..self.players.len() {
+                            self.send(Delivery::Status(i, COORDINATOR, st.clone()), false);
+                        }
+                    }
+                    CoordinatorTransmit::Clock(_) => {}
+                }
+            }
+        }
+        for i in 0..self.players.len() {
+            if !self.alive[i] {
+                continue;
+            }
+            while let Some(t) = self.players[i].poll_transmit() {
+                match t {
+                    PlayerTransmit::Join(j) => self.send(Delivery::Join(player_peer(i), j), false),
+                    PlayerTransmit::Control(c) => self.send(Delivery::Control(i, player_peer(i), c), true),
+                    PlayerTransmit::Estimates(e) => {
+                        for k in self.neighbours[i].clone() {
+                            self.send(Delivery::Estimates(k, i, e.clone()), true);
+                        }
+                        if self.watching {
+                            self.send(Delivery::EstimatesToCoordinator(i, player_peer(i), e), true);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn deliver(&mut self, d: Delivery) {
+        let now = self.now();
+        match d {
+            Delivery::Join(p, j) if self.coordinator_alive => self.coordinator.handle_join(now, p, j),
+            Delivery::Control(i, p, c) if self.coordinator_alive => self.coordinator.handle_control(now, i, p, c),
+            Delivery::EstimatesToCoordinator(i, p, e) if self.coordinator_alive => self.coordinator.handle_estimates(now, i, p, e),
+            Delivery::Status(i, p, st) if self.alive[i] => self.players[i].handle_status(now, p, st),
+            Delivery::Measurement(i, p, m) if self.alive[i] => self.players[i].handle_measurement(now, p, m),
+            Delivery::Estimates(i, k, e) if self.alive[i] => self.players[i].handle_estimates(now, k, e),
+            _ => {}
+        }
+    }
+
+    fn record_ends(&mut self) {
+        if self.coordinator_alive && self.coordinator_ended_at.is_none() && self.coordinator.is_finished() {
+            self.coordinator_ended_at = Some(self.now_us);
+        }
+        for i in 0..self.players.len() {
+            if self.alive[i] && self.player_ended_at[i].is_none() && self.players[i].outcome().is_some() {
+                self.player_ended_at[i] = Some(self.now_us);
+            }
+        }
+    }
+
+    fn all_ended(&self) -> bool {
+        (!self.coordinator_alive || self.coordinator_ended_at.is_some()) && (0..self.players.len()).all(|i| !self.alive[i] || self.player_ended_at[i].is_some())
+    }
+
+    /// The earliest timer of a live machine (virtual µs).
+    fn next_timer(&self) -> Option<u64> {
+        let us = |t: Instant| (t.saturating_duration_since(self.base).as_nanos().div_ceil(1000)) as u64;
+        let c = if self.coordinator_alive { self.coordinator.poll_timeout().map(us) } else { None };
+        let p = (0..self.players.len()).filter(|&i| self.alive[i]).filter_map(|i| self.players[i].poll_timeout().map(us));
+        c.into_iter().chain(p).min()
+    }
+
+    /// Runs until every live machine has ended; `crash` = (virtual µs, None: coordinator, Some(i): player i).
+    /// Panics (with the seed in the message of the caller) if it takes more than `limit_us`.
+    fn run(&mut self, limit_us: u64, crash: Option<(u64, Option<usize>)>) {
+        let mut crashed = false;
+        let mut iterations: u64 = 0;
+        loop {
+            self.flush();
+            self.record_ends();
+            if self.all_ended() {
+                return;
+            }
+            iterations += 1;
+            assert!(iterations < 50_000_000, "no progress: the machines loop without ending");
+            let next_msg = self.queue.peek().map(|Reverse((at, _, _))| *at);
+            let next_timer = self.next_timer();
+            let next_crash = crash.filter(|_| !crashed).map(|(at, _)| at);
+            let Some(at) = [next_msg, next_timer, next_crash].into_iter().flatten().min() else {
+                panic!("deadlock: nothing in flight, no timer, and not every machine has ended");
+            };
+            assert!(at <= limit_us, "the run did not end within {} s of virtual time", limit_us as f64 / 1e6);
+            self.now_us = self.now_us.max(at);
+            if next_crash == Some(at) {
+                crashed = true;
+                match crash.unwrap().1 {
+                    None => self.coordinator_alive = false,
+                    Some(i) => self.alive[i] = false,
+                }
+                continue;
+            }
+            if next_msg == Some(at) {
+                let Reverse((_, _, slot)) = self.queue.pop().unwrap();
+                let d = self.slots[slot].take().unwrap();
+                self.deliver(d);
+                continue;
+            }
+            let now = self.now();
+            if self.coordinator_alive && self.coordinator.poll_timeout().is_some_and(|t| t <= now) {
+                self.coordinator.handle_timeout(now);
+            }
+            for i in 0..self.players.len() {
+                if self.alive[i] && self.players[i].poll_timeout().is_some_and(|t| t <= now) {
+                    self.players[i].handle_timeout(now);
+                }
+            }
+        }
+    }
+}
+
+/// A scenario of the paper, shortened (and the output every step, so that every sample is compared).
+fn shortened(name: &str, horizon: f64) -> Scenario {
+    let text = with_field(&with_field(&nash_tests::scenario_text(name), "horizon", &horizon.to_string()), "output_every", "0.001");
+    Scenario::from_yaml(&text, name).unwrap()
+}
+
+/// A generated game nobody tuned: N players on a ring with random chords, n = 1 or 2, quadratic
+/// costs with random couplings (diagonally dominant, so strongly monotone), random disturbances,
+/// a random observer and a random outage.
+fn generated(seed: u64) -> Scenario {
+    let mut r = Rng::new(seed ^ 0xabcdef);
+    let np = 3 + r.below(4) as usize;
+    let dim = 1 + r.below(2) as usize;
+    let mut edges: Vec<(usize, usize)> = (1..=np).map(|i| (i, i % np + 1)).collect();
+    for _ in 0..r.below(3) {
+        let (a, b) = (1 + r.below(np as u64) as usize, 1 + r.below(np as u64) as usize);
+        if a != b && !edges.iter().any(|&(p, q)| (p, q) == (a, b) || (p, q) == (b, a)) {
+            edges.push((a, b));
+        }
+    }
+    let v = |i: usize, k: usize| format!("x{i}_{k}");
+    let mut costs = Vec::new();
+    for i in 1..=np {
+        let mut terms = Vec::new();
+        for k in 1..=dim {
+            let c = (r.unit() * 4.0 - 2.0) * 100.0;
+            terms.push(format!("{:.1}*({} - {:.2})^2", 1.0 + r.unit() * 2.0, v(i, k), c.round() / 100.0));
+            let j = 1 + (i + r.below(np as u64 - 1) as usize) % np;
+            terms.push(format!("{:.2}*{}*{}", r.unit() * 0.6 - 0.3, v(i, k), v(j, k)));
+        }
+        costs.push(format!("  - formula: \"{}\"", terms.join(" + ")));
+    }
+    let disturbance: Vec<String> = (0..np * dim).map(|c| format!("\"{:.1}*sin({}*t)\"", r.unit() * 3.0, 1 + c % 4)).collect();
+    let x0: Vec<String> = (0..np * dim).map(|_| format!("{:.1}", r.unit() * 10.0 - 5.0)).collect();
+    let strategy = match r.below(3) {
+        0 => "  observer: pi\n  theta: 15\n  sigma: 100\n  k1: 2\n  k2: 1\n".to_string(),
+        1 => "  observer: rise\n  theta: 15\n  ks: 40\n  c: 40\n  beta: 20\n".to_string(),
+        _ => "  observer: gradient\n  theta: 15\n".to_string(),
+    };
+    let (from, to) = (r.unit() * 0.02, 0.02 + r.unit() * 0.03);
+    let method = if r.chance(0.5) { "rk4" } else { "euler" };
+    let text = format!(
+        "name: generated_{seed}\nplayers: {np}\ndim: {dim}\ninitial_action: [{}]\ncosts:\n{}\ngraph:\n  edges: [{}]\nplant:\n  disturbance: [{}]\nstrategy:\n{strategy}communication:\n  outages:\n    - {{from: {from:.4}, to: {to:.4}, links: [[1, 2]]}}\nintegration:\n  method: {method}\n  dt: 0.001\n  horizon: 0.06\n",
+        x0.join(", "),
+        costs.join("\n"),
+        edges.iter().map(|(a, b)| format!("[{a}, {b}]")).collect::<Vec<_>>().join(", "),
+        disturbance.join(", "),
+    );
+    Scenario::from_yaml(&text, "generated").unwrap_or_else(|e| panic!("generated scenario {seed} is invalid: {e}\n{text}"))
+}
+
+fn x_star(s: &Scenario) -> Vec<f64> {
+    nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs }.solve_nash(&s.initial_action).unwrap().x
+}
+
+fn reference(s: &Scenario) -> Recorder {
+    nash_coordinator::in_process::run(s, x_star(s), |_, _| {}).unwrap().lockstep.recorder
+}
+
+fn assert_bit_equal(a: &Recorder, b: &Recorder, what: &str) {
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(a.samples.len(), b.samples.len(), "{what}: number of samples");
+    assert_eq!(bits(&a.ne_errors), bits(&b.ne_errors), "{what}: ||x - x*|| at every step");
+    assert_eq!(bits(&a.observer_errors), bits(&b.observer_errors), "{what}: ||z - ẑ|| at every step");
+    for (p, q) in a.samples.iter().zip(&b.samples) {
+        assert_eq!(p.t.to_bits(), q.t.to_bits(), "{what}: sample times");
+        assert_eq!(bits(&p.x), bits(&q.x), "{what}: x at t = {}", p.t);
+        assert_eq!(bits(&p.z_hat), bits(&q.z_hat), "{what}: ẑ at t = {}", p.t);
+        assert_eq!(p.consensus_error.to_bits(), q.consensus_error.to_bits(), "{what}: consensus error at t = {}", p.t);
+    }
+    assert_eq!(bits(&a.final_action), bits(&b.final_action), "{what}: x(T)");
+}
+
+/// Runs one seeded schedule to the end and checks the properties of a run without crashes.
+fn delivered_run(s: &Scenario, reference: &Recorder, seed: u64, faults: Faults) -> CoordinatorRun {
+    let mut sim = Sim::new(s, reference.x_star.clone(), seed, faults);
+    let what = format!("{} seed {seed} ({faults:?})", s.name);
+    let limit = 600_000_000; // 600 s of virtual time
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| sim.run(limit, None)));
+    if let Err(e) = r {
+        panic!("{what}: {}", e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default());
+    }
+    for (i, p) in sim.players.iter().enumerate() {
+        assert!(matches!(p.outcome(), Some(PlayerOutcome::Done { .. })), "{what}: player {} ended with {:?}", i + 1, p.outcome());
+    }
+    let now = sim.now();
+    let run = sim.coordinator.finish(now);
+    assert_eq!(run.failure, None, "{what}");
+    assert_eq!(run.messages.refused, 0, "{what}: nothing is refused in a run of honest machines");
+    assert_bit_equal(&run.lockstep.recorder, reference, &what);
+    run
+}
+
+#[test]
+fn clean_network_is_bit_equal_for_the_paper_cases() {
+    for name in ["example1_pi", "example1_rise_loss", "example2_pi_loss", "example2_rise"] {
+        let s = shortened(name, 0.05);
+        let r = reference(&s);
+        let run = delivered_run(&s, &r, 1, CLEAN);
+        assert_eq!(run.retransmissions, 0, "{name}: a clean network needs no retransmission");
+        assert_eq!(run.rounds, 4 * 50 + 1);
+    }
+}
+
+#[test]
+fn lossy_duplicating_reordering_networks_are_bit_equal() {
+    let cases = ["example1_rise_loss", "example2_pi", "example2_rise_loss", "example1_pi_loss"];
+    let faults = [
+        Faults { loss: 0.05, duplication: 0.05, min_delay_us: 20, max_delay_us: 400 },
+        Faults { loss: 0.2, duplication: 0.0, min_delay_us: 50, max_delay_us: 80 },
+        Faults { loss: 0.0, duplication: 0.3, min_delay_us: 1, max_delay_us: 2000 },
+        Faults { loss: 0.4, duplication: 0.2, min_delay_us: 10, max_delay_us: 5000 },
+    ];
+    let mut retransmitted = 0;
+    for seed in 0..200u64 {
+        let name = cases[seed as usize % cases.len()];
+        let s = shortened(name, 0.02);
+        let r = reference(&s);
+        retransmitted += delivered_run(&s, &r, seed, faults[(seed / 4) as usize % faults.len()]).retransmissions;
+    }
+    assert!(retransmitted > 0, "the lossy schedules did exercise retransmission");
+}
+
+#[test]
+fn generated_games_are_bit_equal_under_faults() {
+    for seed in 0..60u64 {
+        let s = generated(seed);
+        let r = reference(&s);
+        let faults = Faults { loss: 0.1 * (seed % 3) as f64, duplication: 0.1, min_delay_us: 10, max_delay_us: 300 + 100 * seed };
+        delivered_run(&s, &r, seed, faults);
+    }
+}
+
+#[test]
+fn a_crashed_player_is_named_and_every_survivor_ends_within_the_timeout() {
+    for seed in 0..40u64 {
+        let s = shortened(["example1_rise", "example2_pi_loss", "example1_pi"][seed as usize % 3], 0.05);
+        let r = reference(&s);
+        let mut sim = Sim::new(&s, r.x_star.clone(), seed, Faults { loss: 0.05, duplication: 0.05, min_delay_us: 20, max_delay_us: 300 });
+        let victim = (seed as usize) % s.players;
+        // Somewhere in the run.
+        sim.run_until(|sim| sim.coordinator.is_running());
+        let at = sim.now_us + sim.rng.below(20_000);
+        sim.run(60_000_000, Some((at, Some(victim))));
+        let what = format!("seed {seed}: player {} crashed at {at} µs", victim + 1);
+        let end = sim.coordinator_ended_at.expect("the coordinator ended");
+        let now = sim.now();
+        let run = sim.coordinator.finish(now);
+        let failure = run.failure.clone().unwrap_or_else(|| panic!("{what}: the run did not fail"));
+        assert!(failure.starts_with(&format!("player {} stopped answering", victim + 1)), "{what}: the failure names the victim, and only it: {failure}");
+        assert!(end <= at + 5_500_000 + 1_000_000, "{what}: the coordinator ended {} s after the crash", (end - at) as f64 / 1e6);
+        for i in (0..s.players).filter(|&i| i != victim) {
+            let o = sim.players[i].outcome().unwrap_or_else(|| panic!("{what}: player {} never ended", i + 1));
+            assert!(matches!(o, PlayerOutcome::CoordinatorFailed(m) if m.contains(&format!("player {}", victim + 1))), "{what}: player {} ended with {o:?}", i + 1);
+            assert!(sim.player_ended_at[i].unwrap() <= end + 1_000_000, "{what}: player {} ended late", i + 1);
+        }
+    }
+}
+
+#[test]
+fn a_crashed_coordinator_ends_every_player_within_the_timeout() {
+    for seed in 0..30u64 {
+        let s = shortened(["example2_rise", "example1_pi_loss"][seed as usize % 2], 0.05);
+        let r = reference(&s);
+        let mut sim = Sim::new(&s, r.x_star.clone(), seed, Faults { loss: 0.02, duplication: 0.02, min_delay_us: 20, max_delay_us: 200 });
+        // Before the run (seed 0) or in it.
+        if seed > 0 {
+            sim.run_until(|sim| sim.coordinator.is_running());
+        }
+        let at = sim.now_us + sim.rng.below(20_000);
+        sim.run(60_000_000, Some((at, None)));
+        for i in 0..s.players {
+            let what = format!("seed {seed}: coordinator crashed at {at} µs; player {}", i + 1);
+            let o = sim.players[i].outcome().unwrap_or_else(|| panic!("{what} never ended"));
+            let ended = sim.player_ended_at[i].unwrap();
+            match o {
+                PlayerOutcome::CoordinatorSilent { .. } => assert!(ended <= at + 5_000_000 + 1_000, "{what}: ended {} s after", (ended - at) as f64 / 1e6),
+                // Crashed before the run began: the start-up timeout.
+                PlayerOutcome::NotAdmitted(_) => {}
+                other => panic!("{what}: {other:?}"),
+            }
+        }
+    }
+}
+
+/// Messages from a participant that is not the pinned one never change a run.
+#[test]
+fn impostor_controls_and_measurements_are_refused() {
+    let s = shortened("example1_rise", 0.02);
+    let r = reference(&s);
+    let mut sim = Sim::new(&s, r.x_star.clone(), 7, CLEAN);
+    let rogue = Peer([0xee; 12]);
+    // Run until the rounds are under way, then inject forged traffic for every round.
+    let mut forged = 0;
+    sim.run_until(|sim| sim.coordinator.is_running());
+    while !sim.all_ended() {
+        let round = sim.coordinator.lockstep().round();
+        let now = sim.now();
+        let c = Control { run_id: "sim-7".into(), player: 2, step: round.step, stage: round.stage as u8, u: vec![9.0; 2], z_hat: vec![9.0; 2], estimates: if round.stage == 0 { vec![9.0; 10] } else { vec![] } };
+        sim.coordinator.handle_control(now, 1, rogue, c);
+        let m = Measurement { run_id: "sim-7".into(), player: 3, step: round.step, stage: round.stage as u8, last: false, t: round.t, action: vec![7.0; 2], neighbours: vec![2, 4], neighbour_actions: vec![7.0; 4] };
+        sim.players[2].handle_measurement(now, rogue, m);
+        forged += 2;
+        sim.step_once();
+        assert!(forged < 20_000_000, "the run does not end at {} µs", sim.now_us);
+    }
+    let refused = sim.coordinator.counts().refused + sim.players[2].counts.refused;
+    let now = sim.now();
+    let run = sim.coordinator.finish(now);
+    assert_eq!(run.failure, None);
+    assert_bit_equal(&run.lockstep.recorder, &r, "impostor");
+    assert!(refused >= forged / 2, "forged messages are counted as refused ({refused} of {forged})");
+}
+
+/// Random messages of every kind, with random fields (run ids, players, rounds, lengths,
+/// non-finite values), from participants that are not part of the run, never make a machine
+/// panic and never change the run.
+#[test]
+fn random_foreign_messages_never_panic_nor_change_the_run() {
+    for seed in 0..40u64 {
+        let s = shortened(["example1_rise_loss", "example2_pi"][seed as usize % 2], 0.01);
+        let r = reference(&s);
+        let run_id = format!("sim-{seed}");
+        let mut sim = Sim::new(&s, r.x_star.clone(), seed, Faults { loss: 0.05, duplication: 0.05, min_delay_us: 10, max_delay_us: 200 });
+        let mut g = Rng::new(seed + 1000);
+        let mut n = 0u64;
+        // Joins are refused before the start too, but a second participant joining as a player
+        // that has joined stops the start-up on purpose (both are named): inject from the start
+        // of the rounds on.
+        sim.run_until(|sim| sim.coordinator.is_running());
+        while !sim.all_ended() {
+            n += 1;
+            assert!(n < 5_000_000, "seed {seed}: the run does not end");
+            if g.chance(0.3) {
+                let rogue = Peer([0x80 | g.below(8) as u8; 12]);
+                let now = sim.now();
+                let id = if g.chance(0.7) { run_id.clone() } else { "other".into() };
+                let len = |g: &mut Rng| g.below(12) as usize;
+                let val = |g: &mut Rng| [f64::NAN, f64::INFINITY, -1e308, 0.0, 1.5][g.below(5) as usize];
+                let vec = |g: &mut Rng| { let l = len(g); (0..l).map(|_| val(g)).collect::<Vec<f64>>() };
+                let round = sim.coordinator.lockstep().round();
+                let step = if g.chance(0.5) { round.step } else { g.next() % 1000 };
+                let stage = g.below(6) as u8;
+                let player = g.below(8) as u32;
+                let target = g.below(s.players as u64) as usize;
+                match g.below(5) {
+                    0 => sim.coordinator.handle_join(now, rogue, Join { run_id: id, player, scenario_hash: if g.chance(0.5) { s.hash.clone() } else { "x".into() }, node_name: "rogue".into() }),
+                    1 => sim.coordinator.handle_control(now, target, rogue, Control { run_id: id, player, step, stage, u: vec(&mut g), z_hat: vec(&mut g), estimates: vec(&mut g) }),
+                    2 => sim.players[target].handle_measurement(now, rogue, Measurement { run_id: id, player, step, stage, last: g.chance(0.5), t: val(&mut g), action: vec(&mut g), neighbours: (0..len(&mut g)).map(|_| g.below(7) as u32).collect(), neighbour_actions: vec(&mut g) }),
+                    3 => {
+                        let phase = ["waiting", "running", "done", "failed", "bogus"][g.below(5) as usize].to_string();
+                        sim.players[target].handle_status(now, rogue, RunStatus { run_id: id, scenario_hash: s.hash.clone(), phase, step, t: 0.0, ne_error: 0.0, missing: vec![], message: "forged".into() });
+                    }
+                    _ => {
+                        // Estimates claiming to come from a neighbour: the player cannot tell them from
+                        // its neighbour's own (no writer identity on the estimates path here), so
+                        // only malformed ones are sent, which must be refused.
+                        let k = sim.neighbours[target][0];
+                        sim.players[target].handle_estimates(now, k, Estimates { run_id: id, player: player.max(1), step, stage, action: vec![f64::NAN; s.dim], estimates: vec(&mut g) });
+                    }
+                }
+            }
+            sim.step_once();
+        }
+        let now = sim.now();
+        for (i, p) in sim.players.iter().enumerate() {
+            assert!(matches!(p.outcome(), Some(PlayerOutcome::Done { .. })), "seed {seed}: player {} ended with {:?}", i + 1, p.outcome());
+        }
+        let run = sim.coordinator.finish(now);
+        assert_eq!(run.failure, None, "seed {seed}");
+        assert_bit_equal(&run.lockstep.recorder, &r, &format!("seed {seed}"));
+    }
+}
+
+impl Sim {
+    /// Runs until `stop` holds (or everything ended).
+    fn run_until(&mut self, stop: impl Fn(&Sim) -> bool) {
+        let mut n = 0u64;
+        while !stop(self) && !self.all_ended() {
+            self.step_once();
+            n += 1;
+            assert!(n < 10_000_000, "no progress at {} µs", self.now_us);
+        }
+    }
+
+    /// One event: flush, then the earliest delivery or timer.
+    fn step_once(&mut self) {
+        self.flush();
+        self.record_ends();
+        if self.all_ended() {
+            return;
+        }
+        let next_msg = self.queue.peek().map(|Reverse((at, _, _))| *at);
+        let Some(at) = [next_msg, self.next_timer()].into_iter().flatten().min() else { panic!("deadlock") };
+        self.now_us = self.now_us.max(at);
+        if next_msg == Some(at) {
+            let Reverse((_, _, slot)) = self.queue.pop().unwrap();
+            let d = self.slots[slot].take().unwrap();
+            self.deliver(d);
+            return;
+        }
+        let now = self.now();
+        if self.coordinator.poll_timeout().is_some_and(|t| t <= now) {
+            self.coordinator.handle_timeout(now);
+        }
+        for i in 0..self.players.len() {
+            if self.players[i].poll_timeout().is_some_and(|t| t <= now) {
+                self.players[i].handle_timeout(now);
+            }
+        }
+    }
+}
+
+#[test]
+fn shipped_names_load() {
+    // The helpers above rely on these files and fields.
+    let s = load("example1_rise");
+    assert_eq!(s.players, 5);
+}
