@@ -86,6 +86,9 @@ struct Sim {
     /// When each machine ended (virtual µs).
     coordinator_ended_at: Option<u64>,
     player_ended_at: Vec<Option<u64>>,
+    /// A suspended machine (SIGSTOP) runs nothing until then (virtual µs): index 0 is the
+    /// coordinator, i + 1 player i. What reaches it meanwhile waits, as in a socket buffer.
+    paused_until: Vec<u64>,
 }
 
 const COORDINATOR: Peer = Peer([0xc0; 12]);
@@ -131,6 +134,7 @@ impl Sim {
             neighbours: (0..s.players).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| k).collect()).collect(),
             coordinator_ended_at: None,
             player_ended_at: vec![None; s.players],
+            paused_until: vec![0; s.players + 1],
         }
     }
 
@@ -195,6 +199,17 @@ impl Sim {
     }
 
     fn deliver(&mut self, d: Delivery) {
+        let target = match &d {
+            Delivery::Join(..) | Delivery::Control(..) | Delivery::EstimatesToCoordinator(..) => 0,
+            Delivery::Status(i, ..) | Delivery::Measurement(i, ..) | Delivery::Estimates(i, ..) => i + 1,
+        };
+        if self.paused_until[target] > self.now_us {
+            // Held until the process runs again.
+            self.seq += 1;
+            self.slots.push(Some(d));
+            self.queue.push(Reverse((self.paused_until[target], self.seq, self.slots.len() - 1)));
+            return;
+        }
         let now = self.now();
         match d {
             Delivery::Join(p, j) if self.coordinator_alive => self.coordinator.handle_join(now, p, j),
@@ -225,8 +240,8 @@ impl Sim {
     /// The earliest timer of a live machine (virtual µs).
     fn next_timer(&self) -> Option<u64> {
         let us = |t: Instant| (t.saturating_duration_since(self.base).as_nanos().div_ceil(1000)) as u64;
-        let c = if self.coordinator_alive { self.coordinator.poll_timeout().map(us) } else { None };
-        let p = (0..self.players.len()).filter(|&i| self.alive[i]).filter_map(|i| self.players[i].poll_timeout().map(us));
+        let c = if self.coordinator_alive { self.coordinator.poll_timeout().map(|t| us(t).max(self.paused_until[0])) } else { None };
+        let p = (0..self.players.len()).filter(|&i| self.alive[i]).filter_map(|i| self.players[i].poll_timeout().map(|t| us(t).max(self.paused_until[i + 1])));
         c.into_iter().chain(p).min()
     }
 
@@ -265,14 +280,18 @@ impl Sim {
                 self.deliver(d);
                 continue;
             }
-            let now = self.now();
-            if self.coordinator_alive && self.coordinator.poll_timeout().is_some_and(|t| t <= now) {
-                self.coordinator.handle_timeout(now);
-            }
-            for i in 0..self.players.len() {
-                if self.alive[i] && self.players[i].poll_timeout().is_some_and(|t| t <= now) {
-                    self.players[i].handle_timeout(now);
-                }
+            self.fire_timers();
+        }
+    }
+
+    fn fire_timers(&mut self) {
+        let now = self.now();
+        if self.coordinator_alive && self.paused_until[0] <= self.now_us && self.coordinator.poll_timeout().is_some_and(|t| t <= now) {
+            self.coordinator.handle_timeout(now);
+        }
+        for i in 0..self.players.len() {
+            if self.alive[i] && self.paused_until[i + 1] <= self.now_us && self.players[i].poll_timeout().is_some_and(|t| t <= now) {
+                self.players[i].handle_timeout(now);
             }
         }
     }
@@ -579,15 +598,7 @@ impl Sim {
             self.deliver(d);
             return;
         }
-        let now = self.now();
-        if self.coordinator.poll_timeout().is_some_and(|t| t <= now) {
-            self.coordinator.handle_timeout(now);
-        }
-        for i in 0..self.players.len() {
-            if self.players[i].poll_timeout().is_some_and(|t| t <= now) {
-                self.players[i].handle_timeout(now);
-            }
-        }
+        self.fire_timers();
     }
 }
 
@@ -596,4 +607,57 @@ fn shipped_names_load() {
     // The helpers above rely on these files and fields.
     let s = load("example1_rise");
     assert_eq!(s.players, 5);
+}
+
+/// A process suspended (SIGSTOP, Ctrl-Z) for less than the timeout and continued: the run goes on
+/// and stays bit-equal. Suspended for longer: the survivors end with a failure that blames the
+/// suspended process.
+#[test]
+fn suspensions_below_the_timeout_keep_the_run_bit_equal_and_longer_ones_blame_the_suspended() {
+    let s = shortened("example1_rise_loss", 0.03);
+    let r = reference(&s);
+    for seed in 0..24u64 {
+        let who = (seed % (s.players as u64 + 1)) as usize; // 0: the coordinator
+        let pause_us = [300_000, 2_000_000, 4_000_000][seed as usize % 3];
+        let mut sim = Sim::new(&s, r.x_star.clone(), seed, Faults { loss: 0.02, duplication: 0.02, min_delay_us: 20, max_delay_us: 200 });
+        sim.run_until(|sim| sim.coordinator.is_running());
+        let at = sim.now_us + sim.rng.below(10_000);
+        sim.run_until(|sim| sim.now_us >= at);
+        sim.paused_until[who] = sim.now_us + pause_us;
+        let what = format!("seed {seed}: {} suspended {} s", if who == 0 { "coordinator".to_string() } else { format!("player {who}") }, pause_us as f64 / 1e6);
+        sim.run(600_000_000, None);
+        for (i, p) in sim.players.iter().enumerate() {
+            assert!(matches!(p.outcome(), Some(PlayerOutcome::Done { .. })), "{what}: player {} ended with {:?}", i + 1, p.outcome());
+        }
+        let now = sim.now();
+        let run = sim.coordinator.finish(now);
+        assert_eq!(run.failure, None, "{what}");
+        assert_bit_equal(&run.lockstep.recorder, &r, &what);
+    }
+    for (seed, who) in [(1u64, 0usize), (2, 3)] {
+        let mut sim = Sim::new(&s, r.x_star.clone(), seed, CLEAN);
+        sim.run_until(|sim| sim.coordinator.is_running());
+        sim.paused_until[who] = sim.now_us + 7_000_000;
+        sim.run(600_000_000, None);
+        let now = sim.now();
+        let outcomes: Vec<_> = sim.players.iter().map(|p| p.outcome().cloned()).collect();
+        let run = sim.coordinator.finish(now);
+        let failure = run.failure.unwrap_or_else(|| panic!("a 7 s suspension of {who} (timeout 5 s) did not fail the run"));
+        if who == 0 {
+            assert!(failure.starts_with("this process (the coordinator) was suspended for "), "{failure}");
+            for o in outcomes {
+                assert!(matches!(o, Some(PlayerOutcome::CoordinatorSilent { suspended: None, .. })), "{o:?}");
+            }
+        } else {
+            assert!(failure.starts_with(&format!("player {who} stopped answering")), "{failure}");
+            for (i, o) in outcomes.iter().enumerate() {
+                if i + 1 == who {
+                    // Its coordinator ended the run while it was suspended; it says it was.
+                    assert!(matches!(o, Some(PlayerOutcome::CoordinatorFailed(_)) | Some(PlayerOutcome::CoordinatorSilent { suspended: Some(_), .. })), "{o:?}");
+                } else {
+                    assert!(matches!(o, Some(PlayerOutcome::CoordinatorFailed(m)) if m.starts_with(&format!("player {who} stopped"))), "{o:?}");
+                }
+            }
+        }
+    }
 }

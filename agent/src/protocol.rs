@@ -60,8 +60,9 @@ pub enum PlayerOutcome {
     CoordinatorFailed(String),
     #[error("no coordinator admitted this player within {0:?}")]
     NotAdmitted(Duration),
-    #[error("the coordinator has been silent for {silent:?} (waiting for round {}.{}); it is gone", .round.0, .round.1)]
-    CoordinatorSilent { silent: Duration, round: Round },
+    #[error("the coordinator has been silent for {silent:?} (waiting for round {}.{}); it is gone{}", .round.0, .round.1,
+        .suspended.map_or(String::new(), |d| format!(" (this process was itself suspended for {:.1} s before: longer than the timeout, so the coordinator will have ended the run without it)", d.as_secs_f64())))]
+    CoordinatorSilent { silent: Duration, round: Round, suspended: Option<Duration> },
     #[error("round {}.{}: {message}", .round.0, .round.1)]
     Stage { round: Round, message: String },
 }
@@ -127,6 +128,8 @@ pub struct PlayerProtocol {
     answered_last: bool,
     began: Instant,
     last_heard: Instant,
+    /// The longest time this process was seen suspended (a timer that fired far too late).
+    suspended: Option<Duration>,
     next_join: Instant,
     outcome: Option<PlayerOutcome>,
     out: VecDeque<PlayerTransmit>,
@@ -163,6 +166,7 @@ impl PlayerProtocol {
             answered_last: false,
             began: now,
             last_heard: now,
+            suspended: None,
             next_join: now,
             outcome: None,
             out: VecDeque::new(),
@@ -223,6 +227,18 @@ impl PlayerProtocol {
 
     /// Timers: the Join while not admitted, the start-up and silence timeouts.
     pub fn handle_timeout(&mut self, now: Instant) {
+        // A timer that fires far later than asked means this process was not running (stopped
+        // with SIGSTOP or Ctrl-Z, a debugger, a frozen container): that is not the
+        // coordinator's silence. Give it a fresh timeout to be heard again.
+        if let Some(due) = self.poll_timeout() {
+            if now > due + SUSPENSION {
+                let d = now - due;
+                warn!("player {}: this process was suspended for {:.1} s", self.me, d.as_secs_f64());
+                self.suspended = Some(self.suspended.map_or(d, |s| s.max(d)));
+                self.last_heard = now;
+                self.began += d;
+            }
+        }
         match self.phase {
             Phase::Ended => {}
             Phase::Joining | Phase::Admitted => {
@@ -244,7 +260,8 @@ impl PlayerProtocol {
             }
             Phase::Running => {
                 if now >= self.last_heard + self.cfg.timeout {
-                    self.end(PlayerOutcome::CoordinatorSilent { silent: self.cfg.timeout, round: self.expected });
+                    let suspended = self.suspended.filter(|&d| d >= self.cfg.timeout);
+                    self.end(PlayerOutcome::CoordinatorSilent { silent: self.cfg.timeout, round: self.expected, suspended });
                 }
             }
         }
@@ -490,6 +507,9 @@ impl PlayerProtocol {
         self.expected
     }
 }
+
+/// A timer firing this much later than asked means the process was suspended.
+pub const SUSPENSION: Duration = Duration::from_secs(1);
 
 /// The round after `r` with `stages` stages per step.
 pub fn next_round(r: Round, stages: u8) -> Round {

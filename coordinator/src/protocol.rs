@@ -151,6 +151,8 @@ pub struct CoordinatorProtocol {
     counts: MessageCounts,
     failure: Option<String>,
     interrupted: bool,
+    /// The longest time this process was seen suspended.
+    suspended: Option<Duration>,
     pacing: Option<Pacing>,
     out: VecDeque<CoordinatorTransmit>,
     events: VecDeque<CoordinatorEvent>,
@@ -190,6 +192,7 @@ impl CoordinatorProtocol {
             counts: MessageCounts::default(),
             failure: None,
             interrupted: false,
+            suspended: None,
             pacing,
             out: VecDeque::new(),
             events: VecDeque::new(),
@@ -314,6 +317,21 @@ impl CoordinatorProtocol {
     }
 
     pub fn handle_timeout(&mut self, now: Instant) {
+        // A timer that fires far later than asked means this process was not running (SIGSTOP,
+        // Ctrl-Z, a debugger, a frozen container): the players did not keep it waiting. Start
+        // the round's clock again and send it at once.
+        if let Some(due) = self.poll_timeout() {
+            if now > due + nash_agent::protocol::SUSPENSION {
+                let d = now - due;
+                warn!("this process (the coordinator) was suspended for {:.1} s", d.as_secs_f64());
+                self.suspended = Some(self.suspended.map_or(d, |s| s.max(d)));
+                self.began += d;
+                if self.phase == Phase::Running && self.round_sent.is_some() {
+                    self.round_sent = Some(now);
+                    self.next_resend = now;
+                }
+            }
+        }
         match self.phase {
             Phase::Finished => {}
             Phase::Ending { left, next } => {
@@ -376,6 +394,9 @@ impl CoordinatorProtocol {
             let mut m = format!("{} stopped answering: no answer to round step {} stage {} (t = {} s) within {:?}", list(culprits), r.step, r.stage, r.t, self.cfg.timeout);
             if !silent.is_empty() && !blocked.is_empty() {
                 m += &format!(" ({} waited for it)", list(&blocked));
+            }
+            if let Some(d) = self.suspended.filter(|&d| d >= self.cfg.timeout) {
+                m = format!("this process (the coordinator) was suspended for {:.1} s, longer than the players' timeout ({:?}), so they gave up on it: {m}", d.as_secs_f64(), self.cfg.timeout);
             }
             let missing = waiting.iter().map(|&p| p as u32).collect();
             return self.fail(now, m, missing);
