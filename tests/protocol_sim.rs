@@ -353,7 +353,9 @@ fn x_star(s: &Scenario) -> Vec<f64> {
 }
 
 fn reference(s: &Scenario) -> Recorder {
-    nash_coordinator::in_process::run(s, x_star(s), |_, _| {}).unwrap().lockstep.recorder
+    let done = nash_coordinator::in_process::run(s, x_star(s), |_, _| {});
+    assert!(done.failure.is_none(), "{}: the in-process reference failed: {:?}", s.name, done.failure);
+    done.lockstep.recorder
 }
 
 fn assert_bit_equal(a: &Recorder, b: &Recorder, what: &str) {

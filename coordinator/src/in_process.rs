@@ -9,16 +9,24 @@ use nash_agent::scenario::Scenario;
 
 use crate::lockstep::{Lockstep, RunError};
 
-/// A finished run.
+/// A finished run: to its horizon, or to the round where it failed.
 pub struct Finished {
     pub lockstep: Lockstep,
     pub wall_seconds: f64,
+    /// Why the run stopped early (its records end there).
+    pub failure: Option<RunError>,
 }
 
-/// Runs the scenario to its horizon. `progress` is called once per simulated second with (t, ||x - x*||).
-pub fn run(s: &Scenario, x_star: Vec<f64>, mut progress: impl FnMut(f64, f64)) -> Result<Finished, RunError> {
+/// Runs the scenario to its horizon, or until it fails. `progress` is called once per simulated
+/// second with (t, ||x - x*||).
+pub fn run(s: &Scenario, x_star: Vec<f64>, progress: impl FnMut(f64, f64)) -> Finished {
     let start = Instant::now();
     let mut ls = Lockstep::new(s, x_star);
+    let failure = run_rounds(s, &mut ls, progress).err();
+    Finished { lockstep: ls, wall_seconds: start.elapsed().as_secs_f64(), failure }
+}
+
+fn run_rounds(s: &Scenario, ls: &mut Lockstep, mut progress: impl FnMut(f64, f64)) -> Result<(), RunError> {
     let mut players: Vec<Player> = (0..s.players).map(|i| Player::new(s.player_spec(i))).collect();
     let n = s.dim;
     let every = (1.0 / s.integration.dt).round().max(1.0) as u64;
@@ -51,7 +59,7 @@ pub fn run(s: &Scenario, x_star: Vec<f64>, mut progress: impl FnMut(f64, f64)) -
             break;
         }
     }
-    Ok(Finished { lockstep: ls, wall_seconds: start.elapsed().as_secs_f64() })
+    Ok(())
 }
 
 /// Why a scenario could not be run in process.
@@ -59,15 +67,15 @@ pub fn run(s: &Scenario, x_star: Vec<f64>, mut progress: impl FnMut(f64, f64)) -
 pub enum InProcessError {
     #[error(transparent)]
     Nash(#[from] nash_agent::game::NashError),
-    #[error(transparent)]
-    Run(#[from] RunError),
 }
 
-/// Solves for x*, runs the scenario in process and summarises it.
+/// Solves for x*, runs the scenario in process and summarises it; a run that failed has its
+/// `failure` in the summary.
 pub fn run_scenario(s: &Scenario) -> Result<(crate::Summary, Finished), InProcessError> {
     let game = nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs };
     let nash = game.solve_nash(&s.initial_action)?;
-    let done = run(s, nash.x.clone(), |_, _| {})?;
-    let summary = done.lockstep.recorder.summary(s, "in_process", done.wall_seconds, &nash);
+    let done = run(s, nash.x.clone(), |_, _| {});
+    let mut summary = done.lockstep.recorder.summary(s, "in_process", done.wall_seconds, &nash);
+    summary.failure = done.failure.as_ref().map(|e| e.to_string());
     Ok((summary, done))
 }

@@ -25,10 +25,20 @@ pub struct Round {
 /// Why a run stopped early.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    #[error("the actions diverged (non-finite x) at step {step}, t = {t}")]
-    Diverged { step: u64, t: f64 },
+    #[error("the run diverged at step {step} (t = {t} s): {what} (every value must stay finite and within ±{DIVERGENCE_BOUND:e}; README, \"Defaults\")")]
+    Diverged { step: u64, t: f64, what: String },
     #[error("round {step}.{stage}: {message}")]
     Round { step: u64, stage: usize, message: String },
+}
+
+/// Every value of a run (x, u, ẑ, the published estimates) must stay within ±this: beyond it the
+/// closed loop has diverged (the paper's examples stay below 100; a value of 1e12 has lost every
+/// digit of a unit-scale perturbation, and squaring it would overflow soon after).
+pub const DIVERGENCE_BOUND: f64 = 1e12;
+
+/// The first value of `v` that is not finite or is beyond the bound.
+fn out_of_bounds(v: &[f64]) -> Option<(usize, f64)> {
+    v.iter().copied().enumerate().find(|&(_, x)| !(x.abs() <= DIVERGENCE_BOUND))
 }
 
 /// The plant, the bookkeeping and the round counter.
@@ -97,10 +107,24 @@ impl Lockstep {
         if controls.len() != self.players {
             return Err(RunError::Round { step: r.step, stage: r.stage, message: format!("{} control inputs for {} players", controls.len(), self.players) });
         }
-        if r.stage == 0 {
-            if self.plant.state().iter().any(|v| !v.is_finite()) {
-                return Err(RunError::Diverged { step: r.step, t: r.t });
+        let diverged = |what: String| Err(RunError::Diverged { step: r.step, t: r.t, what });
+        if let Some((c, v)) = out_of_bounds(self.plant.state()) {
+            return diverged(format!("x[{c}] = {v:e}"));
+        }
+        for c in controls {
+            if let Some((a, v)) = out_of_bounds(&c.u) {
+                return diverged(format!("player {}'s control input u[{a}] = {v:e}", c.player + 1));
             }
+            if let Some((a, v)) = out_of_bounds(&c.z_hat) {
+                return diverged(format!("player {}'s observer estimate ẑ[{a}] = {v:e}", c.player + 1));
+            }
+        }
+        for (i, e) in estimates.iter().enumerate() {
+            if let Some((a, v)) = out_of_bounds(e) {
+                return diverged(format!("player {}'s consensus estimate y[{a}] = {v:e}", i + 1));
+            }
+        }
+        if r.stage == 0 {
             let z = self.plant.extended_state(r.t);
             let z_hat: Vec<f64> = controls.iter().flat_map(|c| c.z_hat.iter().copied()).collect();
             let x = self.plant.state().to_vec();

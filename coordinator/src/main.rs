@@ -96,10 +96,15 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
         let finished = in_process::run(&scenario, nash.x.clone(), |t, e| {
             let rounds = t / scenario.integration.dt * nash_agent::Stepper::stages(scenario.integration.method) as f64;
             progress.update(t, scenario.integration.horizon, rounds / start.elapsed().as_secs_f64().max(1e-9), e, scenario.players);
-        })?;
+        });
         progress.finish();
-        let summary = finished.lockstep.recorder.summary(&scenario, "in_process", finished.wall_seconds, &nash);
+        let mut summary = finished.lockstep.recorder.summary(&scenario, "in_process", finished.wall_seconds, &nash);
+        summary.failure = finished.failure.as_ref().map(|e| e.to_string());
         write_outputs(cli, &scenario, &finished.lockstep.recorder, &summary)?;
+        if let Some(f) = &finished.failure {
+            eprintln!("nash_coordinator: error: {f}; wrote what the run had");
+            return Ok(ExitCode::FAILURE);
+        }
         return Ok(ExitCode::SUCCESS);
     }
     for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {

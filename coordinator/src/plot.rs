@@ -169,12 +169,12 @@ pub fn write_sweep_figure(params: &[crate::sweep::Param], rows: &[crate::sweep::
     let svg = dir.join("sweep.svg");
     let err = |p: &Path, e: String| PlotError { file: p.display().to_string(), message: e };
     let series: Vec<(String, Vec<(f64, f64)>)> = match params.get(1) {
-        None => vec![(metric.to_string(), rows.iter().map(|r| (r.point[0], crate::sweep::metric(&r.summary, metric))).collect())],
+        None => vec![(metric.to_string(), rows.iter().map(|r| (r.point[0], crate::sweep::row_metric(r, metric))).collect())],
         Some(p2) => p2
             .values
             .iter()
             .map(|&v2| {
-                (format!("{} = {v2}", p2.path), rows.iter().filter(|r| r.point[1] == v2).map(|r| (r.point[0], crate::sweep::metric(&r.summary, metric))).collect())
+                (format!("{} = {v2}", p2.path), rows.iter().filter(|r| r.point[1] == v2).map(|r| (r.point[0], crate::sweep::row_metric(r, metric))).collect())
             })
             .collect(),
     };

@@ -141,8 +141,10 @@ pub struct CoordinatorProtocol {
     hold_until: Option<Instant>,
     next_resend: Instant,
     rto: Duration,
-    /// Smoothed round time (send to complete) [s].
+    /// Smoothed round time (send to complete) and its mean deviation [s] (Jacobson's estimator,
+    /// as TCP's retransmission timer: RFC 6298).
     srtt: Option<f64>,
+    rttvar: f64,
     next_status: Instant,
     wall_start: Option<Instant>,
     wall_end: Option<Instant>,
@@ -184,6 +186,7 @@ impl CoordinatorProtocol {
             next_resend: now,
             rto: cfg.retransmit.min(Duration::from_millis(10)).max(cfg.min_retransmit),
             srtt: None,
+            rttvar: 0.0,
             next_status: now,
             wall_start: None,
             wall_end: None,
@@ -495,8 +498,9 @@ impl CoordinatorProtocol {
     fn send_round(&mut self, now: Instant) {
         self.push_measurements();
         self.round_sent = Some(now);
-        // A few smoothed round times, within [min_retransmit, retransmit].
-        let rto = self.srtt.map_or(self.cfg.retransmit.min(Duration::from_millis(10)), |s| Duration::from_secs_f64(4.0 * s + 200e-6));
+        // RFC 6298's timer on the round time: srtt + 4 rttvar, within [min_retransmit, retransmit]
+        // (10 ms before the first round has been timed).
+        let rto = self.srtt.map_or(self.cfg.retransmit.min(Duration::from_millis(10)), |s| Duration::from_secs_f64(s + 4.0 * self.rttvar));
         self.rto = rto.clamp(self.cfg.min_retransmit, self.cfg.retransmit.max(self.cfg.min_retransmit));
         self.next_resend = now + self.rto;
     }
@@ -556,7 +560,16 @@ impl CoordinatorProtocol {
         self.rounds += 1;
         if let Some(sent) = self.round_sent.take() {
             let took = (now - sent).as_secs_f64();
-            self.srtt = Some(self.srtt.map_or(took, |s| 0.875 * s + 0.125 * took));
+            match self.srtt {
+                None => {
+                    self.srtt = Some(took);
+                    self.rttvar = took / 2.0;
+                }
+                Some(s) => {
+                    self.rttvar = 0.75 * self.rttvar + 0.25 * (s - took).abs();
+                    self.srtt = Some(0.875 * s + 0.125 * took);
+                }
+            }
         }
         match self.lockstep.complete(&cs, &refs) {
             Ok(true) => {

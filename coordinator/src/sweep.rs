@@ -115,6 +115,15 @@ pub fn metric(s: &Summary, metric: &str) -> f64 {
     serde_json::to_value(s).ok().and_then(|v| v.get(metric).and_then(|x| x.as_f64())).unwrap_or(f64::NAN)
 }
 
+/// The metric of a row: NaN for a failed run (its partial metrics would mislead).
+pub fn row_metric(r: &Row, name: &str) -> f64 {
+    if r.summary.failure.is_some() {
+        f64::NAN
+    } else {
+        metric(&r.summary, name)
+    }
+}
+
 /// Checks every point of the grid (so a bad parameter fails before anything runs), then runs
 /// them on `threads` threads.
 pub fn run(base: &str, file: &str, params: &[Param], threads: usize) -> Result<Vec<Row>, SweepError> {
@@ -137,6 +146,7 @@ pub fn run(base: &str, file: &str, params: &[Param], threads: usize) -> Result<V
         let s = Scenario::from_yaml(&text, &label)?;
         scenarios.push(s);
     }
+    // A point whose run fails (diverges) is a row with its failure; the sweep goes on.
     let results = parallel_map(&scenarios, threads, |k, s| {
         in_process::run_scenario(s)
             .map(|(summary, _)| Row { point: points[k].clone(), summary })
@@ -178,14 +188,16 @@ pub fn write_csv(path: &std::path::Path, params: &[Param], rows: &[Row], chosen:
         }
     }
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    let header: Vec<String> = params.iter().map(|p| p.path.clone()).chain(cols.iter().cloned()).collect();
+    let header: Vec<String> = params.iter().map(|p| p.path.clone()).chain(cols.iter().cloned()).chain(["failure".to_string()]).collect();
     writeln!(w, "{}", header.join(","))?;
     for r in rows {
         let mut f: Vec<String> = r.point.iter().map(|v| format!("{v}")).collect();
+        // A failed run has no metrics: its row says why, in the last column.
         f.extend(cols.iter().map(|c| {
-            let v = metric(&r.summary, c);
+            let v = row_metric(r, c);
             if v.is_nan() { String::new() } else { format!("{v:e}") }
         }));
+        f.push(r.summary.failure.as_ref().map(|m| format!("\"{}\"", m.replace('"', "'"))).unwrap_or_default());
         writeln!(w, "{}", f.join(","))?;
     }
     w.flush()

@@ -218,11 +218,40 @@ pub enum RoundReliability {
 /// distributed` (README, "Benchmarks"): best effort is faster, and a subscriber that stops
 /// acknowledging cannot block a best-effort writer.
 pub fn round_reliability() -> RoundReliability {
-    static R: std::sync::OnceLock<RoundReliability> = std::sync::OnceLock::new();
-    *R.get_or_init(|| match std::env::var("NASH_ROUND_QOS").as_deref() {
-        Ok("reliable") => RoundReliability::Reliable,
-        _ => RoundReliability::BestEffort,
-    })
+    use std::sync::atomic::Ordering;
+    match ROUND_RELIABILITY.load(Ordering::Relaxed) {
+        1 => RoundReliability::Reliable,
+        2 => RoundReliability::BestEffort,
+        _ => {
+            let r = match std::env::var("NASH_ROUND_QOS").as_deref() {
+                Ok("reliable") => RoundReliability::Reliable,
+                _ => RoundReliability::BestEffort,
+            };
+            set_round_reliability(r);
+            r
+        }
+    }
+}
+
+/// Sets the round traffic's reliability for the endpoints this process creates from now on.
+pub fn set_round_reliability(r: RoundReliability) {
+    let v = match r {
+        RoundReliability::Reliable => 1,
+        RoundReliability::BestEffort => 2,
+    };
+    ROUND_RELIABILITY.store(v, std::sync::atomic::Ordering::Relaxed);
+}
+
+static ROUND_RELIABILITY: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+
+impl RoundReliability {
+    /// The value of `NASH_ROUND_QOS`.
+    pub fn env_value(self) -> &'static str {
+        match self {
+            RoundReliability::Reliable => "reliable",
+            RoundReliability::BestEffort => "best_effort",
+        }
+    }
 }
 
 /// History depths: a round has at most two rounds in flight, so 16 is ample for round topics.

@@ -5,7 +5,10 @@
 //!
 //! `nash_bench distributed`: lockstep rounds per second of distributed runs of the five-player
 //! cases (coordinator + five `nash_agent` processes, shortened to `--horizon`), beside the median
-//! round trip of a ping-pong between two of our nodes measured in the same run, and their ratio.
+//! round trip of a ping-pong between two of our nodes measured in the same run, and their ratio;
+//! the peak RSS of every process; and, per round, the CPU time of all processes, their context
+//! switches and the UDP datagrams sent (from /proc). `--qos both` compares the round traffic
+//! best effort (what runs use) and reliable, case by case.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -38,6 +41,10 @@ enum What {
         /// Ping-pong round trips to time (after 200 of warm-up).
         #[arg(long, default_value_t = 2000)]
         pings: usize,
+        /// The round traffic's QoS: best-effort (what runs use), reliable, or both (each case
+        /// with each, alternating, so that they are compared in the same minutes).
+        #[arg(long, default_value = "best-effort", value_parser = ["best-effort", "reliable", "both"])]
+        qos: String,
     },
     /// The echo side of the ping-pong (started by `distributed`).
     #[command(hide = true)]
@@ -60,7 +67,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.what {
         What::InProcess { scenarios, repeats } => in_process_bench(&scenarios, repeats.max(1)),
-        What::Distributed { scenarios, horizon, domain_id, pings } => distributed_bench(&scenarios, horizon, domain_id, pings),
+        What::Distributed { scenarios, horizon, domain_id, pings, qos } => distributed_bench(&scenarios, horizon, domain_id, pings, &qos),
         What::Pong { domain_id } => pong(domain_id),
     };
     match r {
@@ -83,7 +90,10 @@ fn measure(s: &Scenario, repeats: usize) -> anyhow::Result<f64> {
     let ne = game.solve_nash(&s.initial_action)?;
     let mut rates = Vec::new();
     for _ in 0..repeats {
-        let done = in_process::run(s, ne.x.clone(), |_, _| {})?;
+        let done = in_process::run(s, ne.x.clone(), |_, _| {});
+        if let Some(f) = done.failure {
+            anyhow::bail!("{}: {f}", s.name);
+        }
         rates.push(s.integration.steps as f64 / done.wall_seconds);
     }
     Ok(median(rates))
@@ -136,12 +146,60 @@ fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     Ok(p)
 }
 
-/// One distributed run of `scenario`; returns its summary.
-fn distributed_run(scenario: &std::path::Path, players: usize, domain: u16, out: &std::path::Path) -> anyhow::Result<serde_json::Value> {
+/// Peak resident memory (VmHWM) of a live process in kB, from /proc.
+fn peak_rss_kb(pid: u32) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    s.lines().find(|l| l.starts_with("VmHWM:"))?.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// CPU time (user + system) [s] and context switches (voluntary + involuntary) of a live
+/// process, summed over its threads, from /proc.
+fn cpu_and_switches(pid: u32) -> Option<(f64, u64)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = 100.0; // USER_HZ on Linux
+    let cpu = (f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / ticks;
+    let mut switches = 0;
+    for t in std::fs::read_dir(format!("/proc/{pid}/task")).ok()? {
+        let st = std::fs::read_to_string(t.ok()?.path().join("status")).unwrap_or_default();
+        for l in st.lines().filter(|l| l.contains("ctxt_switches:")) {
+            switches += l.split_whitespace().nth(1).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+        }
+    }
+    Some((cpu, switches))
+}
+
+/// UDP datagrams sent by this host so far (/proc/net/snmp, `Udp: OutDatagrams`).
+fn udp_out_datagrams() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/net/snmp").ok()?;
+    let mut lines = s.lines().filter(|l| l.starts_with("Udp:"));
+    let (head, vals) = (lines.next()?, lines.next()?);
+    let k = head.split_whitespace().position(|h| h == "OutDatagrams")?;
+    vals.split_whitespace().nth(k)?.parse().ok()
+}
+
+/// What one distributed run measured.
+struct RunFigures {
+    summary: serde_json::Value,
+    /// Peak RSS [kB]: the coordinator, then each player.
+    rss: Vec<u64>,
+    /// CPU seconds and context switches of all processes, and UDP datagrams sent, during the run
+    /// (read every 20 ms until each exits, so up to 20 ms of each process's end is missed).
+    cpu: f64,
+    switches: u64,
+    datagrams: u64,
+}
+
+/// One distributed run of `scenario` with the round QoS `qos`; returns its summary and the peak
+/// RSS of every process (read from /proc every 20 ms while they run: VmHWM only grows).
+fn distributed_run(scenario: &std::path::Path, players: usize, domain: u16, out: &std::path::Path, qos: nash_msgs::RoundReliability) -> anyhow::Result<RunFigures> {
     use std::process::{Command, Stdio};
     let mut coord = Command::new(sibling("nash_coordinator")?)
         .args(["--scenario", scenario.to_str().unwrap(), "--out", out.to_str().unwrap(), "--domain-id", &domain.to_string(), "--quiet", "--no-plots"])
         .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .env("NASH_ROUND_QOS", qos.env_value())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()?;
@@ -151,45 +209,110 @@ fn distributed_run(scenario: &std::path::Path, players: usize, domain: u16, out:
             Command::new(sibling("nash_agent")?)
                 .args(["--scenario", scenario.to_str().unwrap(), "--player", &p.to_string(), "--domain-id", &domain.to_string()])
                 .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+                .env("NASH_ROUND_QOS", qos.env_value())
                 .stdout(Stdio::null())
                 .stderr(Stdio::null())
                 .spawn()?,
         );
     }
-    let st = coord.wait()?;
+    let pids: Vec<u32> = std::iter::once(coord.id()).chain(agents.iter().map(|a| a.id())).collect();
+    let mut rss = vec![0u64; pids.len()];
+    let mut usage = vec![(0.0, 0u64); pids.len()];
+    let udp0 = udp_out_datagrams().unwrap_or(0);
+    let st = loop {
+        for (k, &pid) in pids.iter().enumerate() {
+            if let Some(v) = peak_rss_kb(pid) {
+                rss[k] = rss[k].max(v);
+            }
+            if let Some(u) = cpu_and_switches(pid) {
+                usage[k] = u;
+            }
+        }
+        if let Some(st) = coord.try_wait()? {
+            break st;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
     for mut a in agents {
         let _ = a.wait();
     }
+    let datagrams = udp_out_datagrams().unwrap_or(0).saturating_sub(udp0);
     anyhow::ensure!(st.success(), "the distributed run of {} failed", scenario.display());
-    Ok(serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?)
+    Ok(RunFigures {
+        summary: serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?,
+        rss,
+        cpu: usage.iter().map(|u| u.0).sum(),
+        switches: usage.iter().map(|u| u.1).sum(),
+        datagrams,
+    })
 }
 
-fn distributed_bench(dir: &std::path::Path, horizon: f64, domain: u16, pings: usize) -> anyhow::Result<()> {
+fn distributed_bench(dir: &std::path::Path, horizon: f64, domain: u16, pings: usize, qos: &str) -> anyhow::Result<()> {
+    use nash_msgs::RoundReliability::{BestEffort, Reliable};
     let tmp = std::env::temp_dir().join(format!("nash-bench-{}", std::process::id()));
     std::fs::create_dir_all(&tmp)?;
-    // The floor under one round: a ping-pong between two of our nodes, in this same run.
-    let rtt = ping_pong(domain, pings)?;
-    println!("ping-pong between two nodes (reliable, loopback, {pings} round trips): median {:.1} µs, p10 {:.1} µs, p90 {:.1} µs", rtt.0, rtt.1, rtt.2);
-    println!("distributed lockstep, 5 players, horizon {horizon} s");
-    println!("{:<22} {:>8} {:>12} {:>10} {:>14} {:>18}", "case", "rounds", "rounds/s", "steps/s", "µs per round", "round / ping RTT");
+    let kinds = match qos {
+        "reliable" => vec![Reliable],
+        "both" => vec![BestEffort, Reliable],
+        _ => vec![BestEffort],
+    };
+    // The floor under one round: a ping-pong between two of our nodes, in this same run, with
+    // the same QoS as the rounds it is compared with.
+    let mut rtt = Vec::new();
+    for &k in &kinds {
+        let r = ping_pong(domain, pings, k)?;
+        println!("ping-pong between two nodes ({}, loopback, {pings} round trips): median {:.1} µs, p10 {:.1} µs, p90 {:.1} µs", k.env_value(), r.0, r.1, r.2);
+        rtt.push(r.0);
+    }
+    println!("distributed lockstep, 5 players, horizon {horizon} s; peak RSS of the coordinator and of the largest player");
+    println!("and, per round, the CPU time of all six processes, their context switches and the UDP datagrams sent (start-up included)");
+    println!(
+        "{:<20} {:>11} {:>7} {:>9} {:>8} {:>9} {:>7} {:>7} {:>9} {:>10} {:>9} {:>9} {:>9}",
+        "case", "qos", "rounds", "rounds/s", "steps/s", "µs/round", "× RTT", "resent", "coord MB", "player MB", "CPU µs/r", "switch/r", "UDP/r"
+    );
     let mut names: Vec<_> = std::fs::read_dir(dir)?.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "yaml")).collect();
     names.sort();
-    let mut rates = Vec::new();
+    let mut rates = vec![Vec::new(); kinds.len()];
+    let mut rss_players = Vec::new();
     for p in names {
         let text = std::fs::read_to_string(&p)?;
         let short: String = text.lines().map(|l| if l.trim_start().starts_with("horizon:") { format!("  horizon: {horizon}") } else { l.to_string() }).collect::<Vec<_>>().join("\n") + "\n";
         let s = Scenario::from_yaml(&short, &p.display().to_string())?;
         let file = tmp.join(p.file_name().unwrap());
         std::fs::write(&file, &short)?;
-        let sum = distributed_run(&file, s.players, domain, &tmp.join(&s.name))?;
-        let rps = sum["rounds_per_second"].as_f64().unwrap_or(f64::NAN);
-        let sps = sum["steps_per_second"].as_f64().unwrap_or(f64::NAN);
-        let us = 1e6 / rps;
-        rates.push(rps);
-        println!("{:<22} {:>8} {:>12.0} {:>10.0} {:>14.1} {:>18.1}", s.name, sum["rounds"], rps, sps, us, us / rtt.0);
+        for (q, &k) in kinds.iter().enumerate() {
+            let f = distributed_run(&file, s.players, domain, &tmp.join(&s.name), k)?;
+            let sum = &f.summary;
+            let rps = sum["rounds_per_second"].as_f64().unwrap_or(f64::NAN);
+            let sps = sum["steps_per_second"].as_f64().unwrap_or(f64::NAN);
+            let us = 1e6 / rps;
+            rates[q].push(rps);
+            let player_mb = f.rss[1..].iter().copied().max().unwrap_or(0) as f64 / 1024.0;
+            rss_players.push(player_mb);
+            let rounds = sum["rounds"].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "{:<20} {:>11} {:>7} {:>9.0} {:>8.0} {:>9.1} {:>7.1} {:>7} {:>9.1} {:>10.1} {:>9.0} {:>9.1} {:>9.1}",
+                s.name,
+                k.env_value(),
+                sum["rounds"],
+                rps,
+                sps,
+                us,
+                us / rtt[q],
+                sum["retransmissions"],
+                f.rss[0] as f64 / 1024.0,
+                player_mb,
+                f.cpu * 1e6 / rounds,
+                f.switches as f64 / rounds,
+                f.datagrams as f64 / rounds
+            );
+        }
     }
-    let m = median(rates);
-    println!("median over the cases: {m:.0} rounds/s ({:.1} µs per round = {:.1} × the ping-pong RTT)", 1e6 / m, 1e6 / m / rtt.0);
+    for (q, &k) in kinds.iter().enumerate() {
+        let m = median(rates[q].clone());
+        println!("median over the cases, {}: {m:.0} rounds/s ({:.1} µs per round = {:.1} × the ping-pong RTT)", k.env_value(), 1e6 / m, 1e6 / m / rtt[q]);
+    }
+    println!("peak RSS of a player: median {:.1} MB, max {:.1} MB", median(rss_players.clone()), rss_players.iter().copied().fold(0.0, f64::max));
     let _ = std::fs::remove_dir_all(&tmp);
     Ok(())
 }
@@ -201,12 +324,14 @@ fn bench_names(domain: u16) -> anyhow::Result<(nash_msgs::ros2_client::Context, 
 
 /// Median, p10 and p90 round trip in µs of `count` pings (Estimates messages of the five-player
 /// size) to a `pong` child process.
-fn ping_pong(domain: u16, count: usize) -> anyhow::Result<(f64, f64, f64)> {
+fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> anyhow::Result<(f64, f64, f64)> {
     use futures::StreamExt;
     use nash_msgs::Estimates;
+    nash_msgs::set_round_reliability(qos);
     let mut child = std::process::Command::new(std::env::current_exe()?)
         .args(["pong", "--domain-id", &domain.to_string()])
         .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .env("NASH_ROUND_QOS", qos.env_value())
         .spawn()?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let r = rt.block_on(async {

@@ -62,8 +62,13 @@ fn run(cli: Cli) -> Result<()> {
     let figs = nash_coordinator::plot::write_sweep_figure(&params, &rows, &cli.metric, &title, &cli.out)?;
     for r in &rows {
         let pt: Vec<String> = params.iter().zip(&r.point).map(|(p, v)| format!("{} = {v}", p.path)).collect();
-        println!("  {:<40} {} = {:.4e}", pt.join(", "), cli.metric, sweep::metric(&r.summary, &cli.metric));
+        match &r.summary.failure {
+            None => println!("  {:<40} {} = {:.4e}", pt.join(", "), cli.metric, sweep::metric(&r.summary, &cli.metric)),
+            Some(f) => println!("  {:<40} FAILED: {f}", pt.join(", ")),
+        }
     }
-    println!("{points} runs in {:.1} s; wrote {} and {}", start.elapsed().as_secs_f64(), csv.display(), figs[0].display());
+    let secs = start.elapsed().as_secs_f64();
+    let failed = rows.iter().filter(|r| r.summary.failure.is_some()).count();
+    println!("{points} runs in {secs:.1} s ({:.1} cases/s); {failed} failed; wrote {} and {}", points as f64 / secs.max(1e-9), csv.display(), figs[0].display());
     Ok(())
 }
