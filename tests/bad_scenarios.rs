@@ -200,3 +200,77 @@ fn random_formulas_never_panic() {
         assert!(r.is_ok(), "panicked on formula `{f}`");
     }
 }
+
+// ---- Inputs that pass the old validation but would exhaust the machine (issue 8, §5).
+
+#[test]
+fn deeply_nested_yaml_is_refused_before_parsing() {
+    for text in [
+        format!("name: deep\nplayers: 2\ndim: 1\ninitial_action: {}{}\n", "[".repeat(100_000), "]".repeat(100_000)),
+        format!("a:\n{}", (0..1000).map(|i| format!("{}- \n", " ".repeat(2 * i))).collect::<String>()),
+        format!("a: {}1{}\n", "{b: ".repeat(200), "}".repeat(200)),
+    ] {
+        let start = std::time::Instant::now();
+        match Scenario::from_yaml(&text, "deep.yaml") {
+            Err(ScenarioError::Syntax { message, .. }) => assert!(message.contains("nested") && message.contains("at most 64"), "{message}"),
+            other => panic!("expected the nesting to be refused, got {:?}", other.err()),
+        }
+        assert!(start.elapsed() < std::time::Duration::from_secs(1), "took {:?}", start.elapsed());
+    }
+    let big = format!("name: big\n# {}\n", "x".repeat(5 * 1024 * 1024));
+    assert!(matches!(Scenario::from_yaml(&big, "big.yaml"), Err(ScenarioError::Syntax { message, .. }) if message.contains("at most")));
+}
+
+#[test]
+fn a_run_that_would_not_fit_in_memory_is_refused_naming_the_field() {
+    assert_invalid(&with_field(&base(), "horizon", "1e7"), "integration.horizon", "more than the 2.0 GB a run may use");
+    let y = base().replace("players: 5", "players: 200").replace("dim: 2", "dim: 100");
+    assert_invalid(&y, "players", "equilibrium Jacobian");
+}
+
+#[test]
+fn a_cost_whose_derivatives_explode_is_refused() {
+    let product = vec!["x11"; 600].join("*");
+    let y = base().replacen("connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}", &format!("formula: \"{product}\""), 1);
+    let start = std::time::Instant::now();
+    assert_invalid(&y, "costs[0].formula", "derivatives grow beyond");
+    assert!(start.elapsed() < std::time::Duration::from_secs(10), "took {:?}", start.elapsed());
+}
+
+#[test]
+fn a_diverging_run_fails_and_says_where_in_process() {
+    let dir = std::env::temp_dir().join(format!("nash-diverge-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let y = with_field(&with_field(&with_field(&with_field(&scenario_text("example1_pi"), "method", "euler"), "dt", "0.1"), "sigma", "1000"), "output_every", "0.1");
+    let file = dir.join("diverge.yaml");
+    std::fs::write(&file, y).unwrap();
+    let out = dir.join("out");
+    let o = Command::new(binary("nash_coordinator")).args(["--scenario", file.to_str().unwrap(), "--in-process", "--no-plots", "--quiet", "--out", out.to_str().unwrap()]).output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("diverged"));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["failure"].as_str().unwrap().contains("diverged at step"), "{summary}");
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    assert!(!csv.contains("inf") && !csv.contains("NaN"), "the trajectory holds only what was finite");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_output_directory_and_player_number_fail_before_the_run() {
+    let dir = std::env::temp_dir().join(format!("nash-badout-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("a_file");
+    std::fs::write(&file, "x").unwrap();
+    let start = std::time::Instant::now();
+    let o = Command::new(binary("nash_coordinator")).args(["--scenario", "example1_rise", "--in-process", "--out", file.to_str().unwrap()]).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("is not a directory"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(start.elapsed() < std::time::Duration::from_secs(2), "checked before the run, not after: {:?}", start.elapsed());
+    for p in ["0", "6"] {
+        let o = Command::new(binary("nash_agent")).args(["--scenario", "example1_rise", "--player", p]).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "--player {p}: a bad command line");
+        assert!(String::from_utf8_lossy(&o.stderr).contains("out of range"));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

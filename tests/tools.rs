@@ -89,6 +89,30 @@ fn a_two_point_sweep_writes_its_table_and_figure() {
 }
 
 #[test]
+fn a_sweep_keeps_a_diverging_point_as_a_failed_row_and_goes_on() {
+    let dir = temp_dir("sweep-diverge");
+    let text = nash_tests::with_field(&nash_tests::with_field(&nash_tests::scenario_text("example1_pi"), "method", "euler"), "sigma", "1000");
+    let text = nash_tests::with_field(&nash_tests::with_field(&text, "horizon", "2"), "output_every", "0.1");
+    let scenario = dir.join("euler.yaml");
+    std::fs::write(&scenario, text).unwrap();
+    let out = dir.join("sweep");
+    let st = Command::new(binary("nash_sweep"))
+        .args(["--scenario", scenario.to_str().unwrap(), "--param", "integration.dt=0.0001,0.1", "--metric", "ne_error_final", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&st.stdout);
+    assert!(st.status.success(), "{}{}", stdout, String::from_utf8_lossy(&st.stderr));
+    assert!(stdout.contains("FAILED: the run diverged") && stdout.contains("1 failed"), "{stdout}");
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 3, "{csv}");
+    assert!(lines[0].ends_with(",failure"));
+    assert!(lines[1].starts_with("0.0001,") && lines[1].ends_with(','), "the good point has metrics and no failure: {}", lines[1]);
+    assert!(lines[2].starts_with("0.1,,") && lines[2].contains("diverged"), "the failed point has no metrics, only its failure: {}", lines[2]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn sweep_refuses_bad_arguments_clearly() {
     let s = root().join("launch_scripts/scenarios/example1_pi.yaml");
     let cases: [(&[&str], &str); 5] = [

@@ -113,7 +113,14 @@ pub enum ExprError {
     UnknownFunction { column: usize, name: String },
     #[error("`{0}` is not differentiable; a cost must be twice continuously differentiable (Assumption 1)")]
     NotSmooth(&'static str),
+    #[error("its derivatives grow beyond {MAX_DERIVATIVE_NODES} operations (the second derivative of a long product grows as its length cubed); write it more compactly, for example with powers")]
+    TooLarge,
 }
+
+/// The bound on the size of a derivative, in nodes, checked before it is built: it bounds the time
+/// and memory of differentiating a cost twice (a node takes about 40 bytes; the bound
+/// over-estimates, so real derivatives stay well below it).
+pub const MAX_DERIVATIVE_NODES: usize = 20_000_000;
 
 // ---------------------------------------------------------------------------------------------
 // Simplifying constructors: they keep derivatives small (0 and 1 are folded away), which keeps
@@ -221,23 +228,58 @@ impl Expr {
         }
     }
 
+    /// The number of nodes of the tree.
+    pub fn size(&self) -> usize {
+        match self {
+            Expr::Const(_) | Expr::Var(_) => 1,
+            Expr::Neg(a) | Expr::Call(_, a) => 1 + a.size(),
+            Expr::Add(a, b) | Expr::Sub(a, b) | Expr::Mul(a, b) | Expr::Div(a, b) | Expr::Pow(a, b) => 1 + a.size() + b.size(),
+        }
+    }
+
     /// The exact partial derivative with respect to variable `v`, by the rules of calculus.
-    /// Fails on `abs` and `sgn` when their argument depends on `v`.
+    /// Fails on `abs` and `sgn` when their argument depends on `v`, and when the derivative would
+    /// exceed [`MAX_DERIVATIVE_NODES`].
     pub fn derivative(&self, v: usize) -> Result<Expr, ExprError> {
+        // An upper bound of the derivative's size before building it: each rule copies at most
+        // the subtrees below it once per level.
+        if self.derivative_size_bound(v) > MAX_DERIVATIVE_NODES {
+            return Err(ExprError::TooLarge);
+        }
+        self.derivative_unbounded(v)
+    }
+
+    /// An upper bound of the size of the derivative with respect to `v` (saturating).
+    fn derivative_size_bound(&self, v: usize) -> usize {
+        if !self.uses(v) {
+            return 1;
+        }
+        match self {
+            Expr::Const(_) | Expr::Var(_) => 1,
+            Expr::Neg(a) => 1 + a.derivative_size_bound(v),
+            Expr::Add(a, b) | Expr::Sub(a, b) => 1usize.saturating_add(a.derivative_size_bound(v)).saturating_add(b.derivative_size_bound(v)),
+            Expr::Mul(a, b) | Expr::Div(a, b) | Expr::Pow(a, b) | Expr::Call(_, a @ b) => {
+                let (sa, sb) = (a.size(), b.size());
+                (8usize).saturating_add(a.derivative_size_bound(v)).saturating_add(b.derivative_size_bound(v)).saturating_add(3usize.saturating_mul(sa.saturating_add(sb)))
+            }
+        }
+    }
+
+    fn derivative_unbounded(&self, v: usize) -> Result<Expr, ExprError> {
         Ok(match self {
             Expr::Const(_) => Expr::c(0.0),
             Expr::Var(i) => Expr::c(if *i == v { 1.0 } else { 0.0 }),
-            Expr::Neg(a) => Expr::neg(a.derivative(v)?),
-            Expr::Add(a, b) => Expr::add(a.derivative(v)?, b.derivative(v)?),
-            Expr::Sub(a, b) => Expr::sub(a.derivative(v)?, b.derivative(v)?),
+            Expr::Neg(a) => Expr::neg(a.derivative_unbounded(v)?),
+            Expr::Add(a, b) => Expr::add(a.derivative_unbounded(v)?, b.derivative_unbounded(v)?),
+            Expr::Sub(a, b) => Expr::sub(a.derivative_unbounded(v)?, b.derivative_unbounded(v)?),
             Expr::Mul(a, b) => Expr::add(
-                Expr::mul(a.derivative(v)?, (**b).clone()),
-                Expr::mul((**a).clone(), b.derivative(v)?),
+                Expr::mul(a.derivative_unbounded(v)?, (**b).clone()),
+                Expr::mul((**a).clone(), b.derivative_unbounded(v)?),
             ),
             Expr::Div(a, b) => {
                 // (a/b)' = a'/b - a b'/b^2
-                let da = a.derivative(v)?;
-                let db = b.derivative(v)?;
+                let da = a.derivative_unbounded(v)?;
+                let db = b.derivative_unbounded(v)?;
                 Expr::sub(
                     Expr::div(da, (**b).clone()),
                     Expr::div(
@@ -249,7 +291,7 @@ impl Expr {
             Expr::Pow(a, b) => {
                 if !b.uses(v) {
                     // (a^b)' = b a^(b-1) a'  (b constant in v)
-                    let da = a.derivative(v)?;
+                    let da = a.derivative_unbounded(v)?;
                     Expr::mul(
                         Expr::mul(
                             (**b).clone(),
@@ -259,8 +301,8 @@ impl Expr {
                     )
                 } else {
                     // (a^b)' = a^b (b' ln a + b a'/a)
-                    let da = a.derivative(v)?;
-                    let db = b.derivative(v)?;
+                    let da = a.derivative_unbounded(v)?;
+                    let db = b.derivative_unbounded(v)?;
                     Expr::mul(
                         self.clone(),
                         Expr::add(
@@ -274,7 +316,7 @@ impl Expr {
                 if !a.uses(v) {
                     return Ok(Expr::c(0.0));
                 }
-                let da = a.derivative(v)?;
+                let da = a.derivative_unbounded(v)?;
                 let inner = (**a).clone();
                 let outer = match f {
                     Func::Sin => Expr::call(Func::Cos, inner),

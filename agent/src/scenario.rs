@@ -327,6 +327,56 @@ pub struct PlayerSpec {
     pub dt: f64,
 }
 
+/// The memory a run may use for what it records and solves (README, "Limits"): a scenario that
+/// would need more is refused on load, naming the field and the estimate.
+pub const MEMORY_LIMIT: f64 = 2.0 * 1024.0 * 1024.0 * 1024.0;
+
+/// A scenario file larger than this, or nested deeper than [`MAX_YAML_DEPTH`], is refused before
+/// it is parsed (the YAML parser's time grows quadratically with nesting).
+pub const MAX_YAML_BYTES: usize = 4 * 1024 * 1024;
+pub const MAX_YAML_DEPTH: usize = 64;
+
+fn bytes(b: f64) -> String {
+    if b >= 1024.0 * 1024.0 * 1024.0 {
+        format!("{:.1} GB", b / (1024.0 * 1024.0 * 1024.0))
+    } else {
+        format!("{:.0} MB", b / (1024.0 * 1024.0))
+    }
+}
+
+/// The nesting depth of YAML text, over-estimated cheaply: flow brackets, plus block
+/// indentation and `- ` markers (two columns a level). Quoted strings and comments are skipped.
+fn yaml_depth(text: &str) -> usize {
+    let mut worst = 0;
+    let mut brackets: usize = 0;
+    for line in text.lines() {
+        let body = line.trim_start_matches(' ');
+        let mut indent = line.len() - body.len();
+        let mut rest = body;
+        while let Some(r) = rest.strip_prefix("- ").or_else(|| rest.strip_prefix("-\t")) {
+            indent += 2;
+            rest = r.trim_start_matches(' ');
+        }
+        let mut quote: Option<char> = None;
+        for c in rest.chars() {
+            match (quote, c) {
+                (Some(q), c) if c == q => quote = None,
+                (Some(_), _) => {}
+                (None, '"' | '\'') => quote = Some(c),
+                (None, '#') => break,
+                (None, '[' | '{') => {
+                    brackets += 1;
+                    worst = worst.max(indent / 2 + brackets);
+                }
+                (None, ']' | '}') => brackets = brackets.saturating_sub(1),
+                _ => {}
+            }
+        }
+        worst = worst.max(indent / 2 + brackets);
+    }
+    worst
+}
+
 /// The documented default gains (README, "Defaults"), quoted in the error for a missing gain.
 /// A scenario must state its gains; these are what the shipped paper scenarios use.
 pub const DEFAULT_GAINS: &str = "theta: 20; pi: sigma: 200, k1: 2, k2: 1; rise: ks: 50, c: 50, beta: 30";
@@ -347,6 +397,13 @@ impl Scenario {
 
     /// Parses and validates scenario text; `file` names it in error messages.
     pub fn from_yaml(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
+        if text.len() > MAX_YAML_BYTES {
+            return Err(ScenarioError::Syntax { file: file.to_string(), message: format!("{} bytes; a scenario file may have at most {MAX_YAML_BYTES}", text.len()) });
+        }
+        let depth = yaml_depth(text);
+        if depth > MAX_YAML_DEPTH {
+            return Err(ScenarioError::Syntax { file: file.to_string(), message: format!("nested {depth} levels deep; a scenario file may nest at most {MAX_YAML_DEPTH}") });
+        }
         let raw: RawScenario = serde_yaml::from_str(text).map_err(|e| ScenarioError::Syntax {
             file: file.to_string(),
             message: e.to_string(),
@@ -548,6 +605,14 @@ impl Validator<'_> {
         // Every player estimates every action: the state is N·N·n numbers.
         if n > 1000 || dim > 100 || n * n * dim > 20_000_000 {
             return Err(self.err("players", format!("{n} players of dimension {dim} is too large (at most 1000 players, and N·N·n ≤ 2e7: each player estimates all N·n actions)")));
+        }
+        // The equilibrium solver's Jacobian is dense, (N·n)² numbers.
+        let jacobian = (n * dim) as f64 * (n * dim) as f64 * 8.0;
+        if jacobian > MEMORY_LIMIT {
+            return Err(self.err(
+                "players",
+                format!("{n} players of dimension {dim} need a {} equilibrium Jacobian ((N·n)² numbers), more than the {} a run may use", bytes(jacobian), bytes(MEMORY_LIMIT)),
+            ));
         }
         let nd = n * dim;
 
@@ -757,6 +822,19 @@ impl Validator<'_> {
             None => None,
             Some(p) => Some(self.positive("integration.period", p)?),
         };
+        // What the run records: ||x - x*|| and ||z - ẑ|| at every step, and a trajectory sample
+        // (t, x, ẑ, z, errors: 3 N n + 3 numbers) every output_every.
+        let record = (steps_f + 1.0) * 16.0 + (steps_f / stride_f + 1.0) * (3 * n * dim + 3) as f64 * 8.0 * 1.5;
+        if record > MEMORY_LIMIT {
+            return Err(self.err(
+                "integration.horizon",
+                format!(
+                    "{horizon} s at dt = {dt} is {steps_f} steps; recording them takes about {}, more than the {} a run may use (shorten the horizon, or raise output_every)",
+                    bytes(record),
+                    bytes(MEMORY_LIMIT)
+                ),
+            ));
+        }
 
         Ok(Scenario {
             name: raw.name.clone().unwrap_or_else(|| {

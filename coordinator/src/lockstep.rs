@@ -107,7 +107,8 @@ impl Lockstep {
         if controls.len() != self.players {
             return Err(RunError::Round { step: r.step, stage: r.stage, message: format!("{} control inputs for {} players", controls.len(), self.players) });
         }
-        let diverged = |what: String| Err(RunError::Diverged { step: r.step, t: r.t, what });
+        // t to the nanosecond, for a readable message.
+        let diverged = |what: String| Err(RunError::Diverged { step: r.step, t: (r.t * 1e9).round() / 1e9, what });
         if let Some((c, v)) = out_of_bounds(self.plant.state()) {
             return diverged(format!("x[{c}] = {v:e}"));
         }

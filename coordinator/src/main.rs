@@ -87,6 +87,7 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
             nash.monotonicity
         );
     }
+    check_out_dir(&cli.out)?;
     if cli.in_process {
         if cli.record.is_some() {
             anyhow::bail!("--record records the topics of a distributed run; an --in-process run has none");
@@ -166,14 +167,44 @@ fn fresh_run_id() -> String {
     format!("run-{:x}-{:x}", t, std::process::id())
 }
 
+/// Checks, before a run, that `--out` is (or can be made) a directory we can write in, so that a
+/// run is never lost at its end for want of a place to put it.
+fn check_out_dir(out: &Path) -> Result<()> {
+    if out.exists() && !out.is_dir() {
+        anyhow::bail!("--out {}: exists and is not a directory", out.display());
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("--out {}: cannot create the output directory", out.display()))?;
+    let probe = out.join(format!(".nash-write-test-{}", std::process::id()));
+    std::fs::write(&probe, b"").with_context(|| format!("--out {}: cannot write in the output directory", out.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// Writes `path` under a temporary name and renames it when complete: a reader sees the whole
+/// file or none (a full disk fails here, naming the file, and leaves no partial file behind).
+fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> std::io::Result<()>) -> Result<()> {
+    let tmp = path.with_extension(format!("partial.{}", path.extension().and_then(|e| e.to_str()).unwrap_or("tmp")));
+    let r = write(&tmp).and_then(|_| std::fs::File::open(&tmp)?.sync_all()).and_then(|_| std::fs::rename(&tmp, path));
+    if let Err(e) = r {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(anyhow::anyhow!("writing {}: {e}", path.display()));
+    }
+    Ok(())
+}
+
 fn write_outputs(cli: &Cli, scenario: &Scenario, rec: &Recorder, summary: &Summary) -> Result<()> {
     let out: &Path = &cli.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating the output directory {}", out.display()))?;
     let sp = out.join("summary.json");
-    std::fs::write(&sp, serde_json::to_string_pretty(summary)? + "\n").with_context(|| format!("writing {}", sp.display()))?;
+    // The summary is written last: until it is there, the outputs are not complete. A stale one
+    // from an earlier run goes first.
+    if sp.exists() {
+        std::fs::remove_file(&sp).with_context(|| format!("removing the earlier {}", sp.display()))?;
+    }
     let tp = out.join("trajectory.csv");
-    rec.write_csv(scenario, &tp).with_context(|| format!("writing {}", tp.display()))?;
+    write_atomically(&tp, |p| rec.write_csv(scenario, p))?;
     let figures = if cli.no_plots { Vec::new() } else { plot::write_figures(scenario, rec, out)? };
+    write_atomically(&sp, |p| std::fs::write(p, serde_json::to_string_pretty(summary).map_err(std::io::Error::other)? + "\n"))?;
     if cli.quiet {
         println!("{}: ||x(T) - x*|| = {:.3e}", summary.scenario, summary.ne_error_final);
     } else {

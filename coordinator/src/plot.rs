@@ -36,17 +36,21 @@ pub fn write_figures(s: &Scenario, rec: &Recorder, dir: &Path) -> Result<Vec<Pat
     for (stem, kind) in [("actions", Kind::Actions), ("ne_error", Kind::Error), ("observer_error", Kind::Observer)] {
         let png = dir.join(format!("{stem}.png"));
         let svg = dir.join(format!("{stem}.svg"));
+        // Drawn under a temporary name and renamed when complete: a reader never sees half a figure.
+        let (png_tmp, svg_tmp) = (dir.join(format!("{stem}.partial.png")), dir.join(format!("{stem}.partial.svg")));
         let err = |p: &Path, e: String| PlotError { file: p.display().to_string(), message: e };
         {
-            let root = BitMapBackend::new(&png, (1000, 620)).into_drawing_area();
+            let root = BitMapBackend::new(&png_tmp, (1000, 620)).into_drawing_area();
             draw(&root, s, rec, kind).map_err(|e| err(&png, e))?;
             root.present().map_err(|e| err(&png, e.to_string()))?;
         }
+        std::fs::rename(&png_tmp, &png).map_err(|e| err(&png, e.to_string()))?;
         {
-            let root = SVGBackend::new(&svg, (1000, 620)).into_drawing_area();
+            let root = SVGBackend::new(&svg_tmp, (1000, 620)).into_drawing_area();
             draw(&root, s, rec, kind).map_err(|e| err(&svg, e))?;
             root.present().map_err(|e| err(&svg, e.to_string()))?;
         }
+        std::fs::rename(&svg_tmp, &svg).map_err(|e| err(&svg, e.to_string()))?;
         out.push(png);
         out.push(svg);
     }

@@ -600,7 +600,7 @@ impl CoordinatorProtocol {
                 p.warned = true;
                 let achieved = next.t / (now - w).as_secs_f64().max(1e-9);
                 warn!(
-                    "cannot keep --real-time-factor {}: {lag:.3} s behind at t = {} (achieved {achieved:.2} so far); the run goes on as fast as it can and the summary says what it achieved",
+                    "cannot keep --real-time-factor {}: {lag:.3} s behind at t = {:.3} s (achieved {achieved:.2} so far); the run goes on as fast as it can and the summary says what it achieved",
                     p.requested, next.t
                 );
             }

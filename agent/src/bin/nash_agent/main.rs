@@ -58,7 +58,9 @@ fn main() -> ExitCode {
 fn run(cli: Cli, ros: nash_msgs::RosArgs) -> Result<ExitCode> {
     let scenario = nash_agent::Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
     if cli.player < 1 || cli.player > scenario.players {
-        anyhow::bail!("--player {}: out of range (the scenario {} has players 1..={})", cli.player, cli.scenario.display(), scenario.players);
+        // A bad command line: exit code 2, as for any other bad argument.
+        eprintln!("nash_agent: error: --player {}: out of range (the scenario {} has players 1..={})", cli.player, cli.scenario.display(), scenario.players);
+        return Ok(ExitCode::from(2));
     }
     for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {
         if !(v > 0.0 && v.is_finite()) {
