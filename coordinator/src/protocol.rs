@@ -140,6 +140,9 @@ pub struct CoordinatorProtocol {
     round_sent: Option<Instant>,
     hold_until: Option<Instant>,
     next_resend: Instant,
+    /// The current round has been sent more than once (`resends` times again).
+    round_resent: bool,
+    resends: u32,
     rto: Duration,
     /// Smoothed round time (send to complete) and its mean deviation [s] (Jacobson's estimator,
     /// as TCP's retransmission timer: RFC 6298).
@@ -184,6 +187,8 @@ impl CoordinatorProtocol {
             round_sent: None,
             hold_until: None,
             next_resend: now,
+            round_resent: false,
+            resends: 0,
             rto: cfg.retransmit.min(Duration::from_millis(10)).max(cfg.min_retransmit),
             srtt: None,
             rttvar: 0.0,
@@ -411,8 +416,14 @@ impl CoordinatorProtocol {
         if now >= self.next_resend {
             debug!("round {}.{}: waiting for players {waiting:?}; retransmitting", r.step, r.stage);
             self.retransmissions += 1;
+            self.round_resent = true;
             self.push_measurements();
-            self.rto = (self.rto * 2).min(self.cfg.retransmit);
+            // Back off only when resending does not help: losses here are independent (a full
+            // socket buffer, a lossy link), rarely congestion.
+            self.resends += 1;
+            if self.resends >= 3 {
+                self.rto = (self.rto * 2).min(self.cfg.retransmit);
+            }
             self.next_resend = now + self.rto;
         }
     }
@@ -498,6 +509,7 @@ impl CoordinatorProtocol {
     fn send_round(&mut self, now: Instant) {
         self.push_measurements();
         self.round_sent = Some(now);
+        self.resends = 0;
         // RFC 6298's timer on the round time: srtt + 4 rttvar, within [min_retransmit, retransmit]
         // (10 ms before the first round has been timed).
         let rto = self.srtt.map_or(self.cfg.retransmit.min(Duration::from_millis(10)), |s| Duration::from_secs_f64(s + 4.0 * self.rttvar));
@@ -558,7 +570,10 @@ impl CoordinatorProtocol {
         let es: Vec<Vec<f64>> = if r.stage == 0 { self.estimates.iter_mut().map(|e| e.take().expect("complete")).collect() } else { Vec::new() };
         let refs: Vec<&[f64]> = es.iter().map(Vec::as_slice).collect();
         self.rounds += 1;
-        if let Some(sent) = self.round_sent.take() {
+        let resent = self.round_resent;
+        self.round_resent = false;
+        // Karn's rule: a round that was sent again says nothing about the round time.
+        if let Some(sent) = self.round_sent.take().filter(|_| !resent) {
             let took = (now - sent).as_secs_f64();
             match self.srtt {
                 None => {

@@ -1,0 +1,53 @@
+//! Packet loss on loopback, inside a network namespace of the test's own (`unshare -n`, then
+//! `iptables -A INPUT -i lo -m statistic --mode random --probability P -j DROP`; this kernel
+//! has no netem). The lockstep must stay bit-equal to the in-process run at 1 %, 5 % and 20 %
+//! loss; the slowdown against the same run without loss is printed (a benchmark figure, not an
+//! assertion). Needs root, util-linux `unshare` and iptables (CI installs it).
+
+use std::path::Path;
+use std::process::Command;
+
+use nash_tests::{binary, shortened, temp_dir};
+
+/// Runs the five players and the coordinator in a fresh namespace whose loopback drops `loss`
+/// of all packets; returns rounds per second.
+fn lossy_run(scenario: &Path, out: &Path, loss: f64) -> f64 {
+    let (c, a) = (binary("nash_coordinator"), binary("nash_agent"));
+    let script = format!(
+        r#"set -e
+ip link set lo up
+if [ "{loss}" != "0" ]; then iptables -A INPUT -i lo -m statistic --mode random --probability {loss} -j DROP; fi
+"{c}" --scenario "{s}" --out "{o}" --domain-id 5 --quiet --no-plots --timeout 20 2> "{o}.coordinator.log" &
+C=$!
+for i in 1 2 3 4 5; do "{a}" --scenario "{s}" --player $i --domain-id 5 --timeout 20 2> "{o}.agent$i.log" & done
+wait $C
+wait"#,
+        c = c.display(),
+        a = a.display(),
+        s = scenario.display(),
+        o = out.display()
+    );
+    let st = Command::new("unshare").args(["-n", "bash", "-c", &script]).output().expect("unshare (util-linux) is needed");
+    assert!(st.status.success(), "loss {loss}: the run failed: {}\n{}", String::from_utf8_lossy(&st.stderr), std::fs::read_to_string(out.with_extension("coordinator.log")).unwrap_or_default());
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    s["rounds_per_second"].as_f64().unwrap()
+}
+
+#[test]
+fn lossy_loopback_keeps_the_lockstep_bit_equal() {
+    assert!(Command::new("iptables").arg("--version").output().is_ok_and(|o| o.status.success()), "iptables is needed (apt-get install iptables; .ci/run does)");
+    let dir = temp_dir("loss");
+    let scenario = shortened("example1_rise_loss", 0.5, &dir);
+    let local = dir.join("in_process");
+    let st = Command::new(binary("nash_coordinator")).args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", local.to_str().unwrap()]).status().unwrap();
+    assert!(st.success());
+    let reference = std::fs::read(local.join("trajectory.csv")).unwrap();
+    let base = lossy_run(&scenario, &dir.join("clean"), 0.0);
+    for loss in [0.01, 0.05, 0.2] {
+        let out = dir.join(format!("loss{loss}"));
+        let rate = lossy_run(&scenario, &out, loss);
+        assert!(std::fs::read(out.join("trajectory.csv")).unwrap() == reference, "loss {loss}: the trajectory differs from the in-process one");
+        println!("loss {:>4.0} %: {rate:.0} rounds/s, {:.1}× slower than without loss ({base:.0})", loss * 100.0, base / rate);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
