@@ -6,6 +6,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 command -v cargo >/dev/null || { echo "test.sh: cargo not found; install Rust with rustup (https://rustup.rs)" >&2; exit 1; }
+# The packet-loss test drops packets with iptables inside a network namespace of its own.
+if ! command -v iptables >/dev/null; then
+  echo "== installing iptables (for tests/loss.rs)"
+  (apt-get update -qq && apt-get install -y -qq iptables) >/dev/null 2>&1 || echo "test.sh: could not install iptables; tests/loss.rs will fail" >&2
+fi
 echo "== build (release, once for all tests)"
 cargo build --release --locked --workspace --bins --tests
 echo "== Rust tests"
