@@ -246,7 +246,10 @@ fn a_diverging_run_fails_and_says_where_in_process() {
     let file = dir.join("diverge.yaml");
     std::fs::write(&file, y).unwrap();
     let out = dir.join("out");
-    let o = Command::new(binary("nash_coordinator")).args(["--scenario", file.to_str().unwrap(), "--in-process", "--no-plots", "--quiet", "--out", out.to_str().unwrap()]).output().unwrap();
+    let o = Command::new(binary("nash_coordinator"))
+        .args(["--scenario", file.to_str().unwrap(), "--in-process", "--no-plots", "--quiet", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("diverged"));
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();

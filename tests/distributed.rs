@@ -135,7 +135,8 @@ fn an_agent_with_another_scenario_is_refused() {
     let other = dir.join("other.yaml");
     std::fs::write(&other, std::fs::read_to_string(&scenario).unwrap().replace("beta: 30", "beta: 31")).unwrap();
     let out = dir.join("run");
-    let mut run = DistributedRun::start(&scenario, 5, 22, &out, &["--startup-timeout", "4"], &["--startup-timeout", "6"], &|p| if p == 2 { other.clone() } else { scenario.clone() });
+    let mut run =
+        DistributedRun::start(&scenario, 5, 22, &out, &["--startup-timeout", "4"], &["--startup-timeout", "6"], &|p| if p == 2 { other.clone() } else { scenario.clone() });
     let code = run.wait_coordinator(Duration::from_secs(30));
     let log = run.coordinator_log();
     assert_eq!(code, Some(1), "{log}");
@@ -240,8 +241,19 @@ fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         let _ = est.publish(Estimates { run_id: "rogue".into(), player: 1, step: k, stage: 0, action: vec![1e9; 2], estimates: vec![1e9; 10] });
         let _ = est.publish(Estimates { run_id: String::new(), player: 7, step: k, stage: 0, action: vec![1.0], estimates: vec![] });
-        let _ = meas.publish(Measurement { run_id: "rogue".into(), player: 2, step: k, stage: 0, last: false, t: 0.0, action: vec![5.0; 2], neighbours: vec![1, 3], neighbour_actions: vec![5.0; 4] });
-        let _ = meas.publish(Measurement { run_id: String::new(), player: 9, step: 0, stage: 9, last: true, t: -1.0, action: vec![], neighbours: vec![], neighbour_actions: vec![] });
+        let _ = meas.publish(Measurement {
+            run_id: "rogue".into(),
+            player: 2,
+            step: k,
+            stage: 0,
+            last: false,
+            t: 0.0,
+            action: vec![5.0; 2],
+            neighbours: vec![1, 3],
+            neighbour_actions: vec![5.0; 4],
+        });
+        let _ =
+            meas.publish(Measurement { run_id: String::new(), player: 9, step: 0, stage: 9, last: true, t: -1.0, action: vec![], neighbours: vec![], neighbour_actions: vec![] });
         let _ = ctl.publish(Control { run_id: "rogue".into(), player: 3, step: k, stage: 0, u: vec![1e9; 2], z_hat: vec![0.0; 2], estimates: vec![] });
         let _ = junk.publish(Garbage { a: 7 });
         k += 1;
@@ -287,7 +299,8 @@ fn namespace_remapping_is_honoured() {
     assert!(run.agent_log(1).contains("/team_b/player_1"), "{}", run.agent_log(1));
     // Players in another namespace are not this run's: the coordinator waits for them in vain.
     let out2 = dir.join("run2");
-    let mut other = DistributedRun::start(&scenario, 5, 29, &out2, &["--ros-args", "-r", "__ns:=/team_a", "--", "--startup-timeout", "3"], &["--startup-timeout", "4"], &|_| scenario.clone());
+    let mut other =
+        DistributedRun::start(&scenario, 5, 29, &out2, &["--ros-args", "-r", "__ns:=/team_a", "--", "--startup-timeout", "3"], &["--startup-timeout", "4"], &|_| scenario.clone());
     assert_eq!(other.wait_coordinator(Duration::from_secs(30)), Some(1));
     assert!(other.coordinator_log().contains("did not join"), "{}", other.coordinator_log());
     let _ = std::fs::remove_dir_all(&dir);

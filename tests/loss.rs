@@ -28,7 +28,12 @@ wait"#,
         o = out.display()
     );
     let st = Command::new("unshare").args(["-n", "bash", "-c", &script]).output().expect("unshare (util-linux) is needed");
-    assert!(st.status.success(), "loss {loss}: the run failed: {}\n{}", String::from_utf8_lossy(&st.stderr), std::fs::read_to_string(out.with_extension("coordinator.log")).unwrap_or_default());
+    assert!(
+        st.status.success(),
+        "loss {loss}: the run failed: {}\n{}",
+        String::from_utf8_lossy(&st.stderr),
+        std::fs::read_to_string(out.with_extension("coordinator.log")).unwrap_or_default()
+    );
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     s["rounds_per_second"].as_f64().unwrap()
 }
@@ -39,7 +44,10 @@ fn lossy_loopback_keeps_the_lockstep_bit_equal() {
     let dir = temp_dir("loss");
     let scenario = shortened("example1_rise_loss", 0.5, &dir);
     let local = dir.join("in_process");
-    let st = Command::new(binary("nash_coordinator")).args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", local.to_str().unwrap()]).status().unwrap();
+    let st = Command::new(binary("nash_coordinator"))
+        .args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", local.to_str().unwrap()])
+        .status()
+        .unwrap();
     assert!(st.success());
     let reference = std::fs::read(local.join("trajectory.csv")).unwrap();
     let base = lossy_run(&scenario, &dir.join("clean"), 0.0);

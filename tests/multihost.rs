@@ -52,11 +52,34 @@ impl Drop for Hosts {
 
 /// Runs the coordinator on host a and the five players on host b (`net_*`: the `--dds-network`
 /// of each side, or none); returns the coordinator's and the players' exit codes and its log.
-fn run_two_hosts(hosts: &Hosts, scenario: &str, out: &std::path::Path, domain: &str, net_a: Option<&str>, net_b: Option<&str>, startup: &str) -> (Option<i32>, Vec<Option<i32>>, String) {
+fn run_two_hosts(
+    hosts: &Hosts,
+    scenario: &str,
+    out: &std::path::Path,
+    domain: &str,
+    net_a: Option<&str>,
+    net_b: Option<&str>,
+    startup: &str,
+) -> (Option<i32>, Vec<Option<i32>>, String) {
     let net = |n: Option<&str>| n.map(|a| vec!["--dds-network".to_string(), a.to_string()]).unwrap_or_default();
     let log = out.with_extension("coordinator.log");
     let mut coord = Command::new("ip")
-        .args(["netns", "exec", &hosts.a, binary("nash_coordinator").to_str().unwrap(), "--scenario", scenario, "--out", out.to_str().unwrap(), "--domain-id", domain, "--quiet", "--no-plots", "--startup-timeout", startup])
+        .args([
+            "netns",
+            "exec",
+            &hosts.a,
+            binary("nash_coordinator").to_str().unwrap(),
+            "--scenario",
+            scenario,
+            "--out",
+            out.to_str().unwrap(),
+            "--domain-id",
+            domain,
+            "--quiet",
+            "--no-plots",
+            "--startup-timeout",
+            startup,
+        ])
         .args(net(net_a))
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&log).unwrap())
@@ -65,7 +88,20 @@ fn run_two_hosts(hosts: &Hosts, scenario: &str, out: &std::path::Path, domain: &
     let mut agents: Vec<_> = (1..=5)
         .map(|p| {
             Command::new("ip")
-                .args(["netns", "exec", &hosts.b, binary("nash_agent").to_str().unwrap(), "--scenario", scenario, "--player", &p.to_string(), "--domain-id", domain, "--startup-timeout", startup])
+                .args([
+                    "netns",
+                    "exec",
+                    &hosts.b,
+                    binary("nash_agent").to_str().unwrap(),
+                    "--scenario",
+                    scenario,
+                    "--player",
+                    &p.to_string(),
+                    "--domain-id",
+                    domain,
+                    "--startup-timeout",
+                    startup,
+                ])
                 .args(net(net_b))
                 .stdout(Stdio::null())
                 .stderr(Stdio::null())

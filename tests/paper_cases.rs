@@ -96,9 +96,25 @@ fn summary_has_the_documented_keys() {
     let s = run(&load("example1_pi"));
     let v = serde_json::to_value(&s).unwrap();
     for key in [
-        "scenario", "strategy", "players", "dim", "integrator", "dt", "horizon", "steps", "nash_equilibrium", "final_action",
-        "ne_error_final", "ne_error_max_last_10pct", "ne_error_max_last_period", "time_to_0_05", "time_to_0_01",
-        "observer_error_final", "observer_error_max_last_10pct", "wall_seconds", "steps_per_second",
+        "scenario",
+        "strategy",
+        "players",
+        "dim",
+        "integrator",
+        "dt",
+        "horizon",
+        "steps",
+        "nash_equilibrium",
+        "final_action",
+        "ne_error_final",
+        "ne_error_max_last_10pct",
+        "ne_error_max_last_period",
+        "time_to_0_05",
+        "time_to_0_01",
+        "observer_error_final",
+        "observer_error_max_last_10pct",
+        "wall_seconds",
+        "steps_per_second",
     ] {
         assert!(v.get(key).is_some(), "summary lacks `{key}`");
     }

@@ -497,9 +497,27 @@ fn impostor_controls_and_measurements_are_refused() {
     while !sim.all_ended() {
         let round = sim.coordinator.lockstep().round();
         let now = sim.now();
-        let c = Control { run_id: "sim-7".into(), player: 2, step: round.step, stage: round.stage as u8, u: vec![9.0; 2], z_hat: vec![9.0; 2], estimates: if round.stage == 0 { vec![9.0; 10] } else { vec![] } };
+        let c = Control {
+            run_id: "sim-7".into(),
+            player: 2,
+            step: round.step,
+            stage: round.stage as u8,
+            u: vec![9.0; 2],
+            z_hat: vec![9.0; 2],
+            estimates: if round.stage == 0 { vec![9.0; 10] } else { vec![] },
+        };
         sim.coordinator.handle_control(now, 1, rogue, c);
-        let m = Measurement { run_id: "sim-7".into(), player: 3, step: round.step, stage: round.stage as u8, last: false, t: round.t, action: vec![7.0; 2], neighbours: vec![2, 4], neighbour_actions: vec![7.0; 4] };
+        let m = Measurement {
+            run_id: "sim-7".into(),
+            player: 3,
+            step: round.step,
+            stage: round.stage as u8,
+            last: false,
+            t: round.t,
+            action: vec![7.0; 2],
+            neighbours: vec![2, 4],
+            neighbour_actions: vec![7.0; 4],
+        };
         sim.players[2].handle_measurement(now, rogue, m);
         forged += 2;
         sim.step_once();
@@ -538,26 +556,57 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                 let id = if g.chance(0.7) { run_id.clone() } else { "other".into() };
                 let len = |g: &mut Rng| g.below(12) as usize;
                 let val = |g: &mut Rng| [f64::NAN, f64::INFINITY, -1e308, 0.0, 1.5][g.below(5) as usize];
-                let vec = |g: &mut Rng| { let l = len(g); (0..l).map(|_| val(g)).collect::<Vec<f64>>() };
+                let vec = |g: &mut Rng| {
+                    let l = len(g);
+                    (0..l).map(|_| val(g)).collect::<Vec<f64>>()
+                };
                 let round = sim.coordinator.lockstep().round();
                 let step = if g.chance(0.5) { round.step } else { g.next() % 1000 };
                 let stage = g.below(6) as u8;
                 let player = g.below(8) as u32;
                 let target = g.below(s.players as u64) as usize;
                 match g.below(5) {
-                    0 => sim.coordinator.handle_join(now, rogue, Join { run_id: id, player, scenario_hash: if g.chance(0.5) { s.hash.clone() } else { "x".into() }, node_name: "rogue".into() }),
-                    1 => sim.coordinator.handle_control(now, target, rogue, Control { run_id: id, player, step, stage, u: vec(&mut g), z_hat: vec(&mut g), estimates: vec(&mut g) }),
-                    2 => sim.players[target].handle_measurement(now, rogue, Measurement { run_id: id, player, step, stage, last: g.chance(0.5), t: val(&mut g), action: vec(&mut g), neighbours: (0..len(&mut g)).map(|_| g.below(7) as u32).collect(), neighbour_actions: vec(&mut g) }),
+                    0 => sim.coordinator.handle_join(
+                        now,
+                        rogue,
+                        Join { run_id: id, player, scenario_hash: if g.chance(0.5) { s.hash.clone() } else { "x".into() }, node_name: "rogue".into() },
+                    ),
+                    1 => {
+                        sim.coordinator.handle_control(now, target, rogue, Control { run_id: id, player, step, stage, u: vec(&mut g), z_hat: vec(&mut g), estimates: vec(&mut g) })
+                    }
+                    2 => sim.players[target].handle_measurement(
+                        now,
+                        rogue,
+                        Measurement {
+                            run_id: id,
+                            player,
+                            step,
+                            stage,
+                            last: g.chance(0.5),
+                            t: val(&mut g),
+                            action: vec(&mut g),
+                            neighbours: (0..len(&mut g)).map(|_| g.below(7) as u32).collect(),
+                            neighbour_actions: vec(&mut g),
+                        },
+                    ),
                     3 => {
                         let phase = ["waiting", "running", "done", "failed", "bogus"][g.below(5) as usize].to_string();
-                        sim.players[target].handle_status(now, rogue, RunStatus { run_id: id, scenario_hash: s.hash.clone(), phase, step, t: 0.0, ne_error: 0.0, missing: vec![], message: "forged".into() });
+                        sim.players[target].handle_status(
+                            now,
+                            rogue,
+                            RunStatus { run_id: id, scenario_hash: s.hash.clone(), phase, step, t: 0.0, ne_error: 0.0, missing: vec![], message: "forged".into() },
+                        );
                     }
                     _ => {
                         // Estimates claiming to come from a neighbour: the player cannot tell them from
                         // its neighbour's own (no writer identity on the estimates path here), so
                         // only malformed ones are sent, which must be refused.
                         let k = sim.neighbours[target][0];
-                        sim.players[target].handle_estimates(now, k, Estimates { run_id: id, player: player.max(1), step, stage, action: vec![f64::NAN; s.dim], estimates: vec(&mut g) });
+                        sim.players[target].handle_estimates(
+                            now,
+                            k,
+                            Estimates { run_id: id, player: player.max(1), step, stage, action: vec![f64::NAN; s.dim], estimates: vec(&mut g) },
+                        );
                     }
                 }
             }

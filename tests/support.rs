@@ -86,7 +86,15 @@ pub struct DistributedRun {
 impl DistributedRun {
     /// Starts the coordinator (with `coordinator_args` added) and one agent per player.
     /// `agent_scenario` lets a test start an agent with another file.
-    pub fn start(scenario: &Path, players: usize, domain: u16, out: &Path, coordinator_args: &[&str], agent_args: &[&str], agent_scenario: &dyn Fn(usize) -> PathBuf) -> DistributedRun {
+    pub fn start(
+        scenario: &Path,
+        players: usize,
+        domain: u16,
+        out: &Path,
+        coordinator_args: &[&str],
+        agent_args: &[&str],
+        agent_scenario: &dyn Fn(usize) -> PathBuf,
+    ) -> DistributedRun {
         use std::process::{Command, Stdio};
         let coord_log = std::fs::File::create(out.with_extension("coordinator.log")).unwrap();
         let coordinator = Command::new(binary("nash_coordinator"))

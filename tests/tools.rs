@@ -134,11 +134,8 @@ fn sweep_refuses_bad_arguments_clearly() {
 #[test]
 fn the_paper_cases_run_by_name_from_any_directory() {
     let dir = temp_dir("by-name");
-    let out = Command::new(binary("nash_coordinator"))
-        .current_dir(&dir)
-        .args(["--scenario", "example2_rise", "--in-process", "--quiet", "--no-plots", "--out", "o"])
-        .output()
-        .unwrap();
+    let out =
+        Command::new(binary("nash_coordinator")).current_dir(&dir).args(["--scenario", "example2_rise", "--in-process", "--quiet", "--no-plots", "--out", "o"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("o/summary.json")).unwrap()).unwrap();
     assert_eq!(s["scenario"], "example2_rise");

@@ -126,6 +126,9 @@ pub const MAX_DERIVATIVE_NODES: usize = 20_000_000;
 // Simplifying constructors: they keep derivatives small (0 and 1 are folded away), which keeps
 // the compiled tapes short.
 
+// `(Some(x), _) if x == 0.0` says what is compared (a float equal to zero, either sign); a float
+// literal pattern would hide it.
+#[allow(clippy::redundant_guards)]
 impl Expr {
     pub fn c(v: f64) -> Expr {
         Expr::Const(v)
@@ -220,11 +223,7 @@ impl Expr {
             Expr::Const(_) => false,
             Expr::Var(i) => *i == v,
             Expr::Neg(a) | Expr::Call(_, a) => a.uses(v),
-            Expr::Add(a, b)
-            | Expr::Sub(a, b)
-            | Expr::Mul(a, b)
-            | Expr::Div(a, b)
-            | Expr::Pow(a, b) => a.uses(v) || b.uses(v),
+            Expr::Add(a, b) | Expr::Sub(a, b) | Expr::Mul(a, b) | Expr::Div(a, b) | Expr::Pow(a, b) => a.uses(v) || b.uses(v),
         }
     }
 
@@ -272,44 +271,23 @@ impl Expr {
             Expr::Neg(a) => Expr::neg(a.derivative_unbounded(v)?),
             Expr::Add(a, b) => Expr::add(a.derivative_unbounded(v)?, b.derivative_unbounded(v)?),
             Expr::Sub(a, b) => Expr::sub(a.derivative_unbounded(v)?, b.derivative_unbounded(v)?),
-            Expr::Mul(a, b) => Expr::add(
-                Expr::mul(a.derivative_unbounded(v)?, (**b).clone()),
-                Expr::mul((**a).clone(), b.derivative_unbounded(v)?),
-            ),
+            Expr::Mul(a, b) => Expr::add(Expr::mul(a.derivative_unbounded(v)?, (**b).clone()), Expr::mul((**a).clone(), b.derivative_unbounded(v)?)),
             Expr::Div(a, b) => {
                 // (a/b)' = a'/b - a b'/b^2
                 let da = a.derivative_unbounded(v)?;
                 let db = b.derivative_unbounded(v)?;
-                Expr::sub(
-                    Expr::div(da, (**b).clone()),
-                    Expr::div(
-                        Expr::mul((**a).clone(), db),
-                        Expr::pow((**b).clone(), Expr::c(2.0)),
-                    ),
-                )
+                Expr::sub(Expr::div(da, (**b).clone()), Expr::div(Expr::mul((**a).clone(), db), Expr::pow((**b).clone(), Expr::c(2.0))))
             }
             Expr::Pow(a, b) => {
                 if !b.uses(v) {
                     // (a^b)' = b a^(b-1) a'  (b constant in v)
                     let da = a.derivative_unbounded(v)?;
-                    Expr::mul(
-                        Expr::mul(
-                            (**b).clone(),
-                            Expr::pow((**a).clone(), Expr::sub((**b).clone(), Expr::c(1.0))),
-                        ),
-                        da,
-                    )
+                    Expr::mul(Expr::mul((**b).clone(), Expr::pow((**a).clone(), Expr::sub((**b).clone(), Expr::c(1.0)))), da)
                 } else {
                     // (a^b)' = a^b (b' ln a + b a'/a)
                     let da = a.derivative_unbounded(v)?;
                     let db = b.derivative_unbounded(v)?;
-                    Expr::mul(
-                        self.clone(),
-                        Expr::add(
-                            Expr::mul(db, Expr::call(Func::Ln, (**a).clone())),
-                            Expr::div(Expr::mul((**b).clone(), da), (**a).clone()),
-                        ),
-                    )
+                    Expr::mul(self.clone(), Expr::add(Expr::mul(db, Expr::call(Func::Ln, (**a).clone())), Expr::div(Expr::mul((**b).clone(), da), (**a).clone())))
                 }
             }
             Expr::Call(f, a) => {
@@ -321,17 +299,11 @@ impl Expr {
                 let outer = match f {
                     Func::Sin => Expr::call(Func::Cos, inner),
                     Func::Cos => Expr::neg(Expr::call(Func::Sin, inner)),
-                    Func::Tan => Expr::add(
-                        Expr::c(1.0),
-                        Expr::pow(Expr::call(Func::Tan, inner), Expr::c(2.0)),
-                    ),
+                    Func::Tan => Expr::add(Expr::c(1.0), Expr::pow(Expr::call(Func::Tan, inner), Expr::c(2.0))),
                     Func::Exp => Expr::call(Func::Exp, inner),
                     Func::Ln => Expr::div(Expr::c(1.0), inner),
                     Func::Sqrt => Expr::div(Expr::c(0.5), Expr::call(Func::Sqrt, inner)),
-                    Func::Tanh => Expr::sub(
-                        Expr::c(1.0),
-                        Expr::pow(Expr::call(Func::Tanh, inner), Expr::c(2.0)),
-                    ),
+                    Func::Tanh => Expr::sub(Expr::c(1.0), Expr::pow(Expr::call(Func::Tanh, inner), Expr::c(2.0))),
                     Func::Abs | Func::Sgn => return Err(ExprError::NotSmooth(f.name())),
                 };
                 Expr::mul(outer, da)
@@ -634,10 +606,7 @@ impl Parser<'_> {
             }
             let text: String = self.chars[start..end].iter().collect();
             self.pos = end;
-            return text
-                .parse::<f64>()
-                .map(Expr::c)
-                .map_err(|_| ExprError::Syntax { column: start + 1, message: format!("bad number `{text}`") });
+            return text.parse::<f64>().map(Expr::c).map_err(|_| ExprError::Syntax { column: start + 1, message: format!("bad number `{text}`") });
         }
         if c.is_alphabetic() || c == '_' {
             let mut end = self.pos;
@@ -721,6 +690,7 @@ mod tests {
     /// Derivatives against ones derived by hand, at a few points.
     #[test]
     fn derivatives_match_hand_derived() {
+        #[allow(clippy::type_complexity)]
         let cases: Vec<(&str, Box<dyn Fn(f64, f64) -> f64>)> = vec![
             // f = a^2 + a + 1 + 10 exp(a) + (a - b)^2 : df/da = 2a + 1 + 10 exp(a) + 2(a - b)
             ("a^2 + a + 1 + 10*exp(a) + (a - b)^2", Box::new(|a: f64, b: f64| 2.0 * a + 1.0 + 10.0 * a.exp() + 2.0 * (a - b))),

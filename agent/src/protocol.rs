@@ -253,7 +253,12 @@ impl PlayerProtocol {
                         None => self.other_runs.iter().cloned().collect(),
                     };
                     for run_id in targets {
-                        self.out.push_back(PlayerTransmit::Join(Join { run_id, player: self.me, scenario_hash: self.cfg.scenario_hash.clone(), node_name: self.cfg.node_name.clone() }));
+                        self.out.push_back(PlayerTransmit::Join(Join {
+                            run_id,
+                            player: self.me,
+                            scenario_hash: self.cfg.scenario_hash.clone(),
+                            node_name: self.cfg.node_name.clone(),
+                        }));
                     }
                     self.next_join = now + self.cfg.join_interval;
                 }
@@ -269,7 +274,7 @@ impl PlayerProtocol {
 
     /// Is `from` the coordinator? It is pinned at the first status of our run (trust on first
     /// contact: DDS Security is what authenticates that first contact).
-    fn from_coordinator(&self, from: Peer) -> bool {
+    fn is_coordinator(&self, from: Peer) -> bool {
         self.coordinator == Some(from)
     }
 
@@ -372,12 +377,18 @@ impl PlayerProtocol {
         if self.run_id.as_deref() != Some(m.run_id.as_str()) {
             return self.refuse(format!("measurement of run `{}` refused (this player is in run {:?})", m.run_id, self.run_id));
         }
-        if !self.from_coordinator(from) {
+        if !self.is_coordinator(from) {
             return self.refuse(format!("measurement from participant {from} refused: the coordinator is {:?}", self.coordinator.map(|c| c.to_string())));
         }
         let (n, k) = (self.dim, self.neighbours.len());
         let neighbours_ok = m.neighbours.len() == k && m.neighbours.iter().zip(&self.neighbours).all(|(&a, &b)| a as usize == b + 1);
-        if m.player != self.me || m.action.len() != n || m.stage >= self.stages || !neighbours_ok || m.neighbour_actions.len() != k * n || m.action.iter().chain(&m.neighbour_actions).any(|v| !v.is_finite()) {
+        if m.player != self.me
+            || m.action.len() != n
+            || m.stage >= self.stages
+            || !neighbours_ok
+            || m.neighbour_actions.len() != k * n
+            || m.action.iter().chain(&m.neighbour_actions).any(|v| !v.is_finite())
+        {
             return self.refuse(format!(
                 "malformed measurement refused (player {}, {} values, stage {}, neighbours {:?}, {} neighbour values)",
                 m.player,
@@ -429,14 +440,13 @@ impl PlayerProtocol {
             return self.refuse(format!("estimates of player {} refused: not a neighbour", from_player + 1));
         };
         let nd = self.players * self.dim;
-        if self.run_id.as_deref() != Some(e.run_id.as_str()) || e.player as usize != from_player + 1 || e.estimates.len() != nd || e.action.len() != self.dim || e.estimates.iter().any(|v| !v.is_finite()) {
-            return self.refuse(format!(
-                "estimates on player {}'s topic refused (run `{}`, player {}, {} estimates)",
-                from_player + 1,
-                e.run_id,
-                e.player,
-                e.estimates.len()
-            ));
+        if self.run_id.as_deref() != Some(e.run_id.as_str())
+            || e.player as usize != from_player + 1
+            || e.estimates.len() != nd
+            || e.action.len() != self.dim
+            || e.estimates.iter().any(|v| !v.is_finite())
+        {
+            return self.refuse(format!("estimates on player {}'s topic refused (run `{}`, player {}, {} estimates)", from_player + 1, e.run_id, e.player, e.estimates.len()));
         }
         let r = (e.step, e.stage);
         let Some(h) = self.held.iter_mut().find(|h| h.round == r) else {

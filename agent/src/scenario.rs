@@ -224,9 +224,17 @@ pub enum SelfEstimate {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub enum ObserverGains {
     /// k̄_i1 = σ k_i1, k̄_i2 = σ² k_i2 (eq9).
-    Pi { sigma: f64, k1: f64, k2: f64 },
+    Pi {
+        sigma: f64,
+        k1: f64,
+        k2: f64,
+    },
     /// k_i^s, c_i, β_i (eq12).
-    Rise { ks: f64, c: f64, beta: f64 },
+    Rise {
+        ks: f64,
+        c: f64,
+        beta: f64,
+    },
     Gradient,
 }
 
@@ -248,13 +256,7 @@ pub struct Schedule {
 impl Schedule {
     /// Is the undirected link between players `i` and `j` (zero-based) up at time `t`?
     pub fn link_up(&self, i: usize, j: usize, t: f64) -> bool {
-        !self.outages.iter().any(|o| {
-            o.from < t
-                && t < o.to
-                && o.links
-                    .as_ref()
-                    .is_none_or(|l| l.iter().any(|&(a, b)| (a, b) == (i, j) || (a, b) == (j, i)))
-        })
+        !self.outages.iter().any(|o| o.from < t && t < o.to && o.links.as_ref().is_none_or(|l| l.iter().any(|&(a, b)| (a, b) == (i, j) || (a, b) == (j, i))))
     }
 }
 
@@ -386,10 +388,7 @@ impl Scenario {
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
         let file = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|error| ScenarioError::Io { file: file.clone(), error })?;
-        let text = String::from_utf8(bytes).map_err(|e| ScenarioError::Syntax {
-            file: file.clone(),
-            message: format!("not UTF-8 text ({e})"),
-        })?;
+        let text = String::from_utf8(bytes).map_err(|e| ScenarioError::Syntax { file: file.clone(), message: format!("not UTF-8 text ({e})") })?;
         let mut s = Scenario::from_yaml(&text, &file)?;
         s.file = Some(path.to_path_buf());
         Ok(s)
@@ -404,10 +403,7 @@ impl Scenario {
         if depth > MAX_YAML_DEPTH {
             return Err(ScenarioError::Syntax { file: file.to_string(), message: format!("nested {depth} levels deep; a scenario file may nest at most {MAX_YAML_DEPTH}") });
         }
-        let raw: RawScenario = serde_yaml::from_str(text).map_err(|e| ScenarioError::Syntax {
-            file: file.to_string(),
-            message: e.to_string(),
-        })?;
+        let raw: RawScenario = serde_yaml::from_str(text).map_err(|e| ScenarioError::Syntax { file: file.to_string(), message: e.to_string() })?;
         let hash = hex(&Sha256::digest(text.as_bytes()));
         Validator { file }.scenario(raw, hash)
     }
@@ -467,11 +463,7 @@ pub fn resolve_path(arg: &Path) -> PathBuf {
             roots.push(repo.to_path_buf());
         }
     }
-    roots
-        .into_iter()
-        .map(|r| r.join(SHIPPED_DIR).join(&file))
-        .find(|p| p.exists())
-        .unwrap_or_else(|| arg.to_path_buf())
+    roots.into_iter().map(|r| r.join(SHIPPED_DIR).join(&file)).find(|p| p.exists()).unwrap_or_else(|| arg.to_path_buf())
 }
 
 /// The canonical name of coordinate `c`: `x{i}_{k}`, or `x{i}` when n = 1.
@@ -489,9 +481,7 @@ pub fn coordinate_name(players: usize, dim: usize, c: usize) -> String {
 /// n ≤ 9 (the paper's x11, x12, ...); `x{i}` when n = 1; `t` when `with_time`.
 pub fn resolve_variable(players: usize, dim: usize, with_time: bool, name: &str) -> Result<usize, String> {
     let hint = || {
-        let mut h = format!(
-            "variables are x<i>_<k> with player i in 1..={players} and coordinate k in 1..={dim}"
-        );
+        let mut h = format!("variables are x<i>_<k> with player i in 1..={players} and coordinate k in 1..={dim}");
         if dim == 1 {
             h.push_str(", or x<i>");
         } else if players <= 9 && dim <= 9 {
@@ -590,8 +580,7 @@ impl Validator<'_> {
     }
 
     fn formula(&self, field: &str, src: &str, n: usize, dim: usize, with_time: bool) -> Result<Expr, ScenarioError> {
-        expr::parse(src, &|name| resolve_variable(n, dim, with_time, name))
-            .map_err(|e| self.err(field, format!("formula `{src}`: {e}")))
+        expr::parse(src, &|name| resolve_variable(n, dim, with_time, name)).map_err(|e| self.err(field, format!("formula `{src}`: {e}")))
     }
 
     fn scenario(&self, raw: RawScenario, hash: String) -> Result<Scenario, ScenarioError> {
@@ -617,10 +606,7 @@ impl Validator<'_> {
         let nd = n * dim;
 
         if raw.initial_action.len() != nd {
-            return Err(self.err(
-                "initial_action",
-                format!("has {} values, expected players × dim = {n} × {dim} = {nd}", raw.initial_action.len()),
-            ));
+            return Err(self.err("initial_action", format!("has {} values, expected players × dim = {n} × {dim} = {nd}", raw.initial_action.len())));
         }
         for (c, &v) in raw.initial_action.iter().enumerate() {
             self.finite(&format!("initial_action[{c}]"), v)?;
@@ -692,13 +678,7 @@ impl Validator<'_> {
         }
         let graph = Graph::new(n, &edges).map_err(|m| self.err("graph.edges", m))?;
         if let Some(missing) = graph.unreachable_from_first() {
-            return Err(self.err(
-                "graph.edges",
-                format!(
-                    "the communication graph is not connected (Assumption 3): player {} cannot be reached from player 1",
-                    missing + 1
-                ),
-            ));
+            return Err(self.err("graph.edges", format!("the communication graph is not connected (Assumption 3): player {} cannot be reached from player 1", missing + 1)));
         }
 
         // Plant.
@@ -759,14 +739,7 @@ impl Validator<'_> {
             }
             ObserverKind::Gradient => {
                 refuse(
-                    &[
-                        ("sigma", st.sigma.is_some()),
-                        ("k1", st.k1.is_some()),
-                        ("k2", st.k2.is_some()),
-                        ("ks", st.ks.is_some()),
-                        ("c", st.c.is_some()),
-                        ("beta", st.beta.is_some()),
-                    ],
+                    &[("sigma", st.sigma.is_some()), ("k1", st.k1.is_some()), ("k2", st.k2.is_some()), ("ks", st.ks.is_some()), ("c", st.c.is_some()), ("beta", st.beta.is_some())],
                     "gradient",
                 )?;
                 vec![ObserverGains::Gradient; n]
@@ -837,9 +810,7 @@ impl Validator<'_> {
         }
 
         Ok(Scenario {
-            name: raw.name.clone().unwrap_or_else(|| {
-                Path::new(self.file).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scenario".into())
-            }),
+            name: raw.name.clone().unwrap_or_else(|| Path::new(self.file).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scenario".into())),
             file: None,
             hash,
             players: n,
@@ -881,9 +852,9 @@ impl Validator<'_> {
         self.finite(&format!("{field}.b_i"), c.b_i)?;
         let x = |p: usize, k: usize| Expr::var(p * dim + k);
         let mut f = Expr::c(c.b_i);
-        for a in 0..dim {
-            for b in 0..dim {
-                f = Expr::add(f, Expr::mul(Expr::c(r_ii[a][b]), Expr::mul(x(i, a), x(i, b))));
+        for (a, row) in r_ii.iter().enumerate().take(dim) {
+            for (b, &r) in row.iter().enumerate().take(dim) {
+                f = Expr::add(f, Expr::mul(Expr::c(r), Expr::mul(x(i, a), x(i, b))));
             }
             f = Expr::add(f, Expr::mul(Expr::c(self.finite(&format!("{field}.r_i"), c.r_i[a])?), x(i, a)));
         }
@@ -928,12 +899,7 @@ mod tests {
 
     #[test]
     fn schedule_windows_are_open_intervals() {
-        let s = Schedule {
-            outages: vec![
-                Outage { from: 0.01, to: 2.0, links: None },
-                Outage { from: 5.0, to: 6.0, links: Some(vec![(0, 1)]) },
-            ],
-        };
+        let s = Schedule { outages: vec![Outage { from: 0.01, to: 2.0, links: None }, Outage { from: 5.0, to: 6.0, links: Some(vec![(0, 1)]) }] };
         assert!(s.link_up(0, 1, 0.01));
         assert!(!s.link_up(0, 1, 0.011));
         assert!(!s.link_up(3, 4, 1.99));

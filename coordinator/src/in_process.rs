@@ -40,9 +40,7 @@ fn run_rounds(s: &Scenario, ls: &mut Lockstep, mut progress: impl FnMut(f64, f64
         let refs: Vec<&Estimates> = published.iter().collect();
         controls.clear();
         for (i, p) in players.iter_mut().enumerate() {
-            let c = p
-                .evaluate(r.t, &x[i * n..(i + 1) * n], &refs)
-                .map_err(|e| RunError::Round { step: r.step, stage: r.stage, message: e.to_string() })?;
+            let c = p.evaluate(r.t, &x[i * n..(i + 1) * n], &refs).map_err(|e| RunError::Round { step: r.step, stage: r.stage, message: e.to_string() })?;
             controls.push(c);
         }
         if !r.last {
@@ -50,7 +48,7 @@ fn run_rounds(s: &Scenario, ls: &mut Lockstep, mut progress: impl FnMut(f64, f64
                 p.commit();
             }
         }
-        if r.stage == 0 && r.step % every == 0 {
+        if r.stage == 0 && r.step.is_multiple_of(every) {
             let e = crate::record::distance(&x, &ls.recorder.x_star);
             progress(r.t, e);
         }

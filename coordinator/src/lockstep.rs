@@ -38,7 +38,7 @@ pub const DIVERGENCE_BOUND: f64 = 1e12;
 
 /// The first value of `v` that is not finite or is beyond the bound.
 fn out_of_bounds(v: &[f64]) -> Option<(usize, f64)> {
-    v.iter().copied().enumerate().find(|&(_, x)| !(x.abs() <= DIVERGENCE_BOUND))
+    v.iter().copied().enumerate().find(|&(_, x)| !x.is_finite() || x.abs() > DIVERGENCE_BOUND)
 }
 
 /// The plant, the bookkeeping and the round counter.
@@ -86,12 +86,7 @@ impl Lockstep {
     }
 
     pub fn round(&self) -> Round {
-        Round {
-            step: self.step,
-            stage: self.stage,
-            t: Stepper::stage_time(self.method, self.dt, self.step, self.stage),
-            last: self.step == self.steps,
-        }
+        Round { step: self.step, stage: self.stage, t: Stepper::stage_time(self.method, self.dt, self.step, self.stage), last: self.step == self.steps }
     }
 
     /// x at this round: player i's measured action is `measured()[i*n..(i+1)*n]`.

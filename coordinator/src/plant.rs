@@ -24,12 +24,7 @@ pub struct Plant {
 impl Plant {
     pub fn new(s: &Scenario) -> Plant {
         let nd = s.players * s.dim;
-        Plant {
-            spec: s.plant.clone(),
-            stepper: Stepper::new(s.integration.method, s.integration.dt, s.initial_action.clone()),
-            vars: vec![0.0; nd + 1],
-            rate: vec![0.0; nd],
-        }
+        Plant { spec: s.plant.clone(), stepper: Stepper::new(s.integration.method, s.integration.dt, s.initial_action.clone()), vars: vec![0.0; nd + 1], rate: vec![0.0; nd] }
     }
 
     /// x at the current stage: what the players measure.
@@ -47,12 +42,7 @@ impl Plant {
     /// current stage and time `t`.
     pub fn extended_state(&mut self, t: f64) -> Vec<f64> {
         self.load_vars(t);
-        self.spec
-            .unmodeled
-            .iter()
-            .zip(&self.spec.disturbance)
-            .map(|(g, d)| g.eval(&self.vars) + d.eval(&self.vars))
-            .collect()
+        self.spec.unmodeled.iter().zip(&self.spec.disturbance).map(|(g, d)| g.eval(&self.vars) + d.eval(&self.vars)).collect()
     }
 
     /// Integrates one stage with the players' inputs `u` (player-major, N·n values) at time `t`.

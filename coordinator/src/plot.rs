@@ -95,15 +95,12 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &R
     let series: Vec<(String, Vec<(f64, f64)>)> = match kind {
         Kind::Actions => (0..nd).map(|c| (s.coordinate_name(c), smp.iter().map(|p| (p.t, p.x[c])).collect())).collect(),
         Kind::Error => vec![("||x - x*||".to_string(), smp.iter().map(|p| (p.t, p.ne_error.max(1e-12))).collect())],
-        Kind::Observer => (0..nd)
-            .map(|c| (format!("z{} - ẑ{}", &s.coordinate_name(c)[1..], &s.coordinate_name(c)[1..]), smp.iter().map(|p| (p.t, p.z[c] - p.z_hat[c])).collect()))
-            .collect(),
+        Kind::Observer => {
+            (0..nd).map(|c| (format!("z{} - ẑ{}", &s.coordinate_name(c)[1..], &s.coordinate_name(c)[1..]), smp.iter().map(|p| (p.t, p.z[c] - p.z_hat[c])).collect())).collect()
+        }
     };
     let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
-    let (mut lo, mut hi) = series
-        .iter()
-        .flat_map(|(_, v)| v.iter().map(|p| finite(p.1)))
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (mut lo, mut hi) = series.iter().flat_map(|(_, v)| v.iter().map(|p| finite(p.1))).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
     if matches!(kind, Kind::Actions) {
         for &v in &rec.x_star {
             lo = lo.min(v);
@@ -136,7 +133,10 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &R
             }
             for (k, (name, pts)) in series.iter().enumerate() {
                 let col = palette(k);
-                c.draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2))).map_err(|x| e(&x))?.label(name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], col.stroke_width(2)));
+                c.draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
+                    .map_err(|x| e(&x))?
+                    .label(name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], col.stroke_width(2)));
                 if matches!(kind, Kind::Actions) {
                     let xs = rec.x_star[k];
                     c.draw_series(DashedLineSeries::new(vec![(0.0, xs), (t_end, xs)], 8, 5, col.mix(0.6).stroke_width(1))).map_err(|x| e(&x))?;
@@ -177,9 +177,7 @@ pub fn write_sweep_figure(params: &[crate::sweep::Param], rows: &[crate::sweep::
         Some(p2) => p2
             .values
             .iter()
-            .map(|&v2| {
-                (format!("{} = {v2}", p2.path), rows.iter().filter(|r| r.point[1] == v2).map(|r| (r.point[0], crate::sweep::row_metric(r, metric))).collect())
-            })
+            .map(|&v2| (format!("{} = {v2}", p2.path), rows.iter().filter(|r| r.point[1] == v2).map(|r| (r.point[0], crate::sweep::row_metric(r, metric))).collect()))
             .collect(),
     };
     for (path, is_png) in [(&png, true), (&svg, false)] {
@@ -206,7 +204,15 @@ fn draw_sweep<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, xname: &str, me
     let (y0, y1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
     let logx = x0 > 0.0 && x1 / x0 > 10.0;
     let logy = y0 > 0.0 && y1 / y0 > 10.0;
-    let widen = |a: f64, b: f64, log: bool| if log { (a / 1.5, b * 1.5) } else if b - a < 1e-300 { (a - 1.0, b + 1.0) } else { (a - 0.05 * (b - a), b + 0.05 * (b - a)) };
+    let widen = |a: f64, b: f64, log: bool| {
+        if log {
+            (a / 1.5, b * 1.5)
+        } else if b - a < 1e-300 {
+            (a - 1.0, b + 1.0)
+        } else {
+            (a - 0.05 * (b - a), b + 0.05 * (b - a))
+        }
+    };
     let (x0, x1) = widen(x0, x1, logx);
     let (y0, y1) = widen(y0, y1, logy);
     let mut cb = ChartBuilder::on(root);
@@ -216,11 +222,24 @@ fn draw_sweep<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, xname: &str, me
             let mut c = $c;
             let fx = |v: &f64| compact(*v);
             let fy = |v: &f64| compact(*v);
-            c.configure_mesh().x_desc(xname).y_desc(metric).x_labels(8).y_labels(8).x_label_formatter(&fx).y_label_formatter(&fy).light_line_style(WHITE).label_style(("sans-serif", 14)).draw().map_err(|x| e(&x))?;
+            c.configure_mesh()
+                .x_desc(xname)
+                .y_desc(metric)
+                .x_labels(8)
+                .y_labels(8)
+                .x_label_formatter(&fx)
+                .y_label_formatter(&fy)
+                .light_line_style(WHITE)
+                .label_style(("sans-serif", 14))
+                .draw()
+                .map_err(|x| e(&x))?;
             for (k, (name, v)) in series.iter().enumerate() {
                 let col = palette(k);
                 let v: Vec<(f64, f64)> = v.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
-                c.draw_series(LineSeries::new(v.clone(), col.stroke_width(2))).map_err(|x| e(&x))?.label(name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], col.stroke_width(2)));
+                c.draw_series(LineSeries::new(v.clone(), col.stroke_width(2)))
+                    .map_err(|x| e(&x))?
+                    .label(name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], col.stroke_width(2)));
                 c.draw_series(v.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(|x| e(&x))?;
             }
             c.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 13)).draw().map_err(|x| e(&x))?;

@@ -111,7 +111,10 @@ enum Phase {
     Waiting,
     Running,
     /// Telling the players how it ended: `left` more status messages, the next at `next`.
-    Ending { left: u8, next: Instant },
+    Ending {
+        left: u8,
+        next: Instant,
+    },
     Finished,
 }
 
@@ -317,7 +320,11 @@ impl CoordinatorProtocol {
     /// Ctrl-C.
     pub fn handle_interrupt(&mut self, now: Instant) {
         let r = self.lockstep.round();
-        let m = if self.phase == Phase::Waiting { "interrupted (Ctrl-C) while waiting for players".to_string() } else { format!("interrupted (Ctrl-C) at step {}, t = {}", r.step, r.t) };
+        let m = if self.phase == Phase::Waiting {
+            "interrupted (Ctrl-C) while waiting for players".to_string()
+        } else {
+            format!("interrupted (Ctrl-C) at step {}, t = {}", r.step, r.t)
+        };
         if matches!(self.phase, Phase::Waiting | Phase::Running) {
             self.interrupted = true;
         }
@@ -404,7 +411,11 @@ impl CoordinatorProtocol {
                 m += &format!(" ({} waited for it)", list(&blocked));
             }
             if let Some(d) = self.suspended.filter(|&d| d >= self.cfg.timeout) {
-                m = format!("this process (the coordinator) was suspended for {:.1} s, longer than the players' timeout ({:?}), so they gave up on it: {m}", d.as_secs_f64(), self.cfg.timeout);
+                m = format!(
+                    "this process (the coordinator) was suspended for {:.1} s, longer than the players' timeout ({:?}), so they gave up on it: {m}",
+                    d.as_secs_f64(),
+                    self.cfg.timeout
+                );
             }
             let missing = waiting.iter().map(|&p| p as u32).collect();
             return self.fail(now, m, missing);
@@ -450,7 +461,8 @@ impl CoordinatorProtocol {
                 if self.phase == Phase::Waiting {
                     let m = format!(
                         "two participants claim to be player {p}: `{}` (participant {q}) joined first, then `{}` (participant {from}); refusing to start",
-                        self.node_names[p - 1], j.node_name
+                        self.node_names[p - 1],
+                        j.node_name
                     );
                     self.fail(now, m, vec![j.player]);
                 } else {
@@ -596,7 +608,7 @@ impl CoordinatorProtocol {
             Err(e) => return self.fail(now, e.to_string(), vec![]),
         }
         let next = self.lockstep.round();
-        if next.stage == 0 && next.step % self.output_stride == 0 {
+        if next.stage == 0 && next.step.is_multiple_of(self.output_stride) {
             self.out.push_back(CoordinatorTransmit::Clock(Clock::from_seconds(next.t)));
         }
         if let (Some(p), Some(w), 0) = (self.pacing.as_mut(), self.wall_start, next.stage) {

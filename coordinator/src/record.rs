@@ -59,16 +59,9 @@ impl Recorder {
         self.ne_errors.push(e);
         self.observer_errors.push(distance(z, z_hat));
         self.final_action.copy_from_slice(x);
-        if step % self.stride == 0 || last {
+        if step.is_multiple_of(self.stride) || last {
             let consensus_error = estimates.iter().map(|y| distance(y, x).powi(2)).sum::<f64>().sqrt();
-            self.samples.push(Sample {
-                t: step as f64 * self.dt,
-                x: x.to_vec(),
-                ne_error: e,
-                z_hat: z_hat.to_vec(),
-                z: z.to_vec(),
-                consensus_error,
-            });
+            self.samples.push(Sample { t: step as f64 * self.dt, x: x.to_vec(), ne_error: e, z_hat: z_hat.to_vec(), z: z.to_vec(), consensus_error });
         }
     }
 
@@ -83,12 +76,7 @@ impl Recorder {
     }
 
     fn max_since(&self, series: &[f64], t0: f64) -> f64 {
-        series
-            .iter()
-            .enumerate()
-            .filter(|(k, _)| *k as f64 * self.dt >= t0 - 1e-12)
-            .map(|(_, &e)| e)
-            .fold(0.0, f64::max)
+        series.iter().enumerate().filter(|(k, _)| *k as f64 * self.dt >= t0 - 1e-12).map(|(_, &e)| e).fold(0.0, f64::max)
     }
 
     /// The run's summary.
@@ -224,7 +212,10 @@ impl Summary {
         let fmt_t = |t: Option<f64>| t.map_or("never".to_string(), |t| format!("{t:.3} s"));
         let fmt_v = |v: &[f64]| v.iter().map(|x| format!("{x:.4}")).collect::<Vec<_>>().join(", ");
         let mut s = String::new();
-        s += &format!("scenario {} ({}, {} players, n = {}, {} dt = {} s, T = {} s, {})\n", self.scenario, self.strategy, self.players, self.dim, self.integrator, self.dt, self.horizon, self.mode);
+        s += &format!(
+            "scenario {} ({}, {} players, n = {}, {} dt = {} s, T = {} s, {})\n",
+            self.scenario, self.strategy, self.players, self.dim, self.integrator, self.dt, self.horizon, self.mode
+        );
         s += &format!("  gains         {}\n", self.gains);
         s += &format!("  x*            [{}]{}\n", fmt_v(&self.nash_equilibrium), if self.strongly_monotone { "" } else { "  (WARNING: not strongly monotone here)" });
         s += &format!("  x(T)          [{}]\n", fmt_v(&self.final_action));

@@ -47,11 +47,8 @@ fn paper_value(name: &str) -> Option<&'static [f64; 10]> {
 /// each case's figures under `out/<case>/`.
 pub fn write(scenarios: &Path, out: &Path, threads: usize) -> Result<(PathBuf, Vec<Case>), ReportError> {
     let dir_err = |m: String| ReportError::Dir { dir: scenarios.display().to_string(), message: m };
-    let mut files: Vec<PathBuf> = std::fs::read_dir(scenarios)
-        .map_err(|e| dir_err(e.to_string()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
-        .collect();
+    let mut files: Vec<PathBuf> =
+        std::fs::read_dir(scenarios).map_err(|e| dir_err(e.to_string()))?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "yaml")).collect();
     files.sort();
     if files.is_empty() {
         return Err(dir_err("no scenario files (*.yaml)".into()));

@@ -182,7 +182,16 @@ fn describe(params: &[Param], pt: &[f64]) -> String {
 pub fn write_csv(path: &std::path::Path, params: &[Param], rows: &[Row], chosen: &str) -> std::io::Result<()> {
     use std::io::Write;
     let mut cols = vec![chosen.to_string()];
-    for m in ["ne_error_final", "ne_error_max_last_10pct", "ne_error_max_last_period", "time_to_0_05", "time_to_0_01", "observer_error_final", "observer_error_max_last_10pct", "steps_per_second"] {
+    for m in [
+        "ne_error_final",
+        "ne_error_max_last_10pct",
+        "ne_error_max_last_period",
+        "time_to_0_05",
+        "time_to_0_01",
+        "observer_error_final",
+        "observer_error_max_last_10pct",
+        "steps_per_second",
+    ] {
         if m != chosen {
             cols.push(m.into());
         }
@@ -195,7 +204,11 @@ pub fn write_csv(path: &std::path::Path, params: &[Param], rows: &[Row], chosen:
         // A failed run has no metrics: its row says why, in the last column.
         f.extend(cols.iter().map(|c| {
             let v = row_metric(r, c);
-            if v.is_nan() { String::new() } else { format!("{v:e}") }
+            if v.is_nan() {
+                String::new()
+            } else {
+                format!("{v:e}")
+            }
         }));
         f.push(r.summary.failure.as_ref().map(|m| format!("\"{}\"", m.replace('"', "'"))).unwrap_or_default());
         writeln!(w, "{}", f.join(","))?;

@@ -5,8 +5,8 @@
 use std::net::{IpAddr, Ipv4Addr};
 
 use ros2_client::{
-    qos::{Durability, History, QosProfile, WhenFull},
     names::NameError,
+    qos::{Durability, History, QosProfile, WhenFull},
     MessageTypeName, Name,
 };
 use serde::{Deserialize, Serialize};
@@ -133,7 +133,11 @@ impl Names {
         if !ns.starts_with('/') {
             return Err(format!("namespace `{namespace}` must be absolute (start with /)"));
         }
-        if ns.len() > 1 && !ns[1..].split('/').all(|p| !p.is_empty() && p.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_') && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')) {
+        if ns.len() > 1
+            && !ns[1..]
+                .split('/')
+                .all(|p| !p.is_empty() && p.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_') && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+        {
             return Err(format!("namespace `{namespace}` is not a valid ROS 2 namespace (tokens of letters, digits and _, not starting with a digit)"));
         }
         Ok(Names { namespace: ns.to_string() })

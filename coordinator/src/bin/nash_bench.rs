@@ -115,7 +115,13 @@ pub fn ring_game(n: usize, horizon: f64) -> String {
     y += "]\nplant:\n  unmodeled: [";
     y += &(1..=n).flat_map(|i| [format!("\"0.1*x{}_1\"", i % n + 1), format!("\"0.1*x{}_2\"", i % n + 1)]).collect::<Vec<_>>().join(", ");
     y += "]\n  disturbance: [";
-    y += &(1..=n).flat_map(|i| { let d = format!("\"sin({} * t)\"", 1 + i % 5); [d.clone(), d] }).collect::<Vec<_>>().join(", ");
+    y += &(1..=n)
+        .flat_map(|i| {
+            let d = format!("\"sin({} * t)\"", 1 + i % 5);
+            [d.clone(), d]
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
     y += &format!("]\nstrategy: {{observer: rise, theta: 20, ks: 50, c: 50, beta: 30}}\nintegration: {{method: rk4, dt: 0.001, horizon: {horizon}, output_every: 0.01}}\n");
     y
 }
@@ -276,7 +282,8 @@ fn distributed_bench(dir: &std::path::Path, horizon: f64, domain: u16, pings: us
     let mut rss_players = Vec::new();
     for p in names {
         let text = std::fs::read_to_string(&p)?;
-        let short: String = text.lines().map(|l| if l.trim_start().starts_with("horizon:") { format!("  horizon: {horizon}") } else { l.to_string() }).collect::<Vec<_>>().join("\n") + "\n";
+        let short: String =
+            text.lines().map(|l| if l.trim_start().starts_with("horizon:") { format!("  horizon: {horizon}") } else { l.to_string() }).collect::<Vec<_>>().join("\n") + "\n";
         let s = Scenario::from_yaml(&short, &p.display().to_string())?;
         let file = tmp.join(p.file_name().unwrap());
         std::fs::write(&file, &short)?;

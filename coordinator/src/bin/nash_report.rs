@@ -27,7 +27,12 @@ fn main() -> ExitCode {
         Ok((path, cases)) => {
             for c in &cases {
                 let s = &c.summary;
-                println!("{:<22} ||x(T) - x*|| = {:.3e}   max over last period = {}", s.scenario, s.ne_error_final, s.ne_error_max_last_period.map_or("-".into(), |v| format!("{v:.3e}")));
+                println!(
+                    "{:<22} ||x(T) - x*|| = {:.3e}   max over last period = {}",
+                    s.scenario,
+                    s.ne_error_final,
+                    s.ne_error_max_last_period.map_or("-".into(), |v| format!("{v:.3e}"))
+                );
             }
             println!("wrote {}", path.display());
             ExitCode::SUCCESS
