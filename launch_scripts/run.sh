@@ -2,8 +2,10 @@
 # Runs one scenario distributed: the coordinator and one nash_agent process per player, each its
 # own ROS 2 node, on DDS over loopback. Builds what is missing first. Ctrl-C stops every process.
 #
-#   launch_scripts/run.sh [SCENARIO.yaml | NAME] [--out DIR] [-- extra nash_coordinator options]
+#   launch_scripts/run.sh [SCENARIO.yaml | NAME] [--out DIR] [-- extra nash_coordinator options [--ros-args ...]]
 #
+# A `--ros-args ...` block among the extra options goes to every node (the players too), so that
+# `run.sh -- --ros-args -r __ns:=/g2` runs the whole game in /g2.
 # With no scenario it runs the paper's Example 1 with the RISE observer. The summary is printed
 # at the end; summary.json, trajectory.csv and the figures are written to DIR
 # (default out/<scenario name>). ROS_DOMAIN_ID picks the DDS domain (default 0).
@@ -17,7 +19,7 @@ while [ $# -gt 0 ]; do
   case "$1" in
     --out) out="$2"; shift 2 ;;
     --) shift; extra=("$@"); break ;;
-    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
     *) scenario="$1"; shift ;;
   esac
 done
@@ -49,11 +51,24 @@ cleanup() {
 }
 trap 'echo; echo "run.sh: interrupted; stopping every process"; cleanup; exit 130' INT TERM
 
+# The --ros-args block (up to a lone --) is for every node; the rest is the coordinator's.
+coord_extra=(); ros_args=(); in_ros=0
+for a in ${extra[@]+"${extra[@]}"}; do
+  if [ "$in_ros" = 1 ]; then
+    if [ "$a" = "--" ]; then in_ros=0; else ros_args+=("$a"); fi
+  elif [ "$a" = "--ros-args" ]; then
+    in_ros=1; ros_args+=("$a")
+  else
+    coord_extra+=("$a")
+  fi
+done
+extra=(${coord_extra[@]+"${coord_extra[@]}"} ${ros_args[@]+"${ros_args[@]}"})
+
 echo "== $name: coordinator + $players players (domain $domain, run $run_id); logs in $logs"
-"$bin/nash_coordinator" --scenario "$scenario" --out "$out" --domain-id "$domain" --run-id "$run_id" "${extra[@]}" 2> "$logs/coordinator.log" &
+"$bin/nash_coordinator" --scenario "$scenario" --out "$out" --domain-id "$domain" --run-id "$run_id" ${extra[@]+"${extra[@]}"} 2> "$logs/coordinator.log" &
 coord=$!; pids+=("$coord")
 for i in $(seq 1 "$players"); do
-  "$bin/nash_agent" --scenario "$scenario" --player "$i" --domain-id "$domain" --run-id "$run_id" 2> "$logs/player_$i.log" &
+  "$bin/nash_agent" --scenario "$scenario" --player "$i" --domain-id "$domain" --run-id "$run_id" ${ros_args[@]+"${ros_args[@]}"} 2> "$logs/player_$i.log" &
   pids+=("$!")
 done
 set +e

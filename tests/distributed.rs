@@ -305,3 +305,65 @@ fn namespace_remapping_is_honoured() {
     assert!(other.coordinator_log().contains("did not join"), "{}", other.coordinator_log());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Peak resident memory of a live process [kB].
+fn peak_rss_kb(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok()))
+        .unwrap_or(0)
+}
+
+/// 600 Estimates of 1.6 MB each (all refused for their length) on two players' topics, during a
+/// run (issue 8, §3): the run must finish bit-equal, and the players' memory stay bounded.
+#[test]
+fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
+    use nash_msgs::{Estimates, Names};
+    let dir = temp_dir("flood");
+    let scenario = shortened("example2_rise", 1.5, &dir);
+    let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
+    let mut run = DistributedRun::start(&scenario, 5, 31, &dist, &["--timeout", "20"], &["--timeout", "20"], &|_| scenario.clone());
+    run.wait_running(Duration::from_millis(100));
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let s2 = stop.clone();
+    let flood = std::thread::spawn(move || {
+        let ctx = nash_msgs::context(31, &nash_msgs::Network::Loopback).unwrap();
+        let mut node = nash_msgs::new_node(&ctx, "/nash", "flood").unwrap();
+        let names = Names::new("/nash").unwrap();
+        let pubs: Vec<_> = [1, 4]
+            .iter()
+            .map(|&p| nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(p).unwrap(), Estimates::type_name(), nash_msgs::Traffic::Round).unwrap())
+            .collect();
+        let mut sent = 0;
+        while sent < 600 && !s2.load(std::sync::atomic::Ordering::Relaxed) {
+            let big = Estimates { run_id: String::new(), player: 1, step: sent, stage: 0, action: vec![0.0; 2], estimates: vec![1.0; 200_000] };
+            let _ = pubs[(sent % 2) as usize].publish(big);
+            sent += 1;
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        sent
+    });
+    let pids: Vec<u32> = run.agents.iter().map(|a| a.id()).collect();
+    let mut peak = vec![0u64; 5];
+    let code = loop {
+        for (k, &pid) in pids.iter().enumerate() {
+            peak[k] = peak[k].max(peak_rss_kb(pid));
+        }
+        if let Ok(Some(st)) = run.coordinator.try_wait() {
+            break st.code();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = flood.join().unwrap();
+    assert_eq!(code, Some(0), "{}", run.coordinator_log());
+    for p in 0..5 {
+        assert_eq!(wait_child(&mut run.agents[p], Duration::from_secs(10)), Some(0), "{}", run.agent_log(p + 1));
+    }
+    in_process(&scenario, &local);
+    assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the flood changed the run");
+    let worst = peak.iter().copied().max().unwrap() / 1024;
+    println!("flood: {sent} messages of 1.6 MB; peak RSS of the players {:?} MB", peak.iter().map(|k| k / 1024).collect::<Vec<_>>());
+    assert!(worst < 200, "a player's memory grew to {worst} MB under the flood");
+    let _ = std::fs::remove_dir_all(&dir);
+}

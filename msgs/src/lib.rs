@@ -199,7 +199,7 @@ pub fn qos(traffic: Traffic) -> QosProfile {
         Traffic::Status => (STATUS_DEPTH, true),
         Traffic::Join => (JOIN_DEPTH, true),
         // rclpy's time source (use_sim_time) reads /clock best effort, as simulators offer it.
-        Traffic::Clock => (ROUND_DEPTH, false),
+        Traffic::Clock => (STATUS_DEPTH, false),
     };
     let q = QosProfile::subscription_default().durability(Durability::Volatile).history(History::KeepLast { depth });
     if reliable {
@@ -258,8 +258,10 @@ impl RoundReliability {
     }
 }
 
-/// History depths: a round has at most two rounds in flight, so 16 is ample for round topics.
-pub const ROUND_DEPTH: usize = 16;
+/// History depths. A round topic carries at most two rounds at a time (a player's estimates for
+/// this round and the next), so 4 is ample, and it bounds what a flood of oversized samples on
+/// a round topic can make a reader hold.
+pub const ROUND_DEPTH: usize = 4;
 pub const STATUS_DEPTH: usize = 16;
 pub const JOIN_DEPTH: usize = 64;
 
@@ -402,6 +404,57 @@ mod tests {
         check(Control::TYPE, Control::FIELDS);
         let dir = format!("{}/nash_msgs/msg", env!("CARGO_MANIFEST_DIR"));
         assert_eq!(std::fs::read_dir(dir).unwrap().count(), 5, "every .msg file has a Rust type here");
+    }
+
+    /// Every decoder of our messages, fed random, truncated and mutated bytes (a fixed budget of
+    /// 20,000 inputs a type, seeded): an error or a value, never a panic, never a huge allocation
+    /// (a sequence length of 2³² - 1 in 20 bytes must not allocate gigabytes).
+    #[test]
+    fn decoders_never_panic_on_hostile_bytes() {
+        use rustdds::cdr_encoding::{from_bytes, to_vec};
+        type Le = byteorder::LittleEndian;
+        let mut seed: u64 = 0x2545_f491_4f6c_dd1d;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let samples: Vec<Vec<u8>> = vec![
+            to_vec::<_, Le>(&Join { run_id: "r".into(), player: 2, scenario_hash: "ab".repeat(32), node_name: "/nash/player_2".into() }).unwrap(),
+            to_vec::<_, Le>(&RunStatus { run_id: "r".into(), phase: "running".into(), missing: vec![1, 2], ..Default::default() }).unwrap(),
+            to_vec::<_, Le>(&Measurement { run_id: "r".into(), player: 1, action: vec![1.0; 2], neighbours: vec![2, 5], neighbour_actions: vec![2.0; 4], ..Default::default() })
+                .unwrap(),
+            to_vec::<_, Le>(&Estimates { run_id: "r".into(), player: 1, action: vec![1.0; 2], estimates: vec![0.5; 10], ..Default::default() }).unwrap(),
+            to_vec::<_, Le>(&Control { run_id: "r".into(), player: 1, u: vec![1.0; 2], z_hat: vec![0.0; 2], estimates: vec![0.5; 10], ..Default::default() }).unwrap(),
+        ];
+        fn all(bytes: &[u8]) {
+            let _ = from_bytes::<Join, Le>(bytes);
+            let _ = from_bytes::<RunStatus, Le>(bytes);
+            let _ = from_bytes::<Measurement, Le>(bytes);
+            let _ = from_bytes::<Estimates, Le>(bytes);
+            let _ = from_bytes::<Control, Le>(bytes);
+            let _ = from_bytes::<Clock, Le>(bytes);
+        }
+        for k in 0..20_000u64 {
+            let mut b = samples[(k % samples.len() as u64) as usize].clone();
+            match next() % 4 {
+                0 => b.truncate((next() % (b.len() as u64 + 1)) as usize),
+                1 => {
+                    for _ in 0..1 + next() % 4 {
+                        let i = (next() % b.len() as u64) as usize;
+                        b[i] = next() as u8;
+                    }
+                }
+                2 => {
+                    // A huge length where a sequence or string length is.
+                    let i = (next() % (b.len() as u64 / 4)) as usize * 4;
+                    b[i..i + 4].copy_from_slice(&[0xff, 0xff, 0xff, 0x7f - (next() % 16) as u8]);
+                }
+                _ => b = (0..next() % 200).map(|_| next() as u8).collect(),
+            }
+            all(&b);
+        }
     }
 
     #[test]
