@@ -344,7 +344,7 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
         sent
     });
     let pids: Vec<u32> = run.agents.iter().map(|a| a.id()).collect();
-    let mut peak = vec![0u64; 5];
+    let mut peak = [0u64; 5];
     let code = loop {
         for (k, &pid) in pids.iter().enumerate() {
             peak[k] = peak[k].max(peak_rss_kb(pid));
