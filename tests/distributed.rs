@@ -8,17 +8,9 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use nash_tests::{binary, interrupt, shortened, temp_dir, wait_child, DistributedRun};
+use nash_tests::{in_process_reference, interrupt, shortened, temp_dir, wait_child, DistributedRun};
 
 const HORIZON: f64 = 2.5;
-
-fn in_process(scenario: &Path, out: &Path) {
-    let st = std::process::Command::new(binary("nash_coordinator"))
-        .args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", out.to_str().unwrap()])
-        .status()
-        .unwrap();
-    assert!(st.success());
-}
 
 fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary.json")).unwrap()
@@ -45,7 +37,7 @@ fn bit_equal_with(name: &str, domain: u16, horizon: f64, method: Option<&str>) {
     for (p, a) in run.agents.iter_mut().enumerate() {
         assert_eq!(wait_child(a, Duration::from_secs(10)), Some(0), "player {} did not end cleanly:\n{}", p + 1, run.agent_log(p + 1));
     }
-    in_process(&scenario, &local);
+    in_process_reference(&scenario, &local);
     let (d, l) = (summary(&dist), summary(&local));
     assert_eq!(d["mode"], "distributed");
     let (dx, lx) = (d["final_action"].as_array().unwrap(), l["final_action"].as_array().unwrap());
@@ -162,7 +154,7 @@ fn two_runs_in_parallel_on_one_domain_do_not_disturb_each_other() {
     let mut rb = DistributedRun::start(&scenario, 5, 23, &b, &["--run-id", "run-b", "--timeout", "20"], &["--run-id", "run-b"], &|_| scenario.clone());
     assert_eq!(ra.wait_coordinator(Duration::from_secs(240)), Some(0), "{}", ra.coordinator_log());
     assert_eq!(rb.wait_coordinator(Duration::from_secs(240)), Some(0), "{}", rb.coordinator_log());
-    in_process(&scenario, &local);
+    in_process_reference(&scenario, &local);
     let lt = std::fs::read(local.join("trajectory.csv")).unwrap();
     for d in [&a, &b] {
         assert!(std::fs::read(d.join("trajectory.csv")).unwrap() == lt, "{} differs from the in-process run", d.display());
@@ -278,7 +270,7 @@ fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
         assert_eq!(wait_child(&mut run.agents[p], Duration::from_secs(10)), Some(0), "{}", run.agent_log(p + 1));
         assert!(!run.agent_log(p + 1).contains("panicked"));
     }
-    in_process(&scenario, &local);
+    in_process_reference(&scenario, &local);
     assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "foreign messages changed the run");
     assert!(summary(&dist)["messages"]["refused"].as_u64().unwrap() > 0, "the coordinator saw none of the rogue control inputs");
     // The players say what they refused.
@@ -360,7 +352,7 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
     for p in 0..5 {
         assert_eq!(wait_child(&mut run.agents[p], Duration::from_secs(10)), Some(0), "{}", run.agent_log(p + 1));
     }
-    in_process(&scenario, &local);
+    in_process_reference(&scenario, &local);
     assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the flood changed the run");
     let worst = peak.iter().copied().max().unwrap() / 1024;
     println!("flood: {sent} messages of 1.6 MB; peak RSS of the players {:?} MB", peak.iter().map(|k| k / 1024).collect::<Vec<_>>());

@@ -2,7 +2,7 @@
 //! `iptables -A INPUT -i lo -m statistic --mode random --probability P -j DROP`; this kernel
 //! has no netem). The lockstep must stay bit-equal to the in-process run at 1 %, 5 % and 20 %
 //! loss; the slowdown against the same run without loss is printed (a benchmark figure, not an
-//! assertion). Needs root, util-linux `unshare` and iptables (CI installs it).
+//! assertion). Needs root, util-linux `unshare` and iptables (launch_scripts/test.sh installs it).
 
 use std::path::Path;
 use std::process::Command;
@@ -44,11 +44,7 @@ fn lossy_loopback_keeps_the_lockstep_bit_equal() {
     let dir = temp_dir("loss");
     let scenario = shortened("example1_rise_loss", 0.5, &dir);
     let local = dir.join("in_process");
-    let st = Command::new(binary("nash_coordinator"))
-        .args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", local.to_str().unwrap()])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    nash_tests::in_process_reference(&scenario, &local);
     let reference = std::fs::read(local.join("trajectory.csv")).unwrap();
     let base = lossy_run(&scenario, &dir.join("clean"), 0.0);
     for loss in [0.01, 0.05, 0.2] {

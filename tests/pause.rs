@@ -4,23 +4,14 @@
 //! that blames the paused process. (RustDDS 0.15.1 ended its event loop on the EINTR that
 //! follows SIGCONT; patches/PATCHES.md.)
 
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use nash_tests::{binary, shortened, temp_dir, wait_child, DistributedRun};
+use nash_tests::{in_process_reference, shortened, temp_dir, wait_child, DistributedRun};
 
 fn signal(pid: u32, sig: &str) {
     let _ = std::process::Command::new("kill").args([sig, &pid.to_string()]).status();
-}
-
-fn in_process(scenario: &Path, out: &Path) {
-    let st = std::process::Command::new(binary("nash_coordinator"))
-        .args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", out.to_str().unwrap()])
-        .status()
-        .unwrap();
-    assert!(st.success());
 }
 
 /// Pauses the processes of a run in turn (coordinator, then players 1..5, again and again) for
@@ -60,7 +51,7 @@ fn paused_run(tag: &str, domain: u16, horizon: f64, pause: Duration, gap: Durati
     for p in 1..=5 {
         assert!(!run.agent_log(p).contains("poll failed"), "{tag}: player {p}'s DDS event loop died:\n{}", run.agent_log(p));
     }
-    in_process(&scenario, &local);
+    in_process_reference(&scenario, &local);
     let same = std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap();
     assert!(same, "{tag}: the paused run differs from the in-process run");
     let _ = std::fs::remove_dir_all(&dir);

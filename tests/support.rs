@@ -175,3 +175,13 @@ impl Drop for DistributedRun {
 pub fn interrupt(c: &std::process::Child) {
     let _ = std::process::Command::new("kill").args(["-INT", &c.id().to_string()]).status();
 }
+
+/// Runs `scenario` with `nash_coordinator --in-process` into `out` (no plots): the reference a
+/// distributed run must equal byte for byte.
+pub fn in_process_reference(scenario: &Path, out: &Path) {
+    let st = std::process::Command::new(binary("nash_coordinator"))
+        .args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", out.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(st.success(), "the in-process reference run of {} failed", scenario.display());
+}
