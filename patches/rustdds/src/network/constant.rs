@@ -31,4 +31,8 @@ pub const fn user_traffic_unicast_port(domain_id: u16, participant_id: u16) -> u
 /// host discover each other even when there is no external network and
 /// multicast on the loopback interface is unavailable (the Linux default for
 /// `lo`). See `src/rtps/loopback_same_host_design.md`.
-pub const SPDP_LOCALHOST_PEER_COUNT: u16 = 12;
+///
+/// nash patch (PATCHES.md): every participant id a participant can take (0..120, the range
+/// `DomainParticipant` allocates ports from), not only 0..12: with 12, participants with ids
+/// above 11 were never discovered on a host whose loopback has no multicast.
+pub const SPDP_LOCALHOST_PEER_COUNT: u16 = 120;
