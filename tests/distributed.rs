@@ -314,12 +314,12 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
     let dir = temp_dir("flood");
     let scenario = shortened("example2_rise", 1.5, &dir);
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
-    let mut run = DistributedRun::start(&scenario, 5, 31, &dist, &["--timeout", "20"], &["--timeout", "20"], &|_| scenario.clone());
+    let mut run = DistributedRun::start(&scenario, 5, 30, &dist, &["--timeout", "20"], &["--timeout", "20"], &|_| scenario.clone());
     run.wait_running(Duration::from_millis(100));
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let s2 = stop.clone();
     let flood = std::thread::spawn(move || {
-        let ctx = nash_msgs::context(31, &nash_msgs::Network::Loopback).unwrap();
+        let ctx = nash_msgs::context(30, &nash_msgs::Network::Loopback).unwrap();
         let mut node = nash_msgs::new_node(&ctx, "/nash", "flood").unwrap();
         let names = Names::new("/nash").unwrap();
         let pubs: Vec<_> = [1, 4]

@@ -18,7 +18,7 @@ use nash_agent::Game;
 use nash_coordinator::{in_process, plot, record::Summary, Recorder};
 
 #[derive(Debug, Parser)]
-#[command(name = "nash_coordinator", version, about = "Simulates the plant and drives a distributed robust Nash equilibrium seeking run")]
+#[command(name = "nash_coordinator", version, about = "Simulates the plant and drives a distributed robust Nash equilibrium seeking run", after_help = nash_msgs::HELP_ROS_AND_ENVIRONMENT)]
 struct Cli {
     /// The scenario file (YAML), or the name of a shipped one (example1_rise, example2_pi_loss, ...).
     #[arg(long)]

@@ -552,6 +552,15 @@ impl PublishErrors {
     }
 }
 
+/// The end of both binaries' `--help`: the ROS arguments and the environment they read.
+pub const HELP_ROS_AND_ENVIRONMENT: &str = "ROS arguments (after the options):
+  --ros-args -r __ns:=/NAMESPACE -r __node:=NAME   namespace (default /nash) and node name, as rcl reads them
+Environment:
+  ROS_DOMAIN_ID                   the DDS domain when --domain-id is not given (default 0)
+  RUST_LOG                        log filter for stderr (default: info, RustDDS and ros2-client at error), e.g. RUST_LOG=debug
+  NASH_ROUND_QOS=reliable         round topics reliable instead of best effort (a benchmark knob; set it for every process of a run)
+  ROS_AUTOMATIC_DISCOVERY_RANGE   read by rclpy tools only; our nodes bind DDS to 127.0.0.1 unless --dds-network says otherwise";
+
 /// What both binaries do first: log to stderr with `tracing` (RUST_LOG, default `info` with
 /// RustDDS and ros2-client quiet; colours only on a terminal), and split off `--ros-args`.
 /// On a bad `--ros-args` it prints the error and returns exit code 2.

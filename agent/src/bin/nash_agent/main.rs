@@ -15,7 +15,7 @@ use anyhow::{Context as _, Result};
 use clap::Parser;
 
 #[derive(Debug, Parser)]
-#[command(name = "nash_agent", version, about = "One player of a distributed robust Nash equilibrium seeking run (a ROS 2 node)")]
+#[command(name = "nash_agent", version, about = "One player of a distributed robust Nash equilibrium seeking run (a ROS 2 node)", after_help = nash_msgs::HELP_ROS_AND_ENVIRONMENT)]
 pub struct Cli {
     /// The scenario file (YAML), or the name of a shipped one; must be the coordinator's (same bytes).
     #[arg(long)]
