@@ -26,8 +26,19 @@ fn ring(n: usize, horizon: f64) -> String {
 
 #[test]
 fn twenty_players_on_a_loopback_without_multicast_are_bit_equal() {
+    twenty_players("scale20", &(1..=20).map(|p| p.to_string()).collect::<Vec<_>>());
+}
+
+/// The same twenty players hosted ten per process, each still its own node (`--player 1-10`).
+#[test]
+fn twenty_players_hosted_ten_per_process_are_bit_equal() {
+    twenty_players("scale20x10", &["1-10".to_string(), "11-20".to_string()]);
+}
+
+/// Runs the 20-player ring with one `nash_agent` per entry of `processes` (its `--player`).
+fn twenty_players(tag: &str, processes: &[String]) {
     let n = 20;
-    let dir = temp_dir("scale20");
+    let dir = temp_dir(tag);
     let scenario = dir.join("ring20.yaml");
     std::fs::write(&scenario, ring(n, 0.05)).unwrap();
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
@@ -40,19 +51,20 @@ ip link set lo up
 if ip link show lo | grep -q MULTICAST; then ip link set lo multicast off; fi
 "{c}" --scenario "{s}" --out "{o}" --domain-id 6 --quiet --no-plots --startup-timeout 60 --timeout 20 2> "{o}.coordinator.log" &
 C=$!
-for i in $(seq 1 {n}); do "{a}" --scenario "{s}" --player $i --domain-id 6 --startup-timeout 60 --timeout 20 2> "{o}.agent$i.log" & done
+for p in {players}; do "{a}" --scenario "{s}" --player $p --domain-id 6 --startup-timeout 60 --timeout 20 2> "{o}.agent$p.log" & done
 wait $C
 wait"#,
         c = c.display(),
         a = a.display(),
         s = scenario.display(),
-        o = dist.display()
+        o = dist.display(),
+        players = processes.join(" ")
     );
     let start = std::time::Instant::now();
     let st = Command::new("unshare").args(["-n", "bash", "-c", &script]).output().expect("unshare (util-linux) is needed");
     let log = std::fs::read_to_string(dist.with_extension("coordinator.log")).unwrap_or_default();
-    assert!(st.status.success(), "the 20-player run failed: {}\n{}", String::from_utf8_lossy(&st.stderr), &log[log.len().saturating_sub(3000)..]);
+    assert!(st.status.success(), "{tag}: the 20-player run failed: {}\n{}", String::from_utf8_lossy(&st.stderr), &log[log.len().saturating_sub(3000)..]);
     assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the 20-player run differs from the in-process run");
-    println!("20 players, one process each, lo without multicast: {:.1} s from start to end", start.elapsed().as_secs_f64());
+    println!("{tag}: 20 players in {} processes, lo without multicast: {:.1} s from start to end", processes.len(), start.elapsed().as_secs_f64());
     let _ = std::fs::remove_dir_all(&dir);
 }

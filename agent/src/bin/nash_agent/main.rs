@@ -1,7 +1,8 @@
-//! `nash_agent`: one player of the game as its own process and ROS 2 node (`<ns>/player_<i>`).
+//! `nash_agent`: one player of the game as its own process and ROS 2 node (`<ns>/player_<i>`),
+//! or several (`--player 1-10`), each its own node on the process's one DDS participant.
 //!
-//! It loads the scenario file (and confirms its hash to the coordinator), but builds its
-//! [`Player`] only from what player i may know. Then, round after round, it takes its measured
+//! It loads the scenario file (and confirms its hash to the coordinator), but builds each
+//! player only from what player i may know. Then, round after round, it takes its measured
 //! action from the plant, publishes its action and estimates to its neighbours, waits for theirs
 //! (dropping links the schedule says are down), and sends its control input to the coordinator.
 
@@ -20,9 +21,10 @@ pub struct Cli {
     /// The scenario file (YAML), or the name of a shipped one; must be the coordinator's (same bytes).
     #[arg(long)]
     pub scenario: PathBuf,
-    /// Which player this is (1-based).
-    #[arg(long)]
-    pub player: usize,
+    /// Which player this is (1-based), or which players this process hosts, each its own node
+    /// on one DDS participant (as ROS 2 composition does): `3`, `1-10`, `1,4,7` or `1-3,8`.
+    #[arg(long, value_parser = parse_players)]
+    pub player: Players,
     /// DDS domain id (default: ROS_DOMAIN_ID, else 0).
     #[arg(long)]
     pub domain_id: Option<u16>,
@@ -38,6 +40,32 @@ pub struct Cli {
     /// Network interfaces DDS may use: `loopback` (default) or a comma-separated address list.
     #[arg(long, default_value = "loopback")]
     pub dds_network: String,
+}
+
+/// The players a process hosts (1-based, in order, without repeats).
+#[derive(Debug, Clone)]
+pub struct Players(pub Vec<usize>);
+
+/// `3`, `1-10`, `1,4,7`, `1-3,8`: 1-based player numbers, in order, without repeats.
+fn parse_players(s: &str) -> Result<Players, String> {
+    let mut out: Vec<usize> = Vec::new();
+    for part in s.split(',') {
+        let num = |x: &str| x.trim().parse::<usize>().map_err(|_| format!("`{x}` is not a player number (use 3, 1-10 or 1,4,7)"));
+        let (a, b) = match part.split_once('-') {
+            Some((a, b)) => (num(a)?, num(b)?),
+            None => (num(part)?, num(part)?),
+        };
+        if a > b || b - a > 10_000 {
+            return Err(format!("`{part}` is not a range of players"));
+        }
+        for p in a..=b {
+            if out.contains(&p) {
+                return Err(format!("player {p} is named twice"));
+            }
+            out.push(p);
+        }
+    }
+    Ok(Players(out))
 }
 
 fn main() -> ExitCode {
@@ -57,9 +85,13 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli, ros: nash_msgs::RosArgs) -> Result<ExitCode> {
     let scenario = nash_agent::Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
-    if cli.player < 1 || cli.player > scenario.players {
+    if let Some(&p) = cli.player.0.iter().find(|&&p| p < 1 || p > scenario.players) {
         // A bad command line: exit code 2, as for any other bad argument.
-        eprintln!("nash_agent: error: --player {}: out of range (the scenario {} has players 1..={})", cli.player, cli.scenario.display(), scenario.players);
+        eprintln!("nash_agent: error: --player {p}: out of range (the scenario {} has players 1..={})", cli.scenario.display(), scenario.players);
+        return Ok(ExitCode::from(2));
+    }
+    if cli.player.0.len() > 1 && ros.node_name.is_some() {
+        eprintln!("nash_agent: error: --ros-args -r __node:= names one node, but --player hosts {} players (each is its own node player_<i>)", cli.player.0.len());
         return Ok(ExitCode::from(2));
     }
     for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {
@@ -71,14 +103,14 @@ fn run(cli: Cli, ros: nash_msgs::RosArgs) -> Result<ExitCode> {
     let network = nash_msgs::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?;
     let namespace = ros.namespace.clone().unwrap_or_else(|| nash_msgs::DEFAULT_NAMESPACE.to_string());
     let names = nash_msgs::Names::new(&namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?;
-    let node_name = ros.node_name.clone().unwrap_or_else(|| nash_msgs::Names::player_node(cli.player));
+
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let config = node::Config {
-        index: cli.player - 1,
+        players: cli.player.0.iter().map(|p| p - 1).collect(),
         domain,
         network,
         names,
-        node_name,
+        node_name: ros.node_name.clone(),
         run_id: cli.run_id.clone(),
         timeout: Duration::from_secs_f64(cli.timeout),
         startup_timeout: Duration::from_secs_f64(cli.startup_timeout),

@@ -1,7 +1,9 @@
-//! The player's ROS 2 node: a thin shell that moves messages between DDS and a
-//! [`PlayerProtocol`], which makes every decision (joining, answering rounds, retransmissions,
-//! refusals, timeouts). The node publishes what the machine hands it, passes on what arrives with
-//! the participant it came from, and ticks the machine at the instant it asks for.
+//! The players' ROS 2 nodes: a thin shell that moves messages between DDS and one
+//! [`PlayerProtocol`] per hosted player, which makes every decision (joining, answering rounds,
+//! retransmissions, refusals, timeouts). Each player is its own node (`<ns>/player_<i>`, its own
+//! topics); players hosted by one process share its DDS participant, as ROS 2 composition does.
+//! The shell publishes what each machine hands it, passes on what arrives with the participant
+//! it came from, and ticks each machine at the instant it asks for.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -16,12 +18,13 @@ use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Control, Estimates, Join, Measurement, Names, Network, Peer, RunStatus, Traffic};
 
 pub struct Config {
-    /// Zero-based player index.
-    pub index: usize,
+    /// Zero-based indices of the hosted players.
+    pub players: Vec<usize>,
     pub domain: u16,
     pub network: Network,
     pub names: Names,
-    pub node_name: String,
+    /// The node name of a single hosted player (`--ros-args -r __node:=`); default `player_<i>`.
+    pub node_name: Option<String>,
     pub run_id: Option<String>,
     pub timeout: Duration,
     pub startup_timeout: Duration,
@@ -31,112 +34,184 @@ fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
     r.map_err(|e| anyhow!("topic name: {e}"))
 }
 
+/// One hosted player's endpoints.
+struct Endpoints {
+    est_topic: Name,
+    ctl_topic: Name,
+    pub_est: ros2_client::Publisher<Estimates>,
+    pub_ctl: ros2_client::Publisher<Control>,
+    pub_join: ros2_client::Publisher<Join>,
+    sub_meas: ros2_client::Subscription<Measurement>,
+    /// (zero-based neighbour, its estimates).
+    sub_neigh: Vec<(usize, ros2_client::Subscription<Estimates>)>,
+}
+
 pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
-    let i = cfg.index;
-    let spec = scenario.player_spec(i);
-    let neighbours: Vec<usize> = spec.neighbours.iter().map(|&(k, _)| k).collect();
+    let specs: Vec<_> = cfg.players.iter().map(|&i| scenario.player_spec(i)).collect();
     let hash = scenario.hash.clone();
-    // From here on the player uses only its own spec.
+    // From here on each player uses only its own spec.
     drop(scenario);
-    let fq_name = format!("{}/{}", cfg.names.namespace.trim_end_matches('/'), cfg.node_name);
 
     let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
-    let mut node = nash_msgs::new_node(&ctx, &cfg.names.namespace, &cfg.node_name).map_err(|e| anyhow!(e))?;
-    let (est_topic, ctl_topic, join_topic) = (name(cfg.names.estimates(i + 1))?, name(cfg.names.control(i + 1))?, name(cfg.names.join())?);
-    let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
-    let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
-    let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
-    let sub_meas = nash_msgs::subscription::<Measurement>(&mut node, &name(cfg.names.measured_action(i + 1))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
-    let sub_status = nash_msgs::subscription::<RunStatus>(&mut node, &name(cfg.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?;
-    let mut sub_neigh = Vec::new();
-    for &k in &neighbours {
-        sub_neigh.push((k, nash_msgs::subscription::<Estimates>(&mut node, &name(cfg.names.estimates(k + 1))?, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?));
+    let mut nodes = Vec::with_capacity(specs.len());
+    let mut ends = Vec::with_capacity(specs.len());
+    let mut machines = Vec::with_capacity(specs.len());
+    let mut sub_status = None;
+    for spec in specs {
+        let i = spec.index;
+        let node_name = cfg.node_name.clone().unwrap_or_else(|| Names::player_node(i + 1));
+        let fq_name = format!("{}/{}", cfg.names.namespace.trim_end_matches('/'), node_name);
+        let mut node = nash_msgs::new_node(&ctx, &cfg.names.namespace, &node_name).map_err(|e| anyhow!(e))?;
+        let (est_topic, ctl_topic, join_topic) = (name(cfg.names.estimates(i + 1))?, name(cfg.names.control(i + 1))?, name(cfg.names.join())?);
+        let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
+        let sub_meas =
+            nash_msgs::subscription::<Measurement>(&mut node, &name(cfg.names.measured_action(i + 1))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        if sub_status.is_none() {
+            // One reader of the status for the whole process: every hosted player gets each status.
+            sub_status = Some(nash_msgs::subscription::<RunStatus>(&mut node, &name(cfg.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
+        }
+        let neighbours: Vec<usize> = spec.neighbours.iter().map(|&(k, _)| k).collect();
+        let mut sub_neigh = Vec::new();
+        for &k in &neighbours {
+            sub_neigh
+                .push((k, nash_msgs::subscription::<Estimates>(&mut node, &name(cfg.names.estimates(k + 1))?, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?));
+        }
+        info!(node = %fq_name, domain = cfg.domain, neighbours = ?neighbours.iter().map(|k| k + 1).collect::<Vec<_>>(), "player {} up; joining", i + 1);
+        let pcfg = PlayerConfig {
+            scenario_hash: hash.clone(),
+            node_name: fq_name,
+            run_id: cfg.run_id.clone(),
+            timeout: cfg.timeout,
+            startup_timeout: cfg.startup_timeout,
+            join_interval: Duration::from_millis(200),
+        };
+        machines.push(PlayerProtocol::new(spec, pcfg, Instant::now()));
+        ends.push(Endpoints { est_topic, ctl_topic, pub_est, pub_ctl, pub_join, sub_meas, sub_neigh });
+        nodes.push(node);
     }
     // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
-    info!(node = %fq_name, domain = cfg.domain, neighbours = ?neighbours.iter().map(|k| k + 1).collect::<Vec<_>>(), "player {} up; joining", i + 1);
+    let sub_status = sub_status.expect("at least one player");
+    let join_topic = name(cfg.names.join())?;
 
-    let pcfg = PlayerConfig {
-        scenario_hash: hash,
-        node_name: fq_name,
-        run_id: cfg.run_id.clone(),
-        timeout: cfg.timeout,
-        startup_timeout: cfg.startup_timeout,
-        join_interval: Duration::from_millis(200),
-    };
-    let mut m = PlayerProtocol::new(spec, pcfg, Instant::now());
-    let me = m.player_number();
-    let mut meas_stream = sub_meas.async_stream().boxed();
+    let mut meas_stream = select_all(ends.iter().enumerate().map(|(h, e)| e.sub_meas.async_stream().map(move |r| (h, r)).boxed()));
     let mut status_stream = sub_status.async_stream().boxed();
-    let mut neigh_stream = select_all(sub_neigh.iter().map(|(k, s)| s.async_stream().map(move |r| (*k, r)).boxed()));
+    let mut neigh_stream = select_all(ends.iter().enumerate().flat_map(|(h, e)| e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())));
     let mut pub_errors = nash_msgs::PublishErrors::default();
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
     let sleep = tokio::time::sleep_until(Instant::now().into());
     tokio::pin!(sleep);
 
+    // Which hosted players read which player's estimates. RustDDS 0.15.1 does not deliver a
+    // sample from a writer to a reader of the same participant (co-hosted neighbours never
+    // received each other's estimates), so the shell hands them over itself, and still publishes
+    // them on DDS for everybody else.
+    let hosted: Vec<usize> = machines.iter().map(|m| m.player_number() as usize - 1).collect();
+    let local_readers: Vec<Vec<usize>> = hosted.iter().map(|&i| (0..ends.len()).filter(|&h| ends[h].sub_neigh.iter().any(|(k, _)| *k == i)).collect()).collect();
     let interrupted = loop {
-        while let Some(t) = m.poll_transmit() {
-            let (topic, r) = match t {
-                PlayerTransmit::Estimates(e) => (&est_topic, pub_est.publish(e).map_err(|e| e.to_string())),
-                PlayerTransmit::Control(c) => (&ctl_topic, pub_ctl.publish(c).map_err(|e| e.to_string())),
-                PlayerTransmit::Join(j) => (&join_topic, pub_join.publish(j).map_err(|e| e.to_string())),
-            };
-            if let Some(w) = pub_errors.check(&topic.to_string(), r) {
-                warn!("{w}");
+        loop {
+            let mut local: Vec<(usize, Estimates)> = Vec::new();
+            for (h, (m, e)) in machines.iter_mut().zip(&ends).enumerate() {
+                while let Some(t) = m.poll_transmit() {
+                    let (topic, r) = match t {
+                        PlayerTransmit::Estimates(x) => {
+                            if !local_readers[h].is_empty() {
+                                local.push((h, x.clone()));
+                            }
+                            (&e.est_topic, e.pub_est.publish(x).map_err(|e| e.to_string()))
+                        }
+                        PlayerTransmit::Control(x) => (&e.ctl_topic, e.pub_ctl.publish(x).map_err(|e| e.to_string())),
+                        PlayerTransmit::Join(x) => (&join_topic, e.pub_join.publish(x).map_err(|e| e.to_string())),
+                    };
+                    if let Some(w) = pub_errors.check(&topic.to_string(), r) {
+                        warn!("{w}");
+                    }
+                }
+            }
+            if local.is_empty() {
+                break;
+            }
+            let now = Instant::now();
+            for (h, x) in local {
+                for &r in &local_readers[h] {
+                    machines[r].handle_estimates(now, hosted[h], x.clone());
+                }
             }
         }
-        let Some(deadline) = m.poll_timeout() else { break false };
+        let Some(deadline) = machines.iter().filter_map(|m| m.poll_timeout()).min() else { break false };
         if sleep.deadline() != deadline.into() {
             sleep.as_mut().reset(deadline.into());
         }
+        // A player waits for its neighbours' estimates only once it holds the round's
+        // measurement; until then they are read when the measurement arrives (they travel one
+        // hop against its two), so the process need not wake for each of them.
+        let waiting = machines.iter().any(|m| m.waiting_for_neighbours());
         tokio::select! {
             biased;
-            Some(r) = meas_stream.next() => match r {
+            Some((h, r)) = meas_stream.next() => match r {
                 Ok((msg, info)) => {
-                    // The neighbours' estimates for this round are usually here already: take
-                    // them first, without having been woken for each of them.
                     let now = Instant::now();
-                    for (k, sub) in &sub_neigh {
+                    for (k, sub) in &ends[h].sub_neigh {
                         // Bounded: at most two rounds of a neighbour can be pending.
                         for _ in 0..2 * nash_msgs::ROUND_DEPTH {
                             match sub.take() {
-                                Ok(Some((e, _))) => m.handle_estimates(now, *k, e),
+                                Ok(Some((e, _))) => machines[h].handle_estimates(now, *k, e),
                                 Ok(None) => break,
-                                Err(e) => m.handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
+                                Err(e) => machines[h].handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
                             }
                         }
                     }
-                    m.handle_measurement(now, Peer::of(&info), msg);
+                    machines[h].handle_measurement(now, Peer::of(&info), msg);
                 }
-                Err(e) => m.handle_malformed("measured_action", &format!("{e:?}")),
+                Err(e) => machines[h].handle_malformed("measured_action", &format!("{e:?}")),
             },
-            Some((k, r)) = neigh_stream.next(), if m.waiting_for_neighbours() => match r {
-                Ok((msg, _info)) => m.handle_estimates(Instant::now(), k, msg),
-                Err(e) => m.handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
+            Some((h, k, r)) = neigh_stream.next(), if waiting => match r {
+                Ok((msg, _info)) => machines[h].handle_estimates(Instant::now(), k, msg),
+                Err(e) => machines[h].handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
             },
             Some(r) = status_stream.next() => match r {
-                Ok((msg, info)) => m.handle_status(Instant::now(), Peer::of(&info), msg),
-                Err(e) => m.handle_malformed("status", &format!("{e:?}")),
+                Ok((msg, info)) => {
+                    let now = Instant::now();
+                    for m in &mut machines {
+                        m.handle_status(now, Peer::of(&info), msg.clone());
+                    }
+                }
+                Err(e) => machines.iter_mut().for_each(|m| m.handle_malformed("status", &format!("{e:?}"))),
             },
             _ = &mut ctrl_c => break true,
-            _ = &mut sleep => m.handle_timeout(Instant::now()),
+            _ = &mut sleep => {
+                let now = Instant::now();
+                for m in &mut machines {
+                    if m.poll_timeout().is_some_and(|t| t <= now) {
+                        m.handle_timeout(now);
+                    }
+                }
+            }
         }
     };
+    drop(nodes);
     if interrupted {
-        warn!("player {me}: interrupted");
+        warn!("players {:?}: interrupted", cfg.players.iter().map(|i| i + 1).collect::<Vec<_>>());
         return Ok(ExitCode::from(130));
     }
-    let refused = m.counts.refused;
-    match m.outcome() {
-        Some(o @ PlayerOutcome::Done { .. }) => {
-            info!("player {me}: {o}; {refused} messages refused");
-            Ok(ExitCode::SUCCESS)
+    let mut failures = Vec::new();
+    for m in &machines {
+        let me = m.player_number();
+        match m.outcome() {
+            Some(o @ PlayerOutcome::Done { .. }) => info!("player {me}: {o}; {} messages refused", m.counts.refused),
+            Some(o) => {
+                error!("player {me}: {o}");
+                failures.push(format!("player {me}: {o}"));
+            }
+            None => failures.push(format!("player {me}: ended without an outcome")),
         }
-        Some(o) => {
-            error!("player {me}: {o}");
-            Err(anyhow!("player {me}: {o}"))
-        }
-        None => Err(anyhow!("player {me}: ended without an outcome")),
+    }
+    if failures.is_empty() {
+        Ok(ExitCode::SUCCESS)
+    } else {
+        Err(anyhow!(failures.join("; ")))
     }
 }
