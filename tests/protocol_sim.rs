@@ -217,7 +217,7 @@ impl Sim {
             Delivery::EstimatesToCoordinator(i, p, e) if self.coordinator_alive => self.coordinator.handle_estimates(now, i, p, e),
             Delivery::Status(i, p, st) if self.alive[i] => self.players[i].handle_status(now, p, st),
             Delivery::Measurement(i, p, m) if self.alive[i] => self.players[i].handle_measurement(now, p, m),
-            Delivery::Estimates(i, k, e) if self.alive[i] => self.players[i].handle_estimates(now, k, e),
+            Delivery::Estimates(i, k, e) if self.alive[i] => self.players[i].handle_estimates(now, Some(player_peer(k)), k, e),
             _ => {}
         }
     }
@@ -594,19 +594,30 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                         sim.players[target].handle_status(
                             now,
                             rogue,
-                            RunStatus { run_id: id, scenario_hash: s.hash.clone(), phase, step, t: 0.0, ne_error: 0.0, missing: vec![], message: "forged".into() },
+                            RunStatus {
+                                run_id: id,
+                                scenario_hash: s.hash.clone(),
+                                phase,
+                                step,
+                                t: 0.0,
+                                ne_error: 0.0,
+                                missing: vec![],
+                                message: "forged".into(),
+                                participants: vec![],
+                            },
                         );
                     }
                     _ => {
-                        // Estimates claiming to come from a neighbour: the player cannot tell them from
-                        // its neighbour's own (no writer identity on the estimates path here), so
-                        // only malformed ones are sent, which must be refused.
+                        // Estimates on a neighbour's topic from another participant, well formed
+                        // or not, for this round or another: refused.
                         let k = sim.neighbours[target][0];
-                        sim.players[target].handle_estimates(
-                            now,
-                            k,
-                            Estimates { run_id: id, player: player.max(1), step, stage, action: vec![f64::NAN; s.dim], estimates: vec(&mut g) },
-                        );
+                        let r = sim.coordinator.lockstep().round();
+                        let e = if g.chance(0.5) {
+                            Estimates { run_id: id, player: k as u32 + 1, step: r.step, stage: r.stage as u8, action: vec![7.0; s.dim], estimates: vec![7.0; s.players * s.dim] }
+                        } else {
+                            Estimates { run_id: id, player: player.max(1), step, stage, action: vec![f64::NAN; s.dim], estimates: vec(&mut g) }
+                        };
+                        sim.players[target].handle_estimates(now, Some(rogue), k, e);
                     }
                 }
             }

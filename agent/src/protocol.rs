@@ -108,6 +108,9 @@ pub struct PlayerProtocol {
     phase: Phase,
     run_id: Option<String>,
     coordinator: Option<Peer>,
+    /// The participant each player joined from, as the coordinator says once the run is under
+    /// way: estimates are accepted only from the neighbour's own participant.
+    roster: Option<Vec<Peer>>,
     /// Runs of coordinators with another scenario we have warned about (bounded).
     other_runs: BTreeSet<String>,
     /// The round to answer next.
@@ -157,6 +160,7 @@ impl PlayerProtocol {
             cfg,
             phase: Phase::Joining,
             coordinator: None,
+            roster: None,
             other_runs: BTreeSet::new(),
             expected: (0, 0),
             measurement: None,
@@ -198,7 +202,9 @@ impl PlayerProtocol {
         match self.phase {
             Phase::Ended => None,
             Phase::Joining => Some(self.next_join.min(self.began + self.cfg.startup_timeout)),
-            Phase::Admitted => Some(self.began + self.cfg.startup_timeout),
+            // Admitted: the coordinator's statuses keep coming while it waits for the others;
+            // its silence, not this player's start-up clock, ends the wait.
+            Phase::Admitted => Some(self.last_heard + self.cfg.timeout),
             Phase::Running => Some(self.last_heard + self.cfg.timeout),
         }
     }
@@ -241,11 +247,16 @@ impl PlayerProtocol {
         }
         match self.phase {
             Phase::Ended => {}
-            Phase::Joining | Phase::Admitted => {
+            Phase::Admitted => {
+                if now >= self.last_heard + self.cfg.timeout {
+                    self.end(PlayerOutcome::CoordinatorSilent { silent: self.cfg.timeout, round: self.expected, suspended: None });
+                }
+            }
+            Phase::Joining => {
                 if now >= self.began + self.cfg.startup_timeout {
                     return self.end(PlayerOutcome::NotAdmitted(self.cfg.startup_timeout));
                 }
-                if self.phase == Phase::Joining && now >= self.next_join {
+                if now >= self.next_join {
                     // Join our run; before we know it, ask every waiting coordinator we have heard
                     // of (one with another scenario refuses us and says so in its log).
                     let targets: Vec<String> = match &self.run_id {
@@ -316,6 +327,13 @@ impl PlayerProtocol {
         }
         self.counts.received += 1;
         self.last_heard = now;
+        if self.roster.is_none() && st.participants.len() == self.players {
+            let roster: Option<Vec<Peer>> = st.participants.iter().map(|p| Peer::parse_hex(p)).collect();
+            match roster {
+                Some(r) => self.roster = Some(r),
+                None => warn!("player {}: the coordinator's list of participants does not parse; estimates stay refused", self.me),
+            }
+        }
         match st.phase.as_str() {
             phase::WAITING => {
                 if st.missing.contains(&self.me) {
@@ -431,10 +449,23 @@ impl PlayerProtocol {
         }
     }
 
-    /// A message on neighbour `from_player`'s (zero-based) `<ns>/player_<k>/estimates`.
-    pub fn handle_estimates(&mut self, _now: Instant, from_player: usize, e: EstimatesMsg) {
+    /// A message on neighbour `from_player`'s (zero-based) `<ns>/player_<k>/estimates`, from
+    /// participant `from` (None: handed over by this process's own node, for a co-hosted
+    /// neighbour). Until the coordinator has said which participant each player is, estimates
+    /// are dropped (the round's retransmission brings them again); then only the neighbour's own
+    /// participant is heard.
+    pub fn handle_estimates(&mut self, _now: Instant, from: Option<Peer>, from_player: usize, e: EstimatesMsg) {
         if self.phase == Phase::Ended {
             return;
+        }
+        if let Some(f) = from {
+            match self.roster.as_ref().and_then(|r| r.get(from_player)) {
+                None => return,
+                Some(&pin) if pin != f => {
+                    return self.refuse(format!("estimates on player {}'s topic from participant {f} refused: player {} is participant {pin}", from_player + 1, from_player + 1))
+                }
+                Some(_) => {}
+            }
         }
         let Some(slot) = self.neighbours.iter().position(|&k| k == from_player) else {
             return self.refuse(format!("estimates of player {} refused: not a neighbour", from_player + 1));

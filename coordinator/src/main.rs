@@ -109,14 +109,18 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {
-        if !(v > 0.0 && v.is_finite()) {
-            anyhow::bail!("{name}: must be a positive number of seconds, got {v}");
+        // At most a year: beyond, instants overflow.
+        if !(v > 0.0 && v <= 3.2e7) {
+            anyhow::bail!("{name}: must be a positive number of seconds, at most 3.2e7 (a year), got {v}");
         }
     }
     if let Some(r) = cli.real_time_factor {
-        if !(r > 0.0 && r.is_finite()) {
-            anyhow::bail!("--real-time-factor: must be a positive number, got {r}");
+        if !(1e-6..=1e6).contains(&r) {
+            anyhow::bail!("--real-time-factor: must be between 1e-6 and 1e6, got {r}");
         }
+    }
+    if cli.retransmit_ms > 3_600_000 {
+        anyhow::bail!("--retransmit-ms: at most 3600000 (an hour), got {}", cli.retransmit_ms);
     }
     let namespace = ros.namespace.clone().unwrap_or_else(|| nash_msgs::DEFAULT_NAMESPACE.to_string());
     let mut protocol = nash_coordinator::protocol::CoordinatorConfig::new(cli.run_id.clone().unwrap_or_else(fresh_run_id));

@@ -59,6 +59,10 @@ impl CoordinatorConfig {
     }
 }
 
+/// After the run, the final status is sent again this many times, this far apart.
+const ENDING_REPEATS: u8 = 5;
+const ENDING_INTERVAL: Duration = Duration::from_millis(100);
+
 /// Something to publish.
 #[derive(Debug, Clone, PartialEq)]
 pub enum CoordinatorTransmit {
@@ -136,8 +140,9 @@ pub struct CoordinatorProtocol {
     node_names: Vec<String>,
     controls: Vec<Option<ControlInput>>,
     estimates: Vec<Option<Vec<f64>>>,
-    /// The latest round each player was seen publishing estimates for (when watching).
-    published: Vec<Option<(u64, u8)>>,
+    /// When each player was last seen publishing estimates for the current round or a later
+    /// one (when watching).
+    published: Vec<Option<Instant>>,
     watching: bool,
     /// The current round was sent at (None: held back by pacing until `hold_until`).
     round_sent: Option<Instant>,
@@ -293,6 +298,7 @@ impl CoordinatorProtocol {
             ne_error: distance(self.lockstep.measured(), &self.lockstep.recorder.x_star),
             missing,
             message,
+            participants: if self.phase == Phase::Waiting { Vec::new() } else { self.pinned.iter().map(|p| p.map(|p| p.to_string()).unwrap_or_default()).collect() },
         }
     }
 
@@ -313,8 +319,9 @@ impl CoordinatorProtocol {
     fn end(&mut self, now: Instant, st: RunStatus) {
         self.wall_end = Some(now);
         self.out.push_back(CoordinatorTransmit::Status(st));
-        // Tell the players a few times: the status topic is the only way they learn it.
-        self.phase = Phase::Ending { left: 2, next: now + Duration::from_millis(60) };
+        // Tell the players a few times, over half a second: the status topic is the only way
+        // they learn it, and its reliable writer repairs losses only while this process lives.
+        self.phase = Phase::Ending { left: ENDING_REPEATS, next: now + ENDING_INTERVAL };
     }
 
     /// Ctrl-C.
@@ -357,7 +364,7 @@ impl CoordinatorProtocol {
                     };
                     let st = self.status(ph, vec![], msg);
                     self.out.push_back(CoordinatorTransmit::Status(st));
-                    self.phase = if left <= 1 { Phase::Finished } else { Phase::Ending { left: left - 1, next: now + Duration::from_millis(60) } };
+                    self.phase = if left <= 1 { Phase::Finished } else { Phase::Ending { left: left - 1, next: now + ENDING_INTERVAL } };
                 }
             }
             Phase::Waiting => {
@@ -393,7 +400,6 @@ impl CoordinatorProtocol {
     /// A round that is taking long: retransmit, watch the estimates, or give up.
     fn check_round(&mut self, now: Instant, sent: Instant) {
         let r = self.lockstep.round();
-        let stage = r.stage as u8;
         let waiting: Vec<usize> = (0..self.players).filter(|&i| self.controls[i].is_none() || (r.stage == 0 && self.estimates[i].is_none())).map(|i| i + 1).collect();
         let late = now - sent;
         if late >= self.cfg.timeout {
@@ -402,7 +408,8 @@ impl CoordinatorProtocol {
             // player never seen publishing them since the watch began is the one that went
             // silent, whether or not it had answered; the others that did not answer were
             // waiting for it.
-            let silent: Vec<usize> = (1..=self.players).filter(|&p| self.published[p - 1] < Some((r.step, stage))).collect();
+            let recent = now - self.cfg.timeout / 2;
+            let silent: Vec<usize> = (1..=self.players).filter(|&p| self.published[p - 1].is_none_or(|at| at < recent)).collect();
             let blocked: Vec<usize> = waiting.iter().copied().filter(|p| !silent.contains(p)).collect();
             let list = |v: &[usize]| v.iter().map(|p| format!("player {p}")).collect::<Vec<_>>().join(", ");
             let culprits = if silent.is_empty() { &waiting } else { &silent };
@@ -636,15 +643,15 @@ impl CoordinatorProtocol {
     }
 
     /// A message on player `topic_player`'s (zero-based) `estimates` topic, while watching.
-    pub fn handle_estimates(&mut self, _now: Instant, topic_player: usize, from: Peer, e: Estimates) {
+    pub fn handle_estimates(&mut self, now: Instant, topic_player: usize, from: Peer, e: Estimates) {
         let p = topic_player + 1;
         if e.run_id != self.cfg.run_id || e.player as usize != p || self.pinned[topic_player].is_some_and(|q| q != from) {
             self.counts.refused += 1;
             return;
         }
-        let r = Some((e.step, e.stage));
-        if r > self.published[topic_player] {
-            self.published[topic_player] = r;
+        let current = self.lockstep.round();
+        if (e.step, e.stage as usize) >= (current.step, current.stage) {
+            self.published[topic_player] = Some(now);
         }
     }
 

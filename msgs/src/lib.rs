@@ -43,7 +43,7 @@ wire_message!(
     /// `nash_msgs/msg/RunStatus`: the coordinator's view of the run.
     RunStatus: "RunStatus" {
         run_id: String, scenario_hash: String, phase: String, step: u64, t: f64, ne_error: f64,
-        missing: Vec<u32>, message: String,
+        missing: Vec<u32>, message: String, participants: Vec<String>,
     }
 );
 wire_message!(
@@ -73,6 +73,20 @@ impl Peer {
         let mut p = [0u8; 12];
         p.copy_from_slice(&info.publisher_gid().as_bytes()[..12]);
         Peer(p)
+    }
+}
+
+impl Peer {
+    /// The 24 hex digits of [`Peer`]'s `Display`.
+    pub fn parse_hex(s: &str) -> Option<Peer> {
+        if s.len() != 24 || !s.is_ascii() {
+            return None;
+        }
+        let mut p = [0u8; 12];
+        for (k, b) in p.iter_mut().enumerate() {
+            *b = u8::from_str_radix(&s[2 * k..2 * k + 2], 16).ok()?;
+        }
+        Some(Peer(p))
     }
 }
 

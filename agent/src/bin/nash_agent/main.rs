@@ -95,8 +95,9 @@ fn run(cli: Cli, ros: nash_msgs::RosArgs) -> Result<ExitCode> {
         return Ok(ExitCode::from(2));
     }
     for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {
-        if !(v > 0.0 && v.is_finite()) {
-            anyhow::bail!("{name}: must be a positive number of seconds, got {v}");
+        // At most a year: beyond, instants overflow.
+        if !(v > 0.0 && v <= 3.2e7) {
+            anyhow::bail!("{name}: must be a positive number of seconds, at most 3.2e7 (a year), got {v}");
         }
     }
     let domain = nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?;

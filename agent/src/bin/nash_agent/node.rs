@@ -137,7 +137,7 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
             let now = Instant::now();
             for (h, x) in local {
                 for &r in &local_readers[h] {
-                    machines[r].handle_estimates(now, hosted[h], x.clone());
+                    machines[r].handle_estimates(now, None, hosted[h], x.clone());
                 }
             }
         }
@@ -158,7 +158,7 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
                         // Bounded: at most two rounds of a neighbour can be pending.
                         for _ in 0..2 * nash_msgs::ROUND_DEPTH {
                             match sub.take() {
-                                Ok(Some((e, _))) => machines[h].handle_estimates(now, *k, e),
+                                Ok(Some((e, info))) => machines[h].handle_estimates(now, Some(Peer::of(&info)), *k, e),
                                 Ok(None) => break,
                                 Err(e) => machines[h].handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
                             }
@@ -169,7 +169,7 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
                 Err(e) => machines[h].handle_malformed("measured_action", &format!("{e:?}")),
             },
             Some((h, k, r)) = neigh_stream.next(), if waiting => match r {
-                Ok((msg, _info)) => machines[h].handle_estimates(Instant::now(), k, msg),
+                Ok((msg, info)) => machines[h].handle_estimates(Instant::now(), Some(Peer::of(&info)), k, msg),
                 Err(e) => machines[h].handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
             },
             Some(r) = status_stream.next() => match r {
