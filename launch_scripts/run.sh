@@ -65,7 +65,7 @@ done
 extra=(${coord_extra[@]+"${coord_extra[@]}"} ${ros_args[@]+"${ros_args[@]}"})
 
 echo "== $name: coordinator + $players players (domain $domain, run $run_id); logs in $logs"
-"$bin/nash_coordinator" --scenario "$scenario" --out "$out" --domain-id "$domain" --run-id "$run_id" ${extra[@]+"${extra[@]}"} 2> "$logs/coordinator.log" &
+"$bin/nash_coordinator" --scenario "$scenario" --out "$out" --domain-id "$domain" --run-id "$run_id" --progress ${extra[@]+"${extra[@]}"} 2> "$logs/coordinator.log" &
 coord=$!; pids+=("$coord")
 for i in $(seq 1 "$players"); do
   "$bin/nash_agent" --scenario "$scenario" --player "$i" --domain-id "$domain" --run-id "$run_id" ${ros_args[@]+"${ros_args[@]}"} 2> "$logs/player_$i.log" &

@@ -35,6 +35,9 @@ struct Cli {
     /// Print only the summary line.
     #[arg(long, short)]
     quiet: bool,
+    /// Draw the progress line on stdout when it is a terminal (by default: on stderr, when it is).
+    #[arg(long)]
+    progress: bool,
     /// DDS domain id (default: ROS_DOMAIN_ID, else 0).
     #[arg(long)]
     domain_id: Option<u16>,
@@ -92,7 +95,7 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
         if cli.record.is_some() {
             anyhow::bail!("--record records the topics of a distributed run; an --in-process run has none");
         }
-        let progress = progress::Progress::new(cli.quiet);
+        let progress = progress::Progress::new(cli.quiet, cli.progress);
         let start = std::time::Instant::now();
         let finished = in_process::run(&scenario, nash.x.clone(), |t, e| {
             let rounds = t / scenario.integration.dt * nash_agent::Stepper::stages(scenario.integration.method) as f64;
@@ -134,7 +137,7 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
         names: nash_msgs::Names::new(&namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?,
         node_name: ros.node_name.clone().unwrap_or_else(|| nash_msgs::Names::COORDINATOR_NODE.to_string()),
         protocol,
-        progress: progress::Progress::new(cli.quiet),
+        progress: progress::Progress::new(cli.quiet, cli.progress),
         record: cli.record.clone(),
     };
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;

@@ -1,6 +1,8 @@
 //! Progress of a long run on a terminal: one line, rewritten in place (sim time, rounds per
-//! second, ||x - x*||, players). When stderr is not a terminal (CI logs) it prints nothing here;
-//! the final summary line is printed by the caller.
+//! second, ||x - x*||, players), on stderr when it is a terminal, or on stdout with `--progress`
+//! when stdout is (launch_scripts/run.sh sends the coordinator's stderr to its log file). When
+//! neither is a terminal (CI logs) it prints nothing here; the final summary line is printed by
+//! the caller.
 
 use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
@@ -8,14 +10,16 @@ use std::time::{Duration, Instant};
 #[derive(Debug)]
 pub struct Progress {
     enabled: bool,
+    to_stdout: bool,
     last: std::cell::Cell<Option<Instant>>,
     drawn: std::cell::Cell<bool>,
 }
 
 impl Progress {
-    /// Enabled when stderr is a terminal and `quiet` is false.
-    pub fn new(quiet: bool) -> Progress {
-        Progress { enabled: !quiet && std::io::stderr().is_terminal(), last: Default::default(), drawn: Default::default() }
+    /// Enabled when stderr is a terminal and `quiet` is false; with `on_stdout`, when stdout is.
+    pub fn new(quiet: bool, on_stdout: bool) -> Progress {
+        let to_stdout = on_stdout && std::io::stdout().is_terminal();
+        Progress { enabled: !quiet && (to_stdout || std::io::stderr().is_terminal()), to_stdout, last: Default::default(), drawn: Default::default() }
     }
 
     pub fn update(&self, t: f64, horizon: f64, rounds_per_second: f64, ne_error: f64, players: usize) {
@@ -24,14 +28,25 @@ impl Progress {
         }
         self.last.set(Some(Instant::now()));
         self.drawn.set(true);
-        let mut e = std::io::stderr();
-        let _ = write!(e, "\r  t = {t:8.3} / {horizon} s  {rounds_per_second:8.0} rounds/s  ||x - x*|| = {ne_error:.3e}  players {players}   ");
-        let _ = e.flush();
+        let line = format!("\r  t = {t:8.3} / {horizon} s  {rounds_per_second:8.0} rounds/s  ||x - x*|| = {ne_error:.3e}  players {players}   ");
+        if self.to_stdout {
+            let mut o = std::io::stdout();
+            let _ = o.write_all(line.as_bytes());
+            let _ = o.flush();
+        } else {
+            let mut e = std::io::stderr();
+            let _ = e.write_all(line.as_bytes());
+            let _ = e.flush();
+        }
     }
 
     pub fn finish(&self) {
         if self.drawn.get() {
-            eprintln!();
+            if self.to_stdout {
+                println!();
+            } else {
+                eprintln!();
+            }
         }
     }
 }
