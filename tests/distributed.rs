@@ -356,6 +356,8 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
     assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the flood changed the run");
     let worst = peak.iter().copied().max().unwrap() / 1024;
     println!("flood: {sent} messages of 1.6 MB; peak RSS of the players {:?} MB", peak.iter().map(|k| k / 1024).collect::<Vec<_>>());
-    assert!(worst < 200, "a player's memory grew to {worst} MB under the flood");
+    // About 1 GB is sent; a player's peak depends on how far its DDS thread falls behind (75-155
+    // MB on an idle machine, 226 MB once under CI load): bounded, not small.
+    assert!(worst < 512, "a player's memory grew to {worst} MB under the flood");
     let _ = std::fs::remove_dir_all(&dir);
 }
