@@ -7,27 +7,14 @@
 use std::path::Path;
 use std::process::Command;
 
-use nash_tests::{binary, shortened, temp_dir};
+use nash_tests::{run_in_namespace, shortened, temp_dir};
 
 /// Runs the five players and the coordinator in a fresh namespace whose loopback drops `loss`
 /// of all packets; returns rounds per second.
 fn lossy_run(scenario: &Path, out: &Path, loss: f64) -> f64 {
-    let (c, a) = (binary("nash_coordinator"), binary("nash_agent"));
-    let script = format!(
-        r#"set -e
-ip link set lo up
-if [ "{loss}" != "0" ]; then iptables -A INPUT -i lo -m statistic --mode random --probability {loss} -j DROP; fi
-"{c}" --scenario "{s}" --out "{o}" --domain-id 5 --quiet --no-plots --timeout 20 2> "{o}.coordinator.log" &
-C=$!
-for i in 1 2 3 4 5; do "{a}" --scenario "{s}" --player $i --domain-id 5 --timeout 20 2> "{o}.agent$i.log" & done
-wait $C
-wait"#,
-        c = c.display(),
-        a = a.display(),
-        s = scenario.display(),
-        o = out.display()
-    );
-    let st = Command::new("unshare").args(["-n", "bash", "-c", &script]).output().expect("unshare (util-linux) is needed");
+    let drop = if loss > 0.0 { format!("iptables -A INPUT -i lo -m statistic --mode random --probability {loss} -j DROP") } else { String::new() };
+    let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
+    let st = run_in_namespace(&drop, scenario, out, 5, &players, &["--timeout", "20"]);
     assert!(
         st.status.success(),
         "loss {loss}: the run failed: {}\n{}",

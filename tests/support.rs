@@ -185,3 +185,28 @@ pub fn in_process_reference(scenario: &Path, out: &Path) {
         .unwrap();
     assert!(st.success(), "the in-process reference run of {} failed", scenario.display());
 }
+
+/// Runs a coordinator and one `nash_agent` per entry of `players` (its `--player`: `3`, `1-10`)
+/// in a fresh network namespace of its own (`unshare -n`) that has only loopback, after the shell
+/// lines `setup` (iptables rules, link flags). `args` go to every process; the logs are
+/// `<out>.coordinator.log` and `<out>.agent<p>.log`. Needs root and util-linux `unshare`.
+pub fn run_in_namespace(setup: &str, scenario: &Path, out: &Path, domain: u16, players: &[String], args: &[&str]) -> std::process::Output {
+    let (c, a) = (binary("nash_coordinator"), binary("nash_agent"));
+    let script = format!(
+        r#"set -e
+ip link set lo up
+{setup}
+"{c}" --scenario "{s}" --out "{o}" --domain-id {domain} --quiet --no-plots {args} 2> "{o}.coordinator.log" &
+C=$!
+for p in {players}; do "{a}" --scenario "{s}" --player $p --domain-id {domain} {args} 2> "{o}.agent$p.log" & done
+wait $C
+wait"#,
+        c = c.display(),
+        a = a.display(),
+        s = scenario.display(),
+        o = out.display(),
+        args = args.join(" "),
+        players = players.join(" ")
+    );
+    std::process::Command::new("unshare").args(["-n", "bash", "-c", &script]).output().expect("unshare (util-linux) is needed")
+}

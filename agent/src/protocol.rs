@@ -183,11 +183,6 @@ impl PlayerProtocol {
         self.me
     }
 
-    /// The run this player is in, once known.
-    pub fn run_id(&self) -> Option<&str> {
-        self.run_id.as_deref()
-    }
-
     /// The next message to publish.
     pub fn poll_transmit(&mut self) -> Option<PlayerTransmit> {
         let t = self.out.pop_front();
@@ -434,10 +429,9 @@ impl PlayerProtocol {
                 self.measurement = Some(m);
             }
             self.try_complete();
-        } else if self.last_control.as_ref().is_some_and(|c| (c.step, c.stage) == r) {
+        } else if let Some(c) = self.last_control.clone().filter(|c| (c.step, c.stage) == r) {
             // A retransmission of the round we answered: the plant missed our answer, or a
             // neighbour missed our estimates for it (or, already, for the next round).
-            let c = self.last_control.clone().unwrap();
             self.out.push_back(PlayerTransmit::Control(c));
             if let Some(e) = self.last_estimates.clone() {
                 self.out.push_back(PlayerTransmit::Estimates(e));
@@ -541,11 +535,6 @@ impl PlayerProtocol {
     /// arrives, as they travel one hop against the measurement's two.)
     pub fn waiting_for_neighbours(&self) -> bool {
         self.measurement.is_some()
-    }
-
-    /// The round this player answers next.
-    pub fn expected(&self) -> Round {
-        self.expected
     }
 }
 

@@ -38,12 +38,12 @@ fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
     r.map_err(|e| anyhow!("topic name: {e}"))
 }
 
-/// The recording, if any: it stops (with a warning) at its first error.
-struct Recorder {
+/// The MCAP recording, if any: it stops (with a warning) at its first error.
+struct Recording {
     bag: Option<crate::bag::Bag>,
 }
 
-impl Recorder {
+impl Recording {
     fn record<M: serde::Serialize>(&mut self, topic: &Name, type_name: &'static str, msg: &M) {
         if let Some(b) = self.bag.as_mut() {
             if let Err(e) = b.record(&topic.to_string(), type_name, msg) {
@@ -77,7 +77,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
     // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
 
-    let mut rec = Recorder { bag: cfg.record.as_deref().map(crate::bag::Bag::create).transpose()? };
+    let mut rec = Recording { bag: cfg.record.as_deref().map(crate::bag::Bag::create).transpose()? };
     let mut join_stream = sub_join.async_stream().boxed();
     let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
     let mut pub_errors = nash_msgs::PublishErrors::default();

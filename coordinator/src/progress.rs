@@ -28,25 +28,22 @@ impl Progress {
         }
         self.last.set(Some(Instant::now()));
         self.drawn.set(true);
-        let line = format!("\r  t = {t:8.3} / {horizon} s  {rounds_per_second:8.0} rounds/s  ||x - x*|| = {ne_error:.3e}  players {players}   ");
-        if self.to_stdout {
-            let mut o = std::io::stdout();
-            let _ = o.write_all(line.as_bytes());
-            let _ = o.flush();
-        } else {
-            let mut e = std::io::stderr();
-            let _ = e.write_all(line.as_bytes());
-            let _ = e.flush();
-        }
+        let mut w = self.writer();
+        let _ = write!(w, "\r  t = {t:8.3} / {horizon} s  {rounds_per_second:8.0} rounds/s  ||x - x*|| = {ne_error:.3e}  players {players}   ");
+        let _ = w.flush();
     }
 
     pub fn finish(&self) {
         if self.drawn.get() {
-            if self.to_stdout {
-                println!();
-            } else {
-                eprintln!();
-            }
+            let _ = writeln!(self.writer());
+        }
+    }
+
+    fn writer(&self) -> Box<dyn Write> {
+        if self.to_stdout {
+            Box::new(std::io::stdout())
+        } else {
+            Box::new(std::io::stderr())
         }
     }
 }

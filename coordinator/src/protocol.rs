@@ -220,10 +220,6 @@ impl CoordinatorProtocol {
         &self.lockstep
     }
 
-    pub fn rounds(&self) -> u64 {
-        self.rounds
-    }
-
     pub fn counts(&self) -> &MessageCounts {
         &self.counts
     }
@@ -248,14 +244,6 @@ impl CoordinatorProtocol {
     /// A message on one of our topics that could not be decoded.
     pub fn handle_malformed(&mut self, topic: &str, error: &str) {
         self.refuse(format!("malformed message on {topic} refused: {error}"));
-    }
-
-    /// Simulated seconds per wall second so far.
-    pub fn real_time_factor_achieved(&self, now: Instant) -> f64 {
-        match self.wall_start {
-            Some(w) => self.lockstep.round().t / (self.wall_end.unwrap_or(now) - w).as_secs_f64().max(1e-9),
-            None => 0.0,
-        }
     }
 
     pub fn poll_transmit(&mut self) -> Option<CoordinatorTransmit> {
@@ -676,9 +664,5 @@ impl CoordinatorProtocol {
     /// The horizon T [s].
     pub fn horizon(&self) -> f64 {
         self.horizon
-    }
-
-    pub fn players(&self) -> usize {
-        self.players
     }
 }
