@@ -1,17 +1,19 @@
-//! Multi-host operation, tested only inside network namespaces of our own: two "hosts" (network
-//! namespaces joined by a veth pair, 10.201.x.1 and 10.201.x.2), the coordinator on one, the five
-//! players on the other, DDS bound to each host's veth address with `--dds-network`. The run must
-//! equal the in-process run bit for bit; and without the option, DDS stays on loopback and the
-//! hosts never hear each other. Needs root and iproute2 (`ip netns`), as CI has.
+//! Multi-host operation, tested only inside network namespaces of our own: "hosts" are network
+//! namespaces (10.201.0.1, .2, ...) joined by a bridge in a namespace of its own (one veth pair
+//! per host), DDS bound to each host's address with `--dds-network`. A run over two and over three
+//! hosts must equal the in-process run bit for bit; without the option, DDS stays on loopback and
+//! the hosts never hear each other: the run fails at once when the start-up timeout ends, naming
+//! the players that did not join. Needs root and iproute2 (`ip netns`), as CI has.
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use nash_tests::{binary, shortened, temp_dir, wait_child};
+use nash_tests::{binary, in_process_reference, shortened, temp_dir, wait_child};
 
+/// `count` hosts on one bridge; removed (namespaces, and with them every link) when dropped.
 struct Hosts {
-    a: String,
-    b: String,
+    names: Vec<String>,
+    switch: String,
 }
 
 fn ip(args: &[&str]) {
@@ -19,127 +21,119 @@ fn ip(args: &[&str]) {
     assert!(out.status.success(), "ip {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr));
 }
 
+fn del_netns(ns: &str) {
+    let _ = Command::new("ip").args(["netns", "del", ns]).stderr(Stdio::null()).status();
+}
+
 impl Hosts {
-    fn new(tag: u32) -> Hosts {
-        let (a, b) = (format!("nash{tag}a"), format!("nash{tag}b"));
+    fn new(tag: u32, count: usize) -> Hosts {
+        let h = Hosts { names: (0..count).map(|k| format!("nash{tag}h{k}")).collect(), switch: format!("nash{tag}sw") };
         // Left over from an earlier run that was killed, if any.
-        for ns in [&a, &b] {
-            let _ = Command::new("ip").args(["netns", "del", ns]).stderr(Stdio::null()).status();
+        for ns in h.names.iter().chain([&h.switch]) {
+            del_netns(ns);
+            ip(&["netns", "add", ns]);
         }
-        ip(&["netns", "add", &a]);
-        ip(&["netns", "add", &b]);
-        let h = Hosts { a, b };
-        let (va, vb) = (format!("v{tag}a"), format!("v{tag}b"));
-        ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb]);
-        ip(&["link", "set", &va, "netns", &h.a]);
-        ip(&["link", "set", &vb, "netns", &h.b]);
-        for (ns, dev, addr) in [(&h.a, &va, "10.201.0.1/24"), (&h.b, &vb, "10.201.0.2/24")] {
-            ip(&["-n", ns, "addr", "add", addr, "dev", dev]);
+        // No multicast snooping: the bridge floods the SPDP multicast to every port.
+        ip(&["-n", &h.switch, "link", "add", "br0", "type", "bridge", "mcast_snooping", "0"]);
+        ip(&["-n", &h.switch, "link", "set", "br0", "up"]);
+        for (k, ns) in h.names.iter().enumerate() {
+            let (dev, port) = (format!("v{tag}h{k}"), format!("v{tag}p{k}"));
+            ip(&["link", "add", &dev, "type", "veth", "peer", "name", &port]);
+            ip(&["link", "set", &dev, "netns", ns]);
+            ip(&["link", "set", &port, "netns", &h.switch]);
+            ip(&["-n", &h.switch, "link", "set", &port, "master", "br0", "up"]);
+            ip(&["-n", ns, "addr", "add", &format!("{}/24", h.addr(k)), "dev", &dev]);
             ip(&["-n", ns, "link", "set", "lo", "up"]);
-            ip(&["-n", ns, "link", "set", dev, "up", "multicast", "on"]);
-            ip(&["-n", ns, "route", "add", "239.0.0.0/8", "dev", dev]);
+            ip(&["-n", ns, "link", "set", &dev, "up", "multicast", "on"]);
+            ip(&["-n", ns, "route", "add", "239.0.0.0/8", "dev", &dev]);
         }
         h
+    }
+
+    fn addr(&self, host: usize) -> String {
+        format!("10.201.0.{}", host + 1)
     }
 }
 
 impl Drop for Hosts {
     fn drop(&mut self) {
-        let _ = Command::new("ip").args(["netns", "del", &self.a]).status();
-        let _ = Command::new("ip").args(["netns", "del", &self.b]).status();
+        for ns in self.names.iter().chain([&self.switch]) {
+            del_netns(ns);
+        }
     }
 }
 
-/// Runs the coordinator on host a and the five players on host b (`net_*`: the `--dds-network`
-/// of each side, or none); returns the coordinator's and the players' exit codes and its log.
-fn run_two_hosts(
-    hosts: &Hosts,
-    scenario: &str,
-    out: &std::path::Path,
-    domain: &str,
-    net_a: Option<&str>,
-    net_b: Option<&str>,
-    startup: &str,
-) -> (Option<i32>, Vec<Option<i32>>, String) {
-    let net = |n: Option<&str>| n.map(|a| vec!["--dds-network".to_string(), a.to_string()]).unwrap_or_default();
-    let log = out.with_extension("coordinator.log");
-    let mut coord = Command::new("ip")
-        .args([
-            "netns",
-            "exec",
-            &hosts.a,
-            binary("nash_coordinator").to_str().unwrap(),
-            "--scenario",
-            scenario,
-            "--out",
-            out.to_str().unwrap(),
-            "--domain-id",
-            domain,
-            "--quiet",
-            "--no-plots",
-            "--startup-timeout",
-            startup,
-        ])
-        .args(net(net_a))
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&log).unwrap())
-        .spawn()
-        .unwrap();
-    let mut agents: Vec<_> = (1..=5)
-        .map(|p| {
-            Command::new("ip")
-                .args([
-                    "netns",
-                    "exec",
-                    &hosts.b,
-                    binary("nash_agent").to_str().unwrap(),
-                    "--scenario",
-                    scenario,
-                    "--player",
-                    &p.to_string(),
-                    "--domain-id",
-                    domain,
-                    "--startup-timeout",
-                    startup,
-                ])
-                .args(net(net_b))
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap()
-        })
-        .collect();
-    let code = wait_child(&mut coord, Duration::from_secs(120));
-    let codes = agents.iter_mut().map(|a| wait_child(a, Duration::from_secs(20))).collect();
-    (code, codes, std::fs::read_to_string(&log).unwrap_or_default())
+/// How one run ended: the coordinator's exit code and log, and each `nash_agent`'s exit code.
+struct Ended {
+    coordinator: Option<i32>,
+    players: Vec<Option<i32>>,
+    log: String,
 }
 
-#[test]
-fn a_run_across_two_network_namespaces_equals_the_in_process_run() {
-    let hosts = Hosts::new(std::process::id() % 1000);
-    let dir = temp_dir("multihost");
+/// Runs the coordinator on host 0 and one `nash_agent` per `(host, --player)` of `agents`; with
+/// `networked`, every process binds DDS to its host's address (`--dds-network`), else to
+/// loopback (the default).
+fn run(hosts: &Hosts, scenario: &str, out: &std::path::Path, domain: &str, agents: &[(usize, &str)], networked: bool, startup: &str) -> Ended {
+    let on = |host: usize, exe: &str| {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &hosts.names[host], binary(exe).to_str().unwrap(), "--scenario", scenario, "--domain-id", domain, "--startup-timeout", startup]);
+        if networked {
+            c.args(["--dds-network", &hosts.addr(host)]);
+        }
+        c.stdout(Stdio::null());
+        c
+    };
+    let log = out.with_extension("coordinator.log");
+    let mut coord = on(0, "nash_coordinator").args(["--out", out.to_str().unwrap(), "--quiet", "--no-plots"]).stderr(std::fs::File::create(&log).unwrap()).spawn().unwrap();
+    let mut players: Vec<_> = agents.iter().map(|&(host, p)| on(host, "nash_agent").args(["--player", p]).stderr(Stdio::null()).spawn().unwrap()).collect();
+    let coordinator = wait_child(&mut coord, Duration::from_secs(120));
+    let players = players.iter_mut().map(|a| wait_child(a, Duration::from_secs(20))).collect();
+    Ended { coordinator, players, log: std::fs::read_to_string(&log).unwrap_or_default() }
+}
+
+/// A networked run of `agents` over `hosts` must be bit-equal to the in-process run.
+fn bit_equal_across(hosts: &Hosts, tag: &str, domain: &str, agents: &[(usize, &str)]) {
+    let dir = temp_dir(tag);
     let scenario = shortened("example2_pi_loss", 0.5, &dir);
-    let s = scenario.to_str().unwrap();
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
-    let (code, players, log) = run_two_hosts(&hosts, s, &dist, "5", Some("10.201.0.1"), Some("10.201.0.2"), "30");
-    assert_eq!(code, Some(0), "{log}");
-    assert!(players.iter().all(|c| *c == Some(0)), "{players:?}");
-    let st = Command::new(binary("nash_coordinator")).args(["--scenario", s, "--in-process", "--quiet", "--no-plots", "--out", local.to_str().unwrap()]).status().unwrap();
-    assert!(st.success());
-    assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the two-host run differs from the in-process run");
+    let end = run(hosts, scenario.to_str().unwrap(), &dist, domain, agents, true, "30");
+    assert_eq!(end.coordinator, Some(0), "{}", end.log);
+    assert!(end.players.iter().all(|c| *c == Some(0)), "{:?}", end.players);
+    in_process_reference(&scenario, &local);
+    assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the {tag} run differs from the in-process run");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The default keeps DDS on loopback: with the same two hosts but no `--dds-network`, the players
-/// on the other host are never heard, although a veth with multicast joins the hosts.
+#[test]
+fn a_run_across_two_hosts_equals_the_in_process_run() {
+    let hosts = Hosts::new(std::process::id() % 1000, 2);
+    bit_equal_across(&hosts, "multihost2", "5", &[(1, "1"), (1, "2"), (1, "3"), (1, "4"), (1, "5")]);
+}
+
+/// Three hosts: the coordinator and player 1 on the first, players 2 and 3 in one process on the
+/// second, 4 and 5 one process each on the third.
+#[test]
+fn a_run_across_three_hosts_equals_the_in_process_run() {
+    let hosts = Hosts::new(std::process::id() % 1000 + 1000, 3);
+    bit_equal_across(&hosts, "multihost3", "7", &[(0, "1"), (1, "2,3"), (2, "4"), (2, "5")]);
+}
+
+/// The default keeps DDS on loopback: with the same three hosts but no `--dds-network`, the
+/// coordinator hears the player on its own host only, and the players of the two other hosts hear
+/// nobody, although a bridge with multicast joins the hosts. The coordinator fails when its
+/// start-up timeout ends, naming the players that did not join; every player exits 1.
 #[test]
 fn by_default_dds_does_not_leave_loopback() {
-    let hosts = Hosts::new(std::process::id() % 1000 + 1000);
+    let hosts = Hosts::new(std::process::id() % 1000 + 2000, 3);
     let dir = temp_dir("multihost-default");
     let scenario = shortened("example1_rise", 0.5, &dir);
-    let (code, players, log) = run_two_hosts(&hosts, scenario.to_str().unwrap(), &dir.join("run"), "6", None, None, "4");
-    assert_eq!(code, Some(1), "{log}");
-    assert!(log.contains("players [1, 2, 3, 4, 5] did not join"), "{log}");
-    assert!(players.iter().all(|c| *c == Some(1)), "a player on the other host found a coordinator: {players:?}");
+    let start = std::time::Instant::now();
+    let end = run(&hosts, scenario.to_str().unwrap(), &dir.join("run"), "6", &[(0, "1"), (1, "2,3"), (2, "4"), (2, "5")], false, "4");
+    assert_eq!(end.coordinator, Some(1), "{}", end.log);
+    assert!(end.log.contains("player 1 joined"), "the player on the coordinator's host was not heard over loopback: {}", end.log);
+    assert!(end.log.contains("players [2, 3, 4, 5] did not join"), "{}", end.log);
+    assert!(end.players.iter().all(|c| *c == Some(1)), "a player did not fail cleanly: {:?}", end.players);
+    // Ended by the 4 s start-up timeout, not by the test's limits.
+    assert!(start.elapsed() < Duration::from_secs(20), "took {:?}", start.elapsed());
     let _ = std::fs::remove_dir_all(&dir);
 }
