@@ -61,7 +61,7 @@ impl Func {
     }
 
     #[inline]
-    fn apply(self, a: f64) -> f64 {
+    pub(crate) fn apply(self, a: f64) -> f64 {
         match self {
             Func::Sin => a.sin(),
             Func::Cos => a.cos(),
@@ -372,8 +372,9 @@ impl Expr {
     }
 }
 
+/// a^b as the tape computes it: `powi` for a small integer exponent, `powf` otherwise.
 #[inline]
-fn pow(a: f64, b: f64) -> f64 {
+pub(crate) fn pow(a: f64, b: f64) -> f64 {
     if b == b.trunc() && b.abs() <= 64.0 {
         a.powi(b as i32)
     } else {

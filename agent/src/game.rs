@@ -5,6 +5,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::expr::{Expr, Tape};
+use crate::program::{Program, Registers};
 
 /// One player's cost, with exact derivatives compiled for the loop.
 #[derive(Debug, Clone)]
@@ -14,8 +15,8 @@ pub struct Cost {
     /// The formula as written (or a description of the shortcut it came from).
     pub source: String,
     value: Tape,
-    /// ∂f_i/∂x_ia for each own coordinate a.
-    gradient: Vec<Tape>,
+    /// ∂f_i/∂x_ia for each own coordinate a, compiled together (outputs in the order of a).
+    gradient: Program,
     /// ∂²f_i/∂x_ia∂x_v, nonzero entries only: (a, v, tape).
     jacobian: Vec<(usize, usize, Tape)>,
 }
@@ -25,6 +26,7 @@ impl Cost {
     pub fn new(player: usize, dim: usize, players: usize, source: String, f: Expr) -> Result<Cost, String> {
         let mut gradient = Vec::with_capacity(dim);
         let mut jacobian = Vec::new();
+        // Variables: everybody's actions (the player evaluates at its estimates y_i).
         for a in 0..dim {
             let g = f.derivative(player * dim + a).map_err(|e| format!("formula `{source}`: {e}"))?;
             for v in 0..players * dim {
@@ -33,8 +35,9 @@ impl Cost {
                     jacobian.push((a, v, h.compile()));
                 }
             }
-            gradient.push(g.compile());
+            gradient.push(g);
         }
+        let gradient = Program::compile(&gradient.iter().collect::<Vec<_>>(), None);
         Ok(Cost { player, dim, source, value: f.compile(), gradient, jacobian })
     }
 
@@ -44,11 +47,20 @@ impl Cost {
     }
 
     /// ∂f_i/∂x_i (x): the gradient with respect to the player's own action, into `out` (length n).
-    #[inline]
     pub fn own_gradient(&self, x: &[f64], out: &mut [f64]) {
-        for (o, g) in out.iter_mut().zip(&self.gradient) {
-            *o = g.eval(x);
-        }
+        self.own_gradient_with(x, &mut self.gradient.registers(), out);
+    }
+
+    /// [`Cost::own_gradient`] with a register file of [`Cost::gradient_registers`], reused
+    /// from call to call: what the control law evaluates at every stage, without allocating.
+    #[inline]
+    pub fn own_gradient_with(&self, x: &[f64], regs: &mut Registers, out: &mut [f64]) {
+        self.gradient.eval(x, regs, out);
+    }
+
+    /// A register file for [`Cost::own_gradient_with`].
+    pub fn gradient_registers(&self) -> Registers {
+        self.gradient.registers()
     }
 
     /// Adds this player's rows of the pseudo-gradient Jacobian at `x` into `jac`.

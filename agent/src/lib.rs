@@ -2,7 +2,7 @@
 //! Seeking of Nash Equilibrium for Networked Games: An Extended State Observer based Approach").
 //!
 //! This library is the pure core a player needs, with no middleware in it: the formula language
-//! ([`expr`]), scenario files ([`scenario`]), the communication graph ([`graph`]), costs and the
+//! ([`expr`]) and its compilation for the loop ([`program`]), scenario files ([`scenario`]), the communication graph ([`graph`]), costs and the
 //! equilibrium ([`game`]), the stage-by-stage integrator ([`integrator`]) and the player itself
 //! ([`player`]: consensus, PI and RISE observers, control law), and the player's side of the
 //! distributed protocol as a state machine without I/O ([`protocol`]). The `nash_agent` binary
@@ -13,6 +13,7 @@ pub mod game;
 pub mod graph;
 pub mod integrator;
 pub mod player;
+pub mod program;
 pub mod protocol;
 pub mod scenario;
 

@@ -6,8 +6,11 @@
 //! baseline). At every stage of the integrator it publishes its [`Estimates`], takes its
 //! neighbours' ones and its measured action x_i, and answers a [`ControlInput`].
 
+use std::borrow::Borrow;
+
 use crate::expr::sgn;
 use crate::integrator::Stepper;
+use crate::program::Registers;
 use crate::scenario::{ObserverGains, PlayerSpec, SelfEstimate};
 
 /// What player j publishes to its neighbours at one stage: its action x_j and its estimates
@@ -32,6 +35,13 @@ impl Estimates {
             estimates[player * dim..(player + 1) * dim].copy_from_slice(x_k);
         }
         Estimates { player, action: x_k.to_vec(), estimates }
+    }
+}
+
+/// The published consensus estimates y_j, as the coordinator's bookkeeping reads them.
+impl AsRef<[f64]> for Estimates {
+    fn as_ref(&self) -> &[f64] {
+        &self.estimates
     }
 }
 
@@ -77,26 +87,36 @@ impl Consensus {
     /// dy_i/dt for every j and coordinate, into `out` (N·n values), given y_i (with y_ii filled in
     /// per the self-estimate convention) and (a_ik, estimates of k) for the live neighbours k.
     /// Under the default convention y_ii := x_i is not a state and its derivative is 0.
-    pub fn derivative(&self, y_i: &[f64], live: &[(f64, &Estimates)], out: &mut [f64]) {
+    ///
+    /// One pass per live neighbour over all N·n coordinates accumulates the disagreement
+    /// Σ_k a_ik (y_ij - y_kj) in neighbour order (so the sum is the same, bit for bit, as
+    /// coordinate by coordinate), and records the direct term a_ij (y_ij - x_j) of the neighbour
+    /// j itself in `direct` (scratch, N·n values); a last pass applies [`consensus_derivative`].
+    pub fn derivative<'a>(&self, y_i: &[f64], live: impl Iterator<Item = (f64, &'a Estimates)>, direct: &mut [f64], out: &mut [f64]) {
         let (i, n) = (self.player, self.dim);
+        let nd = self.theta.len() * n;
+        let (y_i, out, direct) = (&y_i[..nd], &mut out[..nd], &mut direct[..nd]);
+        out.fill(0.0);
+        direct.fill(0.0);
+        for (a_ik, msg) in live {
+            let y_k = &msg.estimates[..nd];
+            for ((o, &y_ij), &y_kj) in out.iter_mut().zip(y_i).zip(y_k) {
+                *o += a_ik * (y_ij - y_kj);
+            }
+            // a_ij (y_ij - x_j): a neighbour's action is directly accessible.
+            let j = msg.player;
+            for (a, &x_j) in msg.action[..n].iter().enumerate() {
+                direct[j * n + a] = a_ik * (y_i[j * n + a] - x_j);
+            }
+        }
         for (j, &theta_ij) in self.theta.iter().enumerate() {
-            for a in 0..n {
-                let c = j * n + a;
-                if j == i && self.self_estimate == SelfEstimate::Measured {
-                    out[c] = 0.0;
-                    continue;
-                }
-                let y_ij = y_i[c];
-                let mut disagreement = 0.0;
-                let mut direct = 0.0;
-                for &(a_ik, msg) in live {
-                    disagreement += a_ik * (y_ij - msg.estimates[c]);
-                    if msg.player == j {
-                        // a_ij (y_ij - x_j): a neighbour's action is directly accessible.
-                        direct = a_ik * (y_ij - msg.action[a]);
-                    }
-                }
-                out[c] = consensus_derivative(theta_ij, disagreement, direct);
+            let c = j * n..(j + 1) * n;
+            if j == i && self.self_estimate == SelfEstimate::Measured {
+                out[c].fill(0.0);
+                continue;
+            }
+            for (o, &d) in out[c.clone()].iter_mut().zip(&direct[c]) {
+                *o = consensus_derivative(theta_ij, *o, d);
             }
         }
     }
@@ -162,7 +182,13 @@ pub struct Player {
     stepper: Stepper,
     /// Scratch: y_i with y_ii filled in per the self-estimate convention.
     y_eval: Vec<f64>,
+    /// Scratch: the direct terms a_ij (y_ij - x_j) of the consensus.
+    direct: Vec<f64>,
+    /// Scratch: (a_ik, index in the received messages) of the live neighbours, in neighbour order.
+    live: Vec<(f64, usize)>,
     gradient: Vec<f64>,
+    /// Scratch: the register file of the gradient formulas.
+    gradient_regs: Registers,
     derivative: Vec<f64>,
 }
 
@@ -186,7 +212,10 @@ impl Player {
             consensus: Consensus { player: spec.index, dim: spec.dim, theta: spec.theta.clone(), self_estimate: spec.self_estimate },
             observer,
             y_eval: vec![0.0; nd],
+            direct: vec![0.0; nd],
+            live: Vec::with_capacity(spec.neighbours.len()),
             gradient: vec![0.0; spec.dim],
+            gradient_regs: spec.cost.gradient_registers(),
             derivative: vec![0.0; len],
             spec,
         }
@@ -209,13 +238,23 @@ impl Player {
     /// What the player publishes at the current stage, given its measured action x_i: x_i and
     /// y_i (with y_ii := x_i under the default convention).
     pub fn estimates(&self, x_i: &[f64]) -> Estimates {
+        let mut e = Estimates { player: self.spec.index, action: Vec::new(), estimates: Vec::new() };
+        self.estimates_into(x_i, &mut e);
+        e
+    }
+
+    /// [`Player::estimates`] into `out`, reusing its buffers.
+    pub fn estimates_into(&self, x_i: &[f64], out: &mut Estimates) {
         let nd = self.spec.players * self.spec.dim;
-        let mut y = self.stepper.state()[..nd].to_vec();
+        out.player = self.spec.index;
+        out.action.clear();
+        out.action.extend_from_slice(x_i);
+        out.estimates.clear();
+        out.estimates.extend_from_slice(&self.stepper.state()[..nd]);
         if self.spec.self_estimate == SelfEstimate::Measured {
             let (i, n) = (self.spec.index, self.spec.dim);
-            y[i * n..(i + 1) * n].copy_from_slice(x_i);
+            out.estimates[i * n..(i + 1) * n].copy_from_slice(x_i);
         }
-        Estimates { player: self.spec.index, action: x_i.to_vec(), estimates: y }
     }
 
     /// ẑ_i at the current stage (zero for the gradient baseline).
@@ -230,22 +269,36 @@ impl Player {
     /// Computes the stage: the derivative of the player's whole state and its control input,
     /// from its measured action x_i and the estimates received from its live neighbours (any
     /// others in `received` are ignored). Call [`Player::commit`] to advance the integrator.
-    pub fn evaluate(&mut self, t: f64, x_i: &[f64], received: &[&Estimates]) -> Result<ControlInput, StageError> {
+    pub fn evaluate<E: Borrow<Estimates>>(&mut self, t: f64, x_i: &[f64], received: &[E]) -> Result<ControlInput, StageError> {
+        let mut c = ControlInput { player: self.spec.index, u: Vec::new(), z_hat: Vec::new() };
+        self.evaluate_into(t, x_i, received, &mut c)?;
+        Ok(c)
+    }
+
+    /// [`Player::evaluate`] into `control`, reusing its buffers: no allocation once they have
+    /// their size.
+    pub fn evaluate_into<E: Borrow<Estimates>>(&mut self, t: f64, x_i: &[f64], received: &[E], control: &mut ControlInput) -> Result<(), StageError> {
         let (i, n, np) = (self.spec.index, self.spec.dim, self.spec.players);
         let nd = np * n;
-        // Collect the neighbour messages this stage uses, in neighbour order.
-        let mut live: Vec<(f64, &Estimates)> = Vec::with_capacity(self.spec.neighbours.len());
+        // The neighbour messages this stage uses, in neighbour order (received[k] is k's message
+        // when every player's is there, as in process).
+        self.live.clear();
         for &(k, a_ik) in &self.spec.neighbours {
             if !self.spec.schedule.link_up(i, k, t) {
                 continue;
             }
-            let Some(msg) = received.iter().find(|m| m.player == k) else {
+            let found = match received.get(k) {
+                Some(m) if m.borrow().player == k => Some(k),
+                _ => received.iter().position(|m| m.borrow().player == k),
+            };
+            let Some(slot) = found else {
                 return Err(StageError::MissingNeighbour { player: i + 1, neighbour: k + 1 });
             };
+            let msg = received[slot].borrow();
             if msg.estimates.len() != nd || msg.action.len() != n {
                 return Err(StageError::WrongLength { player: i + 1, from: k + 1, got: msg.estimates.len(), expected: nd });
             }
-            live.push((a_ik, msg));
+            self.live.push((a_ik, slot));
         }
         let state = self.stepper.state();
         // y_i as the control law sees it.
@@ -254,27 +307,30 @@ impl Player {
             self.y_eval[i * n..(i + 1) * n].copy_from_slice(x_i);
         }
         // Consensus (eq9/eq12, first line), for every j and coordinate.
-        self.consensus.derivative(&self.y_eval, &live, &mut self.derivative[..nd]);
+        let live = self.live.iter().map(|&(a_ik, slot)| (a_ik, received[slot].borrow()));
+        self.consensus.derivative(&self.y_eval, live, &mut self.direct, &mut self.derivative[..nd]);
         // Control law (eq8/eq11) at the estimate y_i.
-        self.spec.cost.own_gradient(&self.y_eval, &mut self.gradient);
-        let mut u = vec![0.0; n];
-        let mut z_hat = vec![0.0; n];
+        self.spec.cost.own_gradient_with(&self.y_eval, &mut self.gradient_regs, &mut self.gradient);
+        control.player = i;
+        control.u.resize(n, 0.0);
+        control.z_hat.resize(n, 0.0);
         for a in 0..n {
             let (xh, zh) = match self.observer {
                 Observer::None => (0.0, 0.0),
                 _ => (state[nd + a], state[nd + n + a]),
             };
-            z_hat[a] = zh;
-            u[a] = control_law(self.gradient[a], zh);
+            control.z_hat[a] = zh;
+            let u = control_law(self.gradient[a], zh);
+            control.u[a] = u;
             let (dxh, dzh) = match self.observer {
-                Observer::Pi(o) => o.derivative(u[a], x_i[a], xh, zh),
-                Observer::Rise(o) => o.derivative(u[a], x_i[a], xh, zh),
+                Observer::Pi(o) => o.derivative(u, x_i[a], xh, zh),
+                Observer::Rise(o) => o.derivative(u, x_i[a], xh, zh),
                 Observer::None => continue,
             };
             self.derivative[nd + a] = dxh;
             self.derivative[nd + n + a] = dzh;
         }
-        Ok(ControlInput { player: i, u, z_hat })
+        Ok(())
     }
 
     /// Advances the integrator with the derivative of the last [`Player::evaluate`].
@@ -317,14 +373,14 @@ mod tests {
         let nb = Estimates { player: 1, action: vec![0.5], estimates: vec![1.0, 0.5, -1.0] };
         let y = [3.0, 2.0, 1.0]; // y_00 = x_0 = 3
         let mut out = [9.0; 3];
-        c.derivative(&y, &[(2.0, &nb)], &mut out);
+        c.derivative(&y, [(2.0, &nb)].into_iter(), &mut [0.0; 3], &mut out);
         assert_eq!(out[0], 0.0, "y_ii := x_i is not a state");
         // j = 1 (the neighbour): -10 (2 (2 - 0.5) + 2 (2 - 0.5))
         assert_eq!(out[1], -10.0 * (2.0 * 1.5 + 2.0 * 1.5));
         // j = 2 (not a neighbour): -10 (2 (1 - (-1)))
         assert_eq!(out[2], -10.0 * (2.0 * 2.0));
         let literal = Consensus { self_estimate: SelfEstimate::Literal, ..c };
-        literal.derivative(&y, &[(2.0, &nb)], &mut out);
+        literal.derivative(&y, [(2.0, &nb)].into_iter(), &mut [0.0; 3], &mut out);
         assert_eq!(out[0], -10.0 * (2.0 * (3.0 - 1.0)), "literal: a_ii = 0, only the disagreement");
     }
 

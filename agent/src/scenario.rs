@@ -15,7 +15,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::expr::{self, Expr, Tape};
+use crate::expr::{self, Expr};
+use crate::program::Program;
 use crate::game::Cost;
 use crate::graph::Graph;
 
@@ -277,8 +278,9 @@ pub struct Integration {
 /// The plant's formulas, compiled. Variables: x coordinates 0..N*n, then t.
 #[derive(Debug, Clone)]
 pub struct PlantSpec {
-    pub unmodeled: Vec<Tape>,
-    pub disturbance: Vec<Tape>,
+    /// The unmodeled terms g_c then the disturbances d_c (2·N·n outputs), compiled together;
+    /// t is the slow input.
+    pub terms: Program,
     pub unmodeled_src: Vec<String>,
     pub disturbance_src: Vec<String>,
 }
@@ -682,20 +684,22 @@ impl Validator<'_> {
         }
 
         // Plant.
-        let plant_formulas = |field: &str, v: &Option<Vec<String>>| -> Result<(Vec<Tape>, Vec<String>), ScenarioError> {
-            let Some(v) = v else { return Ok((vec![Expr::c(0.0).compile(); nd], vec!["0".into(); nd])) };
+        let plant_formulas = |field: &str, v: &Option<Vec<String>>| -> Result<(Vec<Expr>, Vec<String>), ScenarioError> {
+            let Some(v) = v else { return Ok((vec![Expr::c(0.0); nd], vec!["0".into(); nd])) };
             if v.len() != nd {
                 return Err(self.err(field, format!("has {} formulas, expected one per coordinate ({nd}: x11, x12, ..., player-major)", v.len())));
             }
-            let mut tapes = Vec::with_capacity(nd);
+            let mut exprs = Vec::with_capacity(nd);
             for (c, src) in v.iter().enumerate() {
-                tapes.push(self.formula(&format!("{field}[{c}]"), src, n, dim, true)?.compile());
+                exprs.push(self.formula(&format!("{field}[{c}]"), src, n, dim, true)?);
             }
-            Ok((tapes, v.clone()))
+            Ok((exprs, v.clone()))
         };
         let (unmodeled, unmodeled_src) = plant_formulas("plant.unmodeled", &raw.plant.unmodeled)?;
         let (disturbance, disturbance_src) = plant_formulas("plant.disturbance", &raw.plant.disturbance)?;
-        let plant = PlantSpec { unmodeled, disturbance, unmodeled_src, disturbance_src };
+        // Variables: x (N·n), then t.
+        let terms = Program::compile(&unmodeled.iter().chain(&disturbance).collect::<Vec<_>>(), Some(nd));
+        let plant = PlantSpec { terms, unmodeled_src, disturbance_src };
 
         // Strategy.
         let st = &raw.strategy;

@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use nash_agent::player::{Estimates, Player};
+use nash_agent::player::{ControlInput, Estimates, Player};
 use nash_agent::scenario::Scenario;
 
 use crate::lockstep::{Lockstep, RunError};
@@ -30,18 +30,19 @@ fn run_rounds(s: &Scenario, ls: &mut Lockstep, mut progress: impl FnMut(f64, f64
     let mut players: Vec<Player> = (0..s.players).map(|i| Player::new(s.player_spec(i))).collect();
     let n = s.dim;
     let every = (1.0 / s.integration.dt).round().max(1.0) as u64;
-    let mut published: Vec<Estimates> = Vec::with_capacity(s.players);
-    let mut controls = Vec::with_capacity(s.players);
+    // Every buffer of the loop, allocated once: the measured x, what each player publishes (indexed
+    // by player) and answers.
+    let mut x = vec![0.0; s.players * n];
+    let mut published: Vec<Estimates> = players.iter().map(|p| p.estimates(&x[p.index() * n..(p.index() + 1) * n])).collect();
+    let mut controls: Vec<ControlInput> = (0..s.players).map(|i| ControlInput { player: i, u: vec![0.0; n], z_hat: vec![0.0; n] }).collect();
     loop {
         let r = ls.round();
-        let x = ls.measured().to_vec();
-        published.clear();
-        published.extend(players.iter().enumerate().map(|(i, p)| p.estimates(&x[i * n..(i + 1) * n])));
-        let refs: Vec<&Estimates> = published.iter().collect();
-        controls.clear();
-        for (i, p) in players.iter_mut().enumerate() {
-            let c = p.evaluate(r.t, &x[i * n..(i + 1) * n], &refs).map_err(|e| RunError::Round { step: r.step, stage: r.stage, message: e.to_string() })?;
-            controls.push(c);
+        x.copy_from_slice(ls.measured());
+        for ((p, e), x_i) in players.iter().zip(&mut published).zip(x.chunks_exact(n)) {
+            p.estimates_into(x_i, e);
+        }
+        for ((p, c), x_i) in players.iter_mut().zip(&mut controls).zip(x.chunks_exact(n)) {
+            p.evaluate_into(r.t, x_i, &published, c).map_err(|e| RunError::Round { step: r.step, stage: r.stage, message: e.to_string() })?;
         }
         if !r.last {
             for p in &mut players {
@@ -52,8 +53,7 @@ fn run_rounds(s: &Scenario, ls: &mut Lockstep, mut progress: impl FnMut(f64, f64
             let e = crate::record::distance(&x, &ls.recorder.x_star);
             progress(r.t, e);
         }
-        let est: Vec<&[f64]> = published.iter().map(|e| e.estimates.as_slice()).collect();
-        if ls.complete(&controls, &est)? {
+        if ls.complete(&controls, &published)? {
             break;
         }
     }

@@ -53,6 +53,10 @@ pub struct Lockstep {
     step: u64,
     stage: usize,
     done: bool,
+    /// Scratch, reused every round: u, ẑ and z (N·n values each).
+    u: Vec<f64>,
+    z_hat: Vec<f64>,
+    z: Vec<f64>,
 }
 
 impl Lockstep {
@@ -68,6 +72,9 @@ impl Lockstep {
             step: 0,
             stage: 0,
             done: false,
+            u: vec![0.0; s.players * s.dim],
+            z_hat: vec![0.0; s.players * s.dim],
+            z: vec![0.0; s.players * s.dim],
         }
     }
 
@@ -95,8 +102,8 @@ impl Lockstep {
     }
 
     /// Completes the round with every player's control input (indexed by player) and published
-    /// estimates. Returns true when the run is over.
-    pub fn complete(&mut self, controls: &[ControlInput], estimates: &[&[f64]]) -> Result<bool, RunError> {
+    /// estimates y_i (indexed by player). Returns true when the run is over.
+    pub fn complete<E: AsRef<[f64]>>(&mut self, controls: &[ControlInput], estimates: &[E]) -> Result<bool, RunError> {
         let r = self.round();
         let n = self.dim;
         if controls.len() != self.players {
@@ -116,25 +123,25 @@ impl Lockstep {
             }
         }
         for (i, e) in estimates.iter().enumerate() {
-            if let Some((a, v)) = out_of_bounds(e) {
+            if let Some((a, v)) = out_of_bounds(e.as_ref()) {
                 return diverged(format!("player {}'s consensus estimate y[{a}] = {v:e}", i + 1));
             }
         }
         if r.stage == 0 {
-            let z = self.plant.extended_state(r.t);
-            let z_hat: Vec<f64> = controls.iter().flat_map(|c| c.z_hat.iter().copied()).collect();
-            let x = self.plant.state().to_vec();
-            self.recorder.record(r.step, r.last, &x, &z_hat, &z, estimates);
+            self.plant.extended_state(r.t, &mut self.z);
+            for (c, zh) in controls.iter().zip(self.z_hat.chunks_exact_mut(n)) {
+                zh.copy_from_slice(&c.z_hat);
+            }
+            self.recorder.record(r.step, r.last, self.plant.state(), &self.z_hat, &self.z, estimates);
         }
         if r.last {
             self.done = true;
             return Ok(true);
         }
-        let mut u = vec![0.0; self.players * n];
-        for (i, c) in controls.iter().enumerate() {
-            u[i * n..(i + 1) * n].copy_from_slice(&c.u);
+        for (c, u) in controls.iter().zip(self.u.chunks_exact_mut(n)) {
+            u.copy_from_slice(&c.u);
         }
-        self.plant.advance(r.t, &u);
+        self.plant.advance(r.t, &self.u);
         self.stage += 1;
         if self.stage == Stepper::stages(self.method) {
             self.stage = 0;

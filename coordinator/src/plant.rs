@@ -3,6 +3,7 @@
 //! without `plant.unmodeled` is the ς = 0 case.
 
 use nash_agent::integrator::Stepper;
+use nash_agent::program::Registers;
 use nash_agent::scenario::{PlantSpec, Scenario};
 
 /// eq15: the rate of one action coordinate, u + g + d.
@@ -18,13 +19,25 @@ pub struct Plant {
     stepper: Stepper,
     /// Scratch for formula evaluation: x then t.
     vars: Vec<f64>,
+    /// g(x) then d(t) (2·N·n values) at the current stage, for the time in `terms_at`.
+    terms: Vec<f64>,
+    terms_at: Option<u64>,
+    regs: Registers,
     rate: Vec<f64>,
 }
 
 impl Plant {
     pub fn new(s: &Scenario) -> Plant {
         let nd = s.players * s.dim;
-        Plant { spec: s.plant.clone(), stepper: Stepper::new(s.integration.method, s.integration.dt, s.initial_action.clone()), vars: vec![0.0; nd + 1], rate: vec![0.0; nd] }
+        Plant {
+            stepper: Stepper::new(s.integration.method, s.integration.dt, s.initial_action.clone()),
+            vars: vec![0.0; nd + 1],
+            terms: vec![0.0; 2 * nd],
+            terms_at: None,
+            regs: s.plant.terms.registers(),
+            rate: vec![0.0; nd],
+            spec: s.plant.clone(),
+        }
     }
 
     /// x at the current stage: what the players measure.
@@ -32,25 +45,37 @@ impl Plant {
         self.stepper.state()
     }
 
-    fn load_vars(&mut self, t: f64) {
+    /// Evaluates g_c(x) and d_c(t) at the current stage and time `t`, once per stage.
+    fn evaluate_terms(&mut self, t: f64) {
+        if self.terms_at == Some(t.to_bits()) {
+            return;
+        }
         let nd = self.rate.len();
         self.vars[..nd].copy_from_slice(self.stepper.state());
         self.vars[nd] = t;
+        self.spec.terms.eval(&self.vars, &mut self.regs, &mut self.terms);
+        self.terms_at = Some(t.to_bits());
     }
 
     /// The extended state z_i = g_i(x) + d_i(t) that the observers estimate (Section IV), at the
-    /// current stage and time `t`.
-    pub fn extended_state(&mut self, t: f64) -> Vec<f64> {
-        self.load_vars(t);
-        self.spec.unmodeled.iter().zip(&self.spec.disturbance).map(|(g, d)| g.eval(&self.vars) + d.eval(&self.vars)).collect()
+    /// current stage and time `t`, into `out` (N·n values).
+    pub fn extended_state(&mut self, t: f64, out: &mut [f64]) {
+        self.evaluate_terms(t);
+        let (g, d) = self.terms.split_at(self.rate.len());
+        for ((o, g), d) in out.iter_mut().zip(g).zip(d) {
+            *o = g + d;
+        }
     }
 
     /// Integrates one stage with the players' inputs `u` (player-major, N·n values) at time `t`.
     pub fn advance(&mut self, t: f64, u: &[f64]) {
-        self.load_vars(t);
-        for (c, r) in self.rate.iter_mut().enumerate() {
-            *r = action_rate(u[c], self.spec.unmodeled[c].eval(&self.vars), self.spec.disturbance[c].eval(&self.vars));
+        self.evaluate_terms(t);
+        let (g, d) = self.terms.split_at(self.rate.len());
+        for (((r, &u), &g), &d) in self.rate.iter_mut().zip(u).zip(g).zip(d) {
+            *r = action_rate(u, g, d);
         }
         self.stepper.feed(&self.rate);
+        // x has moved: the terms must be evaluated again.
+        self.terms_at = None;
     }
 }

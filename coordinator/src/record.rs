@@ -54,13 +54,13 @@ impl Recorder {
 
     /// Records the state at the start of step `step` (stage 0). `estimates` are the players'
     /// published y_i, concatenated.
-    pub fn record(&mut self, step: u64, last: bool, x: &[f64], z_hat: &[f64], z: &[f64], estimates: &[&[f64]]) {
+    pub fn record<E: AsRef<[f64]>>(&mut self, step: u64, last: bool, x: &[f64], z_hat: &[f64], z: &[f64], estimates: &[E]) {
         let e = distance(x, &self.x_star);
         self.ne_errors.push(e);
         self.observer_errors.push(distance(z, z_hat));
         self.final_action.copy_from_slice(x);
         if step.is_multiple_of(self.stride) || last {
-            let consensus_error = estimates.iter().map(|y| distance(y, x).powi(2)).sum::<f64>().sqrt();
+            let consensus_error = estimates.iter().map(|y| distance(y.as_ref(), x).powi(2)).sum::<f64>().sqrt();
             self.samples.push(Sample { t: step as f64 * self.dt, x: x.to_vec(), ne_error: e, z_hat: z_hat.to_vec(), z: z.to_vec(), consensus_error });
         }
     }
