@@ -78,46 +78,59 @@ pub struct Consensus {
     /// Zero-based index of the player that owns it.
     pub player: usize,
     pub dim: usize,
-    /// θ_ij = θ θ̄_ij for every j.
-    pub theta: Vec<f64>,
+    /// θ_ij = θ θ̄_ij for every j, repeated for each of the n coordinates of j (N·n values).
+    theta: Vec<f64>,
     pub self_estimate: SelfEstimate,
 }
 
 impl Consensus {
+    /// Player `player`'s estimator, with θ_ij = `theta[j]` (N values) and actions of dimension `dim`.
+    pub fn new(player: usize, dim: usize, theta: &[f64], self_estimate: SelfEstimate) -> Consensus {
+        Consensus { player, dim, theta: theta.iter().flat_map(|&t| std::iter::repeat_n(t, dim)).collect(), self_estimate }
+    }
+
     /// dy_i/dt for every j and coordinate, into `out` (N·n values), given y_i (with y_ii filled in
     /// per the self-estimate convention) and (a_ik, estimates of k) for the live neighbours k.
     /// Under the default convention y_ii := x_i is not a state and its derivative is 0.
     ///
     /// One pass per live neighbour over all N·n coordinates accumulates the disagreement
-    /// Σ_k a_ik (y_ij - y_kj) in neighbour order (so the sum is the same, bit for bit, as
-    /// coordinate by coordinate), and records the direct term a_ij (y_ij - x_j) of the neighbour
-    /// j itself in `direct` (scratch, N·n values); a last pass applies [`consensus_derivative`].
-    pub fn derivative<'a>(&self, y_i: &[f64], live: impl Iterator<Item = (f64, &'a Estimates)>, direct: &mut [f64], out: &mut [f64]) {
-        let (i, n) = (self.player, self.dim);
-        let nd = self.theta.len() * n;
+    /// Σ_k a_ik (y_ij - y_kj), in neighbour order and starting from 0, so the sum is the same,
+    /// bit for bit, as coordinate by coordinate. The direct term a_ij (y_ij - x_j) of each live
+    /// neighbour j goes into `direct` (scratch, N·n values, zero on entry and on return), and a
+    /// last pass applies [`consensus_derivative`].
+    pub fn derivative<'a>(&self, y_i: &[f64], live: impl Iterator<Item = (f64, &'a Estimates)> + Clone, direct: &mut [f64], out: &mut [f64]) {
+        let (i, n, nd) = (self.player, self.dim, self.theta.len());
         let (y_i, out, direct) = (&y_i[..nd], &mut out[..nd], &mut direct[..nd]);
-        out.fill(0.0);
-        direct.fill(0.0);
-        for (a_ik, msg) in live {
+        let mut first = true;
+        for (a_ik, msg) in live.clone() {
             let y_k = &msg.estimates[..nd];
-            for ((o, &y_ij), &y_kj) in out.iter_mut().zip(y_i).zip(y_k) {
-                *o += a_ik * (y_ij - y_kj);
+            if first {
+                for ((o, &y_ij), &y_kj) in out.iter_mut().zip(y_i).zip(y_k) {
+                    *o = 0.0 + a_ik * (y_ij - y_kj);
+                }
+                first = false;
+            } else {
+                for ((o, &y_ij), &y_kj) in out.iter_mut().zip(y_i).zip(y_k) {
+                    *o += a_ik * (y_ij - y_kj);
+                }
             }
             // a_ij (y_ij - x_j): a neighbour's action is directly accessible.
-            let j = msg.player;
+            let j = msg.player * n;
             for (a, &x_j) in msg.action[..n].iter().enumerate() {
-                direct[j * n + a] = a_ik * (y_i[j * n + a] - x_j);
+                direct[j + a] = a_ik * (y_i[j + a] - x_j);
             }
         }
-        for (j, &theta_ij) in self.theta.iter().enumerate() {
-            let c = j * n..(j + 1) * n;
-            if j == i && self.self_estimate == SelfEstimate::Measured {
-                out[c].fill(0.0);
-                continue;
-            }
-            for (o, &d) in out[c.clone()].iter_mut().zip(&direct[c]) {
-                *o = consensus_derivative(theta_ij, *o, d);
-            }
+        if first {
+            out.fill(0.0);
+        }
+        for ((o, &theta_ij), &d) in out.iter_mut().zip(&self.theta).zip(&*direct) {
+            *o = consensus_derivative(theta_ij, *o, d);
+        }
+        for (_, msg) in live {
+            direct[msg.player * n..(msg.player + 1) * n].fill(0.0);
+        }
+        if self.self_estimate == SelfEstimate::Measured {
+            out[i * n..(i + 1) * n].fill(0.0);
         }
     }
 }
@@ -189,7 +202,6 @@ pub struct Player {
     gradient: Vec<f64>,
     /// Scratch: the register file of the gradient formulas.
     gradient_regs: Registers,
-    derivative: Vec<f64>,
 }
 
 impl Player {
@@ -206,17 +218,15 @@ impl Player {
             state.extend_from_slice(&spec.initial_action);
             state.extend(std::iter::repeat_n(0.0, spec.dim));
         }
-        let len = state.len();
         Player {
             stepper: Stepper::new(spec.method, spec.dt, state),
-            consensus: Consensus { player: spec.index, dim: spec.dim, theta: spec.theta.clone(), self_estimate: spec.self_estimate },
+            consensus: Consensus::new(spec.index, spec.dim, &spec.theta, spec.self_estimate),
             observer,
             y_eval: vec![0.0; nd],
             direct: vec![0.0; nd],
             live: Vec::with_capacity(spec.neighbours.len()),
             gradient: vec![0.0; spec.dim],
             gradient_regs: spec.cost.gradient_registers(),
-            derivative: vec![0.0; len],
             spec,
         }
     }
@@ -247,10 +257,14 @@ impl Player {
     pub fn estimates_into(&self, x_i: &[f64], out: &mut Estimates) {
         let nd = self.spec.players * self.spec.dim;
         out.player = self.spec.index;
-        out.action.clear();
-        out.action.extend_from_slice(x_i);
-        out.estimates.clear();
-        out.estimates.extend_from_slice(&self.stepper.state()[..nd]);
+        let y = &self.stepper.state()[..nd];
+        if out.action.len() == x_i.len() && out.estimates.len() == nd {
+            out.action.copy_from_slice(x_i);
+            out.estimates.copy_from_slice(y);
+        } else {
+            out.action = x_i.to_vec();
+            out.estimates = y.to_vec();
+        }
         if self.spec.self_estimate == SelfEstimate::Measured {
             let (i, n) = (self.spec.index, self.spec.dim);
             out.estimates[i * n..(i + 1) * n].copy_from_slice(x_i);
@@ -300,7 +314,8 @@ impl Player {
             }
             self.live.push((a_ik, slot));
         }
-        let state = self.stepper.state();
+        // The derivative is written where the integrator keeps it for this stage.
+        let (state, derivative) = self.stepper.stage_and_derivative();
         // y_i as the control law sees it.
         self.y_eval.copy_from_slice(&state[..nd]);
         if self.spec.self_estimate == SelfEstimate::Measured {
@@ -308,7 +323,7 @@ impl Player {
         }
         // Consensus (eq9/eq12, first line), for every j and coordinate.
         let live = self.live.iter().map(|&(a_ik, slot)| (a_ik, received[slot].borrow()));
-        self.consensus.derivative(&self.y_eval, live, &mut self.direct, &mut self.derivative[..nd]);
+        self.consensus.derivative(&self.y_eval, live, &mut self.direct, &mut derivative[..nd]);
         // Control law (eq8/eq11) at the estimate y_i.
         self.spec.cost.own_gradient_with(&self.y_eval, &mut self.gradient_regs, &mut self.gradient);
         control.player = i;
@@ -327,15 +342,15 @@ impl Player {
                 Observer::Rise(o) => o.derivative(u, x_i[a], xh, zh),
                 Observer::None => continue,
             };
-            self.derivative[nd + a] = dxh;
-            self.derivative[nd + n + a] = dzh;
+            derivative[nd + a] = dxh;
+            derivative[nd + n + a] = dzh;
         }
         Ok(())
     }
 
     /// Advances the integrator with the derivative of the last [`Player::evaluate`].
     pub fn commit(&mut self) {
-        self.stepper.feed(&self.derivative);
+        self.stepper.advance();
     }
 
     /// The integrator stage this player expects next.
@@ -369,7 +384,7 @@ mod tests {
     #[test]
     fn consensus_is_eq9_first_line() {
         // Player 0 of 3 (n = 1), neighbour 1 with a_01 = 2; θ_0j = 10.
-        let c = Consensus { player: 0, dim: 1, theta: vec![10.0; 3], self_estimate: SelfEstimate::Measured };
+        let c = Consensus::new(0, 1, &[10.0; 3], SelfEstimate::Measured);
         let nb = Estimates { player: 1, action: vec![0.5], estimates: vec![1.0, 0.5, -1.0] };
         let y = [3.0, 2.0, 1.0]; // y_00 = x_0 = 3
         let mut out = [9.0; 3];

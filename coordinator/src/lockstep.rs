@@ -38,6 +38,11 @@ pub const DIVERGENCE_BOUND: f64 = 1e12;
 
 /// The first value of `v` that is not finite or is beyond the bound.
 fn out_of_bounds(v: &[f64]) -> Option<(usize, f64)> {
+    // A branch-free pass first (NaN fails the comparison), the search only when it fails.
+    let within = v.iter().fold(true, |ok, x| ok & (x.abs() <= DIVERGENCE_BOUND));
+    if within {
+        return None;
+    }
     v.iter().copied().enumerate().find(|&(_, x)| !x.is_finite() || x.abs() > DIVERGENCE_BOUND)
 }
 

@@ -23,7 +23,6 @@ pub struct Plant {
     terms: Vec<f64>,
     terms_at: Option<u64>,
     regs: Registers,
-    rate: Vec<f64>,
 }
 
 impl Plant {
@@ -35,7 +34,6 @@ impl Plant {
             terms: vec![0.0; 2 * nd],
             terms_at: None,
             regs: s.plant.terms.registers(),
-            rate: vec![0.0; nd],
             spec: s.plant.clone(),
         }
     }
@@ -50,7 +48,7 @@ impl Plant {
         if self.terms_at == Some(t.to_bits()) {
             return;
         }
-        let nd = self.rate.len();
+        let nd = self.vars.len() - 1;
         self.vars[..nd].copy_from_slice(self.stepper.state());
         self.vars[nd] = t;
         self.spec.terms.eval(&self.vars, &mut self.regs, &mut self.terms);
@@ -61,7 +59,7 @@ impl Plant {
     /// current stage and time `t`, into `out` (N·n values).
     pub fn extended_state(&mut self, t: f64, out: &mut [f64]) {
         self.evaluate_terms(t);
-        let (g, d) = self.terms.split_at(self.rate.len());
+        let (g, d) = self.terms.split_at(self.vars.len() - 1);
         for ((o, g), d) in out.iter_mut().zip(g).zip(d) {
             *o = g + d;
         }
@@ -70,11 +68,12 @@ impl Plant {
     /// Integrates one stage with the players' inputs `u` (player-major, N·n values) at time `t`.
     pub fn advance(&mut self, t: f64, u: &[f64]) {
         self.evaluate_terms(t);
-        let (g, d) = self.terms.split_at(self.rate.len());
-        for (((r, &u), &g), &d) in self.rate.iter_mut().zip(u).zip(g).zip(d) {
+        let (g, d) = self.terms.split_at(self.vars.len() - 1);
+        let (_, rate) = self.stepper.stage_and_derivative();
+        for (((r, &u), &g), &d) in rate.iter_mut().zip(u).zip(g).zip(d) {
             *r = action_rate(u, g, d);
         }
-        self.stepper.feed(&self.rate);
+        self.stepper.advance();
         // x has moved: the terms must be evaluated again.
         self.terms_at = None;
     }
