@@ -21,26 +21,57 @@ use crate::expr::{pow, Expr, Func};
 /// One instruction: `dst = op(operands)`, registers by index.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Instr {
-    /// dst = vars[var]
-    Load { dst: u32, var: u32 },
-    Neg { dst: u32, a: u32 },
-    Add { dst: u32, a: u32, b: u32 },
-    Sub { dst: u32, a: u32, b: u32 },
-    Mul { dst: u32, a: u32, b: u32 },
-    Div { dst: u32, a: u32, b: u32 },
+    Neg {
+        dst: u32,
+        a: u32,
+    },
+    Add {
+        dst: u32,
+        a: u32,
+        b: u32,
+    },
+    Sub {
+        dst: u32,
+        a: u32,
+        b: u32,
+    },
+    Mul {
+        dst: u32,
+        a: u32,
+        b: u32,
+    },
+    Div {
+        dst: u32,
+        a: u32,
+        b: u32,
+    },
     /// a^b with b not a small integer constant ([`pow`]).
-    Pow { dst: u32, a: u32, b: u32 },
+    Pow {
+        dst: u32,
+        a: u32,
+        b: u32,
+    },
     /// a^2 = a·a (what `powi(a, 2)` computes, bit for bit).
-    Square { dst: u32, a: u32 },
+    Square {
+        dst: u32,
+        a: u32,
+    },
     /// a^k for an integer constant |k| ≤ 64.
-    Powi { dst: u32, a: u32, k: i32 },
-    Call { dst: u32, a: u32, f: Func },
+    Powi {
+        dst: u32,
+        a: u32,
+        k: i32,
+    },
+    Call {
+        dst: u32,
+        a: u32,
+        f: Func,
+    },
 }
 
 impl Instr {
     fn registers(&self) -> [u32; 3] {
         match *self {
-            Instr::Load { dst, .. } => [dst, dst, dst],
             Instr::Neg { dst, a } | Instr::Square { dst, a } | Instr::Powi { dst, a, .. } | Instr::Call { dst, a, .. } => [dst, a, a],
             Instr::Add { dst, a, b } | Instr::Sub { dst, a, b } | Instr::Mul { dst, a, b } | Instr::Div { dst, a, b } | Instr::Pow { dst, a, b } => [dst, a, b],
         }
@@ -66,6 +97,10 @@ pub struct Program {
     /// Instructions that depend only on the slow input and constants, then the others.
     slow: Vec<Instr>,
     fast: Vec<Instr>,
+    /// (register, variable): the variables the formulas use, loaded before the instructions
+    /// (the slow input with the slow section).
+    slow_loads: Vec<(u32, u32)>,
+    fast_loads: Vec<(u32, u32)>,
     /// The register of each output, in the order of the formulas.
     outputs: Vec<u32>,
     slow_input: Option<usize>,
@@ -86,6 +121,8 @@ struct Builder {
     init: Vec<f64>,
     slow: Vec<Instr>,
     fast: Vec<Instr>,
+    slow_loads: Vec<(u32, u32)>,
+    fast_loads: Vec<(u32, u32)>,
     /// Whether each register depends on a fast input.
     is_fast: Vec<bool>,
     seen: HashMap<Key, u32>,
@@ -118,8 +155,12 @@ impl Builder {
             Expr::Var(v) => {
                 self.vars_needed = self.vars_needed.max(v + 1);
                 let fast = self.slow_input != Some(*v);
-                let var = *v as u32;
-                self.register(Key::Var(*v), fast, |dst| Some(Instr::Load { dst, var }), 0.0)
+                if let Some(&r) = self.seen.get(&Key::Var(*v)) {
+                    return r;
+                }
+                let r = self.register(Key::Var(*v), fast, |_| None, 0.0);
+                if fast { &mut self.fast_loads } else { &mut self.slow_loads }.push((r, *v as u32));
+                r
             }
             Expr::Neg(a) => {
                 let a = self.node(a);
@@ -160,9 +201,19 @@ impl Program {
     /// Compiles `formulas` together. `slow_input`, if given, is the variable whose value changes
     /// least often (t for the plant): what depends only on it is recomputed only when it changes.
     pub fn compile(formulas: &[&Expr], slow_input: Option<usize>) -> Program {
-        let mut b = Builder { init: Vec::new(), slow: Vec::new(), fast: Vec::new(), is_fast: Vec::new(), seen: HashMap::new(), slow_input, vars_needed: 0 };
+        let mut b = Builder {
+            init: Vec::new(),
+            slow: Vec::new(),
+            fast: Vec::new(),
+            slow_loads: Vec::new(),
+            fast_loads: Vec::new(),
+            is_fast: Vec::new(),
+            seen: HashMap::new(),
+            slow_input,
+            vars_needed: 0,
+        };
         let outputs = formulas.iter().map(|f| b.node(f)).collect();
-        let p = Program { init: b.init, slow: b.slow, fast: b.fast, outputs, slow_input, vars_needed: b.vars_needed };
+        let p = Program { init: b.init, slow: b.slow, fast: b.fast, slow_loads: b.slow_loads, fast_loads: b.fast_loads, outputs, slow_input, vars_needed: b.vars_needed };
         // What `run`'s unchecked indexing relies on, checked once.
         assert!(p.valid(), "program refers to a register it did not allocate");
         p
@@ -197,10 +248,10 @@ impl Program {
         // The slow input's value (the same key when there is none: the section is computed once).
         let key = self.slow_input.map_or(0, |v| vars[v].to_bits());
         if regs.slow_for != Some(key) {
-            run(&self.slow, vars, &mut regs.regs);
+            run(&self.slow_loads, &self.slow, vars, &mut regs.regs);
             regs.slow_for = Some(key);
         }
-        run(&self.fast, vars, &mut regs.regs);
+        run(&self.fast_loads, &self.fast, vars, &mut regs.regs);
         for (o, &r) in out.iter_mut().zip(&self.outputs) {
             *o = regs.regs[r as usize];
         }
@@ -209,7 +260,8 @@ impl Program {
     /// Checks the invariant [`run`] relies on: every register an instruction names exists.
     fn valid(&self) -> bool {
         let n = self.init.len() as u32;
-        self.slow.iter().chain(&self.fast).all(|i| i.registers().iter().all(|&r| r < n) && !matches!(i, Instr::Load { var, .. } if *var as usize >= self.vars_needed))
+        self.slow.iter().chain(&self.fast).all(|i| i.registers().iter().all(|&r| r < n))
+            && self.slow_loads.iter().chain(&self.fast_loads).all(|&(r, v)| r < n && (v as usize) < self.vars_needed)
     }
 }
 
@@ -217,16 +269,18 @@ impl Program {
 /// asserted by [`Program::compile`]) that every register index is below `regs.len()` and
 /// every variable index below `vars.len()`.
 #[inline]
-fn run(code: &[Instr], vars: &[f64], regs: &mut [f64]) {
+fn run(loads: &[(u32, u32)], code: &[Instr], vars: &[f64], regs: &mut [f64]) {
     // SAFETY: a Program's instructions only name registers it allocated (`Builder::register`
     // numbers them 0..init.len(), and `regs` is a clone of `init`) and variables below
     // `vars_needed`, which `Program::eval` checked against `vars.len()`.
     unsafe {
         let r = regs.as_mut_ptr();
+        for &(dst, var) in loads {
+            *r.add(dst as usize) = *vars.get_unchecked(var as usize);
+        }
         let g = |i: u32| *r.add(i as usize);
         for instr in code {
             match *instr {
-                Instr::Load { dst, var } => *r.add(dst as usize) = *vars.get_unchecked(var as usize),
                 Instr::Neg { dst, a } => *r.add(dst as usize) = -g(a),
                 Instr::Add { dst, a, b } => *r.add(dst as usize) = g(a) + g(b),
                 Instr::Sub { dst, a, b } => *r.add(dst as usize) = g(a) - g(b),
@@ -301,8 +355,8 @@ mod tests {
         let a = parse("2*sin(2*t)", &vars_of).unwrap();
         let b = parse("2*sin(2*t) + x", &vars_of).unwrap();
         let p = Program::compile(&[&a, &a, &b], Some(2));
-        // load t, 2*t, sin, 2*sin: slow; load x, add: fast.
-        assert_eq!((p.slow.len(), p.fast.len()), (4, 2));
+        // 2*t, sin, 2*sin: slow; x + that: fast; t and x loaded.
+        assert_eq!((p.slow.len(), p.fast.len(), p.slow_loads.len(), p.fast_loads.len()), (3, 1, 1, 1));
         let mut regs = p.registers();
         let mut out = [0.0; 3];
         p.eval(&[1.0, 0.0, 0.25], &mut regs, &mut out);

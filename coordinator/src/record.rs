@@ -31,6 +31,9 @@ pub struct Recorder {
     /// ||z - ẑ|| at the start of every step (and at T).
     pub observer_errors: Vec<f64>,
     pub final_action: Vec<f64>,
+    /// Samples allocated before the run and filled as it goes, so that recording allocates
+    /// nothing in the step loop.
+    spare: Vec<Sample>,
 }
 
 /// The Euclidean distance ||a - b||.
@@ -41,11 +44,16 @@ pub fn distance(a: &[f64], b: &[f64]) -> f64 {
 impl Recorder {
     pub fn new(s: &Scenario, x_star: Vec<f64>) -> Recorder {
         let cap = s.integration.steps as usize + 1;
+        // A sample at every stride, and one at T.
+        let samples = (s.integration.steps / s.integration.output_stride) as usize + 2;
+        let nd = s.players * s.dim;
+        let blank = Sample { t: 0.0, x: vec![0.0; nd], ne_error: 0.0, z_hat: vec![0.0; nd], z: vec![0.0; nd], consensus_error: 0.0 };
         Recorder {
             x_star,
             dt: s.integration.dt,
             stride: s.integration.output_stride,
-            samples: Vec::new(),
+            samples: Vec::with_capacity(samples),
+            spare: vec![blank; samples],
             ne_errors: Vec::with_capacity(cap),
             observer_errors: Vec::with_capacity(cap),
             final_action: s.initial_action.clone(),
@@ -61,7 +69,20 @@ impl Recorder {
         self.final_action.copy_from_slice(x);
         if step.is_multiple_of(self.stride) || last {
             let consensus_error = estimates.iter().map(|y| distance(y.as_ref(), x).powi(2)).sum::<f64>().sqrt();
-            self.samples.push(Sample { t: step as f64 * self.dt, x: x.to_vec(), ne_error: e, z_hat: z_hat.to_vec(), z: z.to_vec(), consensus_error });
+            let mut smp = self.spare.pop().unwrap_or_else(|| Sample {
+                t: 0.0,
+                x: vec![0.0; x.len()],
+                ne_error: 0.0,
+                z_hat: vec![0.0; z_hat.len()],
+                z: vec![0.0; z.len()],
+                consensus_error: 0.0,
+            });
+            smp.t = step as f64 * self.dt;
+            smp.x.copy_from_slice(x);
+            smp.z_hat.copy_from_slice(z_hat);
+            smp.z.copy_from_slice(z);
+            (smp.ne_error, smp.consensus_error) = (e, consensus_error);
+            self.samples.push(smp);
         }
     }
 

@@ -84,37 +84,99 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Median steps per second over `repeats` runs.
-fn measure(s: &Scenario, repeats: usize) -> anyhow::Result<f64> {
+/// Counts heap allocations, to show that the step loop makes none.
+struct CountingAllocator;
+
+static ALLOCATIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged; only counts.
+unsafe impl std::alloc::GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        std::alloc::System.alloc(layout)
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        std::alloc::System.dealloc(ptr, layout)
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        std::alloc::System.realloc(ptr, layout, new_size)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+/// CPU time of the calling thread [s], from /proc/thread-self/schedstat (nanoseconds on the CPU):
+/// what a run costs on one core, whatever else the machine runs.
+fn thread_cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    Some(s.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
+}
+
+/// What [`measure`] found for one case.
+struct InProcessFigures {
+    /// Median steps per second of wall time, and of the thread's CPU time.
+    wall: f64,
+    cpu: Option<f64>,
+    /// Heap allocations per step inside the step loop: counted between the loop's first and
+    /// last progress call (one per simulated second), so set-up and the summary are left out.
+    allocations_per_step: Option<f64>,
+}
+
+/// Medians over `repeats` runs, and the allocations per step of the loop.
+fn measure(s: &Scenario, repeats: usize) -> anyhow::Result<InProcessFigures> {
+    use std::sync::atomic::Ordering::Relaxed;
     let game = Game { players: s.players, dim: s.dim, costs: &s.costs };
     let ne = game.solve_nash(&s.initial_action)?;
-    let mut rates = Vec::new();
+    let (mut wall, mut cpu) = (Vec::new(), Vec::new());
+    let mut allocations_per_step = None;
     for _ in 0..repeats {
-        let done = in_process::run(s, ne.x.clone(), |_, _| {});
+        // (t, allocations so far) at the first and the last progress call.
+        let mut marks: Vec<(f64, u64)> = Vec::with_capacity(2);
+        let c0 = thread_cpu_seconds();
+        let done = in_process::run(s, ne.x.clone(), |t, _| {
+            let mark = (t, ALLOCATIONS.load(Relaxed));
+            if marks.len() < 2 {
+                marks.push(mark);
+            } else {
+                marks[1] = mark;
+            }
+        });
+        let c1 = thread_cpu_seconds();
         if let Some(f) = done.failure {
             anyhow::bail!("{}: {f}", s.name);
         }
-        rates.push(s.integration.steps as f64 / done.wall_seconds);
+        wall.push(s.integration.steps as f64 / done.wall_seconds);
+        cpu.extend(c0.zip(c1).map(|(a, b)| s.integration.steps as f64 / (b - a).max(1e-9)));
+        if let [(t0, a0), (t1, a1)] = marks[..] {
+            allocations_per_step = Some((a1 - a0) as f64 / ((t1 - t0) / s.integration.dt).round());
+        }
     }
-    Ok(median(rates))
+    Ok(InProcessFigures { wall: median(wall), cpu: (!cpu.is_empty()).then(|| median(cpu)), allocations_per_step })
 }
 
 fn in_process_bench(dir: &std::path::Path, repeats: usize) -> anyhow::Result<()> {
-    println!("in-process RK4 steps per second (one core, median of {repeats})");
-    println!("{:<22} {:>8} {:>10} {:>14}", "case", "players", "steps", "steps/s");
+    println!("in-process RK4 steps per second on one core (median of {repeats}; by wall time, and by the thread's CPU time, which other load disturbs less)");
+    println!("{:<22} {:>8} {:>10} {:>14} {:>14} {:>12}", "case", "players", "steps", "steps/s wall", "steps/s CPU", "allocs/step");
+    let row = |s: &Scenario, f: &InProcessFigures| {
+        let cpu = f.cpu.map_or("-".to_string(), |c| format!("{c:.0}"));
+        let allocations = f.allocations_per_step.map_or("-".to_string(), |a| format!("{a}"));
+        format!("{:<22} {:>8} {:>10} {:>14.0} {:>14} {:>12}", s.name, s.players, s.integration.steps, f.wall, cpu, allocations)
+    };
     let mut names: Vec<_> = std::fs::read_dir(dir)?.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "yaml")).collect();
     names.sort();
     for p in names {
         let s = Scenario::load(&p)?;
-        let rate = measure(&s, repeats)?;
-        println!("{:<22} {:>8} {:>10} {:>14.0}", s.name, s.players, s.integration.steps, rate);
+        println!("{}", row(&s, &measure(&s, repeats)?));
     }
     let mut base = None;
     for n in [5, 10, 20, 50] {
         let s = Scenario::from_yaml(&nash_coordinator::generated::ring_game(n, 2.0), &format!("ring{n}"))?;
-        let rate = measure(&s, repeats)?;
+        let f = measure(&s, repeats)?;
+        let rate = f.cpu.unwrap_or(f.wall);
         let b = *base.get_or_insert(rate);
-        println!("{:<22} {:>8} {:>10} {:>14.0}   cost per step × {:.1} vs N = 5", s.name, n, s.integration.steps, rate, b / rate);
+        println!("{}   cost per step × {:.1} vs N = 5", row(&s, &f), b / rate);
     }
     Ok(())
 }
