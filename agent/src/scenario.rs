@@ -16,9 +16,9 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::expr::{self, Expr};
-use crate::program::Program;
 use crate::game::Cost;
 use crate::graph::Graph;
+use crate::program::Program;
 
 /// What is wrong with a scenario file.
 #[derive(Debug, thiserror::Error)]
