@@ -48,14 +48,15 @@ impl Cost {
 
     /// ∂f_i/∂x_i (x): the gradient with respect to the player's own action, into `out` (length n).
     pub fn own_gradient(&self, x: &[f64], out: &mut [f64]) {
-        self.own_gradient_with(x, &mut self.gradient.registers(), out);
+        self.gradient.eval(x, &mut self.gradient.registers(), out);
     }
 
-    /// [`Cost::own_gradient`] with a register file of [`Cost::gradient_registers`], reused
-    /// from call to call: what the control law evaluates at every stage, without allocating.
+    /// [`Cost::own_gradient`] at `x` with the player's own action replaced by `own` (the control
+    /// law evaluates at y_i with y_ii := x_i), with a register file of
+    /// [`Cost::gradient_registers`] reused from call to call: no copy, no allocation.
     #[inline]
-    pub fn own_gradient_with(&self, x: &[f64], regs: &mut Registers, out: &mut [f64]) {
-        self.gradient.eval(x, regs, out);
+    pub fn own_gradient_with(&self, x: &[f64], own: &[f64], regs: &mut Registers, out: &mut [f64]) {
+        self.gradient.eval_patched(x, self.player * self.dim, own, regs, out);
     }
 
     /// A register file for [`Cost::own_gradient_with`].

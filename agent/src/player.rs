@@ -89,9 +89,9 @@ impl Consensus {
         Consensus { player, dim, theta: theta.iter().flat_map(|&t| std::iter::repeat_n(t, dim)).collect(), self_estimate }
     }
 
-    /// dy_i/dt for every j and coordinate, into `out` (N·n values), given y_i (with y_ii filled in
-    /// per the self-estimate convention) and (a_ik, estimates of k) for the live neighbours k.
-    /// Under the default convention y_ii := x_i is not a state and its derivative is 0.
+    /// dy_i/dt for every j and coordinate, into `out` (N·n values), given y_i and (a_ik,
+    /// estimates of k) for the live neighbours k. Under the default convention y_ii := x_i is not
+    /// a state: its derivative is 0, and y_ii is not used.
     ///
     /// One pass per live neighbour over all N·n coordinates accumulates the disagreement
     /// Σ_k a_ik (y_ij - y_kj), in neighbour order and starting from 0, so the sum is the same,
@@ -193,8 +193,6 @@ pub struct Player {
     consensus: Consensus,
     observer: Observer,
     stepper: Stepper,
-    /// Scratch: y_i with y_ii filled in per the self-estimate convention.
-    y_eval: Vec<f64>,
     /// Scratch: the direct terms a_ij (y_ij - x_j) of the consensus.
     direct: Vec<f64>,
     /// Scratch: (a_ik, index in the received messages) of the live neighbours, in neighbour order.
@@ -222,7 +220,6 @@ impl Player {
             stepper: Stepper::new(spec.method, spec.dt, state),
             consensus: Consensus::new(spec.index, spec.dim, &spec.theta, spec.self_estimate),
             observer,
-            y_eval: vec![0.0; nd],
             direct: vec![0.0; nd],
             live: Vec::with_capacity(spec.neighbours.len()),
             gradient: vec![0.0; spec.dim],
@@ -316,16 +313,14 @@ impl Player {
         }
         // The derivative is written where the integrator keeps it for this stage.
         let (state, derivative) = self.stepper.stage_and_derivative();
-        // y_i as the control law sees it.
-        self.y_eval.copy_from_slice(&state[..nd]);
-        if self.spec.self_estimate == SelfEstimate::Measured {
-            self.y_eval[i * n..(i + 1) * n].copy_from_slice(x_i);
-        }
+        // y_i as the control law sees it: the state, with y_ii := x_i under the default
+        // convention (the consensus ignores y_ii then).
+        let own: &[f64] = if self.spec.self_estimate == SelfEstimate::Measured { x_i } else { &[] };
         // Consensus (eq9/eq12, first line), for every j and coordinate.
         let live = self.live.iter().map(|&(a_ik, slot)| (a_ik, received[slot].borrow()));
-        self.consensus.derivative(&self.y_eval, live, &mut self.direct, &mut derivative[..nd]);
+        self.consensus.derivative(&state[..nd], live, &mut self.direct, &mut derivative[..nd]);
         // Control law (eq8/eq11) at the estimate y_i.
-        self.spec.cost.own_gradient_with(&self.y_eval, &mut self.gradient_regs, &mut self.gradient);
+        self.spec.cost.own_gradient_with(&state[..nd], own, &mut self.gradient_regs, &mut self.gradient);
         control.player = i;
         control.u.resize(n, 0.0);
         control.z_hat.resize(n, 0.0);

@@ -244,14 +244,28 @@ impl Program {
     /// formulas use, or if `out` is shorter than [`Program::outputs`].
     #[inline]
     pub fn eval(&self, vars: &[f64], regs: &mut Registers, out: &mut [f64]) {
-        assert!(regs.regs.len() == self.init.len() && vars.len() >= self.vars_needed && out.len() >= self.outputs.len(), "program evaluated with mismatched buffers");
+        self.eval_patched(vars, 0, &[], regs, out);
+    }
+
+    /// [`Program::eval`] at `vars` with `vars[at..at + patch.len()]` replaced by `patch`, without
+    /// copying `vars` (a player evaluates its gradient at its estimates y_i with y_ii := x_i).
+    #[inline]
+    pub fn eval_patched(&self, vars: &[f64], at: usize, patch: &[f64], regs: &mut Registers, out: &mut [f64]) {
+        assert!(
+            regs.regs.len() == self.init.len()
+                && vars.len() >= self.vars_needed
+                && out.len() >= self.outputs.len()
+                && at.saturating_add(patch.len()) <= vars.len().max(patch.len()),
+            "program evaluated with mismatched buffers"
+        );
+        let source = Source { vars, at, patch };
         // The slow input's value (the same key when there is none: the section is computed once).
-        let key = self.slow_input.map_or(0, |v| vars[v].to_bits());
+        let key = self.slow_input.map_or(0, |v| source.get(v).to_bits());
         if regs.slow_for != Some(key) {
-            run(&self.slow_loads, &self.slow, vars, &mut regs.regs);
+            run(&self.slow_loads, &self.slow, &source, &mut regs.regs);
             regs.slow_for = Some(key);
         }
-        run(&self.fast_loads, &self.fast, vars, &mut regs.regs);
+        run(&self.fast_loads, &self.fast, &source, &mut regs.regs);
         for (o, &r) in out.iter_mut().zip(&self.outputs) {
             *o = regs.regs[r as usize];
         }
@@ -265,19 +279,35 @@ impl Program {
     }
 }
 
-/// Runs `code` on `regs`. Callers guarantee (by [`Program::eval`]'s checks and `Program::valid`,
-/// asserted by [`Program::compile`]) that every register index is below `regs.len()` and
-/// every variable index below `vars.len()`.
+/// The variables a program reads: `vars`, with `vars[at..at + patch.len()]` read from `patch`.
+struct Source<'a> {
+    vars: &'a [f64],
+    at: usize,
+    patch: &'a [f64],
+}
+
+impl Source<'_> {
+    #[inline]
+    fn get(&self, v: usize) -> f64 {
+        match self.patch.get(v.wrapping_sub(self.at)) {
+            Some(&p) => p,
+            None => self.vars[v],
+        }
+    }
+}
+
+/// Loads the variables, then runs `code` on `regs`. Callers guarantee (by [`Program::eval`]'s
+/// checks and `Program::valid`, asserted by [`Program::compile`]) that every register index is
+/// below `regs.len()`.
 #[inline]
-fn run(loads: &[(u32, u32)], code: &[Instr], vars: &[f64], regs: &mut [f64]) {
+fn run(loads: &[(u32, u32)], code: &[Instr], vars: &Source, regs: &mut [f64]) {
+    for &(dst, var) in loads {
+        regs[dst as usize] = vars.get(var as usize);
+    }
     // SAFETY: a Program's instructions only name registers it allocated (`Builder::register`
-    // numbers them 0..init.len(), and `regs` is a clone of `init`) and variables below
-    // `vars_needed`, which `Program::eval` checked against `vars.len()`.
+    // numbers them 0..init.len(), and `regs` is a clone of `init`, checked by `Program::eval`).
     unsafe {
         let r = regs.as_mut_ptr();
-        for &(dst, var) in loads {
-            *r.add(dst as usize) = *vars.get_unchecked(var as usize);
-        }
         let g = |i: u32| *r.add(i as usize);
         for instr in code {
             match *instr {
@@ -368,6 +398,17 @@ mod tests {
         assert_eq!(out[2], out[0] + 3.0);
         p.eval(&[3.0, 0.0, 0.5], &mut regs, &mut out);
         assert_eq!(out[0], 2.0 * 1.0f64.sin());
+    }
+
+    #[test]
+    fn a_patch_replaces_variables() {
+        let a = parse("x*10 + y + t", &vars_of).unwrap();
+        let p = Program::compile(&[&a], None);
+        let mut out = [0.0];
+        p.eval_patched(&[1.0, 2.0, 3.0], 1, &[5.0], &mut p.registers(), &mut out);
+        assert_eq!(out[0], 10.0 + 5.0 + 3.0);
+        p.eval_patched(&[1.0, 2.0, 3.0], 0, &[7.0, 8.0], &mut p.registers(), &mut out);
+        assert_eq!(out[0], 70.0 + 8.0 + 3.0);
     }
 
     #[test]
