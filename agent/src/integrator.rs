@@ -83,10 +83,10 @@ impl Stepper {
         let dt = self.dt;
         match self.method {
             Method::Euler => {
-                for (x, k) in self.start.iter_mut().zip(&self.k[0]) {
+                for ((x, y), k) in self.start.iter_mut().zip(&mut self.stage_state).zip(&self.k[0]) {
                     *x += dt * k;
+                    *y = *x;
                 }
-                self.stage_state.copy_from_slice(&self.start);
                 self.stage = 0;
             }
             Method::Rk4 => {
@@ -98,10 +98,14 @@ impl Stepper {
                     self.stage = s + 1;
                 } else {
                     let h = dt / 6.0;
-                    for (idx, x) in self.start.iter_mut().enumerate() {
-                        *x += h * (self.k[0][idx] + 2.0 * self.k[1][idx] + 2.0 * self.k[2][idx] + self.k[3][idx]);
+                    let len = self.start.len();
+                    let (x, y) = (&mut self.start[..len], &mut self.stage_state[..len]);
+                    let [k0, k1, k2, k3] = &self.k;
+                    let (k0, k1, k2, k3) = (&k0[..len], &k1[..len], &k2[..len], &k3[..len]);
+                    for c in 0..len {
+                        x[c] += h * (k0[c] + 2.0 * k1[c] + 2.0 * k2[c] + k3[c]);
+                        y[c] = x[c];
                     }
-                    self.stage_state.copy_from_slice(&self.start);
                     self.stage = 0;
                 }
             }

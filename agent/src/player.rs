@@ -98,11 +98,11 @@ impl Consensus {
     /// bit for bit, as coordinate by coordinate. The direct term a_ij (y_ij - x_j) of each live
     /// neighbour j goes into `direct` (scratch, N·n values, zero on entry and on return), and a
     /// last pass applies [`consensus_derivative`].
-    pub fn derivative<'a>(&self, y_i: &[f64], live: impl Iterator<Item = (f64, &'a Estimates)> + Clone, direct: &mut [f64], out: &mut [f64]) {
+    pub fn derivative<'a>(&self, y_i: &[f64], live: impl Iterator<Item = (f64, &'a Estimates)>, direct: &mut [f64], out: &mut [f64]) {
         let (i, n, nd) = (self.player, self.dim, self.theta.len());
         let (y_i, out, direct) = (&y_i[..nd], &mut out[..nd], &mut direct[..nd]);
         let mut first = true;
-        for (a_ik, msg) in live.clone() {
+        for (a_ik, msg) in live {
             let y_k = &msg.estimates[..nd];
             if first {
                 for ((o, &y_ij), &y_kj) in out.iter_mut().zip(y_i).zip(y_k) {
@@ -123,14 +123,15 @@ impl Consensus {
         if first {
             out.fill(0.0);
         }
-        for ((o, &theta_ij), &d) in out.iter_mut().zip(&self.theta).zip(&*direct) {
-            *o = consensus_derivative(theta_ij, *o, d);
-        }
-        for (_, msg) in live {
-            direct[msg.player * n..(msg.player + 1) * n].fill(0.0);
+        // The direct terms are used once and cleared for the next call in the same pass.
+        for ((o, &theta_ij), d) in out.iter_mut().zip(&self.theta).zip(direct.iter_mut()) {
+            *o = consensus_derivative(theta_ij, *o, *d);
+            *d = 0.0;
         }
         if self.self_estimate == SelfEstimate::Measured {
-            out[i * n..(i + 1) * n].fill(0.0);
+            for o in &mut out[i * n..(i + 1) * n] {
+                *o = 0.0;
+            }
         }
     }
 }

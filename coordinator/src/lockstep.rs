@@ -36,13 +36,14 @@ pub enum RunError {
 /// digit of a unit-scale perturbation, and squaring it would overflow soon after).
 pub const DIVERGENCE_BOUND: f64 = 1e12;
 
+/// Are all values of `v` finite and within the bound? (Branch-free: NaN fails the comparison.)
+#[inline]
+fn within_bounds(v: &[f64]) -> bool {
+    v.iter().fold(true, |ok, x| ok & (x.abs() <= DIVERGENCE_BOUND))
+}
+
 /// The first value of `v` that is not finite or is beyond the bound.
 fn out_of_bounds(v: &[f64]) -> Option<(usize, f64)> {
-    // A branch-free pass first (NaN fails the comparison), the search only when it fails.
-    let within = v.iter().fold(true, |ok, x| ok & (x.abs() <= DIVERGENCE_BOUND));
-    if within {
-        return None;
-    }
     v.iter().copied().enumerate().find(|&(_, x)| !x.is_finite() || x.abs() > DIVERGENCE_BOUND)
 }
 
@@ -116,10 +117,14 @@ impl Lockstep {
         }
         // t to the nanosecond, for a readable message.
         let diverged = |what: String| Err(RunError::Diverged { step: r.step, t: (r.t * 1e9).round() / 1e9, what });
-        if let Some((c, v)) = out_of_bounds(self.plant.state()) {
+        // One pass over every value; the search for the culprit only when it fails.
+        let within = within_bounds(self.plant.state())
+            & controls.iter().fold(true, |ok, c| ok & within_bounds(&c.u) & within_bounds(&c.z_hat))
+            & estimates.iter().fold(true, |ok, e| ok & within_bounds(e.as_ref()));
+        if let Some((c, v)) = out_of_bounds(self.plant.state()).filter(|_| !within) {
             return diverged(format!("x[{c}] = {v:e}"));
         }
-        for c in controls {
+        for c in controls.iter().filter(|_| !within) {
             if let Some((a, v)) = out_of_bounds(&c.u) {
                 return diverged(format!("player {}'s control input u[{a}] = {v:e}", c.player + 1));
             }
@@ -127,15 +132,15 @@ impl Lockstep {
                 return diverged(format!("player {}'s observer estimate ẑ[{a}] = {v:e}", c.player + 1));
             }
         }
-        for (i, e) in estimates.iter().enumerate() {
+        for (i, e) in estimates.iter().enumerate().filter(|_| !within) {
             if let Some((a, v)) = out_of_bounds(e.as_ref()) {
                 return diverged(format!("player {}'s consensus estimate y[{a}] = {v:e}", i + 1));
             }
         }
         if r.stage == 0 {
             self.plant.extended_state(r.t, &mut self.z);
-            for (c, zh) in controls.iter().zip(self.z_hat.chunks_exact_mut(n)) {
-                zh.copy_from_slice(&c.z_hat);
+            for (zh, &v) in self.z_hat.iter_mut().zip(controls.iter().flat_map(|c| &c.z_hat[..n])) {
+                *zh = v;
             }
             self.recorder.record(r.step, r.last, self.plant.state(), &self.z_hat, &self.z, estimates);
         }
@@ -143,8 +148,9 @@ impl Lockstep {
             self.done = true;
             return Ok(true);
         }
-        for (c, u) in controls.iter().zip(self.u.chunks_exact_mut(n)) {
-            u.copy_from_slice(&c.u);
+        // Value by value: a copy call per player costs more than the copy.
+        for (u, &v) in self.u.iter_mut().zip(controls.iter().flat_map(|c| &c.u[..n])) {
+            *u = v;
         }
         self.plant.advance(r.t, &self.u);
         self.stage += 1;

@@ -107,11 +107,13 @@ unsafe impl std::alloc::GlobalAlloc for CountingAllocator {
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
 
-/// CPU time of the calling thread [s], from /proc/thread-self/schedstat (nanoseconds on the CPU):
-/// what a run costs on one core, whatever else the machine runs.
+/// CPU time of the calling thread [s] (CLOCK_THREAD_CPUTIME_ID, to the nanosecond): what a run
+/// costs on one core, whatever else the machine runs.
 fn thread_cpu_seconds() -> Option<f64> {
-    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    Some(s.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec into the pointer it is given.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    (rc == 0).then(|| ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
 }
 
 /// What [`measure`] found for one case.
