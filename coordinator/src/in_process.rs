@@ -30,14 +30,13 @@ fn run_rounds(s: &Scenario, ls: &mut Lockstep, mut progress: impl FnMut(f64, f64
     let mut players: Vec<Player> = (0..s.players).map(|i| Player::new(s.player_spec(i))).collect();
     let n = s.dim;
     let every = (1.0 / s.integration.dt).round().max(1.0) as u64;
-    // Every buffer of the loop, allocated once: the measured x, what each player publishes (indexed
-    // by player) and answers.
-    let mut x = vec![0.0; s.players * n];
-    let mut published: Vec<Estimates> = players.iter().map(|p| p.estimates(&x[p.index() * n..(p.index() + 1) * n])).collect();
+    // Every buffer of the loop, allocated once: what each player publishes (indexed by player)
+    // and answers.
+    let mut published: Vec<Estimates> = players.iter().map(|p| p.estimates(&s.initial_action[p.index() * n..(p.index() + 1) * n])).collect();
     let mut controls: Vec<ControlInput> = (0..s.players).map(|i| ControlInput { player: i, u: vec![0.0; n], z_hat: vec![0.0; n] }).collect();
     loop {
         let r = ls.round();
-        x.copy_from_slice(ls.measured());
+        let x = ls.measured();
         for ((p, e), x_i) in players.iter().zip(&mut published).zip(x.chunks_exact(n)) {
             p.estimates_into(x_i, e);
         }
@@ -50,7 +49,7 @@ fn run_rounds(s: &Scenario, ls: &mut Lockstep, mut progress: impl FnMut(f64, f64
             }
         }
         if r.stage == 0 && r.step.is_multiple_of(every) {
-            let e = crate::record::distance(&x, &ls.recorder.x_star);
+            let e = crate::record::distance(x, &ls.recorder.x_star);
             progress(r.t, e);
         }
         if ls.complete(&controls, &published)? {
