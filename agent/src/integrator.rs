@@ -54,6 +54,7 @@ impl Stepper {
     }
 
     /// The state at the current stage.
+    #[inline]
     pub fn state(&self) -> &[f64] {
         &self.stage_state
     }
@@ -65,6 +66,7 @@ impl Stepper {
 
     /// Feeds the derivative at the current stage and moves to the next stage (or finishes the
     /// step: RK4 x+ = x + dt/6 (k1 + 2 k2 + 2 k3 + k4); Euler x+ = x + dt k1).
+    #[inline]
     pub fn feed(&mut self, derivative: &[f64]) {
         self.k[self.stage].copy_from_slice(derivative);
         self.advance();
@@ -73,11 +75,13 @@ impl Stepper {
     /// The state at the current stage, and where its derivative goes: for a block that computes
     /// the derivative in place, then calls [`Stepper::advance`] (what [`Stepper::feed`] does
     /// without the copy).
+    #[inline]
     pub fn stage_and_derivative(&mut self) -> (&[f64], &mut [f64]) {
         (&self.stage_state, &mut self.k[self.stage])
     }
 
     /// Moves to the next stage with the derivative written through [`Stepper::stage_and_derivative`].
+    #[inline]
     pub fn advance(&mut self) {
         let s = self.stage;
         let dt = self.dt;

@@ -93,40 +93,55 @@ impl Consensus {
     /// estimates of k) for the live neighbours k. Under the default convention y_ii := x_i is not
     /// a state: its derivative is 0, and y_ii is not used.
     ///
-    /// One pass per live neighbour over all N·n coordinates accumulates the disagreement
-    /// Σ_k a_ik (y_ij - y_kj), in neighbour order and starting from 0, so the sum is the same,
-    /// bit for bit, as coordinate by coordinate. The direct term a_ij (y_ij - x_j) of each live
-    /// neighbour j goes into `direct` (scratch, N·n values, zero on entry and on return), and a
-    /// last pass applies [`consensus_derivative`].
-    pub fn derivative<'a>(&self, y_i: &[f64], live: impl Iterator<Item = (f64, &'a Estimates)>, direct: &mut [f64], out: &mut [f64]) {
+    /// The direct terms a_ij (y_ij - x_j) of the live neighbours j go first into `direct`
+    /// (scratch, N·n values, zero on entry and on return). Then one pass per live neighbour over
+    /// all N·n coordinates accumulates the disagreement Σ_k a_ik (y_ij - y_kj), in neighbour order
+    /// and starting from 0, so the sum is the same, bit for bit, as coordinate by coordinate; the
+    /// pass of the last neighbour also applies [`consensus_derivative`].
+    pub fn derivative<'a>(&self, y_i: &[f64], live: impl ExactSizeIterator<Item = (f64, &'a Estimates)> + Clone, direct: &mut [f64], out: &mut [f64]) {
         let (i, n, nd) = (self.player, self.dim, self.theta.len());
-        let (y_i, out, direct) = (&y_i[..nd], &mut out[..nd], &mut direct[..nd]);
-        let mut first = true;
-        for (a_ik, msg) in live {
-            let y_k = &msg.estimates[..nd];
-            if first {
-                for ((o, &y_ij), &y_kj) in out.iter_mut().zip(y_i).zip(y_k) {
-                    *o = 0.0 + a_ik * (y_ij - y_kj);
-                }
-                first = false;
-            } else {
-                for ((o, &y_ij), &y_kj) in out.iter_mut().zip(y_i).zip(y_k) {
-                    *o += a_ik * (y_ij - y_kj);
-                }
-            }
-            // a_ij (y_ij - x_j): a neighbour's action is directly accessible.
+        let (y_i, out, direct, theta) = (&y_i[..nd], &mut out[..nd], &mut direct[..nd], &self.theta[..nd]);
+        // a_ij (y_ij - x_j): a neighbour's action is directly accessible.
+        for (a_ik, msg) in live.clone() {
             let j = msg.player * n;
             for (a, &x_j) in msg.action[..n].iter().enumerate() {
                 direct[j + a] = a_ik * (y_i[j + a] - x_j);
             }
         }
-        if first {
-            out.fill(0.0);
+        let count = live.len();
+        if count == 0 {
+            for (o, &theta_ij) in out.iter_mut().zip(theta) {
+                *o = consensus_derivative(theta_ij, 0.0, 0.0);
+            }
         }
-        // The direct terms are used once and cleared for the next call in the same pass.
-        for ((o, &theta_ij), d) in out.iter_mut().zip(&self.theta).zip(direct.iter_mut()) {
-            *o = consensus_derivative(theta_ij, *o, *d);
-            *d = 0.0;
+        for (m, (a_ik, msg)) in live.enumerate() {
+            let y_k = &msg.estimates[..nd];
+            let terms = y_i.iter().zip(y_k).map(|(&y_ij, &y_kj)| a_ik * (y_ij - y_kj));
+            match (m == 0, m + 1 == count) {
+                (true, false) => {
+                    for (o, t) in out.iter_mut().zip(terms) {
+                        *o = 0.0 + t;
+                    }
+                }
+                (false, false) => {
+                    for (o, t) in out.iter_mut().zip(terms) {
+                        *o += t;
+                    }
+                }
+                // The last neighbour: the sum is complete; the direct terms are used and cleared.
+                (true, true) => {
+                    for (((o, t), &theta_ij), d) in out.iter_mut().zip(terms).zip(theta).zip(direct.iter_mut()) {
+                        *o = consensus_derivative(theta_ij, 0.0 + t, *d);
+                        *d = 0.0;
+                    }
+                }
+                (false, true) => {
+                    for (((o, t), &theta_ij), d) in out.iter_mut().zip(terms).zip(theta).zip(direct.iter_mut()) {
+                        *o = consensus_derivative(theta_ij, *o + t, *d);
+                        *d = 0.0;
+                    }
+                }
+            }
         }
         if self.self_estimate == SelfEstimate::Measured {
             for o in &mut out[i * n..(i + 1) * n] {
@@ -252,6 +267,7 @@ impl Player {
     }
 
     /// [`Player::estimates`] into `out`, reusing its buffers.
+    #[inline]
     pub fn estimates_into(&self, x_i: &[f64], out: &mut Estimates) {
         let nd = self.spec.players * self.spec.dim;
         out.player = self.spec.index;
@@ -345,6 +361,7 @@ impl Player {
     }
 
     /// Advances the integrator with the derivative of the last [`Player::evaluate`].
+    #[inline]
     pub fn commit(&mut self) {
         self.stepper.advance();
     }
@@ -393,6 +410,50 @@ mod tests {
         let literal = Consensus { self_estimate: SelfEstimate::Literal, ..c };
         literal.derivative(&y, [(2.0, &nb)].into_iter(), &mut [0.0; 3], &mut out);
         assert_eq!(out[0], -10.0 * (2.0 * (3.0 - 1.0)), "literal: a_ii = 0, only the disagreement");
+    }
+
+    /// The passes over neighbours give, bit for bit, eq9 evaluated coordinate by coordinate with
+    /// the neighbours summed in order, for 0 to 3 live neighbours and both conventions.
+    #[test]
+    fn consensus_passes_equal_the_coordinatewise_sum() {
+        let (np, n) = (5, 2);
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 6.0 - 3.0
+        };
+        let theta: Vec<f64> = (0..np).map(|_| next().abs() + 0.5).collect();
+        for self_estimate in [SelfEstimate::Measured, SelfEstimate::Literal] {
+            let c = Consensus::new(0, n, &theta, self_estimate);
+            for count in 0..=3 {
+                let y: Vec<f64> = (0..np * n).map(|_| next()).collect();
+                let msgs: Vec<(f64, Estimates)> =
+                    (1..=count).map(|k| (next().abs(), Estimates { player: k, action: (0..n).map(|_| next()).collect(), estimates: (0..np * n).map(|_| next()).collect() })).collect();
+                let mut out = vec![f64::NAN; np * n];
+                let mut direct = vec![0.0; np * n];
+                c.derivative(&y, msgs.iter().map(|(a, m)| (*a, m)), &mut direct, &mut out);
+                assert!(direct.iter().all(|&d| d == 0.0), "scratch left clean");
+                for j in 0..np {
+                    for a in 0..n {
+                        let k = j * n + a;
+                        let want = if j == 0 && self_estimate == SelfEstimate::Measured {
+                            0.0
+                        } else {
+                            let mut disagreement = 0.0;
+                            let mut d = 0.0;
+                            for (a_ik, m) in &msgs {
+                                disagreement += a_ik * (y[k] - m.estimates[k]);
+                                if m.player == j {
+                                    d = a_ik * (y[k] - m.action[a]);
+                                }
+                            }
+                            consensus_derivative(theta[j], disagreement, d)
+                        };
+                        assert_eq!(out[k].to_bits(), want.to_bits(), "{self_estimate:?}, {count} neighbours, j = {j}, a = {a}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
