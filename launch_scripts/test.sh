@@ -11,6 +11,15 @@ if ! command -v iptables >/dev/null; then
   echo "== installing iptables (for tests/loss.rs)"
   (apt-get update -qq && apt-get install -y -qq iptables) >/dev/null 2>&1 || echo "test.sh: could not install iptables; tests/loss.rs will fail" >&2
 fi
+# Habits first, before the long build: formatting (rustfmt.toml) and lints, warnings as errors.
+if ! cargo fmt --version >/dev/null 2>&1 || ! cargo clippy --version >/dev/null 2>&1; then
+  echo "== installing rustfmt and clippy (rustup component add)"
+  rustup component add rustfmt clippy || { echo "test.sh: rustfmt and clippy are needed (rustup component add rustfmt clippy)" >&2; exit 1; }
+fi
+echo "== cargo fmt --check"
+cargo fmt --all --check || { echo "test.sh: the code is not formatted as rustfmt.toml says; run \`cargo fmt --all\` and commit the result" >&2; exit 1; }
+echo "== cargo clippy (warnings are errors)"
+cargo clippy --locked --workspace --all-targets -- -D warnings || { echo "test.sh: clippy found the problems above; fix them (or, for a deliberate exception, an #[allow] with a comment saying why)" >&2; exit 1; }
 echo "== build (release, once for all tests)"
 cargo build --release --locked --workspace --bins --tests
 echo "== Rust tests"
