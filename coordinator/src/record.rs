@@ -36,6 +36,24 @@ pub struct Recorder {
     spare: Vec<Sample>,
 }
 
+/// The number of decimals that write the step `dt` exactly (0.001 → 3, 0.0005 → 4, 0.25 → 2;
+/// at most 12).
+pub fn step_decimals(dt: f64) -> i32 {
+    (0..12)
+        .find(|&d| {
+            let scaled = dt * 10f64.powi(d);
+            (scaled - scaled.round()).abs() <= 1e-9 * scaled.abs().max(1.0)
+        })
+        .unwrap_or(12)
+}
+
+/// The time of step `k` on the grid of step `dt`: k·dt rounded to the decimals of dt, so that
+/// it prints as the step writes it (0.35, not 0.35000000000000003).
+pub fn grid_time(k: u64, dt: f64) -> f64 {
+    let scale = 10f64.powi(step_decimals(dt));
+    (k as f64 * dt * scale).round() / scale
+}
+
 /// The Euclidean distance ||a - b||.
 pub fn distance(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(p, q)| (p - q) * (p - q)).sum::<f64>().sqrt()
@@ -77,7 +95,7 @@ impl Recorder {
                 z: vec![0.0; z.len()],
                 consensus_error: 0.0,
             });
-            smp.t = step as f64 * self.dt;
+            smp.t = grid_time(step, self.dt);
             smp.x.copy_from_slice(x);
             smp.z_hat.copy_from_slice(z_hat);
             smp.z.copy_from_slice(z);
@@ -92,12 +110,24 @@ impl Recorder {
         match series.iter().rposition(|&e| e >= v) {
             None => Some(0.0),
             Some(k) if k + 1 == series.len() => None,
-            Some(k) => Some((k + 1) as f64 * self.dt),
+            Some(k) => Some(grid_time(k as u64 + 1, self.dt)),
         }
     }
 
-    fn max_since(&self, series: &[f64], t0: f64) -> f64 {
-        series.iter().enumerate().filter(|(k, _)| *k as f64 * self.dt >= t0 - 1e-12).map(|(_, &e)| e).fold(0.0, f64::max)
+    /// The largest value of `series` (one per step) from step `first` on.
+    fn max_from(series: &[f64], first: u64) -> f64 {
+        series.iter().skip(first as usize).copied().fold(0.0, f64::max)
+    }
+
+    /// The first step at or after time t0 (on the grid: t0 = 18 s with dt = 1 ms is step 18000).
+    fn first_step_at(&self, t0: f64) -> u64 {
+        (t0 / self.dt - 1e-9).ceil().max(0.0) as u64
+    }
+
+    /// The largest ||x - x*|| over the last period of the disturbances, from T - period to T;
+    /// None for a run shorter than one period (its "last period" would be the start-up).
+    fn max_last_period(&self, horizon: f64, period: f64) -> Option<f64> {
+        (horizon >= period).then(|| Self::max_from(&self.ne_errors, self.first_step_at(horizon - period)))
     }
 
     /// The run's summary.
@@ -127,13 +157,13 @@ impl Recorder {
             strongly_monotone: nash.strongly_monotone,
             final_action: self.final_action.clone(),
             ne_error_final: *self.ne_errors.last().unwrap_or(&f64::NAN),
-            ne_error_max_last_10pct: self.max_since(&self.ne_errors, 0.9 * horizon),
-            ne_error_max_last_period: s.integration.period.map(|p| self.max_since(&self.ne_errors, horizon - p)),
+            ne_error_max_last_10pct: Self::max_from(&self.ne_errors, self.first_step_at(0.9 * horizon)),
+            ne_error_max_last_period: s.integration.period.and_then(|p| self.max_last_period(horizon, p)),
             period: s.integration.period,
             time_to_0_05: self.settle_time(&self.ne_errors, 0.05),
             time_to_0_01: self.settle_time(&self.ne_errors, 0.01),
             observer_error_final: *self.observer_errors.last().unwrap_or(&f64::NAN),
-            observer_error_max_last_10pct: self.max_since(&self.observer_errors, 0.9 * horizon),
+            observer_error_max_last_10pct: Self::max_from(&self.observer_errors, self.first_step_at(0.9 * horizon)),
             consensus_error_final: self.samples.last().map_or(f64::NAN, |s| s.consensus_error),
             wall_seconds,
             steps_per_second: steps_completed as f64 / wall_seconds.max(1e-9),
@@ -204,8 +234,12 @@ pub struct Summary {
     pub final_action: Vec<f64>,
     pub ne_error_final: f64,
     pub ne_error_max_last_10pct: f64,
+    /// The largest ||x - x*|| over the last period of the disturbances (`integration.period`);
+    /// null without a period, or for a run shorter than one period.
     pub ne_error_max_last_period: Option<f64>,
     pub period: Option<f64>,
+    /// The first time after which ||x - x*|| stays below 0.05 until T, on the step grid (a
+    /// multiple of dt, written with dt's decimals); null if it ends above.
     pub time_to_0_05: Option<f64>,
     pub time_to_0_01: Option<f64>,
     pub observer_error_final: f64,
@@ -241,8 +275,10 @@ impl Summary {
         s += &format!("  x*            [{}]{}\n", fmt_v(&self.nash_equilibrium), if self.strongly_monotone { "" } else { "  (WARNING: not strongly monotone here)" });
         s += &format!("  x(T)          [{}]\n", fmt_v(&self.final_action));
         s += &format!("  ||x(T) - x*|| {:.3e}   max over last 10%: {:.3e}", self.ne_error_final, self.ne_error_max_last_10pct);
-        if let Some(p) = self.ne_error_max_last_period {
-            s += &format!("   max over last period: {p:.3e}");
+        match (self.ne_error_max_last_period, self.period) {
+            (Some(m), _) => s += &format!("   max over last period: {m:.3e}"),
+            (None, Some(p)) => s += &format!("   (no full period of {p:.3} s: the run is shorter)"),
+            (None, None) => {}
         }
         s += "\n";
         s += &format!("  settles below 0.05 at {}, below 0.01 at {}\n", fmt_t(self.time_to_0_05), fmt_t(self.time_to_0_01));
@@ -264,5 +300,80 @@ impl Summary {
             s += &format!("\n  FAILED: {f}");
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn times_on_the_step_grid_print_as_the_step_writes_them() {
+        assert_eq!(step_decimals(0.001), 3);
+        assert_eq!(step_decimals(0.0005), 4);
+        assert_eq!(step_decimals(0.25), 2);
+        assert_eq!(step_decimals(1.0), 0);
+        // 350 * 0.001 is 0.35000000000000003 in floating point, 2667 * 0.001 2.6670000000000003.
+        assert_ne!(format!("{}", 350.0 * 0.001), "0.35");
+        assert_eq!(format!("{}", grid_time(350, 0.001)), "0.35");
+        assert_eq!(format!("{}", grid_time(2667, 0.001)), "2.667");
+        assert_eq!(serde_json::to_string(&grid_time(2667, 0.001)).unwrap(), "2.667");
+        assert_eq!(format!("{}", grid_time(7, 0.0005)), "0.0035");
+        assert_eq!(grid_time(20_000, 0.001), 20.0);
+    }
+
+    fn scenario(horizon: f64) -> Scenario {
+        let text = include_str!("../../launch_scripts/scenarios/example1_rise.yaml").replace("  horizon: 20", &format!("  horizon: {horizon}"));
+        Scenario::from_yaml(&text, "example1_rise (test)").unwrap()
+    }
+
+    #[test]
+    fn a_run_shorter_than_one_period_has_no_last_period_maximum() {
+        let s = scenario(4.0);
+        let p = s.integration.period.expect("example 1 has a period");
+        assert!(p > 4.0);
+        let (summary, _) = crate::in_process::run_scenario(&s).unwrap();
+        assert_eq!(summary.ne_error_max_last_period, None);
+        let json = serde_json::to_value(&summary).unwrap();
+        assert!(json["ne_error_max_last_period"].is_null());
+        assert!(summary.human().contains("no full period"), "{}", summary.human());
+        // A run of one period and a bit has one.
+        let s = scenario(7.0);
+        let (summary, done) = crate::in_process::run_scenario(&s).unwrap();
+        let m = summary.ne_error_max_last_period.unwrap();
+        let rec = &done.lockstep.recorder;
+        let first = (7.0 - p) / s.integration.dt;
+        let want = rec.ne_errors.iter().enumerate().filter(|(k, _)| *k as f64 >= first).map(|(_, &e)| e).fold(0.0, f64::max);
+        assert_eq!(m, want);
+        assert!(m < rec.ne_errors[0], "the start-up error is not in the last period");
+    }
+
+    #[test]
+    fn the_summary_and_the_trajectory_have_no_float_noise_in_times() {
+        let s = scenario(3.0);
+        let (summary, done) = crate::in_process::run_scenario(&s).unwrap();
+        let json = serde_json::to_string(&summary).unwrap();
+        for key in ["time_to_0_05", "time_to_0_01"] {
+            let v = serde_json::to_value(&summary).unwrap()[key].as_f64().unwrap_or_else(|| panic!("{key} is reached in 3 s"));
+            let text = format!("{v}");
+            let decimals = text.split_once('.').map_or(0, |(_, d)| d.len());
+            assert!(decimals <= 3, "{key} = {text} in {json}");
+            let k = (v / s.integration.dt).round();
+            assert_eq!(v, grid_time(k as u64, s.integration.dt), "{key} is on the grid");
+        }
+        let dir = std::env::temp_dir().join(format!("nash-record-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let csv = dir.join("trajectory.csv");
+        done.lockstep.recorder.write_csv(&s, &csv).unwrap();
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let ts: Vec<&str> = text.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+        assert_eq!(ts.len(), 301);
+        for (n, t) in ts.iter().enumerate() {
+            let decimals = t.split_once('.').map_or(0, |(_, d)| d.len());
+            assert!(decimals <= 2, "row {n}: t = {t}");
+            assert_eq!(t.parse::<f64>().unwrap(), grid_time(n as u64 * 10, 0.001));
+        }
+        assert_eq!(ts[35], "0.35");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
