@@ -89,6 +89,8 @@ struct Sim {
     /// A suspended machine (SIGSTOP) runs nothing until then (virtual µs): index 0 is the
     /// coordinator, i + 1 player i. What reaches it meanwhile waits, as in a socket buffer.
     paused_until: Vec<u64>,
+    /// Simulated times published on /clock, in order.
+    clock: Vec<f64>,
 }
 
 const COORDINATOR: Peer = Peer([0xc0; 12]);
@@ -135,6 +137,7 @@ impl Sim {
             coordinator_ended_at: None,
             player_ended_at: vec![None; s.players],
             paused_until: vec![0; s.players + 1],
+            clock: Vec::new(),
         }
     }
 
@@ -173,7 +176,7 @@ impl Sim {
                             self.send(Delivery::Status(i, COORDINATOR, st.clone()), false);
                         }
                     }
-                    CoordinatorTransmit::Clock(_) => {}
+                    CoordinatorTransmit::Clock(c) => self.clock.push(c.clock.sec as f64 + c.clock.nanosec as f64 * 1e-9),
                 }
             }
         }
@@ -389,6 +392,13 @@ fn delivered_run(s: &Scenario, reference: &Recorder, seed: u64, faults: Faults) 
     assert_eq!(run.failure, None, "{what}");
     assert_eq!(run.messages.refused, 0, "{what}: nothing is refused in a run of honest machines");
     assert_bit_equal(&run.lockstep.recorder, reference, &what);
+    // /clock: t = 0 first, then every output sample to T, once each.
+    let stride = s.integration.output_stride;
+    let want: Vec<f64> = (0..=s.integration.steps).filter(|k| k % stride == 0).map(|k| (k as f64 * s.integration.dt * 1e9).round() * 1e-9).collect();
+    assert_eq!(sim.clock.len(), want.len(), "{what}: /clock samples {:?}", sim.clock);
+    for (c, w) in sim.clock.iter().zip(&want) {
+        assert!((c - w).abs() < 1e-9, "{what}: /clock {:?}, want {want:?}", sim.clock);
+    }
     run
 }
 

@@ -490,6 +490,9 @@ impl CoordinatorProtocol {
         self.out.push_back(CoordinatorTransmit::Status(st));
         self.next_status = now + self.cfg.status_interval;
         self.events.push_back(CoordinatorEvent::Started);
+        // Simulated time starts: /clock says t = 0 before the first round (then every output
+        // sample), so a use_sim_time node and a recording see the start.
+        self.out.push_back(CoordinatorTransmit::Clock(Clock::from_seconds(self.lockstep.round().t)));
         self.send_round(now);
     }
 

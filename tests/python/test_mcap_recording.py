@@ -5,7 +5,10 @@ communication loss), then decodes the file with the PyPI packages `mcap` and
 `mcap-ros2-support` (the schemas in the file are all they get) and checks that:
 - the file has the ros2 profile, one channel per topic, ros2msg schemas and cdr messages, and
   every topic of the run (measured_action, estimates and control of every player, join,
-  status, /clock);
+  status, /clock); its chunks are zstd-compressed, and every message decodes;
+- the `rosbag2` metadata record (what `ros2 bag info` reads) parses and its message counts,
+  per topic and in all, are those of the file; each channel has the QoS its writer offers;
+- /clock starts at t = 0 and then has every output sample;
 - every round of the run is there: one Measurement and one Control per player and round;
 - the decoded values equal the trajectory CSV the coordinator wrote: at every output sample,
   each player's measured action is the CSV's x columns, its Control's z_hat the zhat columns,
@@ -15,6 +18,7 @@ DDS stays on loopback; the domain id is the test's own.
 """
 
 import csv
+import math
 import os
 import shutil
 import subprocess
@@ -23,6 +27,7 @@ import unittest
 from collections import Counter, defaultdict
 from pathlib import Path
 
+import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -82,6 +87,15 @@ class McapRecording(unittest.TestCase):
             schemas = {s.name: s for s in summary.schemas.values()}
             channels = {c.topic: c for c in summary.channels.values()}
             decoded = list(reader.iter_decoded_messages())
+            rosbag2 = [m for m in reader.iter_metadata() if m.name == "rosbag2"]
+
+        self.assertTrue(summary.chunk_indexes)
+        for c in summary.chunk_indexes:
+            self.assertEqual(c.compression, "zstd")
+        packed = sum(c.compressed_size for c in summary.chunk_indexes)
+        unpacked = sum(c.uncompressed_size for c in summary.chunk_indexes)
+        self.assertLess(packed, unpacked / 3, "zstd shrinks the run's messages")
+        self.assertEqual(len(decoded), summary.statistics.message_count, "every message decodes")
 
         for s in schemas.values():
             self.assertEqual(s.encoding, "ros2msg")
@@ -100,6 +114,7 @@ class McapRecording(unittest.TestCase):
         zhat = {}
         est_action = {}
         count = Counter()
+        clock = []
         for schema, channel, message, ros in decoded:
             count[channel.topic] += 1
             if schema.name == "nash_msgs/msg/Measurement":
@@ -112,7 +127,30 @@ class McapRecording(unittest.TestCase):
                 est_action[(ros.player, ros.step, ros.stage)] = list(ros.action)
                 self.assertEqual(len(ros.estimates), PLAYERS * DIM)
             elif schema.name == "rosgraph_msgs/msg/Clock":
-                self.assertGreaterEqual(ros.clock.sec, 0)
+                clock.append(ros.clock.sec + ros.clock.nanosec * 1e-9)
+        self.assertEqual(len(rosbag2), 1, "one rosbag2 metadata record")
+        meta = yaml.safe_load(rosbag2[0].metadata["serialized_metadata"])
+        self.assertEqual(meta["version"], 9)
+        self.assertEqual(meta["storage_identifier"], "mcap")
+        self.assertEqual(meta["ros_distro"], "kilted")
+        self.assertEqual(meta["message_count"], len(decoded))
+        self.assertEqual(meta["relative_file_paths"], [bag.name])
+        by_topic = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
+        self.assertEqual(set(by_topic), expected)
+        for topic, t in by_topic.items():
+            self.assertEqual(t["message_count"], count[topic], topic)
+            self.assertEqual(t["topic_metadata"]["type"], schemas[t["topic_metadata"]["type"]].name)
+            self.assertEqual(t["topic_metadata"]["serialization_format"], "cdr")
+            qos = t["topic_metadata"]["offered_qos_profiles"]
+            self.assertEqual(qos, yaml.safe_load(channels[topic].metadata["offered_qos_profiles"]), topic)
+            want = "reliable" if topic in ("/nash/join", "/nash/status") else "best_effort"
+            self.assertEqual(qos[0]["reliability"], want, topic)
+        self.assertGreaterEqual(meta["duration"]["nanoseconds"], 0)
+
+        want_clock = [k * STRIDE * DT for k in range(steps // STRIDE + 1)]
+        self.assertEqual(len(clock), len(want_clock), clock)
+        for c, w in zip(clock, want_clock):
+            self.assertTrue(math.isclose(c, w, abs_tol=1e-9), f"/clock {clock[:5]}..., want {want_clock[:5]}...")
         for i in range(1, PLAYERS + 1):
             self.assertEqual(len({k for k in measured if k[0] == i}), rounds, f"player {i}: rounds recorded")
             self.assertEqual(len({k for k in zhat if k[0] == i}), rounds)
@@ -129,7 +167,8 @@ class McapRecording(unittest.TestCase):
         self.assertEqual(len(rows), steps // STRIDE + 1)
         for n, row in enumerate(rows):
             step = n * STRIDE
-            self.assertEqual(float(row["t"]), step * DT)
+            # t on the step grid, written as the step writes it (0.35, not 0.35000000000000003).
+            self.assertEqual(row["t"], f"{step * DT:.2f}".rstrip("0").rstrip(".") if step else "0")
             for i in range(1, PLAYERS + 1):
                 x = [float(row[f"x{i}_{k}"]) for k in range(1, DIM + 1)]
                 z = [float(row[f"zhat_{i}_{k}"]) for k in range(1, DIM + 1)]
