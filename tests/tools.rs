@@ -8,14 +8,41 @@ use std::time::Duration;
 use nash_tests::{binary, root, shortened, temp_dir, DistributedRun};
 
 fn assert_figures(dir: &Path) {
-    for stem in ["actions", "ne_error", "observer_error"] {
+    for stem in ["actions", "ne_error", "observer_error", "paths"] {
         let png = std::fs::read(dir.join(format!("{stem}.png"))).unwrap_or_else(|_| panic!("{stem}.png missing in {}", dir.display()));
         assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000, "{stem}.png is not a real figure ({} bytes)", png.len());
         let svg = std::fs::read_to_string(dir.join(format!("{stem}.svg"))).unwrap();
         assert!(svg.contains("<svg") && svg.contains("<polyline") && svg.len() > 5_000, "{stem}.svg is empty");
         // The title says the scenario, the strategy and the gains.
         assert!(svg.contains("θ=20"), "{stem}.svg has no gains in its title");
+        // Tick labels: no minus zero, no e-notation (powers of ten are written 10⁻⁴).
+        for bad in [">-0<", ">-0.0<", ">-0.00<"] {
+            assert!(!svg.contains(bad), "{stem}.svg has a tick label `{bad}`");
+        }
+        assert!(!(0..10).any(|d| svg.contains(&format!("{d}e-"))), "{stem}.svg has a tick label in e-notation");
     }
+    // x* is in the actions' legend, the paths mark x*.
+    assert!(std::fs::read_to_string(dir.join("actions.svg")).unwrap().contains("x* (Nash eq.)"), "actions.svg: no x* in the legend");
+    assert!(std::fs::read_to_string(dir.join("paths.svg")).unwrap().contains("x_i* (Nash eq.)"));
+}
+
+#[test]
+fn the_start_up_of_a_whole_run_has_its_own_panel() {
+    let dir = temp_dir("fig-startup");
+    let out = dir.join("out");
+    let st = Command::new(binary("nash_coordinator")).args(["--scenario", "example1_rise", "--in-process", "--quiet", "--out", out.to_str().unwrap()]).output().unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    assert_figures(&out);
+    // Example 1 settles in about 1.5 s of 20: the start-up panel ends well before T/2, and the
+    // panel beside it has the rest on its own scale.
+    for stem in ["actions", "observer_error"] {
+        let svg = std::fs::read_to_string(out.join(format!("{stem}.svg"))).unwrap();
+        let at = svg.find("start-up, 0 to ").unwrap_or_else(|| panic!("{stem}.svg: no start-up panel"));
+        let end: f64 = svg[at + 15..].split(' ').next().unwrap().parse().unwrap();
+        assert!(end > 0.0 && end <= 5.0, "{stem}: start-up panel to {end} s");
+        assert!(svg.contains(&format!("the rest, {end} to 20 s")), "{stem}.svg: no panel for the rest");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

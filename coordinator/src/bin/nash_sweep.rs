@@ -58,7 +58,7 @@ fn run(cli: Cli) -> Result<()> {
     std::fs::create_dir_all(&cli.out).with_context(|| format!("creating {}", cli.out.display()))?;
     let csv = cli.out.join("sweep.csv");
     sweep::write_csv(&csv, &params, &rows, &cli.metric).with_context(|| format!("writing {}", csv.display()))?;
-    let title = format!("{}: {} vs {}", base.name, cli.metric, params[0].path);
+    let title = format!("{}: {} against {}", base.name, nash_coordinator::plot::metric_label(&cli.metric), nash_coordinator::plot::parameter_label(&params[0].path));
     let figs = nash_coordinator::plot::write_sweep_figure(&params, &rows, &cli.metric, &title, &cli.out)?;
     for r in &rows {
         let pt: Vec<String> = params.iter().zip(&r.point).map(|(p, v)| format!("{} = {v}", p.path)).collect();
