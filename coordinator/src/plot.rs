@@ -629,7 +629,8 @@ fn draw_sweep<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, xname: &str, yn
     macro_rules! body {
         ($c:expr) => {{
             let mut c = $c;
-            let fx = |v: &f64| if logx { log_or_plain(*v) } else { linx(v) };
+            // A log parameter axis is labelled at the swept values, below.
+            let fx = |v: &f64| if logx { String::new() } else { linx(v) };
             let fy = |v: &f64| if logy { log_label(v) } else { liny(v) };
             c.configure_mesh()
                 .x_desc(xname)
@@ -648,6 +649,17 @@ fn draw_sweep<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, xname: &str, yn
                 c.draw_series(LineSeries::new(v.clone(), col.stroke_width(2))).map_err(fail)?;
                 c.draw_series(v.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(fail)?;
             }
+            if logx {
+                use plotters::style::text_anchor::{HPos, Pos, VPos};
+                let style = TextStyle::from(("sans-serif", 14).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
+                let mut xs: Vec<f64> = pts.iter().map(|p| p.0).collect();
+                xs.sort_by(f64::total_cmp);
+                xs.dedup();
+                for &x in &xs {
+                    c.draw_series([PathElement::new(vec![(x, y0), (x, y1)], RGBColor(225, 225, 225).stroke_width(1))]).map_err(fail)?;
+                    c.draw_series([EmptyElement::at((x, y0)) + Text::new(plain(x), (0, 8), style.clone())]).map_err(fail)?;
+                }
+            }
         }};
     }
     match (logx, logy) {
@@ -663,9 +675,9 @@ fn draw_sweep<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, xname: &str, yn
     Ok(())
 }
 
-/// A swept parameter's value on a log axis: written plainly (σ = 25, 50, 100, ...), since the
-/// ticks of a parameter axis are few and readers know the values they asked for.
-fn log_or_plain(v: f64) -> String {
+/// A swept value under a log axis, written plainly (25, 50, 100, ...) from 1e-3 to 1e5, as the
+/// reader wrote the values asked for.
+fn plain(v: f64) -> String {
     let a = v.abs();
     if (1e-3..1e5).contains(&a) {
         let t = format!("{v:.3}");
