@@ -106,9 +106,9 @@ impl Stepper {
                     let (x, y) = (&mut self.start[..len], &mut self.stage_state[..len]);
                     let [k0, k1, k2, k3] = &self.k;
                     let (k0, k1, k2, k3) = (&k0[..len], &k1[..len], &k2[..len], &k3[..len]);
-                    for c in 0..len {
-                        x[c] += h * (k0[c] + 2.0 * k1[c] + 2.0 * k2[c] + k3[c]);
-                        y[c] = x[c];
+                    for (c, (x, y)) in x.iter_mut().zip(y.iter_mut()).enumerate() {
+                        *x += h * (k0[c] + 2.0 * k1[c] + 2.0 * k2[c] + k3[c]);
+                        *y = *x;
                     }
                     self.stage = 0;
                 }

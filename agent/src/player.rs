@@ -427,13 +427,14 @@ mod tests {
             let c = Consensus::new(0, n, &theta, self_estimate);
             for count in 0..=3 {
                 let y: Vec<f64> = (0..np * n).map(|_| next()).collect();
-                let msgs: Vec<(f64, Estimates)> =
-                    (1..=count).map(|k| (next().abs(), Estimates { player: k, action: (0..n).map(|_| next()).collect(), estimates: (0..np * n).map(|_| next()).collect() })).collect();
+                let msgs: Vec<(f64, Estimates)> = (1..=count)
+                    .map(|k| (next().abs(), Estimates { player: k, action: (0..n).map(|_| next()).collect(), estimates: (0..np * n).map(|_| next()).collect() }))
+                    .collect();
                 let mut out = vec![f64::NAN; np * n];
                 let mut direct = vec![0.0; np * n];
                 c.derivative(&y, msgs.iter().map(|(a, m)| (*a, m)), &mut direct, &mut out);
                 assert!(direct.iter().all(|&d| d == 0.0), "scratch left clean");
-                for j in 0..np {
+                for (j, &theta_j) in theta.iter().enumerate() {
                     for a in 0..n {
                         let k = j * n + a;
                         let want = if j == 0 && self_estimate == SelfEstimate::Measured {
@@ -447,7 +448,7 @@ mod tests {
                                     d = a_ik * (y[k] - m.action[a]);
                                 }
                             }
-                            consensus_derivative(theta[j], disagreement, d)
+                            consensus_derivative(theta_j, disagreement, d)
                         };
                         assert_eq!(out[k].to_bits(), want.to_bits(), "{self_estimate:?}, {count} neighbours, j = {j}, a = {a}");
                     }
