@@ -1,7 +1,8 @@
 //! Twenty players, one process each, on one host whose loopback interface is as Linux sets it up
 //! (no MULTICAST flag), inside a network namespace of the test's own: discovery must find every
 //! participant by unicast (RustDDS probed participant ids 0-11 only; patches/PATCHES.md), and
-//! the run must equal the in-process run bit for bit. Needs root and util-linux `unshare`.
+//! the run must equal the in-process run bit for bit; and once discovered, idle participants are
+//! quiet. Needs root and util-linux `unshare`.
 
 use nash_tests::{in_process_reference, run_in_namespace, temp_dir};
 
@@ -32,5 +33,36 @@ fn twenty_players(tag: &str, processes: &[String]) {
     assert!(st.status.success(), "{tag}: the 20-player run failed: {}\n{}", String::from_utf8_lossy(&st.stderr), &log[log.len().saturating_sub(3000)..]);
     assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the 20-player run differs from the in-process run");
     println!("{tag}: 20 players in {} processes, lo without multicast: {:.1} s from start to end", processes.len(), start.elapsed().as_secs_f64());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Participants that have discovered each other and have nothing to say stay quiet: ten players
+/// waiting for a coordinator, on a loopback without multicast, send only their SPDP
+/// announcements (at most 120 datagrams each per 10 s). RustDDS matched every participant's own
+/// builtin readers as remote ones, which never acknowledge, so its SEDP writers heartbeated all
+/// their readers ten times a second forever and every reader answered (patches/PATCHES.md, 3):
+/// 5,300 datagrams/s for ten participants, 168,000 for fifty, most of two cores.
+#[test]
+fn idle_participants_are_quiet_once_discovered() {
+    let dir = temp_dir("idle10");
+    let scenario = dir.join("ring10.yaml");
+    std::fs::write(&scenario, nash_coordinator::generated::ring_game(10, 0.05)).unwrap();
+    let script = format!(
+        r#"ip link set lo up
+udp() {{ awk '/^Udp:/ {{ getline; print $5; exit }}' /proc/net/snmp; }}
+pids=""
+for p in $(seq 1 10); do "{a}" --scenario "{s}" --player $p --domain-id 6 --startup-timeout 30 2>/dev/null & pids="$pids $!"; done
+sleep 4
+u0=$(udp); sleep 2; u1=$(udp)
+kill $pids; wait
+echo $((u1 - u0))"#,
+        a = nash_tests::binary("nash_agent").display(),
+        s = scenario.display()
+    );
+    let out = std::process::Command::new("unshare").args(["-n", "bash", "-c", &script]).output().expect("unshare (util-linux) is needed");
+    let sent: u64 = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap_or_else(|_| panic!("no count: {}", String::from_utf8_lossy(&out.stderr)));
+    println!("ten idle players, seconds 4-6 after start: {sent} UDP datagrams");
+    // SPDP: at most 10 × 120 in two seconds; the heartbeat storm sent about 10,600.
+    assert!(sent < 2000, "ten idle participants sent {sent} UDP datagrams in 2 s");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -776,8 +776,11 @@ impl DPEventLoop {
     // route falls back to multicast). Reflection in the DiscoveryDB (recognizing
     // our own announcements) is kept; only self send-matching is skipped.
 
+    // The code did not do what the comment above says (nash patch, PATCHES.md).
+    let myself = participant_guid_prefix == self.domain_info.domain_participant_guid.prefix;
+
     // Update local writers, i.e. reader_proxies inside them
-    for (writer_eid, reader_eid, reader_endpoint_set_elem, reader_qos) in &readers_init_list {
+    for (writer_eid, reader_eid, reader_endpoint_set_elem, reader_qos) in readers_init_list.iter().filter(|_| !myself) {
       if let Some(writer) = self.writers.get_mut(writer_eid) {
         debug!("update_discovery_writer - {:?}", writer.topic_name());
 
@@ -896,6 +899,14 @@ impl DPEventLoop {
         },
       })
       .unwrap_or_else(|e| error!("Cannot report participant status: {e:?}"));
+
+    // Our own readers, reflected by discovery, are no send-destination (nash patch,
+    // PATCHES.md): such a reader proxy has no locator and never ACKs, so every reliable writer
+    // of its topic (the SEDP writers in every participant) heartbeated all its readers at the
+    // fast period forever, and each remote reader answered.
+    if remote_reader.reader_proxy.remote_reader_guid.prefix == self.domain_info.domain_participant_guid.prefix {
+      return;
+    }
 
     for writer in self.writers.values_mut() {
       if remote_reader.subscription_topic_data.topic_name() == writer.topic_name() {
