@@ -7,8 +7,15 @@
 //! cases (coordinator + five `nash_agent` processes, shortened to `--horizon`), beside the median
 //! round trip of a ping-pong between two of our nodes measured in the same run, and their ratio;
 //! the peak RSS of every process; and, per round, the CPU time of all processes, their context
-//! switches and the UDP datagrams sent (from /proc). `--qos both` compares the round traffic
+//! switches (from `wait4`) and the UDP datagrams sent (from /proc). `--qos both` compares the round traffic
 //! best effort (what runs use) and reliable, case by case.
+//!
+//! `nash_bench scale`: the same for the generated ring game of N = 5, 10, 20, 50 players, one
+//! `nash_agent` process per player and ten per process: rounds per second and their ratio to
+//! N = 5, start-up until every player joined, peak RSS per process and in all, CPU per round of
+//! the coordinator and of the players, UDP datagrams per round, the in-process µs per round (the
+//! arithmetic alone), and whether each run equals the in-process run bit for bit. Run it under
+//! `unshare -n` (a namespace with only loopback, no multicast flag) for clean UDP counts.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -46,6 +53,23 @@ enum What {
         #[arg(long, default_value = "best-effort", value_parser = ["best-effort", "reliable", "both"])]
         qos: String,
     },
+    /// Distributed rounds per second of the generated ring game for N players, one process per
+    /// player and several per process; start-up, memory, CPU split, datagrams, bit-equality.
+    Scale {
+        /// Player counts N.
+        #[arg(long, value_delimiter = ',', default_value = "5,10,20,50")]
+        players: Vec<usize>,
+        /// Players per `nash_agent` process (1: one process each, the default of a run).
+        #[arg(long, value_delimiter = ',', default_value = "1,10")]
+        per_process: Vec<usize>,
+        /// Rounds × N per run: each run has about this / N rounds (at least 400), so that every
+        /// N takes a similar wall time.
+        #[arg(long, default_value_t = 40000)]
+        round_budget: usize,
+        /// DDS domain for the benchmark processes.
+        #[arg(long, default_value_t = 92)]
+        domain_id: u16,
+    },
     /// The echo side of the ping-pong (started by `distributed`).
     #[command(hide = true)]
     Pong {
@@ -68,6 +92,7 @@ fn main() -> ExitCode {
     let r = match cli.what {
         What::InProcess { scenarios, repeats } => in_process_bench(&scenarios, repeats.max(1)),
         What::Distributed { scenarios, horizon, domain_id, pings, qos } => distributed_bench(&scenarios, horizon, domain_id, pings, &qos),
+        What::Scale { players, per_process, round_budget, domain_id } => scale_bench(&players, &per_process, round_budget, domain_id),
         What::Pong { domain_id } => pong(domain_id),
     };
     match r {
@@ -189,32 +214,16 @@ fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     Ok(p)
 }
 
-/// Peak resident memory (VmHWM) of a live process in kB, from /proc.
-fn peak_rss_kb(pid: u32) -> Option<u64> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    s.lines().find(|l| l.starts_with("VmHWM:"))?.split_whitespace().nth(1)?.parse().ok()
-}
-
-/// CPU time (user + system) [s] and context switches (voluntary + involuntary) of a live
-/// process, summed over its threads, from /proc.
-fn cpu_and_switches(pid: u32) -> Option<(f64, u64)> {
+/// CPU time (user + system) [s] of a live process, all its threads, from /proc (10 ms ticks).
+fn cpu_seconds(pid: u32) -> Option<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     // Fields after the command name (which is in parentheses and may hold spaces).
-    let rest = &stat[stat.rfind(')')? + 2..];
-    let f: Vec<&str> = rest.split_whitespace().collect();
+    let f: Vec<&str> = stat[stat.rfind(')')? + 2..].split_whitespace().collect();
     let ticks = 100.0; // USER_HZ on Linux
-    let cpu = (f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / ticks;
-    let mut switches = 0;
-    for t in std::fs::read_dir(format!("/proc/{pid}/task")).ok()? {
-        let st = std::fs::read_to_string(t.ok()?.path().join("status")).unwrap_or_default();
-        for l in st.lines().filter(|l| l.contains("ctxt_switches:")) {
-            switches += l.split_whitespace().nth(1).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
-        }
-    }
-    Some((cpu, switches))
+    Some((f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / ticks)
 }
 
-/// UDP datagrams sent by this host so far (/proc/net/snmp, `Udp: OutDatagrams`).
+/// UDP datagrams sent in this network namespace so far (/proc/net/snmp, `Udp: OutDatagrams`).
 fn udp_out_datagrams() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/net/snmp").ok()?;
     let mut lines = s.lines().filter(|l| l.starts_with("Udp:"));
@@ -223,70 +232,164 @@ fn udp_out_datagrams() -> Option<u64> {
     vals.split_whitespace().nth(k)?.parse().ok()
 }
 
+/// Does this process share the network namespace of PID 1 (the host's, usually)? Then the UDP
+/// counts include every other process of the host.
+fn in_host_network_namespace() -> bool {
+    let ns = |p: &str| std::fs::read_link(format!("/proc/{p}/ns/net")).ok();
+    ns("self").is_some() && ns("self") == ns("1")
+}
+
+/// What one process used over its whole life, from `wait4` when it was reaped.
+#[derive(Debug, Clone, Copy, Default)]
+struct ProcessUsage {
+    /// Peak resident memory [kB] (ru_maxrss).
+    peak_rss_kb: u64,
+    /// CPU time, user + system, all threads [s].
+    cpu: f64,
+    /// Context switches, voluntary + involuntary.
+    switches: u64,
+    /// CPU time [s] from the moment the coordinator said every player was present (/proc).
+    cpu_running: f64,
+}
+
+/// Waits for child `pid` without blocking: its exit code and usage once it has exited.
+fn reap(pid: u32) -> Option<(i32, ProcessUsage)> {
+    let mut status = 0;
+    // SAFETY: wait4 writes only into the two out-parameters, which live on this stack frame.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    let r = unsafe { libc::wait4(pid as i32, &mut status, libc::WNOHANG, &mut ru) };
+    if r != pid as i32 {
+        return None;
+    }
+    let code = if libc::WIFEXITED(status) { libc::WEXITSTATUS(status) } else { 128 + libc::WTERMSIG(status) };
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    let usage = ProcessUsage { peak_rss_kb: ru.ru_maxrss as u64, cpu: secs(ru.ru_utime) + secs(ru.ru_stime), switches: (ru.ru_nvcsw + ru.ru_nivcsw) as u64, cpu_running: 0.0 };
+    Some((code, usage))
+}
+
 /// What one distributed run measured.
 struct RunFigures {
     summary: serde_json::Value,
-    /// Peak RSS [kB]: the coordinator, then each player.
-    rss: Vec<u64>,
-    /// CPU seconds and context switches of all processes, and UDP datagrams sent, during the run
-    /// (read every 20 ms until each exits, so up to 20 ms of each process's end is missed).
-    cpu: f64,
-    switches: u64,
+    /// Per process, the coordinator first, then each `nash_agent` process.
+    usage: Vec<ProcessUsage>,
+    /// UDP datagrams sent during the whole run, and from the moment every player was present.
     datagrams: u64,
+    datagrams_running: u64,
+    /// From the spawn of the processes to the coordinator's "waiting for N players" (it has
+    /// solved for x* and built its node), and to its "all N players present" (every player
+    /// discovered it and joined) [s].
+    ready_seconds: f64,
+    joined_seconds: f64,
 }
 
-/// One distributed run of `scenario` with the round QoS `qos`; returns its summary and the peak
-/// RSS of every process (read from /proc every 20 ms while they run: VmHWM only grows).
-fn distributed_run(scenario: &std::path::Path, players: usize, domain: u16, out: &std::path::Path, qos: nash_msgs::RoundReliability) -> anyhow::Result<RunFigures> {
+impl RunFigures {
+    fn cpu(&self) -> f64 {
+        self.usage.iter().map(|u| u.cpu).sum()
+    }
+
+    fn switches(&self) -> u64 {
+        self.usage.iter().map(|u| u.switches).sum()
+    }
+}
+
+/// Kills (by pid) whatever child of one run is still alive when the run is abandoned; a child
+/// leaves the list when it is reaped, so no pid that may have been reused is ever signalled.
+struct Children(Vec<Option<u32>>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for pid in self.0.iter().flatten() {
+            // SAFETY: plain syscalls on our own children's pids (not yet reaped, so not reused).
+            unsafe {
+                libc::kill(*pid as i32, libc::SIGKILL);
+                libc::waitpid(*pid as i32, std::ptr::null_mut(), 0);
+            }
+        }
+    }
+}
+
+/// One distributed run of `scenario`: a coordinator and one `nash_agent` per entry of `agents`
+/// (its `--player`: `3`, `1-10`), round QoS `qos`. The coordinator's log is read as it comes: the
+/// instants of "waiting for" and "all players present" give the start-up, and at the second the
+/// CPU of every process and the UDP count are read, so that the running phase can be told from
+/// the start-up. Each process's peak RSS, CPU and context switches come from `wait4`.
+fn distributed_run(scenario: &std::path::Path, agents: &[String], domain: u16, out: &std::path::Path, qos: nash_msgs::RoundReliability) -> anyhow::Result<RunFigures> {
+    use std::io::BufRead;
     use std::process::{Command, Stdio};
+    let env = [("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"), ("NASH_ROUND_QOS", qos.env_value()), ("RUST_LOG", "info,rustdds=error,ros2_client=error")];
+    let started = std::time::Instant::now();
+    let udp0 = udp_out_datagrams().unwrap_or(0);
     let mut coord = Command::new(sibling("nash_coordinator")?)
         .args(["--scenario", scenario.to_str().unwrap(), "--out", out.to_str().unwrap(), "--domain-id", &domain.to_string(), "--quiet", "--no-plots"])
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .env("NASH_ROUND_QOS", qos.env_value())
+        .envs(env)
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()?;
-    let mut agents = Vec::new();
-    for p in 1..=players {
-        agents.push(
-            Command::new(sibling("nash_agent")?)
-                .args(["--scenario", scenario.to_str().unwrap(), "--player", &p.to_string(), "--domain-id", &domain.to_string()])
-                .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-                .env("NASH_ROUND_QOS", qos.env_value())
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()?,
-        );
+    let mut children = Children(vec![Some(coord.id())]);
+    for p in agents {
+        let a = Command::new(sibling("nash_agent")?)
+            .args(["--scenario", scenario.to_str().unwrap(), "--player", p, "--domain-id", &domain.to_string()])
+            .envs(env)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()?;
+        children.0.push(Some(a.id()));
     }
-    let pids: Vec<u32> = std::iter::once(coord.id()).chain(agents.iter().map(|a| a.id())).collect();
-    let mut rss = vec![0u64; pids.len()];
-    let mut usage = vec![(0.0, 0u64); pids.len()];
-    let udp0 = udp_out_datagrams().unwrap_or(0);
-    let st = loop {
+    let pids: Vec<u32> = children.0.iter().flatten().copied().collect();
+    let log = coord.stderr.take().expect("piped");
+    let watched = pids.clone();
+    // (seconds to ready, seconds to joined, CPU of each process and UDP count at joined)
+    let reader = std::thread::spawn(move || {
+        let (mut ready, mut at_join) = (None, None);
+        let mut tail = Vec::new();
+        for line in std::io::BufReader::new(log).lines().map_while(Result::ok) {
+            if ready.is_none() && line.contains("waiting for") {
+                ready = Some(started.elapsed().as_secs_f64());
+            }
+            if at_join.is_none() && line.contains("players present; running") {
+                let t = started.elapsed().as_secs_f64();
+                let cpu: Vec<f64> = watched.iter().map(|&p| cpu_seconds(p).unwrap_or(0.0)).collect();
+                at_join = Some((t, cpu, udp_out_datagrams().unwrap_or(0)));
+            }
+            tail.push(line);
+            if tail.len() > 20 {
+                tail.remove(0);
+            }
+        }
+        (ready, at_join, tail)
+    });
+    let mut usage = vec![None; pids.len()];
+    let mut coordinator_done: Option<std::time::Instant> = None;
+    while usage.iter().any(|u| u.is_none()) {
         for (k, &pid) in pids.iter().enumerate() {
-            if let Some(v) = peak_rss_kb(pid) {
-                rss[k] = rss[k].max(v);
-            }
-            if let Some(u) = cpu_and_switches(pid) {
-                usage[k] = u;
+            if usage[k].is_none() {
+                usage[k] = reap(pid);
+                if usage[k].is_some() {
+                    children.0[k] = None;
+                }
             }
         }
-        if let Some(st) = coord.try_wait()? {
-            break st;
+        if usage[0].is_some() {
+            let since = *coordinator_done.get_or_insert_with(std::time::Instant::now);
+            anyhow::ensure!(since.elapsed() < std::time::Duration::from_secs(30), "players still running 30 s after the coordinator of {} ended", scenario.display());
         }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    };
-    for mut a in agents {
-        let _ = a.wait();
+        std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    let datagrams = udp_out_datagrams().unwrap_or(0).saturating_sub(udp0);
-    anyhow::ensure!(st.success(), "the distributed run of {} failed", scenario.display());
+    let datagrams_end = udp_out_datagrams().unwrap_or(0);
+    let (ready, at_join, tail) = reader.join().expect("log reader");
+    let (code, _) = usage[0].expect("reaped");
+    anyhow::ensure!(code == 0, "the distributed run of {} failed (exit {code}); the coordinator's last lines:\n{}", scenario.display(), tail.join("\n"));
+    let failed: Vec<_> = usage.iter().skip(1).zip(agents).filter(|(u, _)| u.is_some_and(|u| u.0 != 0)).map(|(_, a)| a.clone()).collect();
+    anyhow::ensure!(failed.is_empty(), "the nash_agent of players {failed:?} failed in the run of {}", scenario.display());
+    let (joined, cpu_at_join, udp_at_join) = at_join.ok_or_else(|| anyhow::anyhow!("the coordinator never said that all players were present"))?;
+    let usage = usage.iter().zip(&cpu_at_join).map(|(u, &c)| ProcessUsage { cpu_running: (u.unwrap().1.cpu - c).max(0.0), ..u.unwrap().1 }).collect();
     Ok(RunFigures {
         summary: serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?,
-        rss,
-        cpu: usage.iter().map(|u| u.0).sum(),
-        switches: usage.iter().map(|u| u.1).sum(),
-        datagrams,
+        usage,
+        datagrams: datagrams_end.saturating_sub(udp0),
+        datagrams_running: datagrams_end.saturating_sub(udp_at_join),
+        ready_seconds: ready.unwrap_or(f64::NAN),
+        joined_seconds: joined,
     })
 }
 
@@ -325,13 +428,14 @@ fn distributed_bench(dir: &std::path::Path, horizon: f64, domain: u16, pings: us
         let file = tmp.join(p.file_name().unwrap());
         std::fs::write(&file, &short)?;
         for (q, &k) in kinds.iter().enumerate() {
-            let f = distributed_run(&file, s.players, domain, &tmp.join(&s.name), k)?;
+            let agents: Vec<String> = (1..=s.players).map(|p| p.to_string()).collect();
+            let f = distributed_run(&file, &agents, domain, &tmp.join(&s.name), k)?;
             let sum = &f.summary;
             let rps = sum["rounds_per_second"].as_f64().unwrap_or(f64::NAN);
             let sps = sum["steps_per_second"].as_f64().unwrap_or(f64::NAN);
             let us = 1e6 / rps;
             rates[q].push(rps);
-            let player_mb = f.rss[1..].iter().copied().max().unwrap_or(0) as f64 / 1024.0;
+            let player_mb = f.usage[1..].iter().map(|u| u.peak_rss_kb).max().unwrap_or(0) as f64 / 1024.0;
             rss_players.push(player_mb);
             let rounds = sum["rounds"].as_f64().unwrap_or(f64::NAN);
             println!(
@@ -344,10 +448,10 @@ fn distributed_bench(dir: &std::path::Path, horizon: f64, domain: u16, pings: us
                 us,
                 us / rtt[q],
                 sum["retransmissions"],
-                f.rss[0] as f64 / 1024.0,
+                f.usage[0].peak_rss_kb as f64 / 1024.0,
                 player_mb,
-                f.cpu * 1e6 / rounds,
-                f.switches as f64 / rounds,
+                f.cpu() * 1e6 / rounds,
+                f.switches() as f64 / rounds,
                 f.datagrams as f64 / rounds
             );
         }
@@ -358,6 +462,121 @@ fn distributed_bench(dir: &std::path::Path, horizon: f64, domain: u16, pings: us
     }
     println!("peak RSS of a player: median {:.1} MB, max {:.1} MB", median(rss_players.clone()), rss_players.iter().copied().fold(0.0, f64::max));
     let _ = std::fs::remove_dir_all(&tmp);
+    Ok(())
+}
+
+/// `--player` of each `nash_agent` process: N players, `k` to a process.
+fn player_groups(n: usize, k: usize) -> Vec<String> {
+    (1..=n).step_by(k).map(|a| if k == 1 { a.to_string() } else { format!("{a}-{}", (a + k - 1).min(n)) }).collect()
+}
+
+fn scale_bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) -> anyhow::Result<()> {
+    anyhow::ensure!(!ns.is_empty() && ns.iter().all(|&n| n >= 3), "--players: the ring game needs at least 3 players");
+    anyhow::ensure!(!per_process.is_empty() && per_process.iter().all(|&k| k >= 1), "--per-process: at least 1");
+    let tmp = std::env::temp_dir().join(format!("nash-bench-scale-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp)?;
+    println!("distributed lockstep of the generated ring game (nash_coordinator::generated::ring_game: dim 2, eq16, RISE, RK4 at 1 ms), best effort");
+    println!("start-up: from spawning the processes to every player joined (in brackets: to the coordinator waiting, x* solved and its node up)");
+    println!("RSS: peak, the coordinator, the largest nash_agent process, all processes; CPU and UDP datagrams per round: from every player joined to the end");
+    println!("in-proc: µs per round of the same game in one process, no middleware (the arithmetic: all players and the plant, one core)");
+    if in_host_network_namespace() {
+        println!("note: this runs in the host's network namespace, so the UDP counts include other processes; `unshare -n` gives a clean count");
+    }
+    println!(
+        "{:>3} {:>4} {:>5} {:>6} {:>8} {:>9} {:>6} {:>12} {:>6} {:>8} {:>8} {:>8} {:>10} {:>11} {:>7} {:>7} {:>8} {:>6}",
+        "N",
+        "/pr",
+        "procs",
+        "rounds",
+        "rounds/s",
+        "µs/round",
+        format!("×N={}", ns[0]),
+        "start-up s",
+        "resent",
+        "coord MB",
+        "proc MB",
+        "total MB",
+        "coord µs/r",
+        "player µs/r",
+        "UDP/r",
+        "µs/UDP",
+        "in-proc",
+        "equal"
+    );
+    let mut base: Vec<Option<f64>> = vec![None; per_process.len()];
+    let mut all_equal = true;
+    // What the largest N cost, per hosting: (k, µs/round, coordinator and player CPU µs/round, UDP/round, start-up s, in-process µs/round).
+    let mut last = Vec::new();
+    for &n in ns {
+        let rounds = (budget / n).max(400) / 4 * 4;
+        let horizon = rounds as f64 / 4000.0;
+        let file = tmp.join(format!("ring{n}.yaml"));
+        std::fs::write(&file, nash_coordinator::generated::ring_game(n, horizon))?;
+        // The reference, and the arithmetic alone.
+        let local = tmp.join(format!("ring{n}_in_process"));
+        let st = std::process::Command::new(sibling("nash_coordinator")?)
+            .args(["--scenario", file.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", local.to_str().unwrap()])
+            .stdout(std::process::Stdio::null())
+            .status()?;
+        anyhow::ensure!(st.success(), "the in-process run of ring{n} failed");
+        let reference = std::fs::read(local.join("trajectory.csv"))?;
+        let inproc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(local.join("summary.json"))?)?;
+        let inproc_us = inproc["wall_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6 / (4.0 * inproc["steps"].as_f64().unwrap_or(f64::NAN));
+        last.clear();
+        for (q, &k) in per_process.iter().enumerate() {
+            let k = k.min(n);
+            let groups = player_groups(n, k);
+            let out = tmp.join(format!("ring{n}_by{k}"));
+            let f = distributed_run(&file, &groups, domain, &out, nash_msgs::RoundReliability::BestEffort)?;
+            let equal = std::fs::read(out.join("trajectory.csv"))? == reference;
+            all_equal &= equal;
+            let rps = f.summary["rounds_per_second"].as_f64().unwrap_or(f64::NAN);
+            let r = f.summary["rounds"].as_f64().unwrap_or(f64::NAN);
+            let us = 1e6 / rps;
+            let b = *base[q].get_or_insert(us);
+            let mb = |kb: u64| kb as f64 / 1024.0;
+            let coord_cpu = f.usage[0].cpu_running * 1e6 / r;
+            let player_cpu: f64 = f.usage[1..].iter().map(|u| u.cpu_running).sum::<f64>() * 1e6 / r;
+            let udp = f.datagrams_running as f64 / r;
+            println!(
+                "{:>3} {:>4} {:>5} {:>6} {:>8.0} {:>9.0} {:>6.2} {:>5.2} ({:>4.2}) {:>6} {:>8.1} {:>8.1} {:>8.0} {:>10.0} {:>11.0} {:>7.1} {:>7.1} {:>8.1} {:>6}",
+                n,
+                k,
+                groups.len() + 1,
+                f.summary["rounds"],
+                rps,
+                us,
+                us / b,
+                f.joined_seconds,
+                f.ready_seconds,
+                f.summary["retransmissions"],
+                mb(f.usage[0].peak_rss_kb),
+                mb(f.usage[1..].iter().map(|u| u.peak_rss_kb).max().unwrap_or(0)),
+                mb(f.usage.iter().map(|u| u.peak_rss_kb).sum()),
+                coord_cpu,
+                player_cpu,
+                udp,
+                (coord_cpu + player_cpu) / udp,
+                inproc_us,
+                if equal { "yes" } else { "NO" }
+            );
+            last.push((k, us, coord_cpu, player_cpu, udp, f.joined_seconds, inproc_us));
+        }
+    }
+    let n = ns[ns.len() - 1];
+    println!("where the cost goes at N = {n} (per round, from every player joined to the end):");
+    for (k, us, coord, players, udp, startup, inproc) in last {
+        let cpu = coord + players;
+        println!(
+            "  {k} per process: {us:.0} µs of wall time; {cpu:.0} µs of CPU = coordinator {coord:.0} ({:.0} %) + players {players:.0} ({:.0} %); {udp:.0} UDP datagrams, {:.1} µs of CPU each; the arithmetic alone (in process) {inproc:.0} µs ({:.1} % of the CPU); start-up {startup:.1} s",
+            100.0 * coord / cpu,
+            100.0 * players / cpu,
+            cpu / udp,
+            100.0 * inproc / cpu
+        );
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+    anyhow::ensure!(all_equal, "a distributed run differed from the in-process run (`NO` above)");
     Ok(())
 }
 
