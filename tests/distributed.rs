@@ -231,8 +231,8 @@ fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
     let junk = nash_msgs::publisher::<Garbage>(&mut node, &names.estimates(4).unwrap(), Estimates::type_name(), nash_msgs::Traffic::Round).unwrap();
     let mut k = 0u64;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-        let _ = est.publish(Estimates { run_id: "rogue".into(), player: 1, step: k, stage: 0, action: vec![1e9; 2], estimates: vec![1e9; 10] });
-        let _ = est.publish(Estimates { run_id: String::new(), player: 7, step: k, stage: 0, action: vec![1.0], estimates: vec![] });
+        let _ = est.publish(Estimates { run_id: "rogue".into(), player: 1, step: k, stage: 0, action: vec![1e9; 2], estimates: vec![1e9; 10], stamp: 0.0 });
+        let _ = est.publish(Estimates { run_id: String::new(), player: 7, step: k, stage: 0, action: vec![1.0], estimates: vec![], stamp: 0.0 });
         let _ = meas.publish(Measurement {
             run_id: "rogue".into(),
             player: 2,
@@ -243,10 +243,21 @@ fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
             action: vec![5.0; 2],
             neighbours: vec![1, 3],
             neighbour_actions: vec![5.0; 4],
+            stamp: 0.0,
         });
-        let _ =
-            meas.publish(Measurement { run_id: String::new(), player: 9, step: 0, stage: 9, last: true, t: -1.0, action: vec![], neighbours: vec![], neighbour_actions: vec![] });
-        let _ = ctl.publish(Control { run_id: "rogue".into(), player: 3, step: k, stage: 0, u: vec![1e9; 2], z_hat: vec![0.0; 2], estimates: vec![] });
+        let _ = meas.publish(Measurement {
+            run_id: String::new(),
+            player: 9,
+            step: 0,
+            stage: 9,
+            last: true,
+            t: -1.0,
+            action: vec![],
+            neighbours: vec![],
+            neighbour_actions: vec![],
+            stamp: 0.0,
+        });
+        let _ = ctl.publish(Control { run_id: "rogue".into(), player: 3, step: k, stage: 0, u: vec![1e9; 2], z_hat: vec![0.0; 2], estimates: vec![], stamp: 0.0 });
         let _ = junk.publish(Garbage { a: 7 });
         k += 1;
         std::thread::sleep(Duration::from_millis(5));
@@ -328,7 +339,7 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
             .collect();
         let mut sent = 0;
         while sent < 600 && !s2.load(std::sync::atomic::Ordering::Relaxed) {
-            let big = Estimates { run_id: String::new(), player: 1, step: sent, stage: 0, action: vec![0.0; 2], estimates: vec![1.0; 200_000] };
+            let big = Estimates { run_id: String::new(), player: 1, step: sent, stage: 0, action: vec![0.0; 2], estimates: vec![1.0; 200_000], stamp: 0.0 };
             let _ = pubs[(sent % 2) as usize].publish(big);
             sent += 1;
             std::thread::sleep(Duration::from_millis(2));

@@ -515,6 +515,7 @@ fn impostor_controls_and_measurements_are_refused() {
             u: vec![9.0; 2],
             z_hat: vec![9.0; 2],
             estimates: if round.stage == 0 { vec![9.0; 10] } else { vec![] },
+            stamp: 0.0,
         };
         sim.coordinator.handle_control(now, 1, rogue, c);
         let m = Measurement {
@@ -527,6 +528,7 @@ fn impostor_controls_and_measurements_are_refused() {
             action: vec![7.0; 2],
             neighbours: vec![2, 4],
             neighbour_actions: vec![7.0; 4],
+            stamp: 0.0,
         };
         sim.players[2].handle_measurement(now, rogue, m);
         forged += 2;
@@ -581,9 +583,12 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                         rogue,
                         Join { run_id: id, player, scenario_hash: if g.chance(0.5) { s.hash.clone() } else { "x".into() }, node_name: "rogue".into() },
                     ),
-                    1 => {
-                        sim.coordinator.handle_control(now, target, rogue, Control { run_id: id, player, step, stage, u: vec(&mut g), z_hat: vec(&mut g), estimates: vec(&mut g) })
-                    }
+                    1 => sim.coordinator.handle_control(
+                        now,
+                        target,
+                        rogue,
+                        Control { run_id: id, player, step, stage, u: vec(&mut g), z_hat: vec(&mut g), estimates: vec(&mut g), stamp: 0.0 },
+                    ),
                     2 => sim.players[target].handle_measurement(
                         now,
                         rogue,
@@ -597,6 +602,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                             action: vec(&mut g),
                             neighbours: (0..len(&mut g)).map(|_| g.below(7) as u32).collect(),
                             neighbour_actions: vec(&mut g),
+                            stamp: 0.0,
                         },
                     ),
                     3 => {
@@ -623,9 +629,17 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                         let k = sim.neighbours[target][0];
                         let r = sim.coordinator.lockstep().round();
                         let e = if g.chance(0.5) {
-                            Estimates { run_id: id, player: k as u32 + 1, step: r.step, stage: r.stage as u8, action: vec![7.0; s.dim], estimates: vec![7.0; s.players * s.dim] }
+                            Estimates {
+                                run_id: id,
+                                player: k as u32 + 1,
+                                step: r.step,
+                                stage: r.stage as u8,
+                                action: vec![7.0; s.dim],
+                                estimates: vec![7.0; s.players * s.dim],
+                                stamp: 0.0,
+                            }
                         } else {
-                            Estimates { run_id: id, player: player.max(1), step, stage, action: vec![f64::NAN; s.dim], estimates: vec(&mut g) }
+                            Estimates { run_id: id, player: player.max(1), step, stage, action: vec![f64::NAN; s.dim], estimates: vec(&mut g), stamp: 0.0 }
                         };
                         sim.players[target].handle_estimates(now, Some(rogue), k, e);
                     }

@@ -374,6 +374,7 @@ impl PlayerProtocol {
                     stage: self.expected.1,
                     action: e.action,
                     estimates: e.estimates,
+                    stamp: 0.0,
                 };
                 self.own_estimates = Some(m.clone());
                 m
@@ -510,7 +511,7 @@ impl PlayerProtocol {
             Err(e) => return self.end(PlayerOutcome::Stage { round: r, message: e.to_string() }),
         };
         let estimates = if r.1 == 0 { self.player.estimates(&m.action).estimates } else { Vec::new() };
-        let control = Control { run_id: m.run_id.clone(), player: self.me, step: r.0, stage: r.1, u: c.u, z_hat: c.z_hat, estimates };
+        let control = Control { run_id: m.run_id.clone(), player: self.me, step: r.0, stage: r.1, u: c.u, z_hat: c.z_hat, estimates, stamp: 0.0 };
         self.out.push_back(PlayerTransmit::Control(control.clone()));
         self.last_control = Some(control);
         self.last_action = m.action;

@@ -511,6 +511,7 @@ impl CoordinatorProtocol {
                 action: x[i * n..(i + 1) * n].to_vec(),
                 neighbours: nb.clone(),
                 neighbour_actions: nb.iter().flat_map(|&k| x[(k as usize - 1) * n..k as usize * n].iter().copied()).collect(),
+                stamp: 0.0,
             };
             self.out.push_back(CoordinatorTransmit::Measurement(i, m));
         }

@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Measurement.msg"
   "msg/Estimates.msg"
   "msg/Control.msg"
+  "msg/Report.msg"
 )
 
 ament_export_dependencies(rosidl_default_runtime)

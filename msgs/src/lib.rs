@@ -51,15 +51,24 @@ wire_message!(
     Measurement: "Measurement" {
         run_id: String, player: u32, step: u64, stage: u8, last: bool, t: f64, action: Vec<f64>,
         neighbours: Vec<u32>, neighbour_actions: Vec<f64>,
+        /// The sender's clock when it sent the message (seconds since the UNIX epoch; 0 in lockstep runs).
+        stamp: f64,
     }
 );
 wire_message!(
     /// `nash_msgs/msg/Estimates`: a player's action and consensus estimates, to its neighbours.
-    Estimates: "Estimates" { run_id: String, player: u32, step: u64, stage: u8, action: Vec<f64>, estimates: Vec<f64> }
+    Estimates: "Estimates" { run_id: String, player: u32, step: u64, stage: u8, action: Vec<f64>, estimates: Vec<f64>, stamp: f64 }
 );
 wire_message!(
     /// `nash_msgs/msg/Control`: a player's control input and observer estimate, to the coordinator.
-    Control: "Control" { run_id: String, player: u32, step: u64, stage: u8, u: Vec<f64>, z_hat: Vec<f64>, estimates: Vec<f64> }
+    Control: "Control" { run_id: String, player: u32, step: u64, stage: u8, u: Vec<f64>, z_hat: Vec<f64>, estimates: Vec<f64>, stamp: f64 }
+);
+wire_message!(
+    /// `nash_msgs/msg/Report`: a player's real-time statistics, to the coordinator.
+    Report: "Report" {
+        run_id: String, player: u32, ticks: u64, overruns: u64, stale_neighbour_ticks: u64,
+        measurement_ages: Vec<u32>, estimates_ages: Vec<u32>, measurement_age_max: f64, estimates_age_max: f64, stamp: f64,
+    }
 );
 
 /// The DDS participant a message came from (the 12-byte GUID prefix of its writer): what the
@@ -180,6 +189,10 @@ impl Names {
     }
     pub fn control(&self, player: usize) -> Result<Name, NameError> {
         Name::new(&self.player_ns(player), "control")
+    }
+    /// Player i's real-time statistics (`--mode realtime`).
+    pub fn report(&self, player: usize) -> Result<Name, NameError> {
+        Name::new(&self.player_ns(player), "report")
     }
     pub fn join(&self) -> Result<Name, NameError> {
         Name::new(&self.namespace, "join")
@@ -416,8 +429,9 @@ mod tests {
         check(Measurement::TYPE, Measurement::FIELDS);
         check(Estimates::TYPE, Estimates::FIELDS);
         check(Control::TYPE, Control::FIELDS);
+        check(Report::TYPE, Report::FIELDS);
         let dir = format!("{}/nash_msgs/msg", env!("CARGO_MANIFEST_DIR"));
-        assert_eq!(std::fs::read_dir(dir).unwrap().count(), 5, "every .msg file has a Rust type here");
+        assert_eq!(std::fs::read_dir(dir).unwrap().count(), 6, "every .msg file has a Rust type here");
     }
 
     /// Every decoder of our messages, fed random, truncated and mutated bytes (a fixed budget of
@@ -441,6 +455,7 @@ mod tests {
                 .unwrap(),
             to_vec::<_, Le>(&Estimates { run_id: "r".into(), player: 1, action: vec![1.0; 2], estimates: vec![0.5; 10], ..Default::default() }).unwrap(),
             to_vec::<_, Le>(&Control { run_id: "r".into(), player: 1, u: vec![1.0; 2], z_hat: vec![0.0; 2], estimates: vec![0.5; 10], ..Default::default() }).unwrap(),
+            to_vec::<_, Le>(&Report { run_id: "r".into(), player: 1, measurement_ages: vec![3; 8], estimates_ages: vec![1; 8], ..Default::default() }).unwrap(),
         ];
         fn all(bytes: &[u8]) {
             let _ = from_bytes::<Join, Le>(bytes);
@@ -448,6 +463,7 @@ mod tests {
             let _ = from_bytes::<Measurement, Le>(bytes);
             let _ = from_bytes::<Estimates, Le>(bytes);
             let _ = from_bytes::<Control, Le>(bytes);
+            let _ = from_bytes::<Report, Le>(bytes);
             let _ = from_bytes::<Clock, Le>(bytes);
         }
         for k in 0..20_000u64 {
@@ -530,6 +546,7 @@ pub fn ros2msg_schema(type_name: &str) -> Option<&'static str> {
         "nash_msgs/msg/Measurement" => include_str!("../nash_msgs/msg/Measurement.msg"),
         "nash_msgs/msg/Estimates" => include_str!("../nash_msgs/msg/Estimates.msg"),
         "nash_msgs/msg/Control" => include_str!("../nash_msgs/msg/Control.msg"),
+        "nash_msgs/msg/Report" => include_str!("../nash_msgs/msg/Report.msg"),
         "rosgraph_msgs/msg/Clock" => concat!(
             "builtin_interfaces/Time clock\n",
             "================================================================================\n",

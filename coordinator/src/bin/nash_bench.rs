@@ -609,7 +609,7 @@ fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> any
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
         while rtts.len() < count {
             anyhow::ensure!(std::time::Instant::now() < deadline, "ping-pong did not finish within 60 s");
-            let msg = Estimates { run_id: "bench".into(), player: 1, step: k, stage: 0, action: vec![0.5; 2], estimates: vec![0.25; 10] };
+            let msg = Estimates { run_id: "bench".into(), player: 1, step: k, stage: 0, action: vec![0.5; 2], estimates: vec![0.25; 10], stamp: 0.0 };
             let t0 = std::time::Instant::now();
             let _ = ping.publish(msg);
             // Wait for the echo of k (at start-up, until the endpoints match, resend every 20 ms).
@@ -619,7 +619,7 @@ fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> any
                     Ok(Some(_)) => continue,
                     Ok(None) => anyhow::bail!("pong stream ended"),
                     Err(_) => {
-                        let _ = ping.publish(Estimates { run_id: "bench".into(), player: 1, step: k, stage: 0, action: vec![0.5; 2], estimates: vec![0.25; 10] });
+                        let _ = ping.publish(Estimates { run_id: "bench".into(), player: 1, step: k, stage: 0, action: vec![0.5; 2], estimates: vec![0.25; 10], stamp: 0.0 });
                     }
                 }
             }
@@ -629,7 +629,7 @@ fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> any
             }
             k += 1;
         }
-        let _ = ping.publish(Estimates { run_id: "bench".into(), player: 1, step: u64::MAX, stage: 0, action: vec![], estimates: vec![] });
+        let _ = ping.publish(Estimates { run_id: "bench".into(), player: 1, step: u64::MAX, stage: 0, action: vec![], estimates: vec![], stamp: 0.0 });
         tokio::time::sleep(std::time::Duration::from_millis(100)).await;
         rtts.sort_by(|a, b| a.total_cmp(b));
         let q = |f: f64| rtts[((rtts.len() - 1) as f64 * f) as usize];

@@ -10,3 +10,4 @@ float64[] action       # x_i as last measured: at the previous round (x_i(0) for
 float64[] estimates    # y_i = (y_i1, ..., y_iN) at this round, N*n values, player-major; y_ii is
                        # x_i as last measured under `self_estimate: measured` (the receiver uses
                        # this round's measured x_i there), the estimator's own state under `literal`
+float64 stamp          # the sender's clock when it sent this (s since the UNIX epoch; 0 in lockstep runs)

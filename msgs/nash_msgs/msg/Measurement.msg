@@ -11,3 +11,4 @@ float64 t              # the stage's time [s]
 float64[] action       # x_i, n values
 uint32[] neighbours     # 1-based neighbours of the player, in the order of neighbour_actions
 float64[] neighbour_actions  # x_k of each neighbour k, n values each, neighbour-major
+float64 stamp          # the sender's clock when it sent this (s since the UNIX epoch; 0 in lockstep runs)
