@@ -55,6 +55,23 @@ struct RawScenario {
     integration: RawIntegration,
     #[serde(default)]
     self_estimate: SelfEstimate,
+    /// Settings of a real-time run (`--mode realtime`); ignored by lockstep and in-process runs.
+    #[serde(default)]
+    realtime: RawRealtime,
+}
+
+/// The `realtime:` section: every field optional (README, "Real time").
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRealtime {
+    /// Each player's timer rate [Hz]: one value, or one per player.
+    rate: Option<PerPlayer>,
+    /// How often the plant publishes each player's measurement [Hz].
+    measurement_rate: Option<f64>,
+    /// A neighbour's latest estimates older than this [s] count as a lost link for the tick.
+    staleness: Option<f64>,
+    /// A player silent this long [s] has its control input set to zero.
+    hold: Option<f64>,
 }
 
 /// Exactly one of the two.
@@ -261,6 +278,31 @@ impl Schedule {
     }
 }
 
+/// Settings of a real-time run (README, "Real time"), validated.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Realtime {
+    /// Each player's timer rate [Hz].
+    pub rate: Vec<f64>,
+    /// The plant's measurement rate [Hz].
+    pub measurement_rate: f64,
+    /// Staleness limit of a neighbour's estimates [s].
+    pub staleness: f64,
+    /// Hold time of a silent player's control input [s].
+    pub hold: f64,
+}
+
+/// The default player timer rate [Hz]. The PI observer's default gains place both its poles at
+/// σ k1 / 2 = 200 rad/s (s² + σk1 s + σ²k2 = (s + 200)²); at 500 Hz a tick is 0.4 / 200 rad/s,
+/// well inside the region where a zero-order hold barely moves those poles, while 200 Hz (1.0)
+/// is at its edge (README, "Real time": the measured rates).
+pub const DEFAULT_RATE: f64 = 500.0;
+/// The default measurement rate [Hz]: one per millisecond, the scenarios' dt.
+pub const DEFAULT_MEASUREMENT_RATE: f64 = 1000.0;
+/// The default staleness limit [s]: ten ticks at 200 Hz.
+pub const DEFAULT_STALENESS: f64 = 0.05;
+/// The default hold time [s].
+pub const DEFAULT_HOLD: f64 = 0.5;
+
 /// Integrator settings.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Integration {
@@ -308,6 +350,7 @@ pub struct Scenario {
     pub schedule: Schedule,
     pub integration: Integration,
     pub self_estimate: SelfEstimate,
+    pub realtime: Realtime,
 }
 
 /// What player `index` may know: its own cost, gains and neighbours, N and n.
@@ -813,6 +856,24 @@ impl Validator<'_> {
             ));
         }
 
+        let rt = &raw.realtime;
+        let rate = match &rt.rate {
+            None => vec![DEFAULT_RATE; n],
+            Some(_) => self.per_player("realtime.rate", rt.rate.as_ref(), n)?,
+        };
+        for (i, &r) in rate.iter().enumerate() {
+            if !(r.is_finite() && (1.0..=100_000.0).contains(&r)) {
+                return Err(self.err("realtime.rate", format!("player {}: {r} Hz is not a timer rate (1 to 100000 Hz)", i + 1)));
+            }
+        }
+        let measurement_rate = rt.measurement_rate.unwrap_or(DEFAULT_MEASUREMENT_RATE);
+        if !(measurement_rate.is_finite() && (1.0..=100_000.0).contains(&measurement_rate)) {
+            return Err(self.err("realtime.measurement_rate", format!("{measurement_rate} Hz is not a rate (1 to 100000 Hz)")));
+        }
+        let staleness = self.positive("realtime.staleness", rt.staleness.unwrap_or(DEFAULT_STALENESS))?;
+        let hold = self.positive("realtime.hold", rt.hold.unwrap_or(DEFAULT_HOLD))?;
+        let realtime = Realtime { rate, measurement_rate, staleness, hold };
+
         Ok(Scenario {
             name: raw.name.clone().unwrap_or_else(|| Path::new(self.file).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scenario".into())),
             file: None,
@@ -831,6 +892,7 @@ impl Validator<'_> {
             schedule: Schedule { outages },
             integration: Integration { method: it.method, dt, horizon, steps, output_stride: stride_f as u64, period },
             self_estimate: raw.self_estimate,
+            realtime,
         })
     }
 
