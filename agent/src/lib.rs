@@ -15,6 +15,7 @@ pub mod integrator;
 pub mod player;
 pub mod program;
 pub mod protocol;
+pub mod realtime;
 pub mod scenario;
 
 pub use game::{Cost, Game, NashEquilibrium};

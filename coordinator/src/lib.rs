@@ -9,6 +9,7 @@ pub mod lockstep;
 pub mod plant;
 pub mod plot;
 pub mod protocol;
+pub mod realtime;
 pub mod record;
 pub mod report;
 pub mod sweep;

@@ -173,6 +173,7 @@ impl Recorder {
             retransmissions: None,
             real_time_factor_achieved: None,
             pacing: None,
+            realtime: None,
             failure: None,
         }
     }
@@ -257,6 +258,9 @@ pub struct Summary {
     pub real_time_factor_achieved: Option<f64>,
     /// `--real-time-factor`: what was asked, how many steps began late, the largest lag.
     pub pacing: Option<crate::protocol::Pacing>,
+    /// A real-time run (`--mode realtime`): message ages, stale ticks, timer overruns, silences.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<crate::realtime::RealtimeSummary>,
     /// Why a run ended early.
     pub failure: Option<String>,
 }

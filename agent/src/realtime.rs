@@ -1,0 +1,550 @@
+//! The player's side of a real-time run (`--mode realtime`), as a deterministic state machine
+//! with no I/O and no clock of its own: it takes received messages and timer ticks, each with
+//! the time it happens at on the clock every node shares (seconds; CLOCK_REALTIME in the
+//! shells, virtual time in the tests), and hands back what to publish
+//! ([`RealtimePlayer::poll_transmit`]) and when it next needs a tick
+//! ([`RealtimePlayer::poll_timeout`]).
+//!
+//! Nobody waits for anybody. At every tick of its timer (its own rate) the player takes the
+//! latest measurement of its action x_i and the latest estimates y_k of each neighbour, holds
+//! them over the interval since its last tick, and integrates its consensus estimator and
+//! observer over that interval in steps of the scenario's dt (the same [`Player`] equations as
+//! a lockstep run: eq9 or eq12); then it publishes its estimates and its control input (eq8 =
+//! eq11) at its new state. A neighbour whose latest estimates are older than the staleness limit
+//! counts as a lost link for the tick (the paper's communication loss, a_ik = 0), and the
+//! scenario's outage windows apply on top. Every message carries the sender's stamp, so that a
+//! receiver knows its age.
+
+use std::collections::VecDeque;
+
+use nash_msgs::{phase, Control, Estimates as EstimatesMsg, Join, Measurement, Peer, Report, RunStatus};
+use tracing::{info, warn};
+
+use crate::integrator::Stepper;
+use crate::player::{ControlInput, Estimates, Player};
+use crate::scenario::{Method, PlayerSpec, SelfEstimate};
+
+/// Ages of messages (receiver's clock minus sender's stamp), in a histogram of
+/// [`AgeHistogram::PER_OCTAVE`] bins per octave from 1 µs: bin b holds [2^(b/8), 2^((b+1)/8)) µs
+/// (bin 0 also everything below 1 µs, the last bin everything above ~16 s).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AgeHistogram {
+    pub bins: Vec<u32>,
+    pub max: f64,
+}
+
+impl AgeHistogram {
+    pub const PER_OCTAVE: f64 = 8.0;
+    pub const BINS: usize = 8 * 24;
+
+    pub fn add(&mut self, age: f64) {
+        let us = (age * 1e6).max(1.0);
+        let b = ((us.log2() * Self::PER_OCTAVE) as usize).min(Self::BINS - 1);
+        if self.bins.len() <= b {
+            self.bins.resize(b + 1, 0);
+        }
+        self.bins[b] = self.bins[b].saturating_add(1);
+        self.max = self.max.max(age);
+    }
+
+    /// Adds another histogram's counts (and its max).
+    pub fn merge(&mut self, bins: &[u32], max: f64) {
+        if self.bins.len() < bins.len() {
+            self.bins.resize(bins.len().min(Self::BINS), 0);
+        }
+        for (a, &b) in self.bins.iter_mut().zip(bins) {
+            *a = a.saturating_add(b);
+        }
+        self.max = self.max.max(max);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.bins.iter().map(|&c| c as u64).sum()
+    }
+
+    /// The q-quantile [s], as the geometric middle of its bin (within 4.4 % of the true value);
+    /// None when empty.
+    pub fn quantile(&self, q: f64) -> Option<f64> {
+        let n = self.count();
+        if n == 0 {
+            return None;
+        }
+        let rank = ((q * n as f64).ceil() as u64).clamp(1, n);
+        let mut seen = 0;
+        for (b, &c) in self.bins.iter().enumerate() {
+            seen += c as u64;
+            if seen >= rank {
+                let mid = 2f64.powf((b as f64 + 0.5) / Self::PER_OCTAVE) * 1e-6;
+                return Some(mid.min(self.max));
+            }
+        }
+        Some(self.max)
+    }
+}
+
+/// What a real-time player needs besides its [`PlayerSpec`]. Times in seconds.
+#[derive(Debug, Clone)]
+pub struct RealtimePlayerConfig {
+    pub scenario_hash: String,
+    pub node_name: String,
+    /// Join only this run (default: the run of any coordinator with the same scenario).
+    pub run_id: Option<String>,
+    /// This player's own DDS participant: it is admitted when the coordinator lists it.
+    pub me: Peer,
+    /// The timer rate [Hz].
+    pub rate: f64,
+    /// A neighbour's latest estimates older than this count as a lost link for the tick.
+    pub staleness: f64,
+    /// The coordinator silent this long while running ends the player.
+    pub timeout: f64,
+    /// Not admitted within this time ends the player.
+    pub startup_timeout: f64,
+    pub join_interval: f64,
+    /// How often to send the coordinator a [`Report`].
+    pub report_interval: f64,
+}
+
+/// Something to publish.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RealtimeTransmit {
+    Join(Join),
+    Estimates(EstimatesMsg),
+    Control(Control),
+    Report(Report),
+}
+
+/// How a real-time player ended.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RealtimeOutcome {
+    #[error("run {run_id} done at t = {t} (||x - x*|| = {ne_error:.3e})")]
+    Done { run_id: String, t: f64, ne_error: f64 },
+    #[error("the coordinator ended the run: {0}")]
+    CoordinatorFailed(String),
+    #[error("no coordinator admitted this player within {0} s")]
+    NotAdmitted(f64),
+    #[error("the coordinator has been silent for {0} s; it is gone")]
+    CoordinatorSilent(f64),
+    #[error("at t = {t} s: {message}")]
+    Stage { t: f64, message: String },
+}
+
+/// The counters a real-time player reports.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RealtimeCounts {
+    pub ticks: u64,
+    /// Ticks that fired a whole period or more after they were due.
+    pub overruns: u64,
+    /// (tick, neighbour) pairs whose latest estimates were older than the staleness limit (or
+    /// missing): a lost link for that tick.
+    pub stale_neighbour_ticks: u64,
+    pub received: u64,
+    pub refused: u64,
+    pub measurement_ages: AgeHistogram,
+    pub estimates_ages: AgeHistogram,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    Joining,
+    Running,
+    Ended,
+}
+
+/// The integration clock, set at the first tick that holds a measurement: the plant time
+/// `t0` at our clock's `at`, and the steps integrated since.
+#[derive(Debug, Clone, Copy)]
+struct Clock {
+    t0: f64,
+    at: f64,
+    steps: u64,
+}
+
+/// Sub-steps per tick at most: a process suspended longer is not integrated through its
+/// absence (the clock jumps, and the tick counts as an overrun).
+const MAX_STEPS_PER_TICK: u64 = 10_000;
+
+/// One player's real-time machine.
+pub struct RealtimePlayer {
+    player: Player,
+    cfg: RealtimePlayerConfig,
+    me: u32,
+    index: usize,
+    dim: usize,
+    players: usize,
+    method: Method,
+    dt: f64,
+    self_estimate: SelfEstimate,
+    neighbours: Vec<usize>,
+    period: f64,
+    phase: Phase,
+    run_id: Option<String>,
+    coordinator: Option<Peer>,
+    roster: Vec<Peer>,
+    measurement: Option<Measurement>,
+    /// Each neighbour's latest estimates (indexed like `neighbours`).
+    latest: Vec<Option<EstimatesMsg>>,
+    clock: Option<Clock>,
+    next_tick: f64,
+    began: f64,
+    last_heard: f64,
+    next_join: f64,
+    next_report: f64,
+    outcome: Option<RealtimeOutcome>,
+    out: VecDeque<RealtimeTransmit>,
+    /// Scratch: the neighbour messages of a stage, and the control input.
+    received: Vec<Estimates>,
+    control: ControlInput,
+    pub counts: RealtimeCounts,
+}
+
+impl RealtimePlayer {
+    pub fn new(spec: PlayerSpec, cfg: RealtimePlayerConfig, now: f64) -> RealtimePlayer {
+        let neighbours: Vec<usize> = spec.neighbours.iter().map(|&(k, _)| k).collect();
+        RealtimePlayer {
+            me: (spec.index + 1) as u32,
+            index: spec.index,
+            dim: spec.dim,
+            players: spec.players,
+            method: spec.method,
+            dt: spec.dt,
+            self_estimate: spec.self_estimate,
+            latest: vec![None; neighbours.len()],
+            neighbours,
+            period: 1.0 / cfg.rate,
+            player: Player::new(spec),
+            run_id: cfg.run_id.clone(),
+            phase: Phase::Joining,
+            coordinator: None,
+            roster: Vec::new(),
+            measurement: None,
+            clock: None,
+            next_tick: now,
+            began: now,
+            last_heard: now,
+            next_join: now,
+            next_report: now,
+            outcome: None,
+            out: VecDeque::new(),
+            received: Vec::new(),
+            control: ControlInput { player: 0, u: Vec::new(), z_hat: Vec::new() },
+            counts: RealtimeCounts::default(),
+            cfg,
+        }
+    }
+
+    pub fn player_number(&self) -> u32 {
+        self.me
+    }
+
+    pub fn poll_transmit(&mut self) -> Option<RealtimeTransmit> {
+        self.out.pop_front()
+    }
+
+    /// When [`RealtimePlayer::handle_timeout`] must be called next (None: ended).
+    pub fn poll_timeout(&self) -> Option<f64> {
+        match self.phase {
+            Phase::Ended => None,
+            Phase::Joining => Some(self.next_join.min(self.began + self.cfg.startup_timeout)),
+            Phase::Running => Some(self.next_tick.min(self.next_report).min(self.last_heard + self.cfg.timeout)),
+        }
+    }
+
+    pub fn outcome(&self) -> Option<&RealtimeOutcome> {
+        self.outcome.as_ref()
+    }
+
+    pub fn is_running(&self) -> bool {
+        self.phase == Phase::Running
+    }
+
+    fn end(&mut self, now: f64, o: RealtimeOutcome) {
+        if self.phase == Phase::Running {
+            // The last statistics, for the coordinator's summary.
+            self.push_report(now);
+        }
+        if self.outcome.is_none() {
+            self.outcome = Some(o);
+        }
+        self.phase = Phase::Ended;
+    }
+
+    fn refuse(&mut self, why: String) {
+        self.counts.refused += 1;
+        warn!("player {}: {why}", self.me);
+    }
+
+    pub fn handle_malformed(&mut self, topic: &str, error: &str) {
+        self.refuse(format!("malformed message on {topic} refused: {error}"));
+    }
+
+    /// Timers: the Join while not admitted, the player's own tick, the report, the timeouts.
+    pub fn handle_timeout(&mut self, now: f64) {
+        match self.phase {
+            Phase::Ended => {}
+            Phase::Joining => {
+                if now >= self.began + self.cfg.startup_timeout {
+                    return self.end(now, RealtimeOutcome::NotAdmitted(self.cfg.startup_timeout));
+                }
+                if now >= self.next_join {
+                    if let Some(run_id) = self.run_id.clone() {
+                        self.out.push_back(RealtimeTransmit::Join(Join {
+                            run_id,
+                            player: self.me,
+                            scenario_hash: self.cfg.scenario_hash.clone(),
+                            node_name: self.cfg.node_name.clone(),
+                        }));
+                    }
+                    self.next_join = now + self.cfg.join_interval;
+                }
+            }
+            Phase::Running => {
+                if now >= self.last_heard + self.cfg.timeout {
+                    return self.end(now, RealtimeOutcome::CoordinatorSilent(self.cfg.timeout));
+                }
+                if now >= self.next_tick {
+                    self.tick(now);
+                }
+                if now >= self.next_report {
+                    self.push_report(now);
+                    self.next_report = now + self.cfg.report_interval;
+                }
+            }
+        }
+    }
+
+    fn push_report(&mut self, now: f64) {
+        let c = &self.counts;
+        self.out.push_back(RealtimeTransmit::Report(Report {
+            run_id: self.run_id.clone().unwrap_or_default(),
+            player: self.me,
+            ticks: c.ticks,
+            overruns: c.overruns,
+            stale_neighbour_ticks: c.stale_neighbour_ticks,
+            measurement_ages: c.measurement_ages.bins.clone(),
+            estimates_ages: c.estimates_ages.bins.clone(),
+            measurement_age_max: c.measurement_ages.max,
+            estimates_age_max: c.estimates_ages.max,
+            stamp: now,
+        }));
+    }
+
+    /// A message on `<ns>/status`.
+    pub fn handle_status(&mut self, now: f64, from: Peer, st: RunStatus) {
+        if self.phase == Phase::Ended || st.scenario_hash != self.cfg.scenario_hash {
+            return;
+        }
+        match &self.run_id {
+            None => {
+                info!("player {}: joining run {}", self.me, st.run_id);
+                self.run_id = Some(st.run_id.clone());
+                self.next_join = now;
+            }
+            Some(id) if *id != st.run_id => return,
+            _ => {}
+        }
+        match self.coordinator {
+            None => self.coordinator = Some(from),
+            Some(c) if c != from => return self.refuse(format!("status of run {} from participant {from} refused: the coordinator is {c}", st.run_id)),
+            _ => {}
+        }
+        self.counts.received += 1;
+        self.last_heard = now;
+        if st.participants.len() == self.players {
+            // Updated at every status: a restarted player comes back as a new participant.
+            self.roster = st.participants.iter().map(|p| Peer::parse_hex(p).unwrap_or_default()).collect();
+        }
+        match st.phase.as_str() {
+            phase::RUNNING if self.phase == Phase::Joining && self.roster.get(self.index) == Some(&self.cfg.me) => {
+                info!("player {}: admitted at t = {:.3} s; ticking at {} Hz", self.me, st.t, self.cfg.rate);
+                self.phase = Phase::Running;
+                self.next_tick = now;
+                self.next_report = now + self.cfg.report_interval;
+            }
+            phase::DONE if self.phase == Phase::Running => self.end(now, RealtimeOutcome::Done { run_id: st.run_id, t: st.t, ne_error: st.ne_error }),
+            phase::FAILED => self.end(now, RealtimeOutcome::CoordinatorFailed(st.message)),
+            _ => {}
+        }
+    }
+
+    /// A message on `<ns>/player_<i>/measured_action`: the latest is kept.
+    pub fn handle_measurement(&mut self, now: f64, from: Peer, m: Measurement) {
+        if self.phase == Phase::Ended || self.coordinator != Some(from) || self.run_id.as_deref() != Some(m.run_id.as_str()) {
+            return;
+        }
+        let (n, k) = (self.dim, self.neighbours.len());
+        let neighbours_ok = m.neighbours.len() == k && m.neighbours.iter().zip(&self.neighbours).all(|(&a, &b)| a as usize == b + 1);
+        if m.player != self.me || m.action.len() != n || !neighbours_ok || m.neighbour_actions.len() != k * n || m.action.iter().chain(&m.neighbour_actions).any(|v| !v.is_finite())
+        {
+            return self.refuse(format!("malformed measurement refused (player {}, {} values)", m.player, m.action.len()));
+        }
+        self.counts.received += 1;
+        self.last_heard = now;
+        if self.measurement.as_ref().is_none_or(|h| m.stamp > h.stamp) {
+            self.measurement = Some(m);
+        }
+    }
+
+    /// A message on neighbour `from_player`'s (zero-based) estimates topic, from participant
+    /// `from` (None: handed over by this process's own node): the latest is kept, and only from
+    /// the participant the coordinator lists for that player.
+    pub fn handle_estimates(&mut self, _now: f64, from: Option<Peer>, from_player: usize, e: EstimatesMsg) {
+        if self.phase == Phase::Ended {
+            return;
+        }
+        if let Some(f) = from {
+            if self.roster.get(from_player) != Some(&f) {
+                self.counts.refused += 1;
+                return;
+            }
+        }
+        let Some(slot) = self.neighbours.iter().position(|&k| k == from_player) else {
+            return self.refuse(format!("estimates of player {} refused: not a neighbour", from_player + 1));
+        };
+        let nd = self.players * self.dim;
+        if self.run_id.as_deref() != Some(e.run_id.as_str())
+            || e.player as usize != from_player + 1
+            || e.estimates.len() != nd
+            || e.action.len() != self.dim
+            || e.estimates.iter().any(|v| !v.is_finite())
+        {
+            return self.refuse(format!("estimates on player {}'s topic refused (run `{}`, player {}, {} estimates)", from_player + 1, e.run_id, e.player, e.estimates.len()));
+        }
+        self.counts.received += 1;
+        if self.latest[slot].as_ref().is_none_or(|h| e.stamp > h.stamp) {
+            self.latest[slot] = Some(e);
+        }
+    }
+
+    /// The neighbours' messages for a stage at plant time `t`: every neighbour whose link the
+    /// schedule says is up, in neighbour order. A fresh one is its latest estimates (with its
+    /// action as the plant measured it, as in a lockstep round); a stale one is replaced by the
+    /// player's own estimates, so that every difference of eq9's first line it enters,
+    /// a_ik (y_ij - y_kj) and a_ik (y_ik - x_k), is exactly zero: a_ik = 0 for the tick.
+    fn stage_inputs(&mut self, t: f64, x_i: &[f64], fresh: &[bool]) {
+        let (n, i) = (self.dim, self.index);
+        let m = self.measurement.as_ref().expect("ticks integrate only with a measurement");
+        self.received.clear();
+        let mut own: Option<Vec<f64>> = None;
+        for (slot, &k) in self.neighbours.iter().enumerate() {
+            if !self.player.spec().schedule.link_up(i, k, t) {
+                continue;
+            }
+            if fresh[slot] {
+                let y_k = &self.latest[slot].as_ref().expect("fresh").estimates;
+                self.received.push(Estimates::assemble(k, n, self.self_estimate, y_k, &m.neighbour_actions[slot * n..(slot + 1) * n]));
+            } else {
+                let y = own.get_or_insert_with(|| self.player.estimates(x_i).estimates);
+                self.received.push(Estimates { player: k, action: y[k * n..(k + 1) * n].to_vec(), estimates: y.clone() });
+            }
+        }
+    }
+
+    /// One tick of the player's timer.
+    fn tick(&mut self, now: f64) {
+        let due = self.next_tick;
+        self.counts.ticks += 1;
+        if now >= due + self.period {
+            self.counts.overruns += 1;
+        }
+        self.next_tick = if due + self.period > now { due + self.period } else { now + self.period };
+        let Some(m) = &self.measurement else { return };
+        let x_i = m.action.clone();
+        let age = (now - m.stamp).max(0.0);
+        self.counts.measurement_ages.add(age);
+        let clock = *self.clock.get_or_insert(Clock { t0: m.t + age, at: now, steps: 0 });
+        // Which neighbours count for this tick.
+        let mut fresh = vec![false; self.neighbours.len()];
+        for (slot, f) in fresh.iter_mut().enumerate() {
+            if let Some(e) = &self.latest[slot] {
+                let a = (now - e.stamp).max(0.0);
+                self.counts.estimates_ages.add(a);
+                *f = a <= self.cfg.staleness;
+            }
+            if !*f {
+                self.counts.stale_neighbour_ticks += 1;
+            }
+        }
+        // Integrate over the interval since the last tick, in steps of dt on the plant's time.
+        let mut target = ((now - clock.at) / self.dt + 1e-9).floor().max(0.0) as u64;
+        if target > clock.steps + MAX_STEPS_PER_TICK {
+            warn!("player {}: {:.3} s behind; not integrated", self.me, (target - clock.steps) as f64 * self.dt);
+            let skipped = target - clock.steps - MAX_STEPS_PER_TICK;
+            self.clock.as_mut().expect("set").t0 += skipped as f64 * self.dt;
+            self.clock.as_mut().expect("set").at += skipped as f64 * self.dt;
+            target -= skipped;
+            self.counts.overruns += 1;
+        }
+        let c = self.clock.expect("set");
+        let stages = Stepper::stages(self.method);
+        for k in c.steps..target {
+            for s in 0..stages {
+                let t = c.t0 + Stepper::stage_time(self.method, self.dt, k, s);
+                self.stage_inputs(t, &x_i, &fresh);
+                let r = std::mem::take(&mut self.received);
+                let res = self.player.evaluate_into(t, &x_i, &r, &mut self.control);
+                self.received = r;
+                if let Err(e) = res {
+                    return self.end(now, RealtimeOutcome::Stage { t, message: e.to_string() });
+                }
+                self.player.commit();
+            }
+        }
+        self.clock.as_mut().expect("set").steps = target;
+        // The control input at the new state (no integration: the stage's derivative is
+        // overwritten by the next one).
+        let t = c.t0 + target as f64 * self.dt;
+        self.stage_inputs(t, &x_i, &fresh);
+        let r = std::mem::take(&mut self.received);
+        let res = self.player.evaluate_into(t, &x_i, &r, &mut self.control);
+        self.received = r;
+        if let Err(e) = res {
+            return self.end(now, RealtimeOutcome::Stage { t, message: e.to_string() });
+        }
+        let y = self.player.estimates(&x_i).estimates;
+        let run_id = self.run_id.clone().unwrap_or_default();
+        self.out.push_back(RealtimeTransmit::Estimates(EstimatesMsg {
+            run_id: run_id.clone(),
+            player: self.me,
+            step: target,
+            stage: 0,
+            action: x_i,
+            estimates: y.clone(),
+            stamp: now,
+        }));
+        self.out.push_back(RealtimeTransmit::Control(Control {
+            run_id,
+            player: self.me,
+            step: target,
+            stage: 0,
+            u: self.control.u.clone(),
+            z_hat: self.control.z_hat.clone(),
+            estimates: y,
+            stamp: now,
+        }));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histogram_quantiles() {
+        let mut h = AgeHistogram::default();
+        for k in 1..=1000 {
+            h.add(k as f64 * 1e-5);
+        }
+        let p50 = h.quantile(0.5).unwrap();
+        assert!((p50 / 5e-3 - 1.0).abs() < 0.05, "p50 {p50}");
+        let p99 = h.quantile(0.99).unwrap();
+        assert!((p99 / 9.9e-3 - 1.0).abs() < 0.05, "p99 {p99}");
+        assert_eq!(h.max, 1e-2);
+        assert_eq!(h.count(), 1000);
+        let mut g = AgeHistogram::default();
+        g.merge(&h.bins, h.max);
+        g.merge(&h.bins, h.max);
+        assert_eq!(g.count(), 2000);
+        assert_eq!(g.quantile(0.5), h.quantile(0.5));
+        assert_eq!(AgeHistogram::default().quantile(0.5), None);
+    }
+}

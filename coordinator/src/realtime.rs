@@ -1,0 +1,677 @@
+//! The plant's side of a real-time run (`--mode realtime`), as a deterministic state machine
+//! with no I/O and no clock of its own: it takes received messages and ticks, each with the time
+//! it happens at on the clock every node shares (seconds; CLOCK_REALTIME in the shell, virtual
+//! time in the tests), and hands back what to publish ([`RealtimePlant::poll_transmit`]) and
+//! when it next needs a tick ([`RealtimePlant::poll_timeout`]).
+//!
+//! After the start-up barrier (every player joined, as in a lockstep run) the plant (eq15) runs
+//! on the wall clock: it integrates in steps of the scenario's dt up to the present at every
+//! tick and before every control input it applies, with each player's latest control input held
+//! in between (zero-order hold), and publishes each player's measurement at the measurement
+//! rate, and /clock. It waits for nobody: a player silent longer than the hold time gets u = 0,
+//! and is named in the log and the summary; one that comes back (the same process, or a new one
+//! started with the same command, which joins again) is admitted again and the run goes on.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use nash_agent::integrator::Stepper;
+use nash_agent::realtime::AgeHistogram;
+use nash_agent::scenario::{Method, Scenario};
+use nash_msgs::{phase, Clock, Control, Join, Measurement, Peer, Report, RunStatus};
+use serde::Serialize;
+use tracing::{info, warn};
+
+use crate::lockstep::DIVERGENCE_BOUND;
+use crate::plant::Plant;
+use crate::record::{distance, MessageCounts, Recorder};
+
+/// What the machine needs besides the scenario. Times in seconds.
+#[derive(Debug, Clone)]
+pub struct RealtimePlantConfig {
+    pub run_id: String,
+    /// Every player silent this long ends the run.
+    pub timeout: f64,
+    pub startup_timeout: f64,
+    pub status_interval: f64,
+}
+
+impl RealtimePlantConfig {
+    pub fn new(run_id: String) -> RealtimePlantConfig {
+        RealtimePlantConfig { run_id, timeout: 5.0, startup_timeout: 60.0, status_interval: 0.2 }
+    }
+}
+
+/// Something to publish.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantTransmit {
+    /// To player `.0` (zero-based).
+    Measurement(usize, Measurement),
+    Status(RunStatus),
+    Clock(Clock),
+}
+
+/// A player's silence longer than the hold time.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Silence {
+    pub player: usize,
+    /// Plant time when its control input was set to zero [s].
+    pub zeroed_at: f64,
+    /// Plant time when it was heard again [s] (None: not before the end).
+    pub back_at: Option<f64>,
+}
+
+/// p50, p99 and max of the ages of one topic class [s].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AgeStats {
+    pub count: u64,
+    pub p50: Option<f64>,
+    pub p99: Option<f64>,
+    pub max: f64,
+}
+
+impl AgeStats {
+    pub fn of(h: &AgeHistogram) -> AgeStats {
+        AgeStats { count: h.count(), p50: h.quantile(0.5), p99: h.quantile(0.99), max: h.max }
+    }
+}
+
+/// One player's counters, summed over its processes (a restarted player is two).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct PlayerStats {
+    pub player: usize,
+    pub rate: f64,
+    pub ticks: u64,
+    pub timer_overruns: u64,
+    pub stale_neighbour_ticks: u64,
+    pub processes: usize,
+}
+
+/// The `realtime` part of `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RealtimeSummary {
+    pub measurement_rate: f64,
+    pub staleness: f64,
+    pub hold: f64,
+    /// Message ages (receiver's clock minus sender's stamp) per topic class: measurements and
+    /// neighbours' estimates as the players used them at their ticks, control inputs as the
+    /// plant received them.
+    pub age_measurement: AgeStats,
+    pub age_estimates: AgeStats,
+    pub age_control: AgeStats,
+    pub players: Vec<PlayerStats>,
+    pub silences: Vec<Silence>,
+    pub measurements_sent: u64,
+    pub controls_applied: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    Waiting,
+    Running,
+    Ending { left: u8, next: f64 },
+    Finished,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Presence {
+    Absent,
+    Live,
+    /// Silent longer than the hold time: u = 0.
+    Silent,
+}
+
+/// One player as the plant sees it.
+#[derive(Debug, Clone)]
+struct Slot {
+    pin: Option<Peer>,
+    node_name: String,
+    presence: Presence,
+    last_heard: f64,
+    /// The stamp of the control input held.
+    stamp: f64,
+    u: Vec<f64>,
+    z_hat: Vec<f64>,
+    estimates: Vec<f64>,
+}
+
+/// How a real-time run ended.
+pub struct RealtimeRun {
+    pub recorder: Recorder,
+    pub wall_seconds: f64,
+    pub messages: MessageCounts,
+    pub failure: Option<String>,
+    pub interrupted: bool,
+    pub summary: RealtimeSummary,
+}
+
+const ENDING_REPEATS: u8 = 5;
+const ENDING_INTERVAL: f64 = 0.1;
+
+/// The plant's real-time machine.
+pub struct RealtimePlant {
+    cfg: RealtimePlantConfig,
+    hash: String,
+    players: usize,
+    dim: usize,
+    method: Method,
+    dt: f64,
+    steps: u64,
+    output_stride: u64,
+    rates: Vec<f64>,
+    measurement_period: f64,
+    staleness: f64,
+    hold: f64,
+    neighbours: Vec<Vec<u32>>,
+    plant: Plant,
+    pub recorder: Recorder,
+    phase: Phase,
+    began: f64,
+    /// Our clock when the plant's t = 0.
+    start: f64,
+    step: u64,
+    slots: Vec<Slot>,
+    next_measurement: f64,
+    measurement_index: u64,
+    next_status: f64,
+    wall_end: Option<f64>,
+    failure: Option<String>,
+    interrupted: bool,
+    all_silent_since: Option<f64>,
+    silences: Vec<Silence>,
+    reports: BTreeMap<(usize, Peer), Report>,
+    control_ages: AgeHistogram,
+    counts: MessageCounts,
+    measurements_sent: u64,
+    controls_applied: u64,
+    out: VecDeque<PlantTransmit>,
+    /// Scratch: u, ẑ, z (N·n values).
+    u: Vec<f64>,
+    z_hat: Vec<f64>,
+    z: Vec<f64>,
+}
+
+impl RealtimePlant {
+    pub fn new(s: &Scenario, x_star: Vec<f64>, cfg: RealtimePlantConfig, now: f64) -> RealtimePlant {
+        let (np, n) = (s.players, s.dim);
+        let slots = (0..np)
+            .map(|i| {
+                // Before a player's first control input: u = 0, ẑ = 0, its initial estimates.
+                let mut y = s.initial_estimates[i].clone();
+                if s.self_estimate == nash_agent::scenario::SelfEstimate::Measured {
+                    y[i * n..(i + 1) * n].copy_from_slice(&s.initial_action[i * n..(i + 1) * n]);
+                }
+                Slot {
+                    pin: None,
+                    node_name: String::new(),
+                    presence: Presence::Absent,
+                    last_heard: now,
+                    stamp: f64::NEG_INFINITY,
+                    u: vec![0.0; n],
+                    z_hat: vec![0.0; n],
+                    estimates: y,
+                }
+            })
+            .collect();
+        info!(run_id = %cfg.run_id, "real time: waiting for {np} players");
+        RealtimePlant {
+            hash: s.hash.clone(),
+            players: np,
+            dim: n,
+            method: s.integration.method,
+            dt: s.integration.dt,
+            steps: s.integration.steps,
+            output_stride: s.integration.output_stride,
+            rates: s.realtime.rate.clone(),
+            measurement_period: 1.0 / s.realtime.measurement_rate,
+            staleness: s.realtime.staleness,
+            hold: s.realtime.hold,
+            neighbours: (0..np).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| (k + 1) as u32).collect()).collect(),
+            plant: Plant::new(s),
+            recorder: Recorder::new(s, x_star),
+            phase: Phase::Waiting,
+            began: now,
+            start: now,
+            step: 0,
+            slots,
+            next_measurement: now,
+            measurement_index: 0,
+            next_status: now,
+            wall_end: None,
+            failure: None,
+            interrupted: false,
+            all_silent_since: None,
+            silences: Vec::new(),
+            reports: BTreeMap::new(),
+            control_ages: AgeHistogram::default(),
+            counts: MessageCounts::default(),
+            measurements_sent: 0,
+            controls_applied: 0,
+            out: VecDeque::new(),
+            u: vec![0.0; np * n],
+            z_hat: vec![0.0; np * n],
+            z: vec![0.0; np * n],
+            cfg,
+        }
+    }
+
+    pub fn poll_transmit(&mut self) -> Option<PlantTransmit> {
+        let t = self.out.pop_front();
+        if t.is_some() {
+            self.counts.sent += 1;
+        }
+        t
+    }
+
+    pub fn is_finished(&self) -> bool {
+        self.phase == Phase::Finished
+    }
+
+    pub fn is_running(&self) -> bool {
+        self.phase == Phase::Running
+    }
+
+    /// The plant's time [s] and ||x - x*||.
+    pub fn progress(&self) -> (f64, f64) {
+        (self.step as f64 * self.dt, distance(self.plant.state(), &self.recorder.x_star))
+    }
+
+    pub fn horizon(&self) -> f64 {
+        self.steps as f64 * self.dt
+    }
+
+    pub fn poll_timeout(&self) -> Option<f64> {
+        match self.phase {
+            Phase::Finished => None,
+            Phase::Ending { next, .. } => Some(next),
+            Phase::Waiting => Some(self.next_status.min(self.began + self.cfg.startup_timeout)),
+            Phase::Running => {
+                let silence = self.slots.iter().filter(|s| s.presence == Presence::Live).map(|s| s.last_heard + self.hold).fold(f64::INFINITY, f64::min);
+                let end = self.start + self.horizon();
+                Some(self.next_measurement.min(self.next_status).min(silence).min(end))
+            }
+        }
+    }
+
+    fn missing(&self) -> Vec<u32> {
+        (0..self.players).filter(|&i| self.slots[i].presence != Presence::Live).map(|i| (i + 1) as u32).collect()
+    }
+
+    fn status(&self, ph: &str, message: String) -> RunStatus {
+        let (t, ne_error) = self.progress();
+        RunStatus {
+            run_id: self.cfg.run_id.clone(),
+            scenario_hash: self.hash.clone(),
+            phase: ph.to_string(),
+            step: self.step,
+            t,
+            ne_error,
+            missing: self.missing(),
+            message,
+            participants: if self.phase == Phase::Waiting { Vec::new() } else { self.slots.iter().map(|s| s.pin.map(|p| p.to_string()).unwrap_or_default()).collect() },
+        }
+    }
+
+    fn push_status(&mut self, now: f64) {
+        let st = match self.phase {
+            Phase::Waiting => {
+                let m = self.missing();
+                self.status(phase::WAITING, format!("waiting for players {m:?}"))
+            }
+            _ => self.status(phase::RUNNING, String::new()),
+        };
+        self.out.push_back(PlantTransmit::Status(st));
+        self.next_status = now + self.cfg.status_interval;
+    }
+
+    fn end(&mut self, now: f64, failure: Option<String>) {
+        if !matches!(self.phase, Phase::Waiting | Phase::Running) {
+            return;
+        }
+        self.wall_end = Some(now);
+        let st = match &failure {
+            None => self.status(phase::DONE, "done".into()),
+            Some(f) => {
+                warn!("{f}");
+                self.status(phase::FAILED, f.clone())
+            }
+        };
+        self.failure = failure;
+        self.out.push_back(PlantTransmit::Status(st));
+        self.phase = Phase::Ending { left: ENDING_REPEATS, next: now + ENDING_INTERVAL };
+    }
+
+    pub fn handle_interrupt(&mut self, now: f64) {
+        if matches!(self.phase, Phase::Waiting | Phase::Running) {
+            self.interrupted = true;
+        }
+        let t = self.progress().0;
+        self.end(now, Some(format!("interrupted (Ctrl-C) at t = {t:.3} s")));
+    }
+
+    pub fn handle_malformed(&mut self, topic: &str, error: &str) {
+        self.counts.refused += 1;
+        warn!("malformed message on {topic} refused: {error}");
+    }
+
+    pub fn handle_timeout(&mut self, now: f64) {
+        match self.phase {
+            Phase::Finished => {}
+            Phase::Ending { left, next } => {
+                if now >= next {
+                    let st = match &self.failure {
+                        None => self.status(phase::DONE, "done".into()),
+                        Some(f) => self.status(phase::FAILED, f.clone()),
+                    };
+                    self.out.push_back(PlantTransmit::Status(st));
+                    self.phase = if left <= 1 { Phase::Finished } else { Phase::Ending { left: left - 1, next: now + ENDING_INTERVAL } };
+                }
+            }
+            Phase::Waiting => {
+                if now >= self.began + self.cfg.startup_timeout {
+                    let m = self.missing();
+                    return self.end(now, Some(format!("players {m:?} did not join within {} s", self.cfg.startup_timeout)));
+                }
+                if now >= self.next_status {
+                    self.push_status(now);
+                }
+            }
+            Phase::Running => {
+                if !self.advance_to(now) {
+                    return;
+                }
+                self.check_silence(now);
+                if self.phase != Phase::Running {
+                    return;
+                }
+                if now >= self.next_measurement {
+                    self.push_measurements(now);
+                    self.measurement_index += 1;
+                    let next = self.start + self.measurement_index as f64 * self.measurement_period;
+                    // Behind by more than a period: skip ahead rather than send a burst.
+                    if next <= now {
+                        self.measurement_index = ((now - self.start) / self.measurement_period).floor() as u64 + 1;
+                    }
+                    self.next_measurement = self.start + self.measurement_index as f64 * self.measurement_period;
+                }
+                if now >= self.next_status {
+                    self.push_status(now);
+                }
+            }
+        }
+    }
+
+    /// Players silent longer than the hold time get u = 0 and are named.
+    fn check_silence(&mut self, now: f64) {
+        let t = self.progress().0;
+        for i in 0..self.players {
+            let s = &mut self.slots[i];
+            if s.presence == Presence::Live && now >= s.last_heard + self.hold {
+                s.presence = Presence::Silent;
+                s.u.iter_mut().for_each(|u| *u = 0.0);
+                warn!(
+                    "player {} (`{}`) silent for {:.3} s at t = {t:.3} s: its control input is now zero; it is admitted again when it comes back",
+                    i + 1,
+                    s.node_name,
+                    now - s.last_heard
+                );
+                self.silences.push(Silence { player: i + 1, zeroed_at: t, back_at: None });
+                let st = self.status(phase::RUNNING, format!("player {} silent", i + 1));
+                self.out.push_back(PlantTransmit::Status(st));
+            }
+        }
+        if self.slots.iter().all(|s| s.presence != Presence::Live) {
+            let since = *self.all_silent_since.get_or_insert(now);
+            if now >= since + self.cfg.timeout {
+                let m = format!("every player silent for {} s (players {:?}) at t = {t:.3} s", self.cfg.timeout, self.missing());
+                self.end(now, Some(m));
+            }
+        } else {
+            self.all_silent_since = None;
+        }
+    }
+
+    fn push_measurements(&mut self, now: f64) {
+        let (t, n) = (self.progress().0, self.dim);
+        let x = self.plant.state();
+        for i in 0..self.players {
+            let nb = &self.neighbours[i];
+            let m = Measurement {
+                run_id: self.cfg.run_id.clone(),
+                player: (i + 1) as u32,
+                step: self.step,
+                stage: 0,
+                last: false,
+                t,
+                action: x[i * n..(i + 1) * n].to_vec(),
+                neighbours: nb.clone(),
+                neighbour_actions: nb.iter().flat_map(|&k| x[(k as usize - 1) * n..k as usize * n].iter().copied()).collect(),
+                stamp: now,
+            };
+            self.out.push_back(PlantTransmit::Measurement(i, m));
+            self.measurements_sent += 1;
+        }
+    }
+
+    /// Records the state at the start of the current step.
+    fn record(&mut self, last: bool) {
+        let (n, t) = (self.dim, self.step as f64 * self.dt);
+        self.plant.extended_state(t, &mut self.z);
+        for (i, s) in self.slots.iter().enumerate() {
+            self.z_hat[i * n..(i + 1) * n].copy_from_slice(&s.z_hat);
+        }
+        let estimates: Vec<&[f64]> = self.slots.iter().map(|s| s.estimates.as_slice()).collect();
+        self.recorder.record(self.step, last, self.plant.state(), &self.z_hat, &self.z, &estimates);
+    }
+
+    /// Integrates the plant up to `now` (whole steps of dt) with the inputs held. Returns false
+    /// when the run ended (horizon reached, or diverged).
+    fn advance_to(&mut self, now: f64) -> bool {
+        if self.phase != Phase::Running {
+            return false;
+        }
+        let target = (((now - self.start) / self.dt + 1e-9).floor().max(0.0) as u64).min(self.steps);
+        let n = self.dim;
+        for (i, s) in self.slots.iter().enumerate() {
+            self.u[i * n..(i + 1) * n].copy_from_slice(&s.u);
+        }
+        let stages = Stepper::stages(self.method);
+        while self.step < target {
+            self.record(false);
+            if let Some((c, v)) = self.plant.state().iter().copied().enumerate().find(|&(_, v)| !(v.abs() <= DIVERGENCE_BOUND)) {
+                let m = format!("the run diverged at step {} (t = {} s): x[{c}] = {v:e}", self.step, self.step as f64 * self.dt);
+                self.end(now, Some(m));
+                return false;
+            }
+            for st in 0..stages {
+                let t = Stepper::stage_time(self.method, self.dt, self.step, st);
+                self.plant.advance(t, &self.u);
+            }
+            self.step += 1;
+            if self.step.is_multiple_of(self.output_stride) {
+                self.out.push_back(PlantTransmit::Clock(Clock::from_seconds(self.step as f64 * self.dt)));
+            }
+        }
+        if self.step == self.steps {
+            self.record(true);
+            info!("real-time run done at t = {} s", self.horizon());
+            let silent: Vec<usize> = (0..self.players).filter(|&i| self.slots[i].presence != Presence::Live).map(|i| i + 1).collect();
+            let failure = (!silent.is_empty()).then(|| {
+                let list = silent.iter().map(|p| format!("player {p}")).collect::<Vec<_>>().join(", ");
+                format!("{list} silent at the end of the run (control input zero since t = {})", self.silence_list(&silent))
+            });
+            self.end(now, failure);
+            return false;
+        }
+        true
+    }
+
+    fn silence_list(&self, players: &[usize]) -> String {
+        players
+            .iter()
+            .map(|&p| self.silences.iter().rev().find(|s| s.player == p).map_or("the start".to_string(), |s| format!("{:.3} s", s.zeroed_at)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// A message on `<ns>/join`: before the run, the barrier; during it, a player that was
+    /// silent longer than the hold time (a restarted process is a new participant) is admitted
+    /// again.
+    pub fn handle_join(&mut self, now: f64, from: Peer, j: Join) {
+        let p = j.player as usize;
+        if p < 1 || p > self.players || j.run_id != self.cfg.run_id || j.scenario_hash != self.hash {
+            self.counts.refused += 1;
+            warn!("join of player {} (`{}`) refused: wrong player, run id or scenario", j.player, j.node_name);
+            return;
+        }
+        let t = self.progress().0;
+        let s = &mut self.slots[p - 1];
+        match (self.phase, s.presence, s.pin) {
+            (Phase::Waiting, _, Some(q)) if q == from => self.counts.received += 1,
+            (Phase::Waiting, _, Some(q)) => {
+                self.counts.refused += 1;
+                let m = format!(
+                    "two participants claim to be player {p}: `{}` (participant {q}) joined first, then `{}` (participant {from}); refusing to start",
+                    s.node_name, j.node_name
+                );
+                self.end(now, Some(m));
+            }
+            (Phase::Waiting, _, None) => {
+                self.counts.received += 1;
+                info!("player {p} joined (`{}`, participant {from})", j.node_name);
+                s.pin = Some(from);
+                s.node_name = j.node_name;
+                s.presence = Presence::Live;
+                if self.slots.iter().all(|s| s.pin.is_some()) {
+                    self.start(now);
+                }
+            }
+            (Phase::Running, Presence::Silent, _) => {
+                self.counts.received += 1;
+                info!("player {p} rejoined at t = {t:.3} s (`{}`, participant {from})", j.node_name);
+                s.pin = Some(from);
+                s.node_name = j.node_name;
+                s.presence = Presence::Live;
+                s.last_heard = now;
+                s.stamp = f64::NEG_INFINITY;
+                if let Some(x) = self.silences.iter_mut().rev().find(|x| x.player == p) {
+                    x.back_at = Some(t);
+                }
+                self.push_status(now);
+            }
+            (Phase::Running, _, Some(q)) if q == from => self.counts.received += 1,
+            _ => {
+                self.counts.refused += 1;
+                warn!("join of player {p} from participant {from} (`{}`) refused: player {p} is live", j.node_name);
+            }
+        }
+    }
+
+    fn start(&mut self, now: f64) {
+        info!("all {} players present; real time for {} s", self.players, self.horizon());
+        self.phase = Phase::Running;
+        self.start = now;
+        self.next_measurement = now;
+        for s in &mut self.slots {
+            s.last_heard = now;
+        }
+        self.push_status(now);
+        self.push_measurements(now);
+        self.measurement_index = 1;
+        self.next_measurement = now + self.measurement_period;
+    }
+
+    /// A message on player `topic_player`'s (zero-based) control topic: applied from now on.
+    pub fn handle_control(&mut self, now: f64, topic_player: usize, from: Peer, c: Control) {
+        if self.phase != Phase::Running {
+            return;
+        }
+        let (p, n, nd) = (topic_player + 1, self.dim, self.players * self.dim);
+        let s = &self.slots[topic_player];
+        if c.run_id != self.cfg.run_id || c.player as usize != p || s.pin != Some(from) {
+            self.counts.refused += 1;
+            return;
+        }
+        if c.u.len() != n || c.z_hat.len() != n || c.estimates.len() != nd || c.u.iter().chain(&c.z_hat).chain(&c.estimates).any(|v| !v.is_finite()) {
+            self.counts.refused += 1;
+            let m = format!(
+                "player {p} (`{}`) sent a bad control input ({} u, {} ẑ, {} estimates values, or a non-finite one)",
+                s.node_name,
+                c.u.len(),
+                c.z_hat.len(),
+                c.estimates.len()
+            );
+            return self.end(now, Some(m));
+        }
+        self.counts.received += 1;
+        if c.stamp <= s.stamp {
+            return; // older than the one held (reordered, or duplicated)
+        }
+        // The held input acts until now.
+        if !self.advance_to(now) {
+            return;
+        }
+        self.control_ages.add((now - c.stamp).max(0.0));
+        self.controls_applied += 1;
+        let t = self.progress().0;
+        let s = &mut self.slots[topic_player];
+        if s.presence == Presence::Silent {
+            info!("player {p} heard again at t = {t:.3} s");
+            if let Some(x) = self.silences.iter_mut().rev().find(|x| x.player == p) {
+                x.back_at = Some(t);
+            }
+        }
+        s.presence = Presence::Live;
+        s.last_heard = now;
+        s.stamp = c.stamp;
+        s.u = c.u;
+        s.z_hat = c.z_hat;
+        s.estimates = c.estimates;
+    }
+
+    /// A message on player `topic_player`'s (zero-based) report topic: its latest counters.
+    pub fn handle_report(&mut self, _now: f64, topic_player: usize, from: Peer, r: Report) {
+        if r.run_id != self.cfg.run_id || r.player as usize != topic_player + 1 || r.measurement_ages.len() > AgeHistogram::BINS || r.estimates_ages.len() > AgeHistogram::BINS {
+            self.counts.refused += 1;
+            return;
+        }
+        self.counts.received += 1;
+        let key = (topic_player, from);
+        if self.reports.get(&key).is_none_or(|h| r.stamp >= h.stamp) {
+            self.reports.insert(key, r);
+        }
+    }
+
+    /// The summary's `realtime` part so far.
+    pub fn summary(&self) -> RealtimeSummary {
+        let (mut m, mut e) = (AgeHistogram::default(), AgeHistogram::default());
+        let mut players: Vec<PlayerStats> = (0..self.players).map(|i| PlayerStats { player: i + 1, rate: self.rates[i], ..PlayerStats::default() }).collect();
+        for ((i, _), r) in &self.reports {
+            m.merge(&r.measurement_ages, r.measurement_age_max);
+            e.merge(&r.estimates_ages, r.estimates_age_max);
+            let ps = &mut players[*i];
+            ps.ticks += r.ticks;
+            ps.timer_overruns += r.overruns;
+            ps.stale_neighbour_ticks += r.stale_neighbour_ticks;
+            ps.processes += 1;
+        }
+        RealtimeSummary {
+            measurement_rate: 1.0 / self.measurement_period,
+            staleness: self.staleness,
+            hold: self.hold,
+            age_measurement: AgeStats::of(&m),
+            age_estimates: AgeStats::of(&e),
+            age_control: AgeStats::of(&self.control_ages),
+            players,
+            silences: self.silences.clone(),
+            measurements_sent: self.measurements_sent,
+            controls_applied: self.controls_applied,
+        }
+    }
+
+    pub fn finish(self, now: f64) -> RealtimeRun {
+        let summary = self.summary();
+        let end = self.wall_end.unwrap_or(now);
+        let wall_seconds = if self.phase == Phase::Waiting { 0.0 } else { (end - self.start).max(0.0) };
+        RealtimeRun { recorder: self.recorder, wall_seconds, messages: self.counts, failure: self.failure, interrupted: self.interrupted, summary }
+    }
+}

@@ -1,0 +1,415 @@
+//! The real-time machines through a simulated network in virtual time (no DDS, no threads): one
+//! [`RealtimePlant`] and N [`RealtimePlayer`]s, each on its own timer, every message stamped on
+//! the shared (virtual) clock. Round traffic (measurements, estimates, control inputs, reports)
+//! is lost, delayed and jittered at random (seeded; delays reorder); status and join messages
+//! are delayed but not lost (reliable QoS). Properties:
+//! - Example 1 (RISE) converges in real time to the tolerance below, with and without faults;
+//! - a player killed mid-run is named (log, summary, failure at the end);
+//! - a player restarted as a new process rejoins and the run ends within tolerance.
+//!
+//! The tolerances are measured, not chosen: in lockstep Example 1 RISE is at ||x - x*|| ≈
+//! 2.5e-4 by t = 3 s and stays below 3e-4 (in-process run, T = 20 s). In real time each input
+//! is held for a tick or more and arrives late, so the RISE term β sgn(x - x̂) switches on stale
+//! values and the error chatters in a band that grows with the delay, about 7e-3 per ms
+//! (`fault_map` below, the worst of seeds 1-4 over the last second of a 6 s run: 5.0e-3 on a
+//! clean loopback, 2.1e-2 at 5 % loss and 0.2-2 ms delays, 4.3e-2 at 20 % loss and 0.5-5 ms).
+//! Each test's tolerance is about twice the band measured at its condition, and even the widest
+//! (0.1) is 200 times below the initial error (≈ 23): a run that does not converge, or converges
+//! elsewhere, fails.
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use nash_agent::realtime::{RealtimeOutcome, RealtimePlayer, RealtimePlayerConfig, RealtimeTransmit};
+use nash_agent::scenario::Scenario;
+use nash_agent::Game;
+use nash_coordinator::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
+use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
+use nash_tests::{scenario_text, with_field};
+
+/// Example 1 RISE in real time on a clean loopback stays within this of x* over its last
+/// second (see the module's documentation).
+const TOLERANCE: f64 = 0.01;
+
+struct Rng(u64);
+
+impl Rng {
+    fn new(seed: u64) -> Rng {
+        Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1)
+    }
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+    fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// What the network does to round traffic: loss, and a delay uniform in [min, max] s.
+#[derive(Debug, Clone, Copy)]
+pub struct Faults {
+    pub loss: f64,
+    pub min_delay: f64,
+    pub max_delay: f64,
+}
+
+const LOOPBACK: Faults = Faults { loss: 0.0, min_delay: 100e-6, max_delay: 300e-6 };
+
+#[derive(Debug, Clone)]
+enum Delivery {
+    Join(Peer, Join),
+    Control(usize, Peer, Control),
+    Report(usize, Peer, Report),
+    Status(usize, Peer, RunStatus),
+    Measurement(usize, Peer, Measurement),
+    /// Estimates of player `.1` (sent by participant `.2`) to player `.0`.
+    Estimates(usize, usize, Peer, Estimates),
+}
+
+struct Event(f64, u64, Delivery);
+impl PartialEq for Event {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o) == Ordering::Equal
+    }
+}
+impl Eq for Event {}
+impl PartialOrd for Event {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Event {
+    fn cmp(&self, o: &Self) -> Ordering {
+        // A min-heap on (time, sequence).
+        o.0.total_cmp(&self.0).then(o.1.cmp(&self.1))
+    }
+}
+
+const COORDINATOR: Peer = Peer([0xc0; 12]);
+
+/// A CLOCK_REALTIME-like origin, so that stamps have the magnitude they have in the shells.
+const EPOCH: f64 = 1.8e9;
+
+/// A fault to inject at a plant time.
+#[derive(Debug, Clone, Copy)]
+pub enum Action {
+    Kill(usize),
+    Restart(usize),
+}
+
+struct Sim {
+    now: f64,
+    rng: Rng,
+    faults: Faults,
+    queue: BinaryHeap<Event>,
+    seq: u64,
+    scenario: Scenario,
+    plant: RealtimePlant,
+    players: Vec<Option<RealtimePlayer>>,
+    peers: Vec<Peer>,
+    incarnation: Vec<u8>,
+    neighbours: Vec<Vec<usize>>,
+    ended: Vec<Option<RealtimeOutcome>>,
+}
+
+fn player_peer(i: usize, incarnation: u8) -> Peer {
+    let mut p = [i as u8 + 1; 12];
+    p[11] = incarnation;
+    Peer(p)
+}
+
+impl Sim {
+    fn new(s: Scenario, seed: u64, faults: Faults) -> Sim {
+        let game = Game { players: s.players, dim: s.dim, costs: &s.costs };
+        let x_star = game.solve_nash(&s.initial_action).expect("Nash equilibrium").x;
+        let now = EPOCH;
+        let plant = RealtimePlant::new(&s, x_star, RealtimePlantConfig::new(format!("rt-{seed}")), now);
+        let mut sim = Sim {
+            now,
+            rng: Rng::new(seed),
+            faults,
+            queue: BinaryHeap::new(),
+            seq: 0,
+            plant,
+            players: (0..s.players).map(|_| None).collect(),
+            peers: (0..s.players).map(|i| player_peer(i, 0)).collect(),
+            incarnation: vec![0; s.players],
+            neighbours: (0..s.players).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| k).collect()).collect(),
+            ended: vec![None; s.players],
+            scenario: s,
+        };
+        for i in 0..sim.players.len() {
+            sim.spawn(i);
+        }
+        sim
+    }
+
+    fn spawn(&mut self, i: usize) {
+        let s = &self.scenario;
+        let cfg = RealtimePlayerConfig {
+            scenario_hash: s.hash.clone(),
+            node_name: format!("/sim/player_{}", i + 1),
+            run_id: None,
+            me: self.peers[i],
+            rate: s.realtime.rate[i],
+            staleness: s.realtime.staleness,
+            timeout: 5.0,
+            startup_timeout: 30.0,
+            join_interval: 0.2,
+            report_interval: 0.25,
+        };
+        self.players[i] = Some(RealtimePlayer::new(s.player_spec(i), cfg, self.now));
+    }
+
+    fn send(&mut self, d: Delivery, lossy: bool) {
+        let f = self.faults;
+        if lossy && self.rng.unit() < f.loss {
+            return;
+        }
+        let delay = if lossy { f.min_delay + (f.max_delay - f.min_delay) * self.rng.unit() } else { f.max_delay };
+        self.seq += 1;
+        self.queue.push(Event(self.now + delay, self.seq, d));
+    }
+
+    fn flush(&mut self) {
+        while let Some(t) = self.plant.poll_transmit() {
+            match t {
+                PlantTransmit::Measurement(i, m) => self.send(Delivery::Measurement(i, COORDINATOR, m), true),
+                PlantTransmit::Status(st) => {
+                    for i in 0..self.players.len() {
+                        self.send(Delivery::Status(i, COORDINATOR, st.clone()), false);
+                    }
+                }
+                PlantTransmit::Clock(_) => {}
+            }
+        }
+        for i in 0..self.players.len() {
+            let peer = self.peers[i];
+            let mut out = Vec::new();
+            if let Some(p) = self.players[i].as_mut() {
+                while let Some(t) = p.poll_transmit() {
+                    out.push(t);
+                }
+            }
+            for t in out {
+                match t {
+                    RealtimeTransmit::Join(j) => self.send(Delivery::Join(peer, j), false),
+                    RealtimeTransmit::Control(c) => self.send(Delivery::Control(i, peer, c), true),
+                    // Reports ride reliable QoS, as statuses and joins do.
+                    RealtimeTransmit::Report(r) => self.send(Delivery::Report(i, peer, r), false),
+                    RealtimeTransmit::Estimates(e) => {
+                        for k in self.neighbours[i].clone() {
+                            self.send(Delivery::Estimates(k, i, peer, e.clone()), true);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn deliver(&mut self, d: Delivery) {
+        let now = self.now;
+        match d {
+            Delivery::Join(from, j) => self.plant.handle_join(now, from, j),
+            Delivery::Control(i, from, c) => self.plant.handle_control(now, i, from, c),
+            Delivery::Report(i, from, r) => self.plant.handle_report(now, i, from, r),
+            Delivery::Status(i, from, st) => {
+                if let Some(p) = self.players[i].as_mut() {
+                    p.handle_status(now, from, st)
+                }
+            }
+            Delivery::Measurement(i, from, m) => {
+                if let Some(p) = self.players[i].as_mut() {
+                    p.handle_measurement(now, from, m)
+                }
+            }
+            Delivery::Estimates(to, from_player, from, e) => {
+                if let Some(p) = self.players[to].as_mut() {
+                    p.handle_estimates(now, Some(from), from_player, e)
+                }
+            }
+        }
+    }
+
+    /// Runs to the end (bounded), applying `actions` at their plant times.
+    fn run(mut self, mut actions: Vec<(f64, Action)>) -> (RealtimeRun, Vec<Option<RealtimeOutcome>>) {
+        actions.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let limit = EPOCH + self.scenario.integration.horizon + 60.0;
+        loop {
+            self.flush();
+            if self.plant.is_finished() && self.players.iter().all(|p| p.as_ref().is_none_or(|p| p.poll_timeout().is_none())) {
+                break;
+            }
+            let mut next = self.queue.peek().map_or(f64::INFINITY, |e| e.0);
+            next = next.min(self.plant.poll_timeout().unwrap_or(f64::INFINITY));
+            for p in self.players.iter().flatten() {
+                next = next.min(p.poll_timeout().unwrap_or(f64::INFINITY));
+            }
+            assert!(next.is_finite() && next < limit, "the simulation does not end (virtual time {} s)", self.now - EPOCH);
+            self.now = self.now.max(next);
+            while let Some(&(at, a)) = actions.first() {
+                if !self.plant.is_running() || self.plant.progress().0 < at {
+                    break;
+                }
+                actions.remove(0);
+                match a {
+                    Action::Kill(i) => self.players[i] = None,
+                    Action::Restart(i) => {
+                        self.incarnation[i] += 1;
+                        self.peers[i] = player_peer(i, self.incarnation[i]);
+                        self.spawn(i);
+                    }
+                }
+            }
+            while self.queue.peek().is_some_and(|e| e.0 <= self.now) {
+                let Event(_, _, d) = self.queue.pop().expect("peeked");
+                self.deliver(d);
+            }
+            let now = self.now;
+            if self.plant.poll_timeout().is_some_and(|t| t <= now) {
+                self.plant.handle_timeout(now);
+            }
+            for i in 0..self.players.len() {
+                if let Some(p) = self.players[i].as_mut() {
+                    if p.poll_timeout().is_some_and(|t| t <= now) {
+                        p.handle_timeout(now);
+                    }
+                    if let Some(o) = p.outcome() {
+                        self.ended[i] = Some(o.clone());
+                    }
+                }
+            }
+        }
+        (self.plant.finish(self.now), self.ended)
+    }
+}
+
+/// Example 1 RISE (or `name`) with `horizon`, and `rate` Hz for every player.
+pub fn scenario(name: &str, horizon: f64, rate: f64) -> Scenario {
+    let text = with_field(&scenario_text(name), "horizon", &horizon.to_string()) + &format!("realtime:\n  rate: {rate}\n");
+    Scenario::from_yaml(&text, name).expect("valid scenario")
+}
+
+fn max_last(run: &RealtimeRun, seconds: f64) -> f64 {
+    let e = &run.recorder.ne_errors;
+    let k = (seconds / run.recorder.dt) as usize;
+    e[e.len().saturating_sub(k)..].iter().copied().fold(0.0, f64::max)
+}
+
+#[test]
+fn example1_rise_converges_in_real_time_with_loss_delay_and_jitter() {
+    for (seed, faults, tolerance) in
+        [(1, LOOPBACK, TOLERANCE), (2, Faults { loss: 0.05, min_delay: 0.2e-3, max_delay: 2e-3 }, 0.04), (3, Faults { loss: 0.2, min_delay: 0.5e-3, max_delay: 5e-3 }, 0.1)]
+    {
+        let (run, ended) = Sim::new(scenario("example1_rise", 4.0, 500.0), seed, faults).run(vec![]);
+        let band = max_last(&run, 1.0);
+        let e = *run.recorder.ne_errors.last().unwrap();
+        println!("seed {seed} {faults:?}: ||x(T) - x*|| = {e:.3e}, max over the last second {band:.3e}; {:?}", run.summary.age_estimates);
+        assert!(run.failure.is_none(), "seed {seed}: {:?}", run.failure);
+        assert!(band < tolerance, "seed {seed} {faults:?}: the error over the last second reaches {band:.3e} (tolerance {tolerance})");
+        for (i, o) in ended.iter().enumerate() {
+            assert!(matches!(o, Some(RealtimeOutcome::Done { .. })), "seed {seed}: player {} ended with {o:?}", i + 1);
+        }
+        let s = &run.summary;
+        assert_eq!(s.players.iter().map(|p| p.processes).collect::<Vec<_>>(), vec![1; 5], "one report stream per player");
+        assert!(s.players.iter().all(|p| p.ticks >= 1900), "500 Hz for 4 s: {:?}", s.players);
+        assert!(s.age_measurement.count > 0 && s.age_control.count > 0 && s.age_estimates.count > 0);
+        // The ages the players saw are the network's delays plus up to a period of holding.
+        assert!(s.age_control.max <= faults.max_delay + 1e-9, "control ages {:?}", s.age_control);
+        if faults.loss == 0.0 {
+            // Only at the first tick or two, before the neighbours' first estimates arrive.
+            assert!(s.players.iter().all(|p| (2..=4).contains(&p.stale_neighbour_ticks)), "{:?}", s.players);
+        }
+    }
+}
+
+#[test]
+fn a_stale_neighbour_is_a_lost_link() {
+    // Estimates always older than the staleness limit: every link is lost at every tick, the
+    // consensus estimator gets nothing and the players do not reach the equilibrium (their
+    // estimates of the others stay at the initial ones).
+    let text = with_field(&scenario_text("example1_rise"), "horizon", "2") + "realtime:\n  staleness: 0.0005\n";
+    let s = Scenario::from_yaml(&text, "stale").unwrap();
+    let (run, _) = Sim::new(s, 4, Faults { loss: 0.0, min_delay: 1e-3, max_delay: 1e-3 }).run(vec![]);
+    let p = &run.summary.players;
+    assert!(p.iter().all(|p| p.stale_neighbour_ticks >= 2 * p.ticks - 2), "every (tick, neighbour) stale: {p:?}");
+    let e = *run.recorder.ne_errors.last().unwrap();
+    assert!(e > 10.0 * TOLERANCE, "without links the game does not converge (||x - x*|| = {e})");
+}
+
+#[test]
+fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
+    // Killed at t = 2 s and never back: named in the summary and the failure, u = 0 after hold.
+    let (run, ended) = Sim::new(scenario("example1_rise", 4.0, 500.0), 5, LOOPBACK).run(vec![(2.0, Action::Kill(2))]);
+    let f = run.failure.clone().expect("a player silent at the end fails the run");
+    assert!(f.contains("player 3 silent"), "{f}");
+    assert_eq!(run.summary.silences.len(), 1);
+    let s = &run.summary.silences[0];
+    assert_eq!((s.player, s.back_at), (3, None));
+    assert!((s.zeroed_at - 2.0 - run.summary.hold).abs() < 0.01, "zeroed at {} (killed at 2 s, hold {})", s.zeroed_at, run.summary.hold);
+    for (i, o) in ended.iter().enumerate().filter(|&(i, _)| i != 2) {
+        assert!(matches!(o, Some(RealtimeOutcome::CoordinatorFailed(m)) if m.contains("player 3")), "player {}: {o:?}", i + 1);
+    }
+
+    // Killed at 2 s, a new process at 3 s: admitted again, the run ends within tolerance.
+    let (run, ended) = Sim::new(scenario("example1_rise", 6.0, 500.0), 6, LOOPBACK).run(vec![(2.0, Action::Kill(2)), (3.0, Action::Restart(2))]);
+    assert!(run.failure.is_none(), "{:?}", run.failure);
+    let s = &run.summary.silences;
+    assert_eq!(s.len(), 1, "{s:?}");
+    let back = s[0].back_at.expect("player 3 back");
+    assert!((3.0..3.6).contains(&back), "player 3 back at {back}");
+    assert_eq!(run.summary.players[2].processes, 2, "two processes reported as player 3");
+    let e_kill = run.recorder.ne_errors[(2.5 / run.recorder.dt) as usize];
+    let band = max_last(&run, 1.0);
+    println!("restart: ||x - x*|| {e_kill:.3e} at 2.5 s, max over the last second {band:.3e}");
+    assert!(band < TOLERANCE, "after the restart the error over the last second reaches {band:.3e}");
+    assert!(ended.iter().all(|o| matches!(o, Some(RealtimeOutcome::Done { .. }))), "{ended:?}");
+}
+
+/// The rate sweep of the README (`cargo test --release -p nash-tests --test realtime_sim -- --ignored --nocapture`):
+/// the Nash error at the end, and its band over the last period, at player rates of 1000,
+/// 500, 200 and 100 Hz, with 0.1-0.3 ms delays (loopback), for the four paper cases.
+#[test]
+#[ignore]
+fn rate_sweep() {
+    for name in ["example1_rise", "example1_pi", "example2_rise", "example2_pi"] {
+        for rate in [1000.0, 500.0, 200.0, 100.0, 50.0] {
+            let sc = scenario(name, 20.0, rate);
+            let nash = Game { players: sc.players, dim: sc.dim, costs: &sc.costs }.solve_nash(&sc.initial_action).unwrap();
+            let (run, _) = Sim::new(sc.clone(), 1, LOOPBACK).run(vec![]);
+            let s = run.recorder.summary(&sc, "realtime", 0.0, &nash);
+            println!(
+                "{name:14} {rate:6.0} Hz: final {:.3e}  max last period {:.3e}  to 0.05 {:?}  failure {:?}",
+                s.ne_error_final,
+                s.ne_error_max_last_period.unwrap_or(f64::NAN),
+                s.time_to_0_05,
+                run.failure
+            );
+        }
+    }
+}
+
+/// The robustness map of the README in virtual time (`cargo test --release -p nash-tests --test
+/// realtime_sim fault_map -- --ignored --nocapture`): Example 1 RISE at 500 Hz, T = 6 s, the
+/// largest error over the last second for loss × delay (uniform jitter from a tenth of the
+/// delay to the delay), over seeds 1-4 (the worst seed).
+#[test]
+#[ignore]
+fn fault_map() {
+    for loss in [0.0, 0.01, 0.05, 0.2] {
+        let mut row = format!("loss {:>4.0} %:", loss * 100.0);
+        for delay in [0.3e-3, 1e-3, 2e-3, 5e-3] {
+            let worst = (1..=4)
+                .map(|seed| {
+                    let (run, _) = Sim::new(scenario("example1_rise", 6.0, 500.0), seed, Faults { loss, min_delay: delay / 10.0, max_delay: delay }).run(vec![]);
+                    max_last(&run, 1.0)
+                })
+                .fold(0.0, f64::max);
+            row += &format!("  {:.1} ms: {worst:.2e}", delay * 1e3);
+        }
+        println!("{row}");
+    }
+}
