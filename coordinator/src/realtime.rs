@@ -477,7 +477,7 @@ impl RealtimePlant {
         let stages = Stepper::stages(self.method);
         while self.step < target {
             self.record(false);
-            if let Some((c, v)) = self.plant.state().iter().copied().enumerate().find(|&(_, v)| !(v.abs() <= DIVERGENCE_BOUND)) {
+            if let Some((c, v)) = self.plant.state().iter().copied().enumerate().find(|&(_, v)| !v.is_finite() || v.abs() > DIVERGENCE_BOUND) {
                 let m = format!("the run diverged at step {} (t = {} s): x[{c}] = {v:e}", self.step, self.step as f64 * self.dt);
                 self.end(now, Some(m));
                 return false;
