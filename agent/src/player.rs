@@ -269,19 +269,23 @@ impl Player {
     /// [`Player::estimates`] into `out`, reusing its buffers.
     #[inline]
     pub fn estimates_into(&self, x_i: &[f64], out: &mut Estimates) {
-        let nd = self.spec.players * self.spec.dim;
-        out.player = self.spec.index;
-        let y = &self.stepper.state()[..nd];
-        if out.action.len() == x_i.len() && out.estimates.len() == nd {
-            out.action.copy_from_slice(x_i);
-            out.estimates.copy_from_slice(y);
-        } else {
-            out.action = x_i.to_vec();
-            out.estimates = y.to_vec();
+        let (i, n, nd) = (self.spec.index, self.spec.dim, self.spec.players * self.spec.dim);
+        out.player = i;
+        if out.action.len() != n || out.estimates.len() != nd {
+            out.action = vec![0.0; n];
+            out.estimates = vec![0.0; nd];
         }
+        out.estimates.copy_from_slice(&self.stepper.state()[..nd]);
+        // x_i, and y_ii := x_i under the default convention, in one loop (cheaper than two copy
+        // calls at the sizes of an action).
+        let x_i = &x_i[..n];
         if self.spec.self_estimate == SelfEstimate::Measured {
-            let (i, n) = (self.spec.index, self.spec.dim);
-            out.estimates[i * n..(i + 1) * n].copy_from_slice(x_i);
+            let own = &mut out.estimates[i * n..(i + 1) * n];
+            for ((a, y), &x) in out.action.iter_mut().zip(own).zip(x_i) {
+                (*a, *y) = (x, x);
+            }
+        } else {
+            out.action.copy_from_slice(x_i);
         }
     }
 
