@@ -471,8 +471,14 @@ fn player_groups(n: usize, k: usize) -> Vec<String> {
 }
 
 fn scale_bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) -> anyhow::Result<()> {
-    anyhow::ensure!(!ns.is_empty() && ns.iter().all(|&n| n >= 3), "--players: the ring game needs at least 3 players");
-    anyhow::ensure!(!per_process.is_empty() && per_process.iter().all(|&k| k >= 1), "--per-process: at least 1");
+    use clap::CommandFactory;
+    let bad = |m: &str| Cli::command().error(clap::error::ErrorKind::ValueValidation, m).exit();
+    if ns.is_empty() || ns.iter().any(|&n| n < 3) {
+        bad("--players: the ring game needs at least 3 players");
+    }
+    if per_process.is_empty() || per_process.contains(&0) {
+        bad("--per-process: at least 1 player per process");
+    }
     let tmp = std::env::temp_dir().join(format!("nash-bench-scale-{}", std::process::id()));
     std::fs::create_dir_all(&tmp)?;
     println!("distributed lockstep of the generated ring game (nash_coordinator::generated::ring_game: dim 2, eq16, RISE, RK4 at 1 ms), best effort");
