@@ -76,16 +76,12 @@ impl Func {
     }
 }
 
-/// The signum function with sgn(0) = 0 (the convention of the RISE observer, eq12).
+/// The signum function with sgn(0) = 0 (the convention of the RISE observer, eq12), and
+/// sgn(NaN) = 0. Without branches: the RISE observer's error changes sign at almost every step
+/// once it has converged, which no branch predictor follows.
 #[inline]
 pub fn sgn(a: f64) -> f64 {
-    if a > 0.0 {
-        1.0
-    } else if a < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
+    ((a > 0.0) as i8 - (a < 0.0) as i8) as f64
 }
 
 /// A formula as a tree. Variables are indices into the evaluation slice.
