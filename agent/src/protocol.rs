@@ -183,6 +183,12 @@ impl PlayerProtocol {
         self.me
     }
 
+    /// Changes how long the coordinator may be silent during a run (the `timeout` parameter,
+    /// settable while the node runs); it counts from the last time the coordinator was heard.
+    pub fn set_timeout(&mut self, timeout: Duration) {
+        self.cfg.timeout = timeout;
+    }
+
     /// The next message to publish.
     pub fn poll_transmit(&mut self) -> Option<PlayerTransmit> {
         let t = self.out.pop_front();

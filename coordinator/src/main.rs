@@ -4,6 +4,7 @@
 
 mod bag;
 mod node;
+mod params;
 mod progress;
 
 use std::path::{Path, PathBuf};
@@ -18,7 +19,7 @@ use nash_agent::Game;
 use nash_coordinator::{in_process, plot, record::Summary, Recorder};
 
 #[derive(Debug, Parser)]
-#[command(name = "nash_coordinator", version, about = "Simulates the plant and drives a distributed robust Nash equilibrium seeking run", after_help = nash_msgs::HELP_ROS_AND_ENVIRONMENT)]
+#[command(name = "nash_coordinator", version, about = "Simulates the plant and drives a distributed robust Nash equilibrium seeking run", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
 struct Cli {
     /// The scenario file (YAML), or the name of a shipped one (example1_rise, example2_pi_loss, ...).
     #[arg(long)]
@@ -65,7 +66,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    let (args, ros) = match nash_msgs::process_start("nash_coordinator") {
+    let (args, ros) = match nash_ros::command_line("nash_coordinator") {
         Ok(x) => x,
         Err(code) => return code,
     };
@@ -79,7 +80,15 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
+/// A bad command line (options, ROS arguments, parameter overrides): exit code 2.
+fn usage(message: String) -> Result<ExitCode> {
+    eprintln!("nash_coordinator: error: {message}");
+    Ok(ExitCode::from(2))
+}
+
+fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
+    let node_args = ros.for_node(nash_msgs::DEFAULT_NAMESPACE, nash_msgs::Names::COORDINATOR_NODE);
+    let rosout = nash_ros::init_logging(ros, &[nash_ros::rosout::logger_name(&node_args.fqn())]);
     let scenario = Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
     let game = Game { players: scenario.players, dim: scenario.dim, costs: &scenario.costs };
     let nash = game.solve_nash(&scenario.initial_action).with_context(|| format!("{}: computing the Nash equilibrium", cli.scenario.display()))?;
@@ -125,17 +134,40 @@ fn run(cli: &Cli, ros: &nash_msgs::RosArgs) -> Result<ExitCode> {
     if cli.retransmit_ms > 3_600_000 {
         anyhow::bail!("--retransmit-ms: at most 3600000 (an hour), got {}", cli.retransmit_ms);
     }
-    let namespace = ros.namespace.clone().unwrap_or_else(|| nash_msgs::DEFAULT_NAMESPACE.to_string());
-    let mut protocol = nash_coordinator::protocol::CoordinatorConfig::new(cli.run_id.clone().unwrap_or_else(fresh_run_id));
-    protocol.timeout = Duration::from_secs_f64(cli.timeout);
-    protocol.startup_timeout = Duration::from_secs_f64(cli.startup_timeout);
-    protocol.retransmit = Duration::from_millis(cli.retransmit_ms.max(1));
-    protocol.real_time_factor = cli.real_time_factor;
+    let fqn = node_args.fqn();
+    let run_id = cli.run_id.clone().unwrap_or_else(fresh_run_id);
+    let start = params::Start {
+        scenario: &cli.scenario.display().to_string(),
+        run_id: &run_id,
+        timeout: cli.timeout,
+        startup_timeout: cli.startup_timeout,
+        retransmit_ms: cli.retransmit_ms.max(1),
+        real_time_factor: cli.real_time_factor,
+    };
+    let mut table = params::declare(&scenario, &start);
+    match table.apply_overrides(&fqn, &ros.overrides) {
+        Err(e) => return usage(e.to_string()),
+        Ok(unused) => {
+            for (name, key) in unused.iter().filter(|(_, key)| !key.contains('*')) {
+                tracing::warn!("node {fqn}: no parameter `{name}` (override from `{key}` ignored, as rclcpp ignores it)");
+            }
+        }
+    }
+    let mut protocol = nash_coordinator::protocol::CoordinatorConfig::new(table.string("run_id").to_string());
+    protocol.timeout = Duration::from_secs_f64(table.double("timeout"));
+    protocol.startup_timeout = Duration::from_secs_f64(table.double("startup_timeout"));
+    protocol.retransmit = Duration::from_millis(table.integer("retransmit_ms") as u64);
+    protocol.real_time_factor = match params::real_time_factor(&table) {
+        Ok(r) => r,
+        Err(e) => return usage(format!("node {fqn}: {e}")),
+    };
     let cfg = node::Config {
         domain: nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?,
         network: nash_msgs::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?,
-        names: nash_msgs::Names::new(&namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?,
-        node_name: ros.node_name.clone().unwrap_or_else(|| nash_msgs::Names::COORDINATOR_NODE.to_string()),
+        names: nash_msgs::Names::new(&node_args.namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?,
+        args: node_args,
+        table,
+        rosout,
         protocol,
         progress: progress::Progress::new(cli.quiet, cli.progress),
         record: cli.record.clone(),

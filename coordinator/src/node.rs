@@ -20,7 +20,11 @@ pub struct Config {
     pub domain: u16,
     pub network: Network,
     pub names: Names,
-    pub node_name: String,
+    /// The node's ROS arguments (its name, namespace and remaps).
+    pub args: nash_ros::NodeArgs,
+    /// Its parameters, served to rclpy and `ros2 param`.
+    pub table: nash_ros::ParameterTable,
+    pub rosout: nash_ros::Rosout,
     pub protocol: CoordinatorConfig,
     pub progress: crate::progress::Progress,
     /// Record every topic of the run to this MCAP file.
@@ -54,14 +58,20 @@ impl Recording {
     }
 }
 
-pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome> {
+pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outcome> {
     let np = s.players;
     let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
-    let mut node = nash_msgs::new_node(&ctx, &cfg.names.namespace, &cfg.node_name).map_err(|e| anyhow!(e))?;
-    let meas_topics: Vec<Name> = (1..=np).map(|p| name(cfg.names.measured_action(p))).collect::<Result<_>>()?;
-    let ctl_topics: Vec<Name> = (1..=np).map(|p| name(cfg.names.control(p))).collect::<Result<_>>()?;
-    let est_topics: Vec<Name> = (1..=np).map(|p| name(cfg.names.estimates(p))).collect::<Result<_>>()?;
-    let (status_topic, join_topic, clock_topic) = (name(cfg.names.status())?, name(cfg.names.join())?, name(Names::clock())?);
+    let mut node = nash_msgs::new_node(&ctx, &cfg.args.namespace, &cfg.args.name).map_err(|e| anyhow!(e))?;
+    let args = &cfg.args;
+    let topic = |n| args.topic(&name(n)?).map_err(|e| anyhow!(e));
+    let meas_topics: Vec<Name> = (1..=np).map(|p| topic(cfg.names.measured_action(p))).collect::<Result<_>>()?;
+    let ctl_topics: Vec<Name> = (1..=np).map(|p| topic(cfg.names.control(p))).collect::<Result<_>>()?;
+    let est_topics: Vec<Name> = (1..=np).map(|p| topic(cfg.names.estimates(p))).collect::<Result<_>>()?;
+    let (status_topic, join_topic, clock_topic) = (topic(cfg.names.status())?, topic(cfg.names.join())?, topic(Names::clock())?);
+    let params = nash_ros::ParameterServices::create(&ctx, &mut node, &cfg.args).map_err(|e| anyhow!(e))?;
+    params.announce_declared(&cfg.table);
+    cfg.rosout.add_node(&ctx, &mut node, &cfg.args.fqn(), None).map_err(|e| anyhow!(e))?;
+    let mut param_stream = params.requests();
     let mut pub_meas = Vec::with_capacity(np);
     let mut sub_ctl = Vec::with_capacity(np);
     for p in 0..np {
@@ -161,6 +171,17 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Result<Outcome>
                     m.handle_join(Instant::now(), Peer::of(&info), j);
                 }
                 Err(e) => m.handle_malformed(&join_topic.to_string(), &format!("{e:?}")),
+            },
+            Some(req) = param_stream.next() => match params.answer(&mut cfg.table, req) {
+                Ok(changes) => {
+                    for c in changes {
+                        tracing::info!("parameter {} set to {}", c.name, c.value);
+                        if c.name == "timeout" {
+                            m.set_timeout(Duration::from_secs_f64(cfg.table.double("timeout")));
+                        }
+                    }
+                }
+                Err(e) => warn!("{e}"),
             },
             _ = &mut ctrl_c, if !interrupted => {
                 interrupted = true;

@@ -216,6 +216,12 @@ impl CoordinatorProtocol {
         }
     }
 
+    /// Changes how long a round may stay unanswered before the run ends (the `timeout`
+    /// parameter, settable while the node runs); a pending round is judged by the new value.
+    pub fn set_timeout(&mut self, timeout: Duration) {
+        self.cfg.timeout = timeout;
+    }
+
     pub fn lockstep(&self) -> &Lockstep {
         &self.lockstep
     }

@@ -1,6 +1,6 @@
 //! The wire contract of a distributed run: the message types (the same fields, in the same order,
 //! as the ROS 2 interface package `nash_msgs` beside this crate), the topic names, the QoS, the
-//! DDS participant (loopback only unless asked), and the `--ros-args` remappings we honour.
+//! DDS participant (loopback only unless asked). The ROS command line is `nash_ros`'s.
 
 use std::net::{IpAddr, Ipv4Addr};
 
@@ -342,43 +342,6 @@ pub fn context(domain: u16, network: &Network) -> Result<ros2_client::Context, S
     ros2_client::Context::from_domain_participant(dp).map_err(|e| format!("cannot create the ROS 2 context: {e:?}"))
 }
 
-/// The `--ros-args` we honour: `-r __ns:=/ns` and `-r __node:=name` (also `--remap`).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct RosArgs {
-    pub namespace: Option<String>,
-    pub node_name: Option<String>,
-}
-
-/// Splits the command line at `--ros-args` and parses what follows (up to a lone `--`).
-/// Returns the arguments for our own parser and the ROS arguments.
-pub fn split_ros_args(args: Vec<String>) -> Result<(Vec<String>, RosArgs), String> {
-    let Some(pos) = args.iter().position(|a| a == "--ros-args") else {
-        return Ok((args, RosArgs::default()));
-    };
-    let mut ours: Vec<String> = args[..pos].to_vec();
-    let mut ros = RosArgs::default();
-    let mut it = args[pos + 1..].iter();
-    while let Some(a) = it.next() {
-        match a.as_str() {
-            "--" => {
-                ours.extend(it.cloned());
-                break;
-            }
-            "-r" | "--remap" => {
-                let Some(rule) = it.next() else { return Err(format!("--ros-args: `{a}` needs a rule such as __ns:=/other")) };
-                let Some((from, to)) = rule.split_once(":=") else { return Err(format!("--ros-args: remap rule `{rule}` is not FROM:=TO")) };
-                match from {
-                    "__ns" => ros.namespace = Some(to.to_string()),
-                    "__node" | "__name" => ros.node_name = Some(to.to_string()),
-                    _ => return Err(format!("--ros-args: remapping `{from}` is not supported (only __ns and __node)")),
-                }
-            }
-            other => return Err(format!("--ros-args: `{other}` is not supported (only -r __ns:=... and -r __node:=...)")),
-        }
-    }
-    Ok((ours, ros))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -488,19 +451,6 @@ mod tests {
     }
 
     #[test]
-    fn ros_args() {
-        let v = |s: &str| s.split_whitespace().map(String::from).collect::<Vec<_>>();
-        let (ours, ros) = split_ros_args(v("nash_agent --player 2 --ros-args -r __ns:=/other --remap __node:=p2")).unwrap();
-        assert_eq!(ours, v("nash_agent --player 2"));
-        assert_eq!(ros, RosArgs { namespace: Some("/other".into()), node_name: Some("p2".into()) });
-        assert!(split_ros_args(v("x --ros-args -r chatter:=foo")).is_err());
-        assert!(split_ros_args(v("x --ros-args -r")).is_err());
-        assert!(split_ros_args(v("x --ros-args --params-file f")).is_err());
-        let (ours, _) = split_ros_args(v("x --ros-args -r __ns:=/a -- --player 3")).unwrap();
-        assert_eq!(ours, v("x --player 3"));
-    }
-
-    #[test]
     fn names_and_clock() {
         let n = Names::new("/nash").unwrap();
         assert_eq!(n.namespace, "/nash");
@@ -515,8 +465,8 @@ mod tests {
     }
 }
 
-/// Creates a node `name` in namespace `namespace` with our defaults (no rosout, no parameter
-/// services: a run's nodes have no parameters to set at run time).
+/// Creates a node `name` in namespace `namespace`, without ros2-client's own rosout writer and
+/// parameter services: `nash_ros` gives every node both (its `Rosout` and `ParameterServices`).
 pub fn new_node(ctx: &ros2_client::Context, namespace: &str, name: &str) -> Result<ros2_client::Node, String> {
     let node_name = ros2_client::NodeName::new(namespace, name).map_err(|e| format!("node name `{namespace}/{name}`: {e:?}"))?;
     ctx.new_node(node_name, ros2_client::NodeOptions::new().enable_rosout(false).start_parameter_services(false))
@@ -581,28 +531,4 @@ impl PublishErrors {
         }
         None
     }
-}
-
-/// The end of both binaries' `--help`: the ROS arguments and the environment they read.
-pub const HELP_ROS_AND_ENVIRONMENT: &str = "ROS arguments (after the options):
-  --ros-args -r __ns:=/NAMESPACE -r __node:=NAME   namespace (default /nash) and node name, as rcl reads them
-Environment:
-  ROS_DOMAIN_ID                   the DDS domain when --domain-id is not given (default 0)
-  RUST_LOG                        log filter for stderr (default: info, RustDDS and ros2-client at error), e.g. RUST_LOG=debug
-  NASH_ROUND_QOS=reliable         round topics reliable instead of best effort (a benchmark knob; set it for every process of a run)
-  ROS_AUTOMATIC_DISCOVERY_RANGE   read by rclpy tools only; our nodes bind DDS to 127.0.0.1 unless --dds-network says otherwise";
-
-/// What both binaries do first: log to stderr with `tracing` (RUST_LOG, default `info` with
-/// RustDDS and ros2-client quiet; colours only on a terminal), and split off `--ros-args`.
-/// On a bad `--ros-args` it prints the error and returns exit code 2.
-pub fn process_start(program: &str) -> Result<(Vec<String>, RosArgs), std::process::ExitCode> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,rustdds=error,ros2_client=error".into()))
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
-    split_ros_args(std::env::args().collect()).map_err(|e| {
-        eprintln!("{program}: error: {e}");
-        std::process::ExitCode::from(2)
-    })
 }

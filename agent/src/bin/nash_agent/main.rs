@@ -7,16 +7,16 @@
 //! (dropping links the schedule says are down), and sends its control input to the coordinator.
 
 mod node;
+mod params;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::{Context as _, Result};
 use clap::Parser;
 
 #[derive(Debug, Parser)]
-#[command(name = "nash_agent", version, about = "One player of a distributed robust Nash equilibrium seeking run (a ROS 2 node)", after_help = nash_msgs::HELP_ROS_AND_ENVIRONMENT)]
+#[command(name = "nash_agent", version, about = "One player of a distributed robust Nash equilibrium seeking run (a ROS 2 node)", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
 pub struct Cli {
     /// The scenario file (YAML), or the name of a shipped one; must be the coordinator's (same bytes).
     #[arg(long)]
@@ -69,7 +69,7 @@ fn parse_players(s: &str) -> Result<Players, String> {
 }
 
 fn main() -> ExitCode {
-    let (args, ros) = match nash_msgs::process_start("nash_agent") {
+    let (args, ros) = match nash_ros::command_line("nash_agent") {
         Ok(x) => x,
         Err(code) => return code,
     };
@@ -83,16 +83,27 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli, ros: nash_msgs::RosArgs) -> Result<ExitCode> {
+/// A bad command line (options, ROS arguments, parameter overrides): exit code 2.
+fn usage(message: String) -> Result<ExitCode> {
+    eprintln!("nash_agent: error: {message}");
+    Ok(ExitCode::from(2))
+}
+
+fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
+    if cli.player.0.len() > 1 && ros.renames_every_node() {
+        return usage(format!(
+            "--ros-args -r __node:= names one node, but --player hosts {} players (each is its own node player_<i>; use -r player_<i>:__node:=NAME)",
+            cli.player.0.len()
+        ));
+    }
+    // The nodes' names follow from the command line alone; logging needs them (their logger names).
+    let node_args: Vec<nash_ros::NodeArgs> = cli.player.0.iter().map(|&p| ros.for_node(nash_msgs::DEFAULT_NAMESPACE, &nash_msgs::Names::player_node(p))).collect();
+    let loggers: Vec<String> = node_args.iter().map(|n| nash_ros::rosout::logger_name(&n.fqn())).collect();
+    let rosout = nash_ros::init_logging(&ros, &loggers);
+
     let scenario = nash_agent::Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
     if let Some(&p) = cli.player.0.iter().find(|&&p| p < 1 || p > scenario.players) {
-        // A bad command line: exit code 2, as for any other bad argument.
-        eprintln!("nash_agent: error: --player {p}: out of range (the scenario {} has players 1..={})", cli.scenario.display(), scenario.players);
-        return Ok(ExitCode::from(2));
-    }
-    if cli.player.0.len() > 1 && ros.node_name.is_some() {
-        eprintln!("nash_agent: error: --ros-args -r __node:= names one node, but --player hosts {} players (each is its own node player_<i>)", cli.player.0.len());
-        return Ok(ExitCode::from(2));
+        return usage(format!("--player {p}: out of range (the scenario {} has players 1..={})", cli.scenario.display(), scenario.players));
     }
     for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {
         // At most a year: beyond, instants overflow.
@@ -102,20 +113,33 @@ fn run(cli: Cli, ros: nash_msgs::RosArgs) -> Result<ExitCode> {
     }
     let domain = nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?;
     let network = nash_msgs::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?;
-    let namespace = ros.namespace.clone().unwrap_or_else(|| nash_msgs::DEFAULT_NAMESPACE.to_string());
-    let names = nash_msgs::Names::new(&namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?;
+
+    let mut hosted = Vec::with_capacity(node_args.len());
+    for (&p, args) in cli.player.0.iter().zip(node_args) {
+        let fqn = args.fqn();
+        let names = nash_msgs::Names::new(&args.namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?;
+        let mut spec = scenario.player_spec(p - 1);
+        let mut table = params::declare(&spec, &cli.scenario.display().to_string(), &scenario.hash, cli.timeout, cli.startup_timeout, cli.run_id.as_deref());
+        match table.apply_overrides(&fqn, &ros.overrides) {
+            Err(e) => return usage(e.to_string()),
+            Ok(unused) => {
+                for (name, key) in unused.iter().filter(|(_, key)| !key.contains('*')) {
+                    tracing::warn!("node {fqn}: no parameter `{name}` (override from `{key}` ignored, as rclcpp ignores it)");
+                }
+            }
+        }
+        if let Err(e) = params::apply_to_spec(&table, &mut spec) {
+            return usage(format!("node {fqn}: {e}"));
+        }
+        let (timeout, startup_timeout, run_id) = params::waits(&table);
+        hosted.push(node::Hosted { spec, args, names, table, timeout, startup_timeout, run_id });
+    }
+    let hash = scenario.hash.clone();
+    // From here on each player uses only its own spec.
+    drop(scenario);
 
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
-    let config = node::Config {
-        players: cli.player.0.iter().map(|p| p - 1).collect(),
-        domain,
-        network,
-        names,
-        node_name: ros.node_name.clone(),
-        run_id: cli.run_id.clone(),
-        timeout: Duration::from_secs_f64(cli.timeout),
-        startup_timeout: Duration::from_secs_f64(cli.startup_timeout),
-    };
-    let outcome = rt.block_on(node::run(scenario, config))?;
+    let config = node::Config { hosted, hash, domain, network, rosout };
+    let outcome = rt.block_on(node::run(config))?;
     Ok(outcome)
 }

@@ -13,21 +13,29 @@ use futures::stream::{select_all, StreamExt};
 use tracing::{error, info, warn};
 
 use nash_agent::protocol::{PlayerConfig, PlayerOutcome, PlayerProtocol, PlayerTransmit};
-use nash_agent::Scenario;
+use nash_agent::scenario::PlayerSpec;
+use nash_ros::{NodeArgs, ParameterServices, ParameterTable};
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Control, Estimates, Join, Measurement, Names, Network, Peer, RunStatus, Traffic};
 
-pub struct Config {
-    /// Zero-based indices of the hosted players.
-    pub players: Vec<usize>,
-    pub domain: u16,
-    pub network: Network,
+/// One hosted player: its spec (gains and θ as its parameters say), its node's ROS arguments,
+/// its topic names, its parameters, and how it waits.
+pub struct Hosted {
+    pub spec: PlayerSpec,
+    pub args: NodeArgs,
     pub names: Names,
-    /// The node name of a single hosted player (`--ros-args -r __node:=`); default `player_<i>`.
-    pub node_name: Option<String>,
-    pub run_id: Option<String>,
+    pub table: ParameterTable,
     pub timeout: Duration,
     pub startup_timeout: Duration,
+    pub run_id: Option<String>,
+}
+
+pub struct Config {
+    pub hosted: Vec<Hosted>,
+    pub hash: String,
+    pub domain: u16,
+    pub network: Network,
+    pub rosout: nash_ros::Rosout,
 }
 
 fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
@@ -38,67 +46,70 @@ fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
 struct Endpoints {
     est_topic: Name,
     ctl_topic: Name,
+    join_topic: Name,
     pub_est: ros2_client::Publisher<Estimates>,
     pub_ctl: ros2_client::Publisher<Control>,
     pub_join: ros2_client::Publisher<Join>,
     sub_meas: ros2_client::Subscription<Measurement>,
     /// (zero-based neighbour, its estimates).
     sub_neigh: Vec<(usize, ros2_client::Subscription<Estimates>)>,
+    params: ParameterServices,
 }
 
-pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
-    let specs: Vec<_> = cfg.players.iter().map(|&i| scenario.player_spec(i)).collect();
-    let hash = scenario.hash.clone();
-    // From here on each player uses only its own spec.
-    drop(scenario);
-
+pub async fn run(cfg: Config) -> Result<ExitCode> {
     let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
-    let mut nodes = Vec::with_capacity(specs.len());
-    let mut ends = Vec::with_capacity(specs.len());
-    let mut machines = Vec::with_capacity(specs.len());
+    let hosted_numbers: Vec<usize> = cfg.hosted.iter().map(|h| h.spec.index + 1).collect();
+    let mut nodes = Vec::with_capacity(cfg.hosted.len());
+    let mut ends = Vec::with_capacity(cfg.hosted.len());
+    let mut machines = Vec::with_capacity(cfg.hosted.len());
+    let mut tables = Vec::with_capacity(cfg.hosted.len());
     let mut sub_status = None;
-    for spec in specs {
+    for h in cfg.hosted {
+        let spec = h.spec;
         let i = spec.index;
-        let node_name = cfg.node_name.clone().unwrap_or_else(|| Names::player_node(i + 1));
-        let fq_name = format!("{}/{}", cfg.names.namespace.trim_end_matches('/'), node_name);
-        let mut node = nash_msgs::new_node(&ctx, &cfg.names.namespace, &node_name).map_err(|e| anyhow!(e))?;
-        let (est_topic, ctl_topic, join_topic) = (name(cfg.names.estimates(i + 1))?, name(cfg.names.control(i + 1))?, name(cfg.names.join())?);
+        let a = &h.args;
+        let fq_name = a.fqn();
+        let topic = |n| a.topic(&name(n)?).map_err(|e| anyhow!(e));
+        let mut node = nash_msgs::new_node(&ctx, &a.namespace, &a.name).map_err(|e| anyhow!(e))?;
+        let (est_topic, ctl_topic, join_topic) = (topic(h.names.estimates(i + 1))?, topic(h.names.control(i + 1))?, topic(h.names.join())?);
         let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
         let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
         let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
-        let sub_meas =
-            nash_msgs::subscription::<Measurement>(&mut node, &name(cfg.names.measured_action(i + 1))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        let sub_meas = nash_msgs::subscription::<Measurement>(&mut node, &topic(h.names.measured_action(i + 1))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
         if sub_status.is_none() {
             // One reader of the status for the whole process: every hosted player gets each status.
-            sub_status = Some(nash_msgs::subscription::<RunStatus>(&mut node, &name(cfg.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
+            sub_status = Some(nash_msgs::subscription::<RunStatus>(&mut node, &topic(h.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
         }
         let neighbours: Vec<usize> = spec.neighbours.iter().map(|&(k, _)| k).collect();
         let mut sub_neigh = Vec::new();
         for &k in &neighbours {
-            sub_neigh
-                .push((k, nash_msgs::subscription::<Estimates>(&mut node, &name(cfg.names.estimates(k + 1))?, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?));
+            sub_neigh.push((k, nash_msgs::subscription::<Estimates>(&mut node, &topic(h.names.estimates(k + 1))?, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?));
         }
+        let params = ParameterServices::create(&ctx, &mut node, a).map_err(|e| anyhow!(e))?;
+        params.announce_declared(&h.table);
+        cfg.rosout.add_node(&ctx, &mut node, &fq_name, Some(i as u32 + 1)).map_err(|e| anyhow!(e))?;
         info!(node = %fq_name, domain = cfg.domain, neighbours = ?neighbours.iter().map(|k| k + 1).collect::<Vec<_>>(), "player {} up; joining", i + 1);
         let pcfg = PlayerConfig {
-            scenario_hash: hash.clone(),
+            scenario_hash: cfg.hash.clone(),
             node_name: fq_name,
-            run_id: cfg.run_id.clone(),
-            timeout: cfg.timeout,
-            startup_timeout: cfg.startup_timeout,
+            run_id: h.run_id.clone(),
+            timeout: h.timeout,
+            startup_timeout: h.startup_timeout,
             join_interval: Duration::from_millis(200),
         };
         machines.push(PlayerProtocol::new(spec, pcfg, Instant::now()));
-        ends.push(Endpoints { est_topic, ctl_topic, pub_est, pub_ctl, pub_join, sub_meas, sub_neigh });
+        ends.push(Endpoints { est_topic, ctl_topic, join_topic, pub_est, pub_ctl, pub_join, sub_meas, sub_neigh, params });
+        tables.push(h.table);
         nodes.push(node);
     }
     // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
     let sub_status = sub_status.expect("at least one player");
-    let join_topic = name(cfg.names.join())?;
 
     let mut meas_stream = select_all(ends.iter().enumerate().map(|(h, e)| e.sub_meas.async_stream().map(move |r| (h, r)).boxed()));
     let mut status_stream = sub_status.async_stream().boxed();
     let mut neigh_stream = select_all(ends.iter().enumerate().flat_map(|(h, e)| e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())));
+    let mut param_stream = select_all(ends.iter().enumerate().map(|(h, e)| e.params.requests().map(move |r| (h, r)).boxed()));
     let mut pub_errors = nash_msgs::PublishErrors::default();
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -124,7 +135,7 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
                             (&e.est_topic, e.pub_est.publish(x).map_err(|e| e.to_string()))
                         }
                         PlayerTransmit::Control(x) => (&e.ctl_topic, e.pub_ctl.publish(x).map_err(|e| e.to_string())),
-                        PlayerTransmit::Join(x) => (&join_topic, e.pub_join.publish(x).map_err(|e| e.to_string())),
+                        PlayerTransmit::Join(x) => (&e.join_topic, e.pub_join.publish(x).map_err(|e| e.to_string())),
                     };
                     if let Some(w) = pub_errors.check(&topic.to_string(), r) {
                         warn!("{w}");
@@ -181,6 +192,17 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
                 }
                 Err(e) => machines.iter_mut().for_each(|m| m.handle_malformed("status", &format!("{e:?}"))),
             },
+            Some((h, req)) = param_stream.next() => match ends[h].params.answer(&mut tables[h], req) {
+                Ok(changes) => {
+                    for c in changes {
+                        info!("player {}: parameter {} set to {}", hosted[h], c.name, c.value);
+                        if c.name == "timeout" {
+                            machines[h].set_timeout(Duration::from_secs_f64(tables[h].double("timeout")));
+                        }
+                    }
+                }
+                Err(e) => warn!("{e}"),
+            },
             _ = &mut ctrl_c => break true,
             _ = &mut sleep => {
                 let now = Instant::now();
@@ -194,7 +216,7 @@ pub async fn run(scenario: Scenario, cfg: Config) -> Result<ExitCode> {
     };
     drop(nodes);
     if interrupted {
-        warn!("players {:?}: interrupted", cfg.players.iter().map(|i| i + 1).collect::<Vec<_>>());
+        warn!("players {hosted_numbers:?}: interrupted");
         return Ok(ExitCode::from(130));
     }
     let mut failures = Vec::new();

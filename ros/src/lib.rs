@@ -1,0 +1,118 @@
+//! What makes our processes ROS 2 citizens, shared by both binaries: the rcl command line
+//! ([`args`]: `--ros-args` blocks with remaps, parameter rules, params files, log levels and the
+//! logging switches), parameter values and files ([`params`]), each node's parameter table
+//! ([`parameters`]) and the services that serve it ([`services`]), and logs on `/rosout`
+//! ([`rosout`]). The message contract stays in `nash_msgs`.
+
+pub mod args;
+pub mod parameters;
+pub mod params;
+pub mod rosout;
+pub mod services;
+
+use std::process::ExitCode;
+
+pub use args::{LogLevel, NameKind, NodeArgs, RosArgs};
+pub use parameters::{Declaration, ParameterTable, Range};
+pub use params::Value;
+pub use rosout::Rosout;
+pub use services::ParameterServices;
+
+/// Our crates: what `--log-level LEVEL` and a node's logger name set the level of.
+const OUR_TARGETS: [&str; 4] = ["nash_agent", "nash_coordinator", "nash_msgs", "nash_ros"];
+/// Quiet unless asked for by name (or by RUST_LOG).
+const QUIET_TARGETS: &str = "rustdds=error,ros2_client=error";
+
+/// The command line's ROS arguments, split off the program's own. A bad ROS argument is
+/// printed (naming it) and is exit code 2.
+pub fn command_line(program: &str) -> Result<(Vec<String>, RosArgs), ExitCode> {
+    args::split_ros_args(std::env::args().collect(), &|p| std::fs::read_to_string(p)).map_err(|e| {
+        eprintln!("{program}: error: {e}");
+        ExitCode::from(2)
+    })
+}
+
+/// The `tracing` filter: `RUST_LOG` if set (else `info` with RustDDS and ros2-client quiet),
+/// then `--log-level LEVEL` for the default level, then each `--log-level logger:=LEVEL`: the
+/// logger name of one of this process's nodes (`loggers`, e.g. `nash.player_1`) sets the level
+/// of our crates; any other names a `tracing` target (`rustdds`, `nash_coordinator.protocol`).
+pub fn log_filter(rust_log: Option<&str>, ros: &RosArgs, loggers: &[String]) -> String {
+    let mut d: Vec<String> = match (ros.log_level.and_then(LogLevel::directive), rust_log.filter(|s| !s.trim().is_empty())) {
+        (Some(l), _) => vec![l.to_string(), QUIET_TARGETS.to_string()],
+        (None, Some(r)) => vec![r.to_string()],
+        (None, None) => vec!["info".to_string(), QUIET_TARGETS.to_string()],
+    };
+    for (logger, level) in &ros.logger_levels {
+        let Some(l) = level.directive() else { continue };
+        if loggers.iter().any(|n| n == logger) {
+            d.extend(OUR_TARGETS.iter().map(|t| format!("{t}={l}")));
+        } else {
+            d.push(format!("{}={l}", logger.replace('.', "::")));
+        }
+    }
+    d.join(",")
+}
+
+/// Starts logging: to stderr (unless `--disable-stdout-logs`; colours only on a terminal) and,
+/// once nodes are added to the returned [`Rosout`], to `/rosout` (unless
+/// `--disable-rosout-logs`). Says what the accepted-but-inert arguments do.
+pub fn init_logging(ros: &RosArgs, loggers: &[String]) -> Rosout {
+    use tracing_subscriber::prelude::*;
+    let filter = log_filter(std::env::var("RUST_LOG").ok().as_deref(), ros, loggers);
+    let filter = tracing_subscriber::EnvFilter::try_new(&filter).unwrap_or_else(|e| {
+        eprintln!("warning: log filter `{filter}`: {e}; using info");
+        tracing_subscriber::EnvFilter::new("info")
+    });
+    let stderr = ros
+        .stdout_logs
+        .then(|| tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())));
+    let rosout = Rosout::default();
+    let layer = ros.rosout_logs.then(|| rosout.clone());
+    let _ = tracing_subscriber::registry().with(filter).with(stderr).with(layer).try_init();
+    if let Some(e) = &ros.enclave {
+        tracing::warn!(
+            "--enclave {e}: accepted, but these nodes run without DDS Security (ros2-client is built without its `security` feature), so it has no effect"
+        );
+    }
+    if ros.log_config_file.is_some() || ros.log_file_name.is_some() || !ros.external_lib_logs {
+        tracing::info!("--log-config-file, --log-file-name and --enable/--disable-external-lib-logs configure rcl's log files; these nodes write none, so they are accepted and have no effect");
+    }
+    rosout
+}
+
+/// The end of both binaries' `--help`: the ROS arguments and the environment they read.
+pub const HELP_ROS_AND_ENVIRONMENT: &str = "ROS arguments (rcl's syntax; any number of blocks, each ended by -- or the end):
+  --ros-args
+    -r, --remap [NODE:]FROM:=TO       __ns:=/NAMESPACE (default /nash), __node:=NAME, or a topic/service name
+                                      (relative, absolute or ~/...; rostopic:// or rosservice:// to limit it)
+    -p, --param [NODE:]NAME:=VALUE     a parameter override; VALUE is YAML, typed as rcl types it (2.0 double, 2 integer)
+    --params-file FILE                 a ros__parameters YAML file (node keys, /** and * wildcards)
+    --log-level [LOGGER:=]LEVEL        debug|info|warn|error|fatal; LOGGER: a node's (nash.player_1) or a crate (rustdds)
+    --enable-rosout-logs | --disable-rosout-logs   logs on /rosout (default on)
+    --enable-stdout-logs | --disable-stdout-logs   logs on stderr (default on)
+    -e, --enclave ENCLAVE              accepted; no effect (no DDS Security in these nodes)
+    --log-config-file F, --log-file-name N, --enable/--disable-external-lib-logs   accepted; no effect (no log files)
+  Parameters (list, get, set from rclpy / ros2 param): see README, \"Parameters\"; an override wins over the option.
+Environment:
+  ROS_DOMAIN_ID                   the DDS domain when --domain-id is not given (default 0)
+  RUST_LOG                        log filter for stderr and /rosout (default: info, RustDDS and ros2-client at error); --log-level wins
+  NASH_ROUND_QOS=reliable         round topics reliable instead of best effort (a benchmark knob; set it for every process of a run)
+  ROS_AUTOMATIC_DISCOVERY_RANGE   read by rclpy tools only; our nodes bind DDS to 127.0.0.1 unless --dds-network says otherwise";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_filters() {
+        let none = |s: &str| args::split_ros_args(s.split_whitespace().map(String::from).collect(), &|_| Ok(String::new())).unwrap().1;
+        let loggers = vec!["nash.player_1".to_string()];
+        assert_eq!(log_filter(None, &none("x"), &loggers), "info,rustdds=error,ros2_client=error");
+        assert_eq!(log_filter(Some("debug"), &none("x"), &loggers), "debug");
+        assert_eq!(log_filter(Some("debug"), &none("x --ros-args --log-level WARN"), &loggers), "warn,rustdds=error,ros2_client=error");
+        assert_eq!(
+            log_filter(None, &none("x --ros-args --log-level nash.player_1:=debug --log-level rustdds:=info --log-level nash_coordinator.protocol:=fatal"), &loggers),
+            "info,rustdds=error,ros2_client=error,nash_agent=debug,nash_coordinator=debug,nash_msgs=debug,nash_ros=debug,rustdds=info,nash_coordinator::protocol=error"
+        );
+    }
+}
