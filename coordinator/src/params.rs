@@ -36,12 +36,17 @@ pub fn declare(s: &Scenario, start: &Start) -> ParameterTable {
             .range(Range::Integer { from: 1, to: 3_600_000 }),
     );
     t.declare(
-        Declaration::new("real_time_factor", Value::Double(start.real_time_factor.unwrap_or(0.0)), "pace simulated time at this multiple of the wall clock; 0: as fast as possible")
-            .range(Range::Double { from: 0.0, to: 1e6 })
-            .constraints("0, or between 1e-6 and 1e6"),
+        Declaration::new(
+            "real_time_factor",
+            Value::Double(start.real_time_factor.unwrap_or(0.0)),
+            "pace simulated time at this multiple of the wall clock; 0: as fast as possible",
+        )
+        .range(Range::Double { from: 0.0, to: 1e6 })
+        .constraints("0, or between 1e-6 and 1e6"),
     );
     t.declare(
-        Declaration::new("use_sim_time", Value::Bool(false), "accepted as by every ROS 2 node; the coordinator is the run's clock (it publishes /clock), so it changes nothing").settable(),
+        Declaration::new("use_sim_time", Value::Bool(false), "accepted as by every ROS 2 node; the coordinator is the run's clock (it publishes /clock), so it changes nothing")
+            .settable(),
     );
     t
 }

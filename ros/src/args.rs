@@ -142,9 +142,7 @@ fn valid_name(s: &str) -> bool {
     } else {
         s.strip_prefix('/').unwrap_or(s)
     };
-    !body.is_empty()
-        && !body.ends_with('/')
-        && body.split('/').all(|t| valid_token(t) || ["{node}", "{ns}", "{namespace}"].contains(&t))
+    !body.is_empty() && !body.ends_with('/') && body.split('/').all(|t| valid_token(t) || ["{node}", "{ns}", "{namespace}"].contains(&t))
 }
 
 /// Splits an rcl rule `[node:]lhs:=rhs` into (node, lhs, rhs). The node prefix is the part
@@ -241,9 +239,7 @@ pub fn split_ros_args(args: Vec<String>, read: &dyn Fn(&Path) -> std::io::Result
                 "--params-file" => {
                     let path = PathBuf::from(value("a YAML file of parameters")?);
                     let text = read(&path).map_err(|e| ArgError { arg: format!("--params-file {}", path.display()), reason: format!("cannot read it: {e}") })?;
-                    ros.overrides
-                        .add_file(&path.display().to_string(), &text)
-                        .map_err(|e| ArgError { arg: format!("--params-file {}", path.display()), reason: e.0 })?;
+                    ros.overrides.add_file(&path.display().to_string(), &text).map_err(|e| ArgError { arg: format!("--params-file {}", path.display()), reason: e.0 })?;
                     ros.params_files.push(path);
                 }
                 "--log-level" => {

@@ -63,16 +63,12 @@ pub fn init_logging(ros: &RosArgs, loggers: &[String]) -> Rosout {
         eprintln!("warning: log filter `{filter}`: {e}; using info");
         tracing_subscriber::EnvFilter::new("info")
     });
-    let stderr = ros
-        .stdout_logs
-        .then(|| tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())));
+    let stderr = ros.stdout_logs.then(|| tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())));
     let rosout = Rosout::default();
     let layer = ros.rosout_logs.then(|| rosout.clone());
     let _ = tracing_subscriber::registry().with(filter).with(stderr).with(layer).try_init();
     if let Some(e) = &ros.enclave {
-        tracing::warn!(
-            "--enclave {e}: accepted, but these nodes run without DDS Security (ros2-client is built without its `security` feature), so it has no effect"
-        );
+        tracing::warn!("--enclave {e}: accepted, but these nodes run without DDS Security (ros2-client is built without its `security` feature), so it has no effect");
     }
     if ros.log_config_file.is_some() || ros.log_file_name.is_some() || !ros.external_lib_logs {
         tracing::info!("--log-config-file, --log-file-name and --enable/--disable-external-lib-logs configure rcl's log files; these nodes write none, so they are accepted and have no effect");

@@ -312,7 +312,8 @@ impl Overrides {
             }
             let node = format!("{prefix}/{}", key.trim_start_matches('/'));
             for tok in node.trim_start_matches('/').split('/') {
-                let ok = tok == "*" || tok == "**" || (!tok.is_empty() && !tok.starts_with(|c: char| c.is_ascii_digit()) && tok.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'));
+                let ok =
+                    tok == "*" || tok == "**" || (!tok.is_empty() && !tok.starts_with(|c: char| c.is_ascii_digit()) && tok.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'));
                 if !ok {
                     return Err(err(*line, format!("`{key}` is not a node name or namespace (tokens of letters, digits and _, or * and **)")));
                 }

@@ -14,9 +14,9 @@ use tracing::{error, info, warn};
 
 use nash_agent::protocol::{PlayerConfig, PlayerOutcome, PlayerProtocol, PlayerTransmit};
 use nash_agent::scenario::PlayerSpec;
-use nash_ros::{NodeArgs, ParameterServices, ParameterTable};
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Control, Estimates, Join, Measurement, Names, Network, Peer, RunStatus, Traffic};
+use nash_ros::{NodeArgs, ParameterServices, ParameterTable};
 
 /// One hosted player: its spec (gains and θ as its parameters say), its node's ROS arguments,
 /// its topic names, its parameters, and how it waits.
@@ -75,7 +75,8 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
         let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
         let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
         let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
-        let sub_meas = nash_msgs::subscription::<Measurement>(&mut node, &topic(h.names.measured_action(i + 1))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        let sub_meas =
+            nash_msgs::subscription::<Measurement>(&mut node, &topic(h.names.measured_action(i + 1))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
         if sub_status.is_none() {
             // One reader of the status for the whole process: every hosted player gets each status.
             sub_status = Some(nash_msgs::subscription::<RunStatus>(&mut node, &topic(h.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
@@ -83,7 +84,8 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
         let neighbours: Vec<usize> = spec.neighbours.iter().map(|&(k, _)| k).collect();
         let mut sub_neigh = Vec::new();
         for &k in &neighbours {
-            sub_neigh.push((k, nash_msgs::subscription::<Estimates>(&mut node, &topic(h.names.estimates(k + 1))?, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?));
+            sub_neigh
+                .push((k, nash_msgs::subscription::<Estimates>(&mut node, &topic(h.names.estimates(k + 1))?, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?));
         }
         let params = ParameterServices::create(&ctx, &mut node, a).map_err(|e| anyhow!(e))?;
         params.announce_declared(&h.table);
@@ -195,7 +197,7 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
             Some((h, req)) = param_stream.next() => match ends[h].params.answer(&mut tables[h], req) {
                 Ok(changes) => {
                     for c in changes {
-                        info!("player {}: parameter {} set to {}", hosted[h], c.name, c.value);
+                        info!("player {}: parameter {} set to {}", hosted[h] + 1, c.name, c.value);
                         if c.name == "timeout" {
                             machines[h].set_timeout(Duration::from_secs_f64(tables[h].double("timeout")));
                         }

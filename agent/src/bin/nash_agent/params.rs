@@ -19,7 +19,9 @@ pub fn declare(spec: &PlayerSpec, scenario: &str, hash: &str, timeout: f64, star
     d(&mut t, Declaration::new("scenario", Value::String(scenario.into()), "the scenario file (the coordinator's, byte for byte)").fixed());
     d(&mut t, Declaration::new("scenario_hash", Value::String(hash.into()), "SHA-256 of the scenario file, confirmed to the coordinator").fixed());
     let (observer, gains): (&str, Vec<(&str, f64, &str)>) = match spec.gains {
-        ObserverGains::Pi { sigma, k1, k2 } => ("pi", vec![("sigma", sigma, "σ of the PI observer (eq9)"), ("k1", k1, "k_i1 (eq9: k̄_i1 = σ k_i1)"), ("k2", k2, "k_i2 (eq9: k̄_i2 = σ² k_i2)")]),
+        ObserverGains::Pi { sigma, k1, k2 } => {
+            ("pi", vec![("sigma", sigma, "σ of the PI observer (eq9)"), ("k1", k1, "k_i1 (eq9: k̄_i1 = σ k_i1)"), ("k2", k2, "k_i2 (eq9: k̄_i2 = σ² k_i2)")])
+        }
         ObserverGains::Rise { ks, c, beta } => ("rise", vec![("ks", ks, "k_i^s of the RISE observer (eq12)"), ("c", c, "c_i (eq12)"), ("beta", beta, "β_i (eq12)")]),
         ObserverGains::Gradient => ("gradient", vec![]),
     };
@@ -32,15 +34,27 @@ pub fn declare(spec: &PlayerSpec, scenario: &str, hash: &str, timeout: f64, star
         Declaration::new("theta", Value::DoubleArray(spec.theta.clone()), "θ_ij = θ θ̄_ij of the consensus estimator (eq9/eq12), one per player j")
             .constraints("N positive values; overridable at start only"),
     );
-    d(&mut t, Declaration::new("neighbours", Value::IntegerArray(spec.neighbours.iter().map(|&(k, _)| k as i64 + 1).collect()), "the players whose estimates i reads (the graph)").fixed());
-    d(&mut t, Declaration::new("integration.dt", Value::Double(spec.dt), "the integration step [s]: one round per stage, so the round rate is stages/dt in simulated time").fixed());
+    d(
+        &mut t,
+        Declaration::new("neighbours", Value::IntegerArray(spec.neighbours.iter().map(|&(k, _)| k as i64 + 1).collect()), "the players whose estimates i reads (the graph)")
+            .fixed(),
+    );
+    d(
+        &mut t,
+        Declaration::new("integration.dt", Value::Double(spec.dt), "the integration step [s]: one round per stage, so the round rate is stages/dt in simulated time").fixed(),
+    );
     d(&mut t, Declaration::new("integration.method", Value::String(spec.method.name().into()), "euler or rk4 (stages per step)").fixed());
     d(&mut t, Declaration::new("timeout", Value::Double(timeout), "give up if the coordinator is silent this long during a run [s]").settable().range(SECONDS));
     d(&mut t, Declaration::new("startup_timeout", Value::Double(startup_timeout), "give up if no coordinator admits this player within this time [s]").range(SECONDS));
     d(&mut t, Declaration::new("run_id", Value::String(run_id.unwrap_or("").into()), "join only the run with this id (empty: the coordinator's run of this scenario)"));
     d(
         &mut t,
-        Declaration::new("use_sim_time", Value::Bool(false), "accepted as by every ROS 2 node; a player keeps no ROS clock (simulated time arrives in each measurement), so it changes nothing").settable(),
+        Declaration::new(
+            "use_sim_time",
+            Value::Bool(false),
+            "accepted as by every ROS 2 node; a player keeps no ROS clock (simulated time arrives in each measurement), so it changes nothing",
+        )
+        .settable(),
     );
     t
 }
