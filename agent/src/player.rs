@@ -202,6 +202,21 @@ enum Observer {
     None,
 }
 
+/// The control law (eq8/eq11) and an observer's derivative (eq9 or eq12, lines 2-3) for each of
+/// the n coordinates: `observer` = (x̂_i, ẑ_i) followed by their derivatives' slots in `rates`.
+#[inline]
+fn observe(derivative: impl Fn(f64, f64, f64, f64) -> (f64, f64), x_i: &[f64], gradient: &[f64], observer: &[f64], rates: &mut [f64], control: &mut ControlInput) {
+    let n = x_i.len();
+    let (x_hat, z_hat) = (&observer[..n], &observer[n..2 * n]);
+    let (dx_hat, dz_hat) = rates[..2 * n].split_at_mut(n);
+    for a in 0..n {
+        let (xh, zh) = (x_hat[a], z_hat[a]);
+        let u = control_law(gradient[a], zh);
+        (control.u[a], control.z_hat[a]) = (u, zh);
+        (dx_hat[a], dz_hat[a]) = derivative(u, x_i[a], xh, zh);
+    }
+}
+
 /// One player of the game.
 #[derive(Debug, Clone)]
 pub struct Player {
@@ -345,21 +360,15 @@ impl Player {
         control.player = i;
         control.u.resize(n, 0.0);
         control.z_hat.resize(n, 0.0);
-        for a in 0..n {
-            let (xh, zh) = match self.observer {
-                Observer::None => (0.0, 0.0),
-                _ => (state[nd + a], state[nd + n + a]),
-            };
-            control.z_hat[a] = zh;
-            let u = control_law(self.gradient[a], zh);
-            control.u[a] = u;
-            let (dxh, dzh) = match self.observer {
-                Observer::Pi(o) => o.derivative(u, x_i[a], xh, zh),
-                Observer::Rise(o) => o.derivative(u, x_i[a], xh, zh),
-                Observer::None => continue,
-            };
-            derivative[nd + a] = dxh;
-            derivative[nd + n + a] = dzh;
+        let (x_i, gradient) = (&x_i[..n], &self.gradient[..n]);
+        match self.observer {
+            Observer::None => {
+                for ((u, zh), &g) in control.u.iter_mut().zip(&mut control.z_hat).zip(gradient) {
+                    (*u, *zh) = (control_law(g, 0.0), 0.0);
+                }
+            }
+            Observer::Pi(o) => observe(|u, x, xh, zh| o.derivative(u, x, xh, zh), x_i, gradient, &state[nd..], &mut derivative[nd..], control),
+            Observer::Rise(o) => observe(|u, x, xh, zh| o.derivative(u, x, xh, zh), x_i, gradient, &state[nd..], &mut derivative[nd..], control),
         }
         Ok(())
     }

@@ -248,14 +248,12 @@ impl Program {
     }
 
     /// [`Program::eval`] at `vars` with `vars[at..at + patch.len()]` replaced by `patch`, without
-    /// copying `vars` (a player evaluates its gradient at its estimates y_i with y_ii := x_i).
+    /// copying `vars` (a player evaluates its gradient at its estimates y_i with y_ii := x_i; the
+    /// plant its terms at x with t appended). The patch may extend past the end of `vars`.
     #[inline]
     pub fn eval_patched(&self, vars: &[f64], at: usize, patch: &[f64], regs: &mut Registers, out: &mut [f64]) {
         assert!(
-            regs.regs.len() == self.init.len()
-                && vars.len() >= self.vars_needed
-                && out.len() >= self.outputs.len()
-                && at.saturating_add(patch.len()) <= vars.len().max(patch.len()),
+            regs.regs.len() == self.init.len() && vars.len().max(at.saturating_add(patch.len())) >= self.vars_needed && out.len() >= self.outputs.len(),
             "program evaluated with mismatched buffers"
         );
         let source = Source { vars, at, patch };

@@ -17,8 +17,8 @@ pub fn action_rate(u: f64, g: f64, d: f64) -> f64 {
 pub struct Plant {
     spec: PlantSpec,
     stepper: Stepper,
-    /// Scratch for formula evaluation: x then t.
-    vars: Vec<f64>,
+    /// N·n.
+    coordinates: usize,
     /// g(x) then d(t) (2·N·n values) at the current stage, for the time in `terms_at`.
     terms: Vec<f64>,
     terms_at: Option<u64>,
@@ -30,7 +30,7 @@ impl Plant {
         let nd = s.players * s.dim;
         Plant {
             stepper: Stepper::new(s.integration.method, s.integration.dt, s.initial_action.clone()),
-            vars: vec![0.0; nd + 1],
+            coordinates: nd,
             terms: vec![0.0; 2 * nd],
             terms_at: None,
             regs: s.plant.terms.registers(),
@@ -48,10 +48,9 @@ impl Plant {
         if self.terms_at == Some(t.to_bits()) {
             return;
         }
-        let nd = self.vars.len() - 1;
-        self.vars[..nd].copy_from_slice(self.stepper.state());
-        self.vars[nd] = t;
-        self.spec.terms.eval(&self.vars, &mut self.regs, &mut self.terms);
+        // Variables: x, then t.
+        let x = self.stepper.state();
+        self.spec.terms.eval_patched(x, x.len(), &[t], &mut self.regs, &mut self.terms);
         self.terms_at = Some(t.to_bits());
     }
 
@@ -59,7 +58,7 @@ impl Plant {
     /// current stage and time `t`, into `out` (N·n values).
     pub fn extended_state(&mut self, t: f64, out: &mut [f64]) {
         self.evaluate_terms(t);
-        let (g, d) = self.terms.split_at(self.vars.len() - 1);
+        let (g, d) = self.terms.split_at(self.coordinates);
         for ((o, g), d) in out.iter_mut().zip(g).zip(d) {
             *o = g + d;
         }
@@ -68,7 +67,7 @@ impl Plant {
     /// Integrates one stage with the players' inputs `u` (player-major, N·n values) at time `t`.
     pub fn advance(&mut self, t: f64, u: &[f64]) {
         self.evaluate_terms(t);
-        let (g, d) = self.terms.split_at(self.vars.len() - 1);
+        let (g, d) = self.terms.split_at(self.coordinates);
         let (_, rate) = self.stepper.stage_and_derivative();
         for (((r, &u), &g), &d) in rate.iter_mut().zip(u).zip(g).zip(d) {
             *r = action_rate(u, g, d);
