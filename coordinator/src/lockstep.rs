@@ -117,7 +117,10 @@ impl Lockstep {
         }
         // t to the nanosecond, for a readable message.
         let diverged = |what: String| Err(RunError::Diverged { step: r.step, t: (r.t * 1e9).round() / 1e9, what });
-        // One pass over every value; the search for the culprit only when it fails.
+        // One pass over every value; the search for the culprit only when it fails. The estimates
+        // (N·N·n values) are checked at stage 0, where a distributed run carries them (a value
+        // that diverges inside a step reaches x and u at once, and the next stage 0).
+        let estimates = if r.stage == 0 { estimates } else { &estimates[..0] };
         let within = within_bounds(self.plant.state())
             & controls.iter().fold(true, |ok, c| ok & within_bounds(&c.u) & within_bounds(&c.z_hat))
             & estimates.iter().fold(true, |ok, e| ok & within_bounds(e.as_ref()));
