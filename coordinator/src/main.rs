@@ -6,6 +6,7 @@ mod bag;
 mod node;
 mod params;
 mod progress;
+mod realtime_node;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -63,6 +64,18 @@ struct Cli {
     /// Record every topic of a distributed run to this MCAP file (rosbag2's format).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// A distributed run in `lockstep` (default: every stage a round, bit-equal to the
+    /// in-process run) or in `realtime` (the plant on the wall clock, every player on its own
+    /// timer: `nash_agent --mode realtime`; README, "Real time").
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    mode: Mode,
+}
+
+/// How a distributed run advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Mode {
+    Lockstep,
+    Realtime,
 }
 
 fn main() -> ExitCode {
@@ -101,6 +114,9 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
     }
     check_out_dir(&cli.out)?;
     if cli.in_process {
+        if cli.mode == Mode::Realtime {
+            anyhow::bail!("--mode realtime is a distributed run; --in-process runs in lockstep");
+        }
         if cli.record.is_some() {
             anyhow::bail!("--record records the topics of a distributed run; an --in-process run has none");
         }
@@ -172,6 +188,12 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         progress: progress::Progress::new(cli.quiet, cli.progress),
         record: cli.record.clone(),
     };
+    if cli.mode == Mode::Realtime {
+        if cli.real_time_factor.is_some() || cli.record.is_some() {
+            anyhow::bail!("--mode realtime runs on the wall clock and records no MCAP file: --real-time-factor and --record are for lockstep runs");
+        }
+        return realtime_node::run(cli, &scenario, &nash, cfg);
+    }
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let outcome = rt.block_on(node::run(&scenario, nash.x.clone(), cfg))?;
     let run = &outcome.run;

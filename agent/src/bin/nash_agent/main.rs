@@ -8,6 +8,7 @@
 
 mod node;
 mod params;
+mod realtime_node;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -40,6 +41,20 @@ pub struct Cli {
     /// Network interfaces DDS may use: `loopback` (default) or a comma-separated address list.
     #[arg(long, default_value = "loopback")]
     pub dds_network: String,
+    /// `lockstep` (default: every stage a round, bit-equal to an in-process run) or `realtime`
+    /// (each player on its own timer; the coordinator must run `--mode realtime` too).
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    pub mode: Mode,
+    /// Real time: the hosted players' timer rate [Hz] (default: the scenario's `realtime.rate`, else 500).
+    #[arg(long)]
+    pub rate: Option<f64>,
+}
+
+/// How a distributed run advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    Lockstep,
+    Realtime,
 }
 
 /// The players a process hosts (1-based, in order, without repeats).
@@ -135,11 +150,20 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
         hosted.push(node::Hosted { spec, args, names, table, timeout, startup_timeout, run_id });
     }
     let hash = scenario.hash.clone();
+    let realtime = scenario.realtime.clone();
     // From here on each player uses only its own spec.
     drop(scenario);
+    if let Some(r) = cli.rate {
+        if !(r.is_finite() && (1.0..=100_000.0).contains(&r)) || cli.mode != Mode::Realtime {
+            return usage(format!("--rate {r}: a timer rate of 1 to 100000 Hz, with --mode realtime"));
+        }
+    }
 
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let config = node::Config { hosted, hash, domain, network, rosout };
-    let outcome = rt.block_on(node::run(config))?;
+    let outcome = match cli.mode {
+        Mode::Lockstep => rt.block_on(node::run(config))?,
+        Mode::Realtime => rt.block_on(realtime_node::run(config, &realtime, cli.rate))?,
+    };
     Ok(outcome)
 }

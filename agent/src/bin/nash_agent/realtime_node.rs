@@ -1,0 +1,210 @@
+//! The players' ROS 2 nodes in a real-time run (`--mode realtime`): a thin shell around one
+//! [`RealtimePlayer`] per hosted player, which makes every decision. The shell reads the wall
+//! clock (CLOCK_REALTIME, the clock the stamps are on; on one host every process shares it),
+//! publishes what each machine hands it, passes on what arrives with the participant it came
+//! from, and ticks each machine when it asks. Tokio's timer has a resolution of 1 ms, so the
+//! last stretch before a deadline is slept with the thread's own sleep (sub-millisecond).
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{anyhow, Result};
+use futures::stream::{select_all, StreamExt};
+use tracing::{error, info, warn};
+
+use nash_agent::realtime::{RealtimeOutcome, RealtimePlayer, RealtimePlayerConfig, RealtimeTransmit};
+use nash_agent::scenario::Realtime;
+use nash_msgs::ros2_client::{self, Name};
+use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, RunStatus, Traffic};
+
+use crate::node::Config;
+
+/// The shared clock: seconds since the UNIX epoch.
+pub fn wall() -> f64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+}
+
+fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
+    r.map_err(|e| anyhow!("topic name: {e}"))
+}
+
+struct Endpoints {
+    est_topic: Name,
+    ctl_topic: Name,
+    join_topic: Name,
+    pub_est: ros2_client::Publisher<Estimates>,
+    pub_ctl: ros2_client::Publisher<Control>,
+    pub_join: ros2_client::Publisher<Join>,
+    pub_report: ros2_client::Publisher<Report>,
+    sub_meas: ros2_client::Subscription<Measurement>,
+    sub_neigh: Vec<(usize, ros2_client::Subscription<Estimates>)>,
+}
+
+/// Runs the hosted players in real time, with the scenario's real-time settings; `rate`
+/// overrides the scenario's rates (`--rate`).
+pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCode> {
+    let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
+    let hosted_numbers: Vec<usize> = cfg.hosted.iter().map(|h| h.spec.index + 1).collect();
+    let (mut nodes, mut ends, mut machines) = (Vec::new(), Vec::new(), Vec::new());
+    let mut sub_status = None;
+    for h in cfg.hosted {
+        let spec = h.spec;
+        let i = spec.index;
+        let a = &h.args;
+        let fq_name = a.fqn();
+        let topic = |n| a.topic(&name(n)?).map_err(|e| anyhow!(e));
+        let mut node = nash_msgs::new_node(&ctx, &a.namespace, &a.name).map_err(|e| anyhow!(e))?;
+        let (est_topic, ctl_topic, join_topic) = (topic(h.names.estimates(i + 1))?, topic(h.names.control(i + 1))?, topic(h.names.join())?);
+        let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
+        let pub_report = nash_msgs::publisher::<Report>(&mut node, &topic(h.names.report(i + 1))?, Report::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?;
+        let sub_meas =
+            nash_msgs::subscription::<Measurement>(&mut node, &topic(h.names.measured_action(i + 1))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        if sub_status.is_none() {
+            sub_status = Some(nash_msgs::subscription::<RunStatus>(&mut node, &topic(h.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
+        }
+        let mut sub_neigh = Vec::new();
+        for &(k, _) in &spec.neighbours {
+            sub_neigh
+                .push((k, nash_msgs::subscription::<Estimates>(&mut node, &topic(h.names.estimates(k + 1))?, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?));
+        }
+        // Our participant, as the coordinator will list it: the GUID prefix of our writers.
+        let mut me = [0u8; 12];
+        me.copy_from_slice(&pub_ctl.guid().to_bytes()[..12]);
+        let r = rate.unwrap_or(rt.rate[i]);
+        info!(node = %fq_name, domain = cfg.domain, "player {} up (real time, {r} Hz); joining", i + 1);
+        let pcfg = RealtimePlayerConfig {
+            scenario_hash: cfg.hash.clone(),
+            node_name: fq_name,
+            run_id: h.run_id.clone(),
+            me: Peer(me),
+            rate: r,
+            staleness: rt.staleness,
+            timeout: h.timeout.as_secs_f64(),
+            startup_timeout: h.startup_timeout.as_secs_f64(),
+            join_interval: 0.2,
+            report_interval: 0.25,
+        };
+        machines.push(RealtimePlayer::new(spec, pcfg, wall()));
+        ends.push(Endpoints { est_topic, ctl_topic, join_topic, pub_est, pub_ctl, pub_join, pub_report, sub_meas, sub_neigh });
+        nodes.push(node);
+    }
+    let sub_status = sub_status.expect("at least one player");
+    let mut meas_stream = select_all(ends.iter().enumerate().map(|(h, e)| e.sub_meas.async_stream().map(move |r| (h, r)).boxed()));
+    let mut status_stream = sub_status.async_stream().boxed();
+    let mut neigh_stream = select_all(ends.iter().enumerate().flat_map(|(h, e)| e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())));
+    let mut pub_errors = nash_msgs::PublishErrors::default();
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+    let sleep = tokio::time::sleep_until(Instant::now().into());
+    tokio::pin!(sleep);
+    // Co-hosted neighbours get each other's estimates from the shell (RustDDS does not deliver
+    // within a participant).
+    let hosted: Vec<usize> = machines.iter().map(|m| m.player_number() as usize - 1).collect();
+    let local_readers: Vec<Vec<usize>> = hosted.iter().map(|&i| (0..ends.len()).filter(|&h| ends[h].sub_neigh.iter().any(|(k, _)| *k == i)).collect()).collect();
+    let interrupted = loop {
+        let mut local: Vec<(usize, Estimates)> = Vec::new();
+        for (h, (m, e)) in machines.iter_mut().zip(&ends).enumerate() {
+            while let Some(t) = m.poll_transmit() {
+                let (topic, r) = match t {
+                    RealtimeTransmit::Estimates(x) => {
+                        if !local_readers[h].is_empty() {
+                            local.push((h, x.clone()));
+                        }
+                        (e.est_topic.to_string(), e.pub_est.publish(x).map_err(|e| e.to_string()))
+                    }
+                    RealtimeTransmit::Control(x) => (e.ctl_topic.to_string(), e.pub_ctl.publish(x).map_err(|e| e.to_string())),
+                    RealtimeTransmit::Join(x) => (e.join_topic.to_string(), e.pub_join.publish(x).map_err(|e| e.to_string())),
+                    RealtimeTransmit::Report(x) => ("report".to_string(), e.pub_report.publish(x).map_err(|e| e.to_string())),
+                };
+                if let Some(w) = pub_errors.check(&topic, r) {
+                    warn!("{w}");
+                }
+            }
+        }
+        if !local.is_empty() {
+            let now = wall();
+            for (h, x) in local {
+                for &r in &local_readers[h] {
+                    machines[r].handle_estimates(now, None, hosted[h], x.clone());
+                }
+            }
+            continue;
+        }
+        let Some(deadline) = machines.iter().filter_map(|m| m.poll_timeout()).min_by(f64::total_cmp) else { break false };
+        // Tokio's timer wakes us up to a millisecond early; the thread sleeps the rest.
+        let ahead = (deadline - wall() - 1e-3).max(0.0);
+        let at = Instant::now() + Duration::from_secs_f64(ahead.min(3600.0));
+        if sleep.deadline() != at.into() {
+            sleep.as_mut().reset(at.into());
+        }
+        tokio::select! {
+            biased;
+            Some((h, r)) = meas_stream.next() => match r {
+                Ok((msg, info)) => machines[h].handle_measurement(wall(), Peer::of(&info), msg),
+                Err(e) => machines[h].handle_malformed("measured_action", &format!("{e:?}")),
+            },
+            Some((h, k, r)) = neigh_stream.next() => match r {
+                Ok((msg, info)) => machines[h].handle_estimates(wall(), Some(Peer::of(&info)), k, msg),
+                Err(e) => machines[h].handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
+            },
+            Some(r) = status_stream.next() => match r {
+                Ok((msg, info)) => {
+                    let now = wall();
+                    for m in &mut machines {
+                        m.handle_status(now, Peer::of(&info), msg.clone());
+                    }
+                }
+                Err(e) => machines.iter_mut().for_each(|m| m.handle_malformed("status", &format!("{e:?}"))),
+            },
+            _ = &mut ctrl_c => break true,
+            _ = &mut sleep => {
+                let rest = deadline - wall();
+                if rest > 0.0 && rest < 2e-3 {
+                    std::thread::sleep(Duration::from_secs_f64(rest));
+                }
+                let now = wall();
+                for m in &mut machines {
+                    if m.poll_timeout().is_some_and(|t| t <= now) {
+                        m.handle_timeout(now);
+                    }
+                }
+            }
+        }
+    };
+    // The last reports go out before the participant closes.
+    for (m, e) in machines.iter_mut().zip(&ends) {
+        while let Some(t) = m.poll_transmit() {
+            if let RealtimeTransmit::Report(x) = t {
+                let _ = e.pub_report.publish(x);
+            }
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    drop(nodes);
+    if interrupted {
+        warn!("players {hosted_numbers:?}: interrupted");
+        return Ok(ExitCode::from(130));
+    }
+    let mut failures = Vec::new();
+    for m in &machines {
+        let me = m.player_number();
+        let c = &m.counts;
+        match m.outcome() {
+            Some(o @ RealtimeOutcome::Done { .. }) => {
+                info!("player {me}: {o}; {} ticks, {} overruns, {} stale neighbour ticks, {} messages refused", c.ticks, c.overruns, c.stale_neighbour_ticks, c.refused)
+            }
+            Some(o) => {
+                error!("player {me}: {o}");
+                failures.push(format!("player {me}: {o}"));
+            }
+            None => failures.push(format!("player {me}: ended without an outcome")),
+        }
+    }
+    if failures.is_empty() {
+        Ok(ExitCode::SUCCESS)
+    } else {
+        Err(anyhow!(failures.join("; ")))
+    }
+}

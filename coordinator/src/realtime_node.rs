@@ -1,0 +1,150 @@
+//! The coordinator's ROS 2 node in a real-time run (`--mode realtime`): a thin shell around a
+//! [`RealtimePlant`], which makes every decision. The shell reads the wall clock
+//! (CLOCK_REALTIME, the clock the stamps are on), publishes what the machine hands it, passes on
+//! what arrives with the participant it came from, ticks the machine when it asks (tokio's 1 ms
+//! timer, the last stretch slept by the thread), and writes the outputs as a lockstep run does,
+//! with the `realtime` part of `summary.json`.
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context, Result};
+use futures::stream::{select_all, StreamExt};
+use tracing::warn;
+
+use nash_agent::{NashEquilibrium, Scenario};
+use nash_coordinator::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
+use nash_msgs::ros2_client::{self, Name};
+use nash_msgs::{Clock, Control, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
+
+/// The shared clock: seconds since the UNIX epoch.
+fn wall() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+}
+
+fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
+    r.map_err(|e| anyhow!("topic name: {e}"))
+}
+
+async fn drive(s: &Scenario, x_star: Vec<f64>, cfg: &crate::node::Config, pcfg: RealtimePlantConfig) -> Result<RealtimeRun> {
+    let np = s.players;
+    let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
+    let mut node = nash_msgs::new_node(&ctx, &cfg.names.namespace, &cfg.node_name).map_err(|e| anyhow!(e))?;
+    let (mut pub_meas, mut sub_ctl, mut sub_rep) = (Vec::new(), Vec::new(), Vec::new());
+    for p in 1..=np {
+        pub_meas.push(nash_msgs::publisher::<Measurement>(&mut node, &name(cfg.names.measured_action(p))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?);
+        sub_ctl.push(nash_msgs::subscription::<Control>(&mut node, &name(cfg.names.control(p))?, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?);
+        sub_rep.push(nash_msgs::subscription::<Report>(&mut node, &name(cfg.names.report(p))?, Report::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
+    }
+    let pub_status = nash_msgs::publisher::<RunStatus>(&mut node, &name(cfg.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?;
+    let pub_clock = nash_msgs::publisher::<Clock>(&mut node, &name(Names::clock())?, Clock::type_name(), Traffic::Clock).map_err(|e| anyhow!(e))?;
+    let sub_join = nash_msgs::subscription::<Join>(&mut node, &name(cfg.names.join())?, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
+    let mut join_stream = sub_join.async_stream().boxed();
+    let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
+    let mut rep_stream = select_all(sub_rep.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
+    let mut pub_errors = nash_msgs::PublishErrors::default();
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+    tracing::info!(run_id = %pcfg.run_id, domain = cfg.domain, namespace = %cfg.names.namespace, "coordinator up (real time)");
+    let mut m = RealtimePlant::new(s, x_star, pcfg, wall());
+    let sleep = tokio::time::sleep_until(Instant::now().into());
+    tokio::pin!(sleep);
+    let (mut last_progress, mut interrupted) = (Instant::now(), false);
+    loop {
+        while let Some(t) = m.poll_transmit() {
+            let (topic, r) = match t {
+                PlantTransmit::Measurement(i, msg) => ("measured_action", pub_meas[i].publish(msg).map_err(|e| e.to_string())),
+                PlantTransmit::Status(msg) => ("status", pub_status.publish(msg).map_err(|e| e.to_string())),
+                PlantTransmit::Clock(msg) => ("/clock", pub_clock.publish(msg).map_err(|e| e.to_string())),
+            };
+            if let Some(w) = pub_errors.check(topic, r) {
+                warn!("{w}");
+            }
+        }
+        if m.is_finished() {
+            break;
+        }
+        if m.is_running() && last_progress.elapsed() >= Duration::from_millis(200) {
+            last_progress = Instant::now();
+            let (t, e) = m.progress();
+            cfg.progress.update(t, m.horizon(), t / s.integration.dt, e, np);
+        }
+        let deadline = m.poll_timeout().unwrap_or_else(|| wall() + 0.1);
+        let ahead = (deadline - wall() - 1e-3).max(0.0);
+        let at = Instant::now() + Duration::from_secs_f64(ahead.min(3600.0));
+        if sleep.deadline() != at.into() {
+            sleep.as_mut().reset(at.into());
+        }
+        tokio::select! {
+            biased;
+            Some((i, c)) = ctl_stream.next() => match c {
+                Ok((c, info)) => m.handle_control(wall(), i, Peer::of(&info), c),
+                Err(e) => m.handle_malformed(&format!("player {}'s control", i + 1), &format!("{e:?}")),
+            },
+            Some(j) = join_stream.next() => match j {
+                Ok((j, info)) => m.handle_join(wall(), Peer::of(&info), j),
+                Err(e) => m.handle_malformed("join", &format!("{e:?}")),
+            },
+            Some((i, r)) = rep_stream.next() => match r {
+                Ok((r, info)) => m.handle_report(wall(), i, Peer::of(&info), r),
+                Err(e) => m.handle_malformed(&format!("player {}'s report", i + 1), &format!("{e:?}")),
+            },
+            _ = &mut ctrl_c, if !interrupted => {
+                interrupted = true;
+                m.handle_interrupt(wall());
+            }
+            _ = &mut sleep => {
+                let rest = deadline - wall();
+                if rest > 0.0 && rest < 2e-3 {
+                    std::thread::sleep(Duration::from_secs_f64(rest));
+                }
+                m.handle_timeout(wall());
+            }
+        }
+    }
+    cfg.progress.finish();
+    Ok(m.finish(wall()))
+}
+
+/// `nash_coordinator --mode realtime`: the run, its outputs and its exit code.
+pub fn run(cli: &crate::Cli, s: &Scenario, nash: &NashEquilibrium, cfg: crate::node::Config) -> Result<ExitCode> {
+    let mut pcfg = RealtimePlantConfig::new(cfg.protocol.run_id.clone());
+    pcfg.timeout = cfg.protocol.timeout.as_secs_f64();
+    pcfg.startup_timeout = cfg.protocol.startup_timeout.as_secs_f64();
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
+    let run = rt.block_on(drive(s, nash.x.clone(), &cfg, pcfg))?;
+    let mut summary = run.recorder.summary(s, "realtime", run.wall_seconds, nash);
+    summary.messages = Some(run.messages.clone());
+    summary.real_time_factor_achieved = Some(summary.steps_completed as f64 * s.integration.dt / run.wall_seconds.max(1e-9));
+    summary.failure = run.failure.clone();
+    summary.realtime = Some(run.summary.clone());
+    crate::write_outputs(cli, s, &run.recorder, &summary)?;
+    if !cli.quiet {
+        let r = &run.summary;
+        let age =
+            |a: &nash_coordinator::realtime::AgeStats| format!("p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", a.p50.unwrap_or(0.0) * 1e3, a.p99.unwrap_or(0.0) * 1e3, a.max * 1e3);
+        println!("  ages: measurement {}; estimates {}; control {}", age(&r.age_measurement), age(&r.age_estimates), age(&r.age_control));
+        let overruns: Vec<u64> = r.players.iter().map(|p| p.timer_overruns).collect();
+        let stale: Vec<u64> = r.players.iter().map(|p| p.stale_neighbour_ticks).collect();
+        println!("  timer overruns per player {overruns:?}; stale neighbour ticks {stale:?}");
+        for x in &r.silences {
+            println!(
+                "  player {} silent: control input zero from t = {:.3} s{}",
+                x.player,
+                x.zeroed_at,
+                x.back_at.map_or(" to the end".to_string(), |b| format!(", back at t = {b:.3} s"))
+            );
+        }
+    }
+    match (&run.failure, run.interrupted) {
+        (None, _) => Ok(ExitCode::SUCCESS),
+        (Some(f), true) => {
+            eprintln!("nash_coordinator: {f}; wrote what the run had");
+            Ok(ExitCode::from(130))
+        }
+        (Some(f), false) => {
+            eprintln!("nash_coordinator: error: {f}; wrote what the run had");
+            Ok(ExitCode::FAILURE)
+        }
+    }
+}
