@@ -567,7 +567,7 @@ impl RealtimePlant {
     }
 
     fn start(&mut self, now: f64) {
-        info!("all {} players present; real time for {} s", self.players, self.horizon());
+        info!("all {} players present; running in real time for {} s", self.players, self.horizon());
         self.phase = Phase::Running;
         self.start = now;
         self.next_measurement = now;

@@ -1,0 +1,147 @@
+//! Real-time runs of real processes (`--mode realtime`): the coordinator and five `nash_agent`s
+//! on the wall clock, Example 1 RISE shortened to a few seconds. Outcomes only, never speed:
+//! - the run converges to the tolerance below, on loopback and inside a network namespace of
+//!   its own whose loopback drops 5 % of all packets (iptables);
+//! - a player killed mid-run is named by the coordinator (log, summary, exit code);
+//! - a player killed and started again with the same command rejoins and the run ends within
+//!   tolerance.
+//!
+//! The tolerance: on this shared builder (2 cores, load average 7 to 9 from other jobs) a 4 s
+//! run measured ||x - x*|| ≤ 3.6e-2 over its last 10 % (lockstep: 2.5e-4 at t = 3 s), with
+//! measurement ages p99 ≈ 29 ms: the RISE term switches on inputs that old, and the band grows
+//! with the delay (tests/realtime_sim.rs, about 7e-3 per ms). 0.1 leaves a factor of about three
+//! over that and is 230 times below the initial error (≈ 23): a run that does not converge, or
+//! converges elsewhere, fails. After a kill and a restart the band measured 7.8e-2 to 1.2e-1
+//! over the last 10 % of 6 to 10 s runs (a clean 10 s run: 5.4e-2), so that test allows 0.2.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::Duration;
+
+use nash_tests::{binary, run_in_namespace, scenario_text, temp_dir, wait_child, with_field, DistributedRun};
+
+const TOLERANCE: f64 = 0.1;
+const TOLERANCE_AFTER_RESTART: f64 = 0.2;
+
+/// One real-time run at a time: they share the builder's two cores with each other.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn scenario(dir: &Path, horizon: f64) -> PathBuf {
+    let text = with_field(&scenario_text("example1_rise"), "horizon", &horizon.to_string());
+    let p = dir.join("example1_rise.yaml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn summary(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).unwrap()
+}
+
+fn start(scenario: &Path, out: &Path, domain: u16) -> DistributedRun {
+    DistributedRun::start(scenario, 5, domain, out, &["--mode", "realtime", "--no-plots"], &["--mode", "realtime"], &|_| scenario.to_path_buf())
+}
+
+fn agent(scenario: &Path, out: &Path, domain: u16, p: usize) -> Child {
+    let log = std::fs::File::create(out.with_extension(format!("agent{p}.restarted.log"))).unwrap();
+    Command::new(binary("nash_agent"))
+        .args(["--scenario", scenario.to_str().unwrap(), "--player", &p.to_string(), "--domain-id", &domain.to_string(), "--mode", "realtime"])
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .expect("start nash_agent")
+}
+
+fn within_tolerance(s: &serde_json::Value, what: &str, tolerance: f64) {
+    let band = s["ne_error_max_last_10pct"].as_f64().unwrap();
+    println!(
+        "{what}: ||x(T) - x*|| {:.3e}, max over the last 10 % {band:.3e}; ages {} {} {}",
+        s["ne_error_final"].as_f64().unwrap_or(f64::NAN),
+        s["realtime"]["age_measurement"],
+        s["realtime"]["age_estimates"],
+        s["realtime"]["age_control"]
+    );
+    assert!(band < tolerance, "{what}: ||x - x*|| reaches {band:.3e} over the last 10 % (tolerance {tolerance}); realtime: {}", s["realtime"]);
+}
+
+#[test]
+fn example1_rise_converges_in_real_time() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("realtime");
+    let sc = scenario(&dir, 4.0);
+    let out = dir.join("run");
+    let mut run = start(&sc, &out, 61);
+    let code = run.wait_coordinator(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "{}", run.coordinator_log());
+    let s = summary(&out);
+    within_tolerance(&s, "loopback", TOLERANCE);
+    let rt = &s["realtime"];
+    for p in rt["players"].as_array().unwrap() {
+        assert!(p["ticks"].as_u64().unwrap() > 0 && p["processes"] == 1, "{p}");
+    }
+    for class in ["age_measurement", "age_estimates", "age_control"] {
+        assert!(rt[class]["count"].as_u64().unwrap() > 0 && rt[class]["p50"].as_f64().unwrap() > 0.0, "{class}: {}", rt[class]);
+    }
+    assert_eq!(s["mode"], "realtime");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn example1_rise_converges_in_real_time_with_5_percent_loss() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    assert!(Command::new("iptables").arg("--version").output().is_ok_and(|o| o.status.success()), "iptables is needed (apt-get install iptables; .ci/run does)");
+    let dir = temp_dir("realtime-loss");
+    let sc = scenario(&dir, 4.0);
+    let out = dir.join("run");
+    let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
+    let drop = "iptables -A INPUT -i lo -m statistic --mode random --probability 0.05 -j DROP";
+    let st = run_in_namespace(drop, &sc, &out, 5, &players, &["--mode", "realtime"]);
+    assert!(st.status.success(), "{}\n{}", String::from_utf8_lossy(&st.stderr), std::fs::read_to_string(out.with_extension("coordinator.log")).unwrap_or_default());
+    within_tolerance(&summary(&out), "5 % loss", TOLERANCE);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("realtime-kill");
+    // Killed and not restarted: named in the log, the summary and the exit code.
+    let sc = scenario(&dir, 3.0);
+    let out = dir.join("killed");
+    let mut run = start(&sc, &out, 62);
+    run.wait_running(Duration::from_secs(1));
+    run.agents[2].kill().unwrap();
+    let code = run.wait_coordinator(Duration::from_secs(60));
+    let log = run.coordinator_log();
+    assert_eq!(code, Some(1), "{log}");
+    assert!(log.contains("player 3 (`/nash/player_3`) silent"), "{log}");
+    let s = summary(&out);
+    assert!(s["failure"].as_str().unwrap().contains("player 3 silent at the end"), "{}", s["failure"]);
+    assert_eq!(s["realtime"]["silences"].as_array().unwrap().len(), 1, "{}", s["realtime"]["silences"]);
+    assert_eq!(s["realtime"]["silences"][0]["player"], 3);
+    drop(run);
+
+    // Killed, then started again with the same command: admitted again, the run ends within
+    // tolerance (8 s: the rejoined player starts from its initial estimates, and a game started
+    // afresh takes 1.5 s to come within 0.05 even in lockstep).
+    let sc = scenario(&dir, 8.0);
+    let out = dir.join("restarted");
+    let mut run = start(&sc, &out, 63);
+    run.wait_running(Duration::from_millis(1500));
+    run.agents[2].kill().unwrap();
+    let _ = run.agents[2].wait();
+    std::thread::sleep(Duration::from_secs(1));
+    let mut again = agent(&sc, &out, 63, 3);
+    let code = run.wait_coordinator(Duration::from_secs(60));
+    let log = run.coordinator_log();
+    assert_eq!(code, Some(0), "{log}");
+    assert!(log.contains("player 3 rejoined"), "{log}");
+    assert_eq!(wait_child(&mut again, Duration::from_secs(10)), Some(0), "the restarted player ends with the run");
+    let s = summary(&out);
+    let silences = s["realtime"]["silences"].as_array().unwrap();
+    assert!(silences.len() == 1 && silences[0]["player"] == 3 && silences[0]["back_at"].is_number(), "{silences:?}");
+    assert_eq!(s["realtime"]["players"][2]["processes"], 2);
+    within_tolerance(&s, "after a restart", TOLERANCE_AFTER_RESTART);
+    let _ = std::fs::remove_dir_all(&dir);
+}
