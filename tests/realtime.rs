@@ -11,8 +11,10 @@
 //! measurement ages p99 ≈ 29 ms: the RISE term switches on inputs that old, and the band grows
 //! with the delay (tests/realtime_sim.rs, about 7e-3 per ms). 0.1 leaves a factor of about three
 //! over that and is 230 times below the initial error (≈ 23): a run that does not converge, or
-//! converges elsewhere, fails. After a kill and a restart the band measured 7.8e-2 to 1.2e-1
-//! over the last 10 % of 6 to 10 s runs (a clean 10 s run: 5.4e-2), so that test allows 0.2.
+//! converges elsewhere, fails. After a kill and a restart the band measured 2.5e-2 to 1.2e-1
+//! over the last 10 % of 6 to 10 s runs (a clean 10 s run: 5.4e-2), and once 3.2e-1 in an 8 s
+//! run under heavier load (the plant is unstable without control, x' = x + d for player 3, so a
+//! late rejoin starts further away); that test runs 10 s and allows 0.2.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -123,9 +125,9 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
     drop(run);
 
     // Killed, then started again with the same command: admitted again, the run ends within
-    // tolerance (8 s: the rejoined player starts from its initial estimates, and a game started
+    // tolerance (10 s: the rejoined player starts from its initial estimates, and a game started
     // afresh takes 1.5 s to come within 0.05 even in lockstep).
-    let sc = scenario(&dir, 8.0);
+    let sc = scenario(&dir, 10.0);
     let out = dir.join("restarted");
     let mut run = start(&sc, &out, 63);
     run.wait_running(Duration::from_millis(1500));
@@ -140,6 +142,7 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
     assert_eq!(wait_child(&mut again, Duration::from_secs(10)), Some(0), "the restarted player ends with the run");
     let s = summary(&out);
     let silences = s["realtime"]["silences"].as_array().unwrap();
+    println!("silences {silences:?}");
     assert!(silences.len() == 1 && silences[0]["player"] == 3 && silences[0]["back_at"].is_number(), "{silences:?}");
     assert_eq!(s["realtime"]["players"][2]["processes"], 2);
     within_tolerance(&s, "after a restart", TOLERANCE_AFTER_RESTART);

@@ -29,16 +29,18 @@ fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
 async fn drive(s: &Scenario, x_star: Vec<f64>, cfg: &crate::node::Config, pcfg: RealtimePlantConfig) -> Result<RealtimeRun> {
     let np = s.players;
     let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
-    let mut node = nash_msgs::new_node(&ctx, &cfg.names.namespace, &cfg.node_name).map_err(|e| anyhow!(e))?;
+    let mut node = nash_msgs::new_node(&ctx, &cfg.args.namespace, &cfg.args.name).map_err(|e| anyhow!(e))?;
+    let args = &cfg.args;
+    let topic = |n| args.topic(&name(n)?).map_err(|e| anyhow!(e));
     let (mut pub_meas, mut sub_ctl, mut sub_rep) = (Vec::new(), Vec::new(), Vec::new());
     for p in 1..=np {
-        pub_meas.push(nash_msgs::publisher::<Measurement>(&mut node, &name(cfg.names.measured_action(p))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?);
-        sub_ctl.push(nash_msgs::subscription::<Control>(&mut node, &name(cfg.names.control(p))?, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?);
-        sub_rep.push(nash_msgs::subscription::<Report>(&mut node, &name(cfg.names.report(p))?, Report::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
+        pub_meas.push(nash_msgs::publisher::<Measurement>(&mut node, &topic(cfg.names.measured_action(p))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?);
+        sub_ctl.push(nash_msgs::subscription::<Control>(&mut node, &topic(cfg.names.control(p))?, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?);
+        sub_rep.push(nash_msgs::subscription::<Report>(&mut node, &topic(cfg.names.report(p))?, Report::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
     }
-    let pub_status = nash_msgs::publisher::<RunStatus>(&mut node, &name(cfg.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?;
-    let pub_clock = nash_msgs::publisher::<Clock>(&mut node, &name(Names::clock())?, Clock::type_name(), Traffic::Clock).map_err(|e| anyhow!(e))?;
-    let sub_join = nash_msgs::subscription::<Join>(&mut node, &name(cfg.names.join())?, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
+    let pub_status = nash_msgs::publisher::<RunStatus>(&mut node, &topic(cfg.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?;
+    let pub_clock = nash_msgs::publisher::<Clock>(&mut node, &topic(Names::clock())?, Clock::type_name(), Traffic::Clock).map_err(|e| anyhow!(e))?;
+    let sub_join = nash_msgs::subscription::<Join>(&mut node, &topic(cfg.names.join())?, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
     let mut join_stream = sub_join.async_stream().boxed();
     let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
     let mut rep_stream = select_all(sub_rep.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
