@@ -24,6 +24,7 @@ use nash_agent::realtime::{RealtimeOutcome, RealtimePlayer, RealtimePlayerConfig
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
 use nash_coordinator::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
+use nash_coordinator::realtime_plot::{write_error_curves, Curve};
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
 use nash_tests::{scenario_text, with_field};
 
@@ -369,27 +370,62 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
     assert!(ended.iter().all(|o| matches!(o, Some(RealtimeOutcome::Done { .. }))), "{ended:?}");
 }
 
-/// The rate sweep of the README (`cargo test --release -p nash-tests --test realtime_sim -- --ignored --nocapture`):
-/// the Nash error at the end, and its band over the last period, at player rates of 1000,
-/// 500, 200 and 100 Hz, with 0.1-0.3 ms delays (loopback), for the four paper cases.
+/// The rate sweep of the README (`NASH_FIGURE_DIR=docs/realtime cargo test --release -p nash-tests
+/// --test realtime_sim rate_sweep -- --ignored --nocapture`): for the four paper cases, the
+/// Nash error at player rates of 1000, 500, 200, 100 and 50 Hz (measurements at 1 kHz,
+/// 0.1-0.3 ms delays), against the lockstep run: the table, and one figure per case.
 #[test]
 #[ignore]
 fn rate_sweep() {
+    let dir = std::env::var("NASH_FIGURE_DIR").map(std::path::PathBuf::from).unwrap_or_else(|_| std::env::temp_dir());
+    std::fs::create_dir_all(&dir).unwrap();
     for name in ["example1_rise", "example1_pi", "example2_rise", "example2_pi"] {
+        let base = scenario(name, 20.0, 500.0);
+        let nash = Game { players: base.players, dim: base.dim, costs: &base.costs }.solve_nash(&base.initial_action).unwrap();
+        let lockstep = nash_coordinator::in_process::run(&base, nash.x.clone(), |_, _| {}).lockstep.recorder;
+        let ls = lockstep.summary(&base, "in_process", 0.0, &nash);
+        println!("{name:14} lockstep: final {:.2e}  max last period {:.2e}  to 0.05 {:?}", ls.ne_error_final, ls.ne_error_max_last_period.unwrap_or(f64::NAN), ls.time_to_0_05);
+        let mut runs = Vec::new();
         for rate in [1000.0, 500.0, 200.0, 100.0, 50.0] {
             let sc = scenario(name, 20.0, rate);
-            let nash = Game { players: sc.players, dim: sc.dim, costs: &sc.costs }.solve_nash(&sc.initial_action).unwrap();
             let (run, _) = Sim::new(sc.clone(), 1, LOOPBACK).run(vec![]);
             let s = run.recorder.summary(&sc, "realtime", 0.0, &nash);
             println!(
-                "{name:14} {rate:6.0} Hz: final {:.3e}  max last period {:.3e}  to 0.05 {:?}  failure {:?}",
+                "{name:14} {rate:6.0} Hz: final {:.2e}  max last period {:.2e}  to 0.05 {:?}  failure {:?}",
                 s.ne_error_final,
                 s.ne_error_max_last_period.unwrap_or(f64::NAN),
                 s.time_to_0_05,
                 run.failure
             );
+            runs.push((rate, run));
         }
+        let mut curves = vec![Curve { label: "lockstep".into(), dt: lockstep.dt, error: &lockstep.ne_errors }];
+        curves.extend(runs.iter().map(|(rate, run)| Curve { label: format!("real time, {rate} Hz"), dt: run.recorder.dt, error: &run.recorder.ne_errors }));
+        let files = write_error_curves(&dir, &format!("rates_{name}"), &format!("{name}: Nash error at player rates (virtual time, 0.1-0.3 ms delays)"), &curves).unwrap();
+        println!("  figure {}", files[0].display());
     }
+    // A player killed at t = 5 s and started again at t = 7 s (Example 1 RISE, 500 Hz).
+    let sc = scenario("example1_rise", 20.0, 500.0);
+    let (run, _) = Sim::new(sc, 7, LOOPBACK).run(vec![(5.0, Action::Kill(2)), (7.0, Action::Restart(2))]);
+    let e = &run.recorder.ne_errors;
+    let at = |t: f64| e[(t / run.recorder.dt) as usize];
+    let settle = e.iter().rposition(|&v| v >= 0.05).map(|k| k as f64 * run.recorder.dt);
+    println!(
+        "kill at 5 s, restart at 7 s: {:?}; ||x - x*|| {:.2e} at 5 s, {:.2e} at 7 s, max {:.2e}; last above 0.05 at {settle:?} s; final {:.2e}",
+        run.summary.silences,
+        at(5.0),
+        at(7.0),
+        e.iter().copied().fold(0.0, f64::max),
+        e.last().unwrap()
+    );
+    let files = write_error_curves(
+        &dir,
+        "kill_restart_example1_rise",
+        "example1_rise, 500 Hz: player 3 killed at t = 5 s, restarted at t = 7 s (virtual time)",
+        &[Curve { label: "real time".into(), dt: run.recorder.dt, error: e }],
+    )
+    .unwrap();
+    println!("  figure {}", files[0].display());
 }
 
 /// The robustness map of the README in virtual time (`cargo test --release -p nash-tests --test

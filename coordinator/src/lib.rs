@@ -10,6 +10,7 @@ pub mod plant;
 pub mod plot;
 pub mod protocol;
 pub mod realtime;
+pub mod realtime_plot;
 pub mod record;
 pub mod report;
 pub mod sweep;
