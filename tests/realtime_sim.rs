@@ -449,3 +449,24 @@ fn fault_map() {
         println!("{row}");
     }
 }
+
+#[test]
+fn the_realtime_section_is_validated() {
+    let base = scenario_text("example1_rise");
+    let s = Scenario::from_yaml(&base, "default").unwrap();
+    assert_eq!((s.realtime.rate.clone(), s.realtime.measurement_rate, s.realtime.staleness, s.realtime.hold), (vec![500.0; 5], 1000.0, 0.05, 0.5), "the documented defaults");
+    let s = Scenario::from_yaml(&(base.clone() + "realtime:\n  rate: [100, 200, 300, 400, 500]\n  hold: 2\n"), "per player").unwrap();
+    assert_eq!((s.realtime.rate[2], s.realtime.hold), (300.0, 2.0));
+    for (bad, field) in [
+        ("realtime:\n  rate: [100, 200]\n", "realtime.rate"),
+        ("realtime:\n  rate: 0.5\n", "realtime.rate"),
+        ("realtime:\n  measurement_rate: -1\n", "realtime.measurement_rate"),
+        ("realtime:\n  staleness: 0\n", "realtime.staleness"),
+        ("realtime:\n  hold: .nan\n", "realtime.hold"),
+    ] {
+        let e = Scenario::from_yaml(&(base.clone() + bad), "bad.yaml").err().unwrap_or_else(|| panic!("{bad} accepted")).to_string();
+        assert!(e.contains(field), "{bad}: {e}");
+    }
+    let e = Scenario::from_yaml(&(base + "realtime:\n  rates: 5\n"), "bad.yaml").err().unwrap().to_string();
+    assert!(e.contains("rates"), "an unknown field is named: {e}");
+}
