@@ -67,13 +67,23 @@ fn shortened(path: &std::path::Path, horizon: f64) -> Scenario {
 #[test]
 fn the_step_loop_of_every_shipped_case_allocates_nothing() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios");
-    let mut cases: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "yaml")).collect();
+    let mut cases: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
+        .collect();
     cases.sort();
     assert_eq!(cases.len(), 8, "the paper's eight cases");
     for p in cases {
         let s = shortened(&p, 3.0);
         let (allocations, seconds) = allocations_in_loop(&s);
-        assert_eq!(allocations, 0, "{}: {allocations} allocations in {} simulated seconds of the step loop", s.name, seconds - 1);
+        assert_eq!(
+            allocations,
+            0,
+            "{}: {allocations} allocations in {} simulated seconds of the step loop",
+            s.name,
+            seconds - 1
+        );
     }
 }
 

@@ -32,15 +32,27 @@ fn assert_invalid(yaml: &str, field: &str, words: &str) {
 fn formula_that_does_not_parse() {
     let y = base().replace("\"x21\", \"x22\"", "\"x21 +\", \"x22\"");
     assert_invalid(&y, "plant.unmodeled[0]", "formula `x21 +`");
-    let y = base().replacen("connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}", "formula: \"x11^2 + (x12\"", 1);
+    let y = base().replacen(
+        "connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}",
+        "formula: \"x11^2 + (x12\"",
+        1,
+    );
     assert_invalid(&y, "costs[0].formula", "expected `)`");
 }
 
 #[test]
 fn formula_with_unknown_variable_or_function() {
-    let y = base().replacen("connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}", "formula: \"x11^2 + x61\"", 1);
+    let y = base().replacen(
+        "connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}",
+        "formula: \"x11^2 + x61\"",
+        1,
+    );
     assert_invalid(&y, "costs[0].formula", "unknown variable `x61`");
-    let y = base().replacen("connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}", "formula: \"x11^2 + t\"", 1);
+    let y = base().replacen(
+        "connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}",
+        "formula: \"x11^2 + t\"",
+        1,
+    );
     assert_invalid(&y, "costs[0].formula", "a cost may not use t");
     let y = base().replace("\"sin(t)\", \"sin(t)\"", "\"sinh(t)\", \"sin(t)\"");
     assert_invalid(&y, "plant.disturbance[0]", "unknown function `sinh`");
@@ -48,7 +60,11 @@ fn formula_with_unknown_variable_or_function() {
 
 #[test]
 fn cost_that_is_not_smooth() {
-    let y = base().replacen("connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}", "formula: \"abs(x11) + x12^2\"", 1);
+    let y = base().replacen(
+        "connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}",
+        "formula: \"abs(x11) + x12^2\"",
+        1,
+    );
     assert_invalid(&y, "costs[0].formula", "Assumption 1");
 }
 
@@ -62,9 +78,13 @@ fn graph_that_is_not_connected() {
 fn player_index_out_of_range() {
     let y = base().replace("[5, 1]]", "[5, 6]]");
     assert_invalid(&y, "graph.edges[4]", "player 6 is out of range");
-    let y = base().replace("coupling: [{player: 2, c: 1}, {player: 5, c: 1}]", "coupling: [{player: 2, c: 1}, {player: 0, c: 1}]");
+    let y = base().replace(
+        "coupling: [{player: 2, c: 1}, {player: 5, c: 1}]",
+        "coupling: [{player: 2, c: 1}, {player: 0, c: 1}]",
+    );
     assert_invalid(&y, "costs[3].connectivity.coupling[1].player", "player 0 is out of range");
-    let y = base().replace("integration:", "communication:\n  outages:\n    - {from: 1, to: 2, links: [[1, 9]]}\nintegration:");
+    let y = base()
+        .replace("integration:", "communication:\n  outages:\n    - {from: 1, to: 2, links: [[1, 9]]}\nintegration:");
     assert_invalid(&y, "communication.outages[0].links[0]", "player 9 is out of range");
 }
 
@@ -123,15 +143,25 @@ fn binary_refuses_a_bad_file_with_its_name_and_no_panic() {
     let dir = std::env::temp_dir().join(format!("nash-bad-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("disconnected.yaml");
-    std::fs::write(&file, base().replace("edges: [[1, 2], [2, 3], [3, 4], [4, 5], [5, 1]]", "edges: [[1, 2], [3, 4], [4, 5]]")).unwrap();
-    for args in [vec!["--scenario", file.to_str().unwrap(), "--in-process", "--out", dir.join("o").to_str().unwrap()], vec!["--scenario", "/nonexistent/x.yaml", "--in-process"]] {
+    std::fs::write(
+        &file,
+        base().replace("edges: [[1, 2], [2, 3], [3, 4], [4, 5], [5, 1]]", "edges: [[1, 2], [3, 4], [4, 5]]"),
+    )
+    .unwrap();
+    for args in [
+        vec!["--scenario", file.to_str().unwrap(), "--in-process", "--out", dir.join("o").to_str().unwrap()],
+        vec!["--scenario", "/nonexistent/x.yaml", "--in-process"],
+    ] {
         let out = Command::new(binary("nash_coordinator")).args(&args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "stderr: {err}");
         assert!(!err.contains("panicked"), "{err}");
         assert!(err.contains(args[1]), "the error names the file: {err}");
     }
-    let out = Command::new(binary("nash_coordinator")).args(["--scenario", file.to_str().unwrap(), "--in-process"]).output().unwrap();
+    let out = Command::new(binary("nash_coordinator"))
+        .args(["--scenario", file.to_str().unwrap(), "--in-process"])
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("graph.edges"));
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -188,7 +218,10 @@ fn random_formulas_never_panic() {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         seed >> 33
     };
-    let pieces = ["x11", "x52", "t", "sin(", "exp(", "ln(", "sqrt(", "abs(", ")", "(", "+", "-", "*", "/", "^", "2", "0", "1e308", "1e-308", ".5", "pi", "e", "x", "_", " "];
+    let pieces = [
+        "x11", "x52", "t", "sin(", "exp(", "ln(", "sqrt(", "abs(", ")", "(", "+", "-", "*", "/", "^", "2", "0",
+        "1e308", "1e-308", ".5", "pi", "e", "x", "_", " ",
+    ];
     for _ in 0..5000 {
         let f: String = (0..1 + next() % 12).map(|_| pieces[(next() % pieces.len() as u64) as usize]).collect();
         let yaml = base().replace("\"x21\", \"x22\"", &format!("\"{f}\", \"x22\"")).replacen(
@@ -212,13 +245,17 @@ fn deeply_nested_yaml_is_refused_before_parsing() {
     ] {
         let start = std::time::Instant::now();
         match Scenario::from_yaml(&text, "deep.yaml") {
-            Err(ScenarioError::Syntax { message, .. }) => assert!(message.contains("nested") && message.contains("at most 64"), "{message}"),
+            Err(ScenarioError::Syntax { message, .. }) => {
+                assert!(message.contains("nested") && message.contains("at most 64"), "{message}")
+            }
             other => panic!("expected the nesting to be refused, got {:?}", other.err()),
         }
         assert!(start.elapsed() < std::time::Duration::from_secs(1), "took {:?}", start.elapsed());
     }
     let big = format!("name: big\n# {}\n", "x".repeat(5 * 1024 * 1024));
-    assert!(matches!(Scenario::from_yaml(&big, "big.yaml"), Err(ScenarioError::Syntax { message, .. }) if message.contains("at most")));
+    assert!(
+        matches!(Scenario::from_yaml(&big, "big.yaml"), Err(ScenarioError::Syntax { message, .. }) if message.contains("at most"))
+    );
 }
 
 #[test]
@@ -231,7 +268,11 @@ fn a_run_that_would_not_fit_in_memory_is_refused_naming_the_field() {
 #[test]
 fn a_cost_whose_derivatives_explode_is_refused() {
     let product = vec!["x11"; 600].join("*");
-    let y = base().replacen("connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}", &format!("formula: \"{product}\""), 1);
+    let y = base().replacen(
+        "connectivity: {r_ii: 1, r_i: [1, 1], b_i: 1, coupling: [{player: 2, c: 1}]}",
+        &format!("formula: \"{product}\""),
+        1,
+    );
     let start = std::time::Instant::now();
     assert_invalid(&y, "costs[0].formula", "derivatives grow beyond");
     assert!(start.elapsed() < std::time::Duration::from_secs(10), "took {:?}", start.elapsed());
@@ -242,17 +283,34 @@ fn a_diverging_run_fails_and_says_where_in_process() {
     let dir = std::env::temp_dir().join(format!("nash-diverge-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let y = with_field(&with_field(&with_field(&with_field(&scenario_text("example1_pi"), "method", "euler"), "dt", "0.1"), "sigma", "1000"), "output_every", "0.1");
+    let y = with_field(
+        &with_field(
+            &with_field(&with_field(&scenario_text("example1_pi"), "method", "euler"), "dt", "0.1"),
+            "sigma",
+            "1000",
+        ),
+        "output_every",
+        "0.1",
+    );
     let file = dir.join("diverge.yaml");
     std::fs::write(&file, y).unwrap();
     let out = dir.join("out");
     let o = Command::new(binary("nash_coordinator"))
-        .args(["--scenario", file.to_str().unwrap(), "--in-process", "--no-plots", "--quiet", "--out", out.to_str().unwrap()])
+        .args([
+            "--scenario",
+            file.to_str().unwrap(),
+            "--in-process",
+            "--no-plots",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("diverged"));
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert!(summary["failure"].as_str().unwrap().contains("diverged at step"), "{summary}");
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     assert!(!csv.contains("inf") && !csv.contains("NaN"), "the trajectory holds only what was finite");
@@ -266,12 +324,24 @@ fn bad_output_directory_and_player_number_fail_before_the_run() {
     let file = dir.join("a_file");
     std::fs::write(&file, "x").unwrap();
     let start = std::time::Instant::now();
-    let o = Command::new(binary("nash_coordinator")).args(["--scenario", "example1_rise", "--in-process", "--out", file.to_str().unwrap()]).output().unwrap();
+    let o = Command::new(binary("nash_coordinator"))
+        .args(["--scenario", "example1_rise", "--in-process", "--out", file.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("is not a directory"), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(start.elapsed() < std::time::Duration::from_secs(2), "checked before the run, not after: {:?}", start.elapsed());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("is not a directory"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        start.elapsed() < std::time::Duration::from_secs(2),
+        "checked before the run, not after: {:?}",
+        start.elapsed()
+    );
     for p in ["0", "6"] {
-        let o = Command::new(binary("nash_agent")).args(["--scenario", "example1_rise", "--player", p]).output().unwrap();
+        let o =
+            Command::new(binary("nash_agent")).args(["--scenario", "example1_rise", "--player", p]).output().unwrap();
         assert_eq!(o.status.code(), Some(2), "--player {p}: a bad command line");
         assert!(String::from_utf8_lossy(&o.stderr).contains("out of range"));
     }

@@ -35,7 +35,13 @@ fn bit_equal_with(name: &str, domain: u16, horizon: f64, method: Option<&str>) {
     let code = run.wait_coordinator(Duration::from_secs(240));
     assert_eq!(code, Some(0), "coordinator failed:\n{}", run.coordinator_log());
     for (p, a) in run.agents.iter_mut().enumerate() {
-        assert_eq!(wait_child(a, Duration::from_secs(10)), Some(0), "player {} did not end cleanly:\n{}", p + 1, run.agent_log(p + 1));
+        assert_eq!(
+            wait_child(a, Duration::from_secs(10)),
+            Some(0),
+            "player {} did not end cleanly:\n{}",
+            p + 1,
+            run.agent_log(p + 1)
+        );
     }
     in_process_reference(&scenario, &local);
     let (d, l) = (summary(&dist), summary(&local));
@@ -95,7 +101,10 @@ fn a_killed_player_ends_the_run_within_the_timeout_naming_it() {
     let dir = temp_dir("killed");
     let scenario = shortened("example1_rise", 20.0, &dir);
     let out = dir.join("run");
-    let mut run = DistributedRun::start(&scenario, 5, 21, &out, &["--timeout", "2", "--real-time-factor", "2"], &[], &|_| scenario.clone());
+    let mut run =
+        DistributedRun::start(&scenario, 5, 21, &out, &["--timeout", "2", "--real-time-factor", "2"], &[], &|_| {
+            scenario.clone()
+        });
     // Wait until the run is under way, then kill player 3.
     run.wait_running(Duration::from_millis(1500));
     run.agents[2].kill().unwrap();
@@ -128,11 +137,20 @@ fn an_agent_with_another_scenario_is_refused() {
     std::fs::write(&other, std::fs::read_to_string(&scenario).unwrap().replace("beta: 30", "beta: 31")).unwrap();
     let out = dir.join("run");
     let mut run =
-        DistributedRun::start(&scenario, 5, 22, &out, &["--startup-timeout", "4"], &["--startup-timeout", "6"], &|p| if p == 2 { other.clone() } else { scenario.clone() });
+        DistributedRun::start(&scenario, 5, 22, &out, &["--startup-timeout", "4"], &["--startup-timeout", "6"], &|p| {
+            if p == 2 {
+                other.clone()
+            } else {
+                scenario.clone()
+            }
+        });
     let code = run.wait_coordinator(Duration::from_secs(30));
     let log = run.coordinator_log();
     assert_eq!(code, Some(1), "{log}");
-    assert!(log.contains("join of player 2") && log.contains("refused") && log.contains("another scenario file"), "{log}");
+    assert!(
+        log.contains("join of player 2") && log.contains("refused") && log.contains("another scenario file"),
+        "{log}"
+    );
     assert!(log.contains("players [2] did not join"), "{log}");
     let s = summary(&out);
     assert!(s["messages"]["refused"].as_u64().unwrap() > 0);
@@ -150,17 +168,38 @@ fn two_runs_in_parallel_on_one_domain_do_not_disturb_each_other() {
     let dir = temp_dir("parallel");
     let scenario = shortened("example2_rise_loss", 1.0, &dir);
     let (a, b, local) = (dir.join("a"), dir.join("b"), dir.join("local"));
-    let mut ra = DistributedRun::start(&scenario, 5, 23, &a, &["--run-id", "run-a", "--timeout", "20"], &["--run-id", "run-a"], &|_| scenario.clone());
-    let mut rb = DistributedRun::start(&scenario, 5, 23, &b, &["--run-id", "run-b", "--timeout", "20"], &["--run-id", "run-b"], &|_| scenario.clone());
+    let mut ra = DistributedRun::start(
+        &scenario,
+        5,
+        23,
+        &a,
+        &["--run-id", "run-a", "--timeout", "20"],
+        &["--run-id", "run-a"],
+        &|_| scenario.clone(),
+    );
+    let mut rb = DistributedRun::start(
+        &scenario,
+        5,
+        23,
+        &b,
+        &["--run-id", "run-b", "--timeout", "20"],
+        &["--run-id", "run-b"],
+        &|_| scenario.clone(),
+    );
     assert_eq!(ra.wait_coordinator(Duration::from_secs(240)), Some(0), "{}", ra.coordinator_log());
     assert_eq!(rb.wait_coordinator(Duration::from_secs(240)), Some(0), "{}", rb.coordinator_log());
     in_process_reference(&scenario, &local);
     let lt = std::fs::read(local.join("trajectory.csv")).unwrap();
     for d in [&a, &b] {
-        assert!(std::fs::read(d.join("trajectory.csv")).unwrap() == lt, "{} differs from the in-process run", d.display());
+        assert!(
+            std::fs::read(d.join("trajectory.csv")).unwrap() == lt,
+            "{} differs from the in-process run",
+            d.display()
+        );
     }
     // Each saw the other's traffic on the shared topics and refused it.
-    let refused = summary(&a)["messages"]["refused"].as_u64().unwrap() + summary(&b)["messages"]["refused"].as_u64().unwrap();
+    let refused =
+        summary(&a)["messages"]["refused"].as_u64().unwrap() + summary(&b)["messages"]["refused"].as_u64().unwrap();
     assert!(refused > 0, "the runs did not see each other at all; the test proves nothing");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -170,14 +209,19 @@ fn ctrl_c_on_the_coordinator_ends_every_process_cleanly() {
     let dir = temp_dir("ctrl-c");
     let scenario = shortened("example1_pi", 20.0, &dir);
     let out = dir.join("run");
-    let mut run = DistributedRun::start(&scenario, 5, 24, &out, &["--real-time-factor", "1"], &[], &|_| scenario.clone());
+    let mut run =
+        DistributedRun::start(&scenario, 5, 24, &out, &["--real-time-factor", "1"], &[], &|_| scenario.clone());
     run.wait_running(Duration::from_millis(800));
     interrupt(&run.coordinator);
     assert_eq!(run.wait_coordinator(Duration::from_secs(10)), Some(130), "{}", run.coordinator_log());
     let s = summary(&out);
     assert!(s["failure"].as_str().unwrap().contains("interrupted"));
     for p in 0..5 {
-        assert!(wait_child(&mut run.agents[p], Duration::from_secs(10)).is_some(), "player {} hangs after Ctrl-C", p + 1);
+        assert!(
+            wait_child(&mut run.agents[p], Duration::from_secs(10)).is_some(),
+            "player {} hangs after Ctrl-C",
+            p + 1
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -187,7 +231,10 @@ fn ctrl_c_on_a_player_ends_the_run() {
     let dir = temp_dir("ctrl-c-player");
     let scenario = shortened("example1_pi", 20.0, &dir);
     let out = dir.join("run");
-    let mut run = DistributedRun::start(&scenario, 5, 25, &out, &["--real-time-factor", "1", "--timeout", "2"], &[], &|_| scenario.clone());
+    let mut run =
+        DistributedRun::start(&scenario, 5, 25, &out, &["--real-time-factor", "1", "--timeout", "2"], &[], &|_| {
+            scenario.clone()
+        });
     run.wait_running(Duration::from_millis(800));
     interrupt(&run.agents[0]);
     assert_eq!(wait_child(&mut run.agents[0], Duration::from_secs(5)), Some(130), "{}", run.agent_log(1));
@@ -201,7 +248,10 @@ fn players_end_when_the_coordinator_is_killed() {
     let dir = temp_dir("coordinator-killed");
     let scenario = shortened("example1_rise", 20.0, &dir);
     let out = dir.join("run");
-    let mut run = DistributedRun::start(&scenario, 5, 26, &out, &["--real-time-factor", "1"], &["--timeout", "2"], &|_| scenario.clone());
+    let mut run =
+        DistributedRun::start(&scenario, 5, 26, &out, &["--real-time-factor", "1"], &["--timeout", "2"], &|_| {
+            scenario.clone()
+        });
     run.wait_running(Duration::from_millis(800));
     run.coordinator.kill().unwrap();
     let killed = Instant::now();
@@ -225,14 +275,54 @@ fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
     let ctx = nash_msgs::context(domain, &nash_msgs::Network::Loopback).unwrap();
     let mut node = nash_msgs::new_node(&ctx, "/nash", "rogue").unwrap();
     let names = Names::new("/nash").unwrap();
-    let est = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(1).unwrap(), Estimates::type_name(), nash_msgs::Traffic::Round).unwrap();
-    let meas = nash_msgs::publisher::<Measurement>(&mut node, &names.measured_action(2).unwrap(), Measurement::type_name(), nash_msgs::Traffic::Round).unwrap();
-    let ctl = nash_msgs::publisher::<Control>(&mut node, &names.control(3).unwrap(), Control::type_name(), nash_msgs::Traffic::Round).unwrap();
-    let junk = nash_msgs::publisher::<Garbage>(&mut node, &names.estimates(4).unwrap(), Estimates::type_name(), nash_msgs::Traffic::Round).unwrap();
+    let est = nash_msgs::publisher::<Estimates>(
+        &mut node,
+        &names.estimates(1).unwrap(),
+        Estimates::type_name(),
+        nash_msgs::Traffic::Round,
+    )
+    .unwrap();
+    let meas = nash_msgs::publisher::<Measurement>(
+        &mut node,
+        &names.measured_action(2).unwrap(),
+        Measurement::type_name(),
+        nash_msgs::Traffic::Round,
+    )
+    .unwrap();
+    let ctl = nash_msgs::publisher::<Control>(
+        &mut node,
+        &names.control(3).unwrap(),
+        Control::type_name(),
+        nash_msgs::Traffic::Round,
+    )
+    .unwrap();
+    let junk = nash_msgs::publisher::<Garbage>(
+        &mut node,
+        &names.estimates(4).unwrap(),
+        Estimates::type_name(),
+        nash_msgs::Traffic::Round,
+    )
+    .unwrap();
     let mut k = 0u64;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-        let _ = est.publish(Estimates { run_id: "rogue".into(), player: 1, step: k, stage: 0, action: vec![1e9; 2], estimates: vec![1e9; 10], stamp: 0.0 });
-        let _ = est.publish(Estimates { run_id: String::new(), player: 7, step: k, stage: 0, action: vec![1.0], estimates: vec![], stamp: 0.0 });
+        let _ = est.publish(Estimates {
+            run_id: "rogue".into(),
+            player: 1,
+            step: k,
+            stage: 0,
+            action: vec![1e9; 2],
+            estimates: vec![1e9; 10],
+            stamp: 0.0,
+        });
+        let _ = est.publish(Estimates {
+            run_id: String::new(),
+            player: 7,
+            step: k,
+            stage: 0,
+            action: vec![1.0],
+            estimates: vec![],
+            stamp: 0.0,
+        });
         let _ = meas.publish(Measurement {
             run_id: "rogue".into(),
             player: 2,
@@ -257,7 +347,16 @@ fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
             neighbour_actions: vec![],
             stamp: 0.0,
         });
-        let _ = ctl.publish(Control { run_id: "rogue".into(), player: 3, step: k, stage: 0, u: vec![1e9; 2], z_hat: vec![0.0; 2], estimates: vec![], stamp: 0.0 });
+        let _ = ctl.publish(Control {
+            run_id: "rogue".into(),
+            player: 3,
+            step: k,
+            stage: 0,
+            u: vec![1e9; 2],
+            z_hat: vec![0.0; 2],
+            estimates: vec![],
+            stamp: 0.0,
+        });
         let _ = junk.publish(Garbage { a: 7 });
         k += 1;
         std::thread::sleep(Duration::from_millis(5));
@@ -282,8 +381,14 @@ fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
         assert!(!run.agent_log(p + 1).contains("panicked"));
     }
     in_process_reference(&scenario, &local);
-    assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "foreign messages changed the run");
-    assert!(summary(&dist)["messages"]["refused"].as_u64().unwrap() > 0, "the coordinator saw none of the rogue control inputs");
+    assert!(
+        std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(),
+        "foreign messages changed the run"
+    );
+    assert!(
+        summary(&dist)["messages"]["refused"].as_u64().unwrap() > 0,
+        "the coordinator saw none of the rogue control inputs"
+    );
     // The players say what they refused.
     assert!(run.agent_log(2).contains("refused"), "{}", run.agent_log(2));
     assert!(run.agent_log(5).contains("refused") || run.agent_log(3).contains("refused"));
@@ -302,8 +407,15 @@ fn namespace_remapping_is_honoured() {
     assert!(run.agent_log(1).contains("/team_b/player_1"), "{}", run.agent_log(1));
     // Players in another namespace are not this run's: the coordinator waits for them in vain.
     let out2 = dir.join("run2");
-    let mut other =
-        DistributedRun::start(&scenario, 5, 29, &out2, &["--ros-args", "-r", "__ns:=/team_a", "--", "--startup-timeout", "3"], &["--startup-timeout", "4"], &|_| scenario.clone());
+    let mut other = DistributedRun::start(
+        &scenario,
+        5,
+        29,
+        &out2,
+        &["--ros-args", "-r", "__ns:=/team_a", "--", "--startup-timeout", "3"],
+        &["--startup-timeout", "4"],
+        &|_| scenario.clone(),
+    );
     assert_eq!(other.wait_coordinator(Duration::from_secs(30)), Some(1));
     assert!(other.coordinator_log().contains("did not join"), "{}", other.coordinator_log());
     let _ = std::fs::remove_dir_all(&dir);
@@ -313,7 +425,12 @@ fn namespace_remapping_is_honoured() {
 fn peak_rss_kb(pid: u32) -> u64 {
     std::fs::read_to_string(format!("/proc/{pid}/status"))
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse().ok())
+        })
         .unwrap_or(0)
 }
 
@@ -325,7 +442,9 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
     let dir = temp_dir("flood");
     let scenario = shortened("example2_rise", 1.5, &dir);
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
-    let mut run = DistributedRun::start(&scenario, 5, 30, &dist, &["--timeout", "20"], &["--timeout", "20"], &|_| scenario.clone());
+    let mut run = DistributedRun::start(&scenario, 5, 30, &dist, &["--timeout", "20"], &["--timeout", "20"], &|_| {
+        scenario.clone()
+    });
     run.wait_running(Duration::from_millis(100));
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let s2 = stop.clone();
@@ -335,11 +454,27 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
         let names = Names::new("/nash").unwrap();
         let pubs: Vec<_> = [1, 4]
             .iter()
-            .map(|&p| nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(p).unwrap(), Estimates::type_name(), nash_msgs::Traffic::Round).unwrap())
+            .map(|&p| {
+                nash_msgs::publisher::<Estimates>(
+                    &mut node,
+                    &names.estimates(p).unwrap(),
+                    Estimates::type_name(),
+                    nash_msgs::Traffic::Round,
+                )
+                .unwrap()
+            })
             .collect();
         let mut sent = 0;
         while sent < 600 && !s2.load(std::sync::atomic::Ordering::Relaxed) {
-            let big = Estimates { run_id: String::new(), player: 1, step: sent, stage: 0, action: vec![0.0; 2], estimates: vec![1.0; 200_000], stamp: 0.0 };
+            let big = Estimates {
+                run_id: String::new(),
+                player: 1,
+                step: sent,
+                stage: 0,
+                action: vec![0.0; 2],
+                estimates: vec![1.0; 200_000],
+                stamp: 0.0,
+            };
             let _ = pubs[(sent % 2) as usize].publish(big);
             sent += 1;
             std::thread::sleep(Duration::from_millis(2));
@@ -364,9 +499,15 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
         assert_eq!(wait_child(&mut run.agents[p], Duration::from_secs(10)), Some(0), "{}", run.agent_log(p + 1));
     }
     in_process_reference(&scenario, &local);
-    assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the flood changed the run");
+    assert!(
+        std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(),
+        "the flood changed the run"
+    );
     let worst = peak.iter().copied().max().unwrap() / 1024;
-    println!("flood: {sent} messages of 1.6 MB; peak RSS of the players {:?} MB", peak.iter().map(|k| k / 1024).collect::<Vec<_>>());
+    println!(
+        "flood: {sent} messages of 1.6 MB; peak RSS of the players {:?} MB",
+        peak.iter().map(|k| k / 1024).collect::<Vec<_>>()
+    );
     // About 1 GB is sent; a player's peak depends on how far its DDS thread falls behind (75-155
     // MB on an idle machine, 226 MB once under CI load): bounded, not small.
     assert!(worst < 512, "a player's memory grew to {worst} MB under the flood");

@@ -19,12 +19,36 @@ fn each_graph_kind_loads_runs_and_reaches_its_equilibrium() {
     let cases: [(&[&str], GameSpec, f64); 3] = [
         (&["--players", "8", "--horizon", "3"], ring, 1e-3),
         (
-            &["--players", "8", "--graph", "random", "--seed", "3", "--edges", "14", "--cost", "exponential", "--observer", "pi", "--horizon", "3"],
-            GameSpec { topology: Topology::Random { edges: 14, seed: 3 }, cost: CostFamily::Exponential, observer: ObserverKind::Pi, ..ring },
+            &[
+                "--players",
+                "8",
+                "--graph",
+                "random",
+                "--seed",
+                "3",
+                "--edges",
+                "14",
+                "--cost",
+                "exponential",
+                "--observer",
+                "pi",
+                "--horizon",
+                "3",
+            ],
+            GameSpec {
+                topology: Topology::Random { edges: 14, seed: 3 },
+                cost: CostFamily::Exponential,
+                observer: ObserverKind::Pi,
+                ..ring
+            },
             // PI: a band of order 1/σ (Theorem 1), not asymptotic convergence.
             2e-2,
         ),
-        (&["--players", "9", "--graph", "grid", "--dim", "1", "--horizon", "3"], GameSpec { players: 9, dim: 1, topology: Topology::Grid { width: 3 }, ..ring }, 1e-3),
+        (
+            &["--players", "9", "--graph", "grid", "--dim", "1", "--horizon", "3"],
+            GameSpec { players: 9, dim: 1, topology: Topology::Grid { width: 3 }, ..ring },
+            1e-3,
+        ),
     ];
     for (args, spec, bound) in cases {
         let file = dir.join(format!("{}.yaml", spec.name()));
@@ -37,7 +61,12 @@ fn each_graph_kind_loads_runs_and_reaches_its_equilibrium() {
         let summary = run(&s);
         assert!(summary.failure.is_none(), "{}: {:?}", spec.name(), summary.failure);
         assert!(summary.strongly_monotone, "{}: Assumption 2 should hold", spec.name());
-        assert!(summary.ne_error_max_last_10pct < bound, "{}: max ||x - x*|| over the last 10 % = {:.3e}, not below {bound:e}", spec.name(), summary.ne_error_max_last_10pct);
+        assert!(
+            summary.ne_error_max_last_10pct < bound,
+            "{}: max ||x - x*|| over the last 10 % = {:.3e}, not below {bound:e}",
+            spec.name(),
+            summary.ne_error_max_last_10pct
+        );
     }
     // Without --out the YAML goes to stdout, the same text.
     let out = generate(&["--players", "5"]);
@@ -54,12 +83,18 @@ fn bad_arguments_are_refused_with_exit_code_2_and_write_nothing() {
     for (args, says) in [
         (vec!["--players", "2"], "--players: 2: a ring needs at least 3 players"),
         (vec!["--players", "5", "--graph", "random"], "--graph random needs --seed"),
-        (vec!["--players", "5", "--graph", "random", "--seed", "1", "--edges", "11"], "--edges: 11: a connected graph of 5 players has between 4 and 10 edges"),
+        (
+            vec!["--players", "5", "--graph", "random", "--seed", "1", "--edges", "11"],
+            "--edges: 11: a connected graph of 5 players has between 4 and 10 edges",
+        ),
         (vec!["--players", "5", "--width", "2"], "--width applies to --graph grid only"),
         (vec!["--players", "5", "--graph", "grid", "--width", "0"], "--width: 0"),
         (vec!["--players", "5", "--graph", "star"], "invalid value 'star' for '--graph"),
         (vec!["--players", "5", "--dim", "0"], "--dim: must be at least 1"),
-        (vec!["--players", "5", "--horizon", "0.0005"], "--horizon: 0.0005: must be a positive whole number of 1 ms steps"),
+        (
+            vec!["--players", "5", "--horizon", "0.0005"],
+            "--horizon: 0.0005: must be a positive whole number of 1 ms steps",
+        ),
         (vec!["--players", "five"], "invalid value 'five' for '--players"),
     ] {
         let out = generate(&[args.as_slice(), &["--out", f]].concat());

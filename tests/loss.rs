@@ -12,7 +12,11 @@ use nash_tests::{run_in_namespace, shortened, temp_dir};
 /// Runs the five players and the coordinator in a fresh namespace whose loopback drops `loss`
 /// of all packets; returns rounds per second.
 fn lossy_run(scenario: &Path, out: &Path, loss: f64) -> f64 {
-    let drop = if loss > 0.0 { format!("iptables -A INPUT -i lo -m statistic --mode random --probability {loss} -j DROP") } else { String::new() };
+    let drop = if loss > 0.0 {
+        format!("iptables -A INPUT -i lo -m statistic --mode random --probability {loss} -j DROP")
+    } else {
+        String::new()
+    };
     let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
     let st = run_in_namespace(&drop, scenario, out, 5, &players, &["--timeout", "20"]);
     assert!(
@@ -21,13 +25,17 @@ fn lossy_run(scenario: &Path, out: &Path, loss: f64) -> f64 {
         String::from_utf8_lossy(&st.stderr),
         std::fs::read_to_string(out.with_extension("coordinator.log")).unwrap_or_default()
     );
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     s["rounds_per_second"].as_f64().unwrap()
 }
 
 #[test]
 fn lossy_loopback_keeps_the_lockstep_bit_equal() {
-    assert!(Command::new("iptables").arg("--version").output().is_ok_and(|o| o.status.success()), "iptables is needed (apt-get install iptables; .ci/run does)");
+    assert!(
+        Command::new("iptables").arg("--version").output().is_ok_and(|o| o.status.success()),
+        "iptables is needed (apt-get install iptables; .ci/run does)"
+    );
     let dir = temp_dir("loss");
     let scenario = shortened("example1_rise_loss", 0.5, &dir);
     let local = dir.join("in_process");
@@ -37,8 +45,15 @@ fn lossy_loopback_keeps_the_lockstep_bit_equal() {
     for loss in [0.01, 0.05, 0.2] {
         let out = dir.join(format!("loss{loss}"));
         let rate = lossy_run(&scenario, &out, loss);
-        assert!(std::fs::read(out.join("trajectory.csv")).unwrap() == reference, "loss {loss}: the trajectory differs from the in-process one");
-        println!("loss {:>4.0} %: {rate:.0} rounds/s, {:.1}× slower than without loss ({base:.0})", loss * 100.0, base / rate);
+        assert!(
+            std::fs::read(out.join("trajectory.csv")).unwrap() == reference,
+            "loss {loss}: the trajectory differs from the in-process one"
+        );
+        println!(
+            "loss {:>4.0} %: {rate:.0} rounds/s, {:.1}× slower than without loss ({base:.0})",
+            loss * 100.0,
+            base / rate
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -73,10 +73,29 @@ struct Ended {
 /// Runs the coordinator on host 0 and one `nash_agent` per `(host, --player)` of `agents`; with
 /// `networked`, every process binds DDS to its host's address (`--dds-network`), else to
 /// loopback (the default).
-fn run(hosts: &Hosts, scenario: &str, out: &std::path::Path, domain: &str, agents: &[(usize, &str)], networked: bool, startup: &str) -> Ended {
+fn run(
+    hosts: &Hosts,
+    scenario: &str,
+    out: &std::path::Path,
+    domain: &str,
+    agents: &[(usize, &str)],
+    networked: bool,
+    startup: &str,
+) -> Ended {
     let on = |host: usize, exe: &str| {
         let mut c = Command::new("ip");
-        c.args(["netns", "exec", &hosts.names[host], binary(exe).to_str().unwrap(), "--scenario", scenario, "--domain-id", domain, "--startup-timeout", startup]);
+        c.args([
+            "netns",
+            "exec",
+            &hosts.names[host],
+            binary(exe).to_str().unwrap(),
+            "--scenario",
+            scenario,
+            "--domain-id",
+            domain,
+            "--startup-timeout",
+            startup,
+        ]);
         if networked {
             c.args(["--dds-network", &hosts.addr(host)]);
         }
@@ -84,8 +103,15 @@ fn run(hosts: &Hosts, scenario: &str, out: &std::path::Path, domain: &str, agent
         c
     };
     let log = out.with_extension("coordinator.log");
-    let mut coord = on(0, "nash_coordinator").args(["--out", out.to_str().unwrap(), "--quiet", "--no-plots"]).stderr(std::fs::File::create(&log).unwrap()).spawn().unwrap();
-    let mut players: Vec<_> = agents.iter().map(|&(host, p)| on(host, "nash_agent").args(["--player", p]).stderr(Stdio::null()).spawn().unwrap()).collect();
+    let mut coord = on(0, "nash_coordinator")
+        .args(["--out", out.to_str().unwrap(), "--quiet", "--no-plots"])
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let mut players: Vec<_> = agents
+        .iter()
+        .map(|&(host, p)| on(host, "nash_agent").args(["--player", p]).stderr(Stdio::null()).spawn().unwrap())
+        .collect();
     let coordinator = wait_child(&mut coord, Duration::from_secs(120));
     let players = players.iter_mut().map(|a| wait_child(a, Duration::from_secs(20))).collect();
     Ended { coordinator, players, log: std::fs::read_to_string(&log).unwrap_or_default() }
@@ -100,7 +126,10 @@ fn bit_equal_across(hosts: &Hosts, tag: &str, domain: &str, agents: &[(usize, &s
     assert_eq!(end.coordinator, Some(0), "{}", end.log);
     assert!(end.players.iter().all(|c| *c == Some(0)), "{:?}", end.players);
     in_process_reference(&scenario, &local);
-    assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the {tag} run differs from the in-process run");
+    assert!(
+        std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(),
+        "the {tag} run differs from the in-process run"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -128,9 +157,21 @@ fn by_default_dds_does_not_leave_loopback() {
     let dir = temp_dir("multihost-default");
     let scenario = shortened("example1_rise", 0.5, &dir);
     let start = std::time::Instant::now();
-    let end = run(&hosts, scenario.to_str().unwrap(), &dir.join("run"), "6", &[(0, "1"), (1, "2,3"), (2, "4"), (2, "5")], false, "4");
+    let end = run(
+        &hosts,
+        scenario.to_str().unwrap(),
+        &dir.join("run"),
+        "6",
+        &[(0, "1"), (1, "2,3"), (2, "4"), (2, "5")],
+        false,
+        "4",
+    );
     assert_eq!(end.coordinator, Some(1), "{}", end.log);
-    assert!(end.log.contains("player 1 joined"), "the player on the coordinator's host was not heard over loopback: {}", end.log);
+    assert!(
+        end.log.contains("player 1 joined"),
+        "the player on the coordinator's host was not heard over loopback: {}",
+        end.log
+    );
     assert!(end.log.contains("players [2, 3, 4, 5] did not join"), "{}", end.log);
     assert!(end.players.iter().all(|c| *c == Some(1)), "a player did not fail cleanly: {:?}", end.players);
     // Ended by the 4 s start-up timeout, not by the test's limits.

@@ -44,15 +44,32 @@ fn paused_run(tag: &str, domain: u16, horizon: f64, pause: Duration, gap: Durati
     let code = run.wait_coordinator(Duration::from_secs(300));
     stop.store(true, Ordering::Relaxed);
     pauser.join().unwrap();
-    assert_eq!(code, Some(0), "{tag}: the coordinator failed after {} pauses:\n{}", count.load(Ordering::Relaxed), run.coordinator_log());
+    assert_eq!(
+        code,
+        Some(0),
+        "{tag}: the coordinator failed after {} pauses:\n{}",
+        count.load(Ordering::Relaxed),
+        run.coordinator_log()
+    );
     for (p, a) in run.agents.iter_mut().enumerate() {
-        assert_eq!(wait_child(a, Duration::from_secs(15)), Some(0), "{tag}: player {}:\n{}", p + 1, run.agent_log(p + 1));
+        assert_eq!(
+            wait_child(a, Duration::from_secs(15)),
+            Some(0),
+            "{tag}: player {}:\n{}",
+            p + 1,
+            run.agent_log(p + 1)
+        );
     }
     for p in 1..=5 {
-        assert!(!run.agent_log(p).contains("poll failed"), "{tag}: player {p}'s DDS event loop died:\n{}", run.agent_log(p));
+        assert!(
+            !run.agent_log(p).contains("poll failed"),
+            "{tag}: player {p}'s DDS event loop died:\n{}",
+            run.agent_log(p)
+        );
     }
     in_process_reference(&scenario, &local);
-    let same = std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap();
+    let same =
+        std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap();
     assert!(same, "{tag}: the paused run differs from the in-process run");
     let _ = std::fs::remove_dir_all(&dir);
     count.load(Ordering::Relaxed)
@@ -76,7 +93,8 @@ fn a_pause_longer_than_the_timeout_blames_the_paused_process() {
     let scenario = shortened("example1_rise", 20.0, &dir);
     // A player paused 4 s against a 2 s timeout: the coordinator names it.
     let out = dir.join("player");
-    let mut run = DistributedRun::start(&scenario, 5, 38, &out, &["--timeout", "2"], &["--timeout", "2"], &|_| scenario.clone());
+    let mut run =
+        DistributedRun::start(&scenario, 5, 38, &out, &["--timeout", "2"], &["--timeout", "2"], &|_| scenario.clone());
     run.wait_running(Duration::from_millis(500));
     let victim = run.agents[2].id();
     signal(victim, "-STOP");
@@ -95,7 +113,8 @@ fn a_pause_longer_than_the_timeout_blames_the_paused_process() {
 
     // The coordinator paused 4 s: the players say it went silent, and so does it, of itself.
     let out = dir.join("coordinator");
-    let mut run = DistributedRun::start(&scenario, 5, 39, &out, &["--timeout", "2"], &["--timeout", "2"], &|_| scenario.clone());
+    let mut run =
+        DistributedRun::start(&scenario, 5, 39, &out, &["--timeout", "2"], &["--timeout", "2"], &|_| scenario.clone());
     run.wait_running(Duration::from_millis(500));
     let c = run.coordinator.id();
     signal(c, "-STOP");
@@ -106,6 +125,10 @@ fn a_pause_longer_than_the_timeout_blames_the_paused_process() {
     std::thread::sleep(Duration::from_millis(1500));
     signal(c, "-CONT");
     assert_eq!(run.wait_coordinator(Duration::from_secs(10)), Some(1), "{}", run.coordinator_log());
-    assert!(run.coordinator_log().contains("this process (the coordinator) was suspended for"), "{}", run.coordinator_log());
+    assert!(
+        run.coordinator_log().contains("this process (the coordinator) was suspended for"),
+        "{}",
+        run.coordinator_log()
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

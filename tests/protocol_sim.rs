@@ -15,7 +15,9 @@ use std::time::{Duration, Instant};
 
 use nash_agent::protocol::{PlayerConfig, PlayerOutcome, PlayerProtocol, PlayerTransmit};
 use nash_agent::scenario::Scenario;
-use nash_coordinator::protocol::{CoordinatorConfig, CoordinatorEvent, CoordinatorProtocol, CoordinatorRun, CoordinatorTransmit};
+use nash_coordinator::protocol::{
+    CoordinatorConfig, CoordinatorEvent, CoordinatorProtocol, CoordinatorRun, CoordinatorTransmit,
+};
 use nash_coordinator::Recorder;
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, RunStatus};
 use nash_tests::{load, with_field};
@@ -176,7 +178,9 @@ impl Sim {
                             self.send(Delivery::Status(i, COORDINATOR, st.clone()), false);
                         }
                     }
-                    CoordinatorTransmit::Clock(c) => self.clock.push(c.clock.sec as f64 + c.clock.nanosec as f64 * 1e-9),
+                    CoordinatorTransmit::Clock(c) => {
+                        self.clock.push(c.clock.sec as f64 + c.clock.nanosec as f64 * 1e-9)
+                    }
                 }
             }
         }
@@ -217,10 +221,14 @@ impl Sim {
         match d {
             Delivery::Join(p, j) if self.coordinator_alive => self.coordinator.handle_join(now, p, j),
             Delivery::Control(i, p, c) if self.coordinator_alive => self.coordinator.handle_control(now, i, p, c),
-            Delivery::EstimatesToCoordinator(i, p, e) if self.coordinator_alive => self.coordinator.handle_estimates(now, i, p, e),
+            Delivery::EstimatesToCoordinator(i, p, e) if self.coordinator_alive => {
+                self.coordinator.handle_estimates(now, i, p, e)
+            }
             Delivery::Status(i, p, st) if self.alive[i] => self.players[i].handle_status(now, p, st),
             Delivery::Measurement(i, p, m) if self.alive[i] => self.players[i].handle_measurement(now, p, m),
-            Delivery::Estimates(i, k, e) if self.alive[i] => self.players[i].handle_estimates(now, Some(player_peer(k)), k, e),
+            Delivery::Estimates(i, k, e) if self.alive[i] => {
+                self.players[i].handle_estimates(now, Some(player_peer(k)), k, e)
+            }
             _ => {}
         }
     }
@@ -237,14 +245,21 @@ impl Sim {
     }
 
     fn all_ended(&self) -> bool {
-        (!self.coordinator_alive || self.coordinator_ended_at.is_some()) && (0..self.players.len()).all(|i| !self.alive[i] || self.player_ended_at[i].is_some())
+        (!self.coordinator_alive || self.coordinator_ended_at.is_some())
+            && (0..self.players.len()).all(|i| !self.alive[i] || self.player_ended_at[i].is_some())
     }
 
     /// The earliest timer of a live machine (virtual µs).
     fn next_timer(&self) -> Option<u64> {
         let us = |t: Instant| (t.saturating_duration_since(self.base).as_nanos().div_ceil(1000)) as u64;
-        let c = if self.coordinator_alive { self.coordinator.poll_timeout().map(|t| us(t).max(self.paused_until[0])) } else { None };
-        let p = (0..self.players.len()).filter(|&i| self.alive[i]).filter_map(|i| self.players[i].poll_timeout().map(|t| us(t).max(self.paused_until[i + 1])));
+        let c = if self.coordinator_alive {
+            self.coordinator.poll_timeout().map(|t| us(t).max(self.paused_until[0]))
+        } else {
+            None
+        };
+        let p = (0..self.players.len())
+            .filter(|&i| self.alive[i])
+            .filter_map(|i| self.players[i].poll_timeout().map(|t| us(t).max(self.paused_until[i + 1])));
         c.into_iter().chain(p).min()
     }
 
@@ -289,11 +304,17 @@ impl Sim {
 
     fn fire_timers(&mut self) {
         let now = self.now();
-        if self.coordinator_alive && self.paused_until[0] <= self.now_us && self.coordinator.poll_timeout().is_some_and(|t| t <= now) {
+        if self.coordinator_alive
+            && self.paused_until[0] <= self.now_us
+            && self.coordinator.poll_timeout().is_some_and(|t| t <= now)
+        {
             self.coordinator.handle_timeout(now);
         }
         for i in 0..self.players.len() {
-            if self.alive[i] && self.paused_until[i + 1] <= self.now_us && self.players[i].poll_timeout().is_some_and(|t| t <= now) {
+            if self.alive[i]
+                && self.paused_until[i + 1] <= self.now_us
+                && self.players[i].poll_timeout().is_some_and(|t| t <= now)
+            {
                 self.players[i].handle_timeout(now);
             }
         }
@@ -302,7 +323,11 @@ impl Sim {
 
 /// A scenario of the paper, shortened (and the output every step, so that every sample is compared).
 fn shortened(name: &str, horizon: f64) -> Scenario {
-    let text = with_field(&with_field(&nash_tests::scenario_text(name), "horizon", &horizon.to_string()), "output_every", "0.001");
+    let text = with_field(
+        &with_field(&nash_tests::scenario_text(name), "horizon", &horizon.to_string()),
+        "output_every",
+        "0.001",
+    );
     Scenario::from_yaml(&text, name).unwrap()
 }
 
@@ -332,7 +357,8 @@ fn generated(seed: u64) -> Scenario {
         }
         costs.push(format!("  - formula: \"{}\"", terms.join(" + ")));
     }
-    let disturbance: Vec<String> = (0..np * dim).map(|c| format!("\"{:.1}*sin({}*t)\"", r.unit() * 3.0, 1 + c % 4)).collect();
+    let disturbance: Vec<String> =
+        (0..np * dim).map(|c| format!("\"{:.1}*sin({}*t)\"", r.unit() * 3.0, 1 + c % 4)).collect();
     let x0: Vec<String> = (0..np * dim).map(|_| format!("{:.1}", r.unit() * 10.0 - 5.0)).collect();
     let strategy = match r.below(3) {
         0 => "  observer: pi\n  theta: 15\n  sigma: 100\n  k1: 2\n  k2: 1\n".to_string(),
@@ -348,7 +374,8 @@ fn generated(seed: u64) -> Scenario {
         edges.iter().map(|(a, b)| format!("[{a}, {b}]")).collect::<Vec<_>>().join(", "),
         disturbance.join(", "),
     );
-    Scenario::from_yaml(&text, "generated").unwrap_or_else(|e| panic!("generated scenario {seed} is invalid: {e}\n{text}"))
+    Scenario::from_yaml(&text, "generated")
+        .unwrap_or_else(|e| panic!("generated scenario {seed} is invalid: {e}\n{text}"))
 }
 
 fn x_star(s: &Scenario) -> Vec<f64> {
@@ -382,10 +409,21 @@ fn delivered_run(s: &Scenario, reference: &Recorder, seed: u64, faults: Faults) 
     let limit = 600_000_000; // 600 s of virtual time
     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| sim.run(limit, None)));
     if let Err(e) = r {
-        panic!("{what}: {}", e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default());
+        panic!(
+            "{what}: {}",
+            e.downcast_ref::<String>()
+                .cloned()
+                .or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default()
+        );
     }
     for (i, p) in sim.players.iter().enumerate() {
-        assert!(matches!(p.outcome(), Some(PlayerOutcome::Done { .. })), "{what}: player {} ended with {:?}", i + 1, p.outcome());
+        assert!(
+            matches!(p.outcome(), Some(PlayerOutcome::Done { .. })),
+            "{what}: player {} ended with {:?}",
+            i + 1,
+            p.outcome()
+        );
     }
     let now = sim.now();
     let run = sim.coordinator.finish(now);
@@ -394,7 +432,10 @@ fn delivered_run(s: &Scenario, reference: &Recorder, seed: u64, faults: Faults) 
     assert_bit_equal(&run.lockstep.recorder, reference, &what);
     // /clock: t = 0 first, then every output sample to T, once each.
     let stride = s.integration.output_stride;
-    let want: Vec<f64> = (0..=s.integration.steps).filter(|k| k % stride == 0).map(|k| (k as f64 * s.integration.dt * 1e9).round() * 1e-9).collect();
+    let want: Vec<f64> = (0..=s.integration.steps)
+        .filter(|k| k % stride == 0)
+        .map(|k| (k as f64 * s.integration.dt * 1e9).round() * 1e-9)
+        .collect();
     assert_eq!(sim.clock.len(), want.len(), "{what}: /clock samples {:?}", sim.clock);
     for (c, w) in sim.clock.iter().zip(&want) {
         assert!((c - w).abs() < 1e-9, "{what}: /clock {:?}, want {want:?}", sim.clock);
@@ -437,7 +478,12 @@ fn generated_games_are_bit_equal_under_faults() {
     for seed in 0..60u64 {
         let s = generated(seed);
         let r = reference(&s);
-        let faults = Faults { loss: 0.1 * (seed % 3) as f64, duplication: 0.1, min_delay_us: 10, max_delay_us: 300 + 100 * seed };
+        let faults = Faults {
+            loss: 0.1 * (seed % 3) as f64,
+            duplication: 0.1,
+            min_delay_us: 10,
+            max_delay_us: 300 + 100 * seed,
+        };
         delivered_run(&s, &r, seed, faults);
     }
 }
@@ -447,7 +493,12 @@ fn a_crashed_player_is_named_and_every_survivor_ends_within_the_timeout() {
     for seed in 0..40u64 {
         let s = shortened(["example1_rise", "example2_pi_loss", "example1_pi"][seed as usize % 3], 0.05);
         let r = reference(&s);
-        let mut sim = Sim::new(&s, r.x_star.clone(), seed, Faults { loss: 0.05, duplication: 0.05, min_delay_us: 20, max_delay_us: 300 });
+        let mut sim = Sim::new(
+            &s,
+            r.x_star.clone(),
+            seed,
+            Faults { loss: 0.05, duplication: 0.05, min_delay_us: 20, max_delay_us: 300 },
+        );
         let victim = (seed as usize) % s.players;
         // Somewhere in the run.
         sim.run_until(|sim| sim.coordinator.is_running());
@@ -458,11 +509,22 @@ fn a_crashed_player_is_named_and_every_survivor_ends_within_the_timeout() {
         let now = sim.now();
         let run = sim.coordinator.finish(now);
         let failure = run.failure.clone().unwrap_or_else(|| panic!("{what}: the run did not fail"));
-        assert!(failure.starts_with(&format!("player {} stopped answering", victim + 1)), "{what}: the failure names the victim, and only it: {failure}");
-        assert!(end <= at + 5_500_000 + 1_000_000, "{what}: the coordinator ended {} s after the crash", (end - at) as f64 / 1e6);
+        assert!(
+            failure.starts_with(&format!("player {} stopped answering", victim + 1)),
+            "{what}: the failure names the victim, and only it: {failure}"
+        );
+        assert!(
+            end <= at + 5_500_000 + 1_000_000,
+            "{what}: the coordinator ended {} s after the crash",
+            (end - at) as f64 / 1e6
+        );
         for i in (0..s.players).filter(|&i| i != victim) {
             let o = sim.players[i].outcome().unwrap_or_else(|| panic!("{what}: player {} never ended", i + 1));
-            assert!(matches!(o, PlayerOutcome::CoordinatorFailed(m) if m.contains(&format!("player {}", victim + 1))), "{what}: player {} ended with {o:?}", i + 1);
+            assert!(
+                matches!(o, PlayerOutcome::CoordinatorFailed(m) if m.contains(&format!("player {}", victim + 1))),
+                "{what}: player {} ended with {o:?}",
+                i + 1
+            );
             assert!(sim.player_ended_at[i].unwrap() <= end + 1_000_000, "{what}: player {} ended late", i + 1);
         }
     }
@@ -473,7 +535,12 @@ fn a_crashed_coordinator_ends_every_player_within_the_timeout() {
     for seed in 0..30u64 {
         let s = shortened(["example2_rise", "example1_pi_loss"][seed as usize % 2], 0.05);
         let r = reference(&s);
-        let mut sim = Sim::new(&s, r.x_star.clone(), seed, Faults { loss: 0.02, duplication: 0.02, min_delay_us: 20, max_delay_us: 200 });
+        let mut sim = Sim::new(
+            &s,
+            r.x_star.clone(),
+            seed,
+            Faults { loss: 0.02, duplication: 0.02, min_delay_us: 20, max_delay_us: 200 },
+        );
         // Before the run (seed 0) or in it.
         if seed > 0 {
             sim.run_until(|sim| sim.coordinator.is_running());
@@ -485,7 +552,9 @@ fn a_crashed_coordinator_ends_every_player_within_the_timeout() {
             let o = sim.players[i].outcome().unwrap_or_else(|| panic!("{what} never ended"));
             let ended = sim.player_ended_at[i].unwrap();
             match o {
-                PlayerOutcome::CoordinatorSilent { .. } => assert!(ended <= at + 5_000_000 + 1_000, "{what}: ended {} s after", (ended - at) as f64 / 1e6),
+                PlayerOutcome::CoordinatorSilent { .. } => {
+                    assert!(ended <= at + 5_000_000 + 1_000, "{what}: ended {} s after", (ended - at) as f64 / 1e6)
+                }
                 // Crashed before the run began: the start-up timeout.
                 PlayerOutcome::NotAdmitted(_) => {}
                 other => panic!("{what}: {other:?}"),
@@ -552,7 +621,12 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
         let s = shortened(["example1_rise_loss", "example2_pi"][seed as usize % 2], 0.01);
         let r = reference(&s);
         let run_id = format!("sim-{seed}");
-        let mut sim = Sim::new(&s, r.x_star.clone(), seed, Faults { loss: 0.05, duplication: 0.05, min_delay_us: 10, max_delay_us: 200 });
+        let mut sim = Sim::new(
+            &s,
+            r.x_star.clone(),
+            seed,
+            Faults { loss: 0.05, duplication: 0.05, min_delay_us: 10, max_delay_us: 200 },
+        );
         let mut g = Rng::new(seed + 1000);
         let mut n = 0u64;
         // Joins are refused before the start too, but a second participant joining as a player
@@ -581,13 +655,27 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                     0 => sim.coordinator.handle_join(
                         now,
                         rogue,
-                        Join { run_id: id, player, scenario_hash: if g.chance(0.5) { s.hash.clone() } else { "x".into() }, node_name: "rogue".into() },
+                        Join {
+                            run_id: id,
+                            player,
+                            scenario_hash: if g.chance(0.5) { s.hash.clone() } else { "x".into() },
+                            node_name: "rogue".into(),
+                        },
                     ),
                     1 => sim.coordinator.handle_control(
                         now,
                         target,
                         rogue,
-                        Control { run_id: id, player, step, stage, u: vec(&mut g), z_hat: vec(&mut g), estimates: vec(&mut g), stamp: 0.0 },
+                        Control {
+                            run_id: id,
+                            player,
+                            step,
+                            stage,
+                            u: vec(&mut g),
+                            z_hat: vec(&mut g),
+                            estimates: vec(&mut g),
+                            stamp: 0.0,
+                        },
                     ),
                     2 => sim.players[target].handle_measurement(
                         now,
@@ -639,7 +727,15 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                                 stamp: 0.0,
                             }
                         } else {
-                            Estimates { run_id: id, player: player.max(1), step, stage, action: vec![f64::NAN; s.dim], estimates: vec(&mut g), stamp: 0.0 }
+                            Estimates {
+                                run_id: id,
+                                player: player.max(1),
+                                step,
+                                stage,
+                                action: vec![f64::NAN; s.dim],
+                                estimates: vec(&mut g),
+                                stamp: 0.0,
+                            }
                         };
                         sim.players[target].handle_estimates(now, Some(rogue), k, e);
                     }
@@ -649,7 +745,12 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
         }
         let now = sim.now();
         for (i, p) in sim.players.iter().enumerate() {
-            assert!(matches!(p.outcome(), Some(PlayerOutcome::Done { .. })), "seed {seed}: player {} ended with {:?}", i + 1, p.outcome());
+            assert!(
+                matches!(p.outcome(), Some(PlayerOutcome::Done { .. })),
+                "seed {seed}: player {} ended with {:?}",
+                i + 1,
+                p.outcome()
+            );
         }
         let run = sim.coordinator.finish(now);
         assert_eq!(run.failure, None, "seed {seed}");
@@ -705,15 +806,29 @@ fn suspensions_below_the_timeout_keep_the_run_bit_equal_and_longer_ones_blame_th
     for seed in 0..24u64 {
         let who = (seed % (s.players as u64 + 1)) as usize; // 0: the coordinator
         let pause_us = [300_000, 2_000_000, 4_000_000][seed as usize % 3];
-        let mut sim = Sim::new(&s, r.x_star.clone(), seed, Faults { loss: 0.02, duplication: 0.02, min_delay_us: 20, max_delay_us: 200 });
+        let mut sim = Sim::new(
+            &s,
+            r.x_star.clone(),
+            seed,
+            Faults { loss: 0.02, duplication: 0.02, min_delay_us: 20, max_delay_us: 200 },
+        );
         sim.run_until(|sim| sim.coordinator.is_running());
         let at = sim.now_us + sim.rng.below(10_000);
         sim.run_until(|sim| sim.now_us >= at);
         sim.paused_until[who] = sim.now_us + pause_us;
-        let what = format!("seed {seed}: {} suspended {} s", if who == 0 { "coordinator".to_string() } else { format!("player {who}") }, pause_us as f64 / 1e6);
+        let what = format!(
+            "seed {seed}: {} suspended {} s",
+            if who == 0 { "coordinator".to_string() } else { format!("player {who}") },
+            pause_us as f64 / 1e6
+        );
         sim.run(600_000_000, None);
         for (i, p) in sim.players.iter().enumerate() {
-            assert!(matches!(p.outcome(), Some(PlayerOutcome::Done { .. })), "{what}: player {} ended with {:?}", i + 1, p.outcome());
+            assert!(
+                matches!(p.outcome(), Some(PlayerOutcome::Done { .. })),
+                "{what}: player {} ended with {:?}",
+                i + 1,
+                p.outcome()
+            );
         }
         let now = sim.now();
         let run = sim.coordinator.finish(now);
@@ -728,7 +843,8 @@ fn suspensions_below_the_timeout_keep_the_run_bit_equal_and_longer_ones_blame_th
         let now = sim.now();
         let outcomes: Vec<_> = sim.players.iter().map(|p| p.outcome().cloned()).collect();
         let run = sim.coordinator.finish(now);
-        let failure = run.failure.unwrap_or_else(|| panic!("a 7 s suspension of {who} (timeout 5 s) did not fail the run"));
+        let failure =
+            run.failure.unwrap_or_else(|| panic!("a 7 s suspension of {who} (timeout 5 s) did not fail the run"));
         if who == 0 {
             assert!(failure.starts_with("this process (the coordinator) was suspended for "), "{failure}");
             for o in outcomes {
@@ -739,9 +855,19 @@ fn suspensions_below_the_timeout_keep_the_run_bit_equal_and_longer_ones_blame_th
             for (i, o) in outcomes.iter().enumerate() {
                 if i + 1 == who {
                     // Its coordinator ended the run while it was suspended; it says it was.
-                    assert!(matches!(o, Some(PlayerOutcome::CoordinatorFailed(_)) | Some(PlayerOutcome::CoordinatorSilent { suspended: Some(_), .. })), "{o:?}");
+                    assert!(
+                        matches!(
+                            o,
+                            Some(PlayerOutcome::CoordinatorFailed(_))
+                                | Some(PlayerOutcome::CoordinatorSilent { suspended: Some(_), .. })
+                        ),
+                        "{o:?}"
+                    );
                 } else {
-                    assert!(matches!(o, Some(PlayerOutcome::CoordinatorFailed(m)) if m.starts_with(&format!("player {who} stopped"))), "{o:?}");
+                    assert!(
+                        matches!(o, Some(PlayerOutcome::CoordinatorFailed(m)) if m.starts_with(&format!("player {who} stopped"))),
+                        "{o:?}"
+                    );
                 }
             }
         }

@@ -41,13 +41,30 @@ fn summary(out: &Path) -> serde_json::Value {
 }
 
 fn start(scenario: &Path, out: &Path, domain: u16) -> DistributedRun {
-    DistributedRun::start(scenario, 5, domain, out, &["--mode", "realtime", "--no-plots"], &["--mode", "realtime"], &|_| scenario.to_path_buf())
+    DistributedRun::start(
+        scenario,
+        5,
+        domain,
+        out,
+        &["--mode", "realtime", "--no-plots"],
+        &["--mode", "realtime"],
+        &|_| scenario.to_path_buf(),
+    )
 }
 
 fn agent(scenario: &Path, out: &Path, domain: u16, p: usize) -> Child {
     let log = std::fs::File::create(out.with_extension(format!("agent{p}.restarted.log"))).unwrap();
     Command::new(binary("nash_agent"))
-        .args(["--scenario", scenario.to_str().unwrap(), "--player", &p.to_string(), "--domain-id", &domain.to_string(), "--mode", "realtime"])
+        .args([
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--player",
+            &p.to_string(),
+            "--domain-id",
+            &domain.to_string(),
+            "--mode",
+            "realtime",
+        ])
         .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         .stdout(Stdio::null())
         .stderr(log)
@@ -64,7 +81,11 @@ fn within_tolerance(s: &serde_json::Value, what: &str, tolerance: f64) {
         s["realtime"]["age_estimates"],
         s["realtime"]["age_control"]
     );
-    assert!(band < tolerance, "{what}: ||x - x*|| reaches {band:.3e} over the last 10 % (tolerance {tolerance}); realtime: {}", s["realtime"]);
+    assert!(
+        band < tolerance,
+        "{what}: ||x - x*|| reaches {band:.3e} over the last 10 % (tolerance {tolerance}); realtime: {}",
+        s["realtime"]
+    );
 }
 
 #[test]
@@ -83,7 +104,11 @@ fn example1_rise_converges_in_real_time() {
         assert!(p["ticks"].as_u64().unwrap() > 0 && p["processes"] == 1, "{p}");
     }
     for class in ["age_measurement", "age_estimates", "age_control"] {
-        assert!(rt[class]["count"].as_u64().unwrap() > 0 && rt[class]["p50"].as_f64().unwrap() > 0.0, "{class}: {}", rt[class]);
+        assert!(
+            rt[class]["count"].as_u64().unwrap() > 0 && rt[class]["p50"].as_f64().unwrap() > 0.0,
+            "{class}: {}",
+            rt[class]
+        );
     }
     assert_eq!(s["mode"], "realtime");
     let _ = std::fs::remove_dir_all(&dir);
@@ -92,14 +117,22 @@ fn example1_rise_converges_in_real_time() {
 #[test]
 fn example1_rise_converges_in_real_time_with_5_percent_loss() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    assert!(Command::new("iptables").arg("--version").output().is_ok_and(|o| o.status.success()), "iptables is needed (apt-get install iptables; .ci/run does)");
+    assert!(
+        Command::new("iptables").arg("--version").output().is_ok_and(|o| o.status.success()),
+        "iptables is needed (apt-get install iptables; .ci/run does)"
+    );
     let dir = temp_dir("realtime-loss");
     let sc = scenario(&dir, 4.0);
     let out = dir.join("run");
     let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
     let drop = "iptables -A INPUT -i lo -m statistic --mode random --probability 0.05 -j DROP";
     let st = run_in_namespace(drop, &sc, &out, 5, &players, &["--mode", "realtime"]);
-    assert!(st.status.success(), "{}\n{}", String::from_utf8_lossy(&st.stderr), std::fs::read_to_string(out.with_extension("coordinator.log")).unwrap_or_default());
+    assert!(
+        st.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&st.stderr),
+        std::fs::read_to_string(out.with_extension("coordinator.log")).unwrap_or_default()
+    );
     within_tolerance(&summary(&out), "5 % loss", TOLERANCE);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -241,7 +241,9 @@ impl Sim {
         let limit = EPOCH + self.scenario.integration.horizon + 60.0;
         loop {
             self.flush();
-            if self.plant.is_finished() && self.players.iter().all(|p| p.as_ref().is_none_or(|p| p.poll_timeout().is_none())) {
+            if self.plant.is_finished()
+                && self.players.iter().all(|p| p.as_ref().is_none_or(|p| p.poll_timeout().is_none()))
+            {
                 break;
             }
             let mut next = self.queue.peek().map_or(f64::INFINITY, |e| e.0);
@@ -249,7 +251,11 @@ impl Sim {
             for p in self.players.iter().flatten() {
                 next = next.min(p.poll_timeout().unwrap_or(f64::INFINITY));
             }
-            assert!(next.is_finite() && next < limit, "the simulation does not end (virtual time {} s)", self.now - EPOCH);
+            assert!(
+                next.is_finite() && next < limit,
+                "the simulation does not end (virtual time {} s)",
+                self.now - EPOCH
+            );
             self.now = self.now.max(next);
             while let Some(&(at, a)) = actions.first() {
                 if !self.plant.is_running() || self.plant.progress().0 < at {
@@ -290,7 +296,8 @@ impl Sim {
 
 /// Example 1 RISE (or `name`) with `horizon`, and `rate` Hz for every player.
 pub fn scenario(name: &str, horizon: f64, rate: f64) -> Scenario {
-    let text = with_field(&scenario_text(name), "horizon", &horizon.to_string()) + &format!("realtime:\n  rate: {rate}\n");
+    let text =
+        with_field(&scenario_text(name), "horizon", &horizon.to_string()) + &format!("realtime:\n  rate: {rate}\n");
     Scenario::from_yaml(&text, name).expect("valid scenario")
 }
 
@@ -302,20 +309,32 @@ fn max_last(run: &RealtimeRun, seconds: f64) -> f64 {
 
 #[test]
 fn example1_rise_converges_in_real_time_with_loss_delay_and_jitter() {
-    for (seed, faults, tolerance) in
-        [(1, LOOPBACK, TOLERANCE), (2, Faults { loss: 0.05, min_delay: 0.2e-3, max_delay: 2e-3 }, 0.04), (3, Faults { loss: 0.2, min_delay: 0.5e-3, max_delay: 5e-3 }, 0.1)]
-    {
+    for (seed, faults, tolerance) in [
+        (1, LOOPBACK, TOLERANCE),
+        (2, Faults { loss: 0.05, min_delay: 0.2e-3, max_delay: 2e-3 }, 0.04),
+        (3, Faults { loss: 0.2, min_delay: 0.5e-3, max_delay: 5e-3 }, 0.1),
+    ] {
         let (run, ended) = Sim::new(scenario("example1_rise", 4.0, 500.0), seed, faults).run(vec![]);
         let band = max_last(&run, 1.0);
         let e = *run.recorder.ne_errors.last().unwrap();
-        println!("seed {seed} {faults:?}: ||x(T) - x*|| = {e:.3e}, max over the last second {band:.3e}; {:?}", run.summary.age_estimates);
+        println!(
+            "seed {seed} {faults:?}: ||x(T) - x*|| = {e:.3e}, max over the last second {band:.3e}; {:?}",
+            run.summary.age_estimates
+        );
         assert!(run.failure.is_none(), "seed {seed}: {:?}", run.failure);
-        assert!(band < tolerance, "seed {seed} {faults:?}: the error over the last second reaches {band:.3e} (tolerance {tolerance})");
+        assert!(
+            band < tolerance,
+            "seed {seed} {faults:?}: the error over the last second reaches {band:.3e} (tolerance {tolerance})"
+        );
         for (i, o) in ended.iter().enumerate() {
             assert!(matches!(o, Some(RealtimeOutcome::Done { .. })), "seed {seed}: player {} ended with {o:?}", i + 1);
         }
         let s = &run.summary;
-        assert_eq!(s.players.iter().map(|p| p.processes).collect::<Vec<_>>(), vec![1; 5], "one report stream per player");
+        assert_eq!(
+            s.players.iter().map(|p| p.processes).collect::<Vec<_>>(),
+            vec![1; 5],
+            "one report stream per player"
+        );
         assert!(s.players.iter().all(|p| p.ticks >= 1900), "500 Hz for 4 s: {:?}", s.players);
         assert!(s.age_measurement.count > 0 && s.age_control.count > 0 && s.age_estimates.count > 0);
         // The ages the players saw are the network's delays plus up to a period of holding.
@@ -350,13 +369,23 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
     assert_eq!(run.summary.silences.len(), 1);
     let s = &run.summary.silences[0];
     assert_eq!((s.player, s.back_at), (3, None));
-    assert!((s.zeroed_at - 2.0 - run.summary.hold).abs() < 0.01, "zeroed at {} (killed at 2 s, hold {})", s.zeroed_at, run.summary.hold);
+    assert!(
+        (s.zeroed_at - 2.0 - run.summary.hold).abs() < 0.01,
+        "zeroed at {} (killed at 2 s, hold {})",
+        s.zeroed_at,
+        run.summary.hold
+    );
     for (i, o) in ended.iter().enumerate().filter(|&(i, _)| i != 2) {
-        assert!(matches!(o, Some(RealtimeOutcome::CoordinatorFailed(m)) if m.contains("player 3")), "player {}: {o:?}", i + 1);
+        assert!(
+            matches!(o, Some(RealtimeOutcome::CoordinatorFailed(m)) if m.contains("player 3")),
+            "player {}: {o:?}",
+            i + 1
+        );
     }
 
     // Killed at 2 s, a new process at 3 s: admitted again, the run ends within tolerance.
-    let (run, ended) = Sim::new(scenario("example1_rise", 6.0, 500.0), 6, LOOPBACK).run(vec![(2.0, Action::Kill(2)), (3.0, Action::Restart(2))]);
+    let (run, ended) = Sim::new(scenario("example1_rise", 6.0, 500.0), 6, LOOPBACK)
+        .run(vec![(2.0, Action::Kill(2)), (3.0, Action::Restart(2))]);
     assert!(run.failure.is_none(), "{:?}", run.failure);
     let s = &run.summary.silences;
     assert_eq!(s.len(), 1, "{s:?}");
@@ -381,10 +410,16 @@ fn rate_sweep() {
     std::fs::create_dir_all(&dir).unwrap();
     for name in ["example1_rise", "example1_pi", "example2_rise", "example2_pi"] {
         let base = scenario(name, 20.0, 500.0);
-        let nash = Game { players: base.players, dim: base.dim, costs: &base.costs }.solve_nash(&base.initial_action).unwrap();
+        let nash =
+            Game { players: base.players, dim: base.dim, costs: &base.costs }.solve_nash(&base.initial_action).unwrap();
         let lockstep = nash_coordinator::in_process::run(&base, nash.x.clone(), |_, _| {}).lockstep.recorder;
         let ls = lockstep.summary(&base, "in_process", 0.0, &nash);
-        println!("{name:14} lockstep: final {:.2e}  max last period {:.2e}  to 0.05 {:?}", ls.ne_error_final, ls.ne_error_max_last_period.unwrap_or(f64::NAN), ls.time_to_0_05);
+        println!(
+            "{name:14} lockstep: final {:.2e}  max last period {:.2e}  to 0.05 {:?}",
+            ls.ne_error_final,
+            ls.ne_error_max_last_period.unwrap_or(f64::NAN),
+            ls.time_to_0_05
+        );
         let mut runs = Vec::new();
         for rate in [1000.0, 500.0, 200.0, 100.0, 50.0] {
             let sc = scenario(name, 20.0, rate);
@@ -400,8 +435,18 @@ fn rate_sweep() {
             runs.push((rate, run));
         }
         let mut curves = vec![Curve { label: "lockstep".into(), dt: lockstep.dt, error: &lockstep.ne_errors }];
-        curves.extend(runs.iter().map(|(rate, run)| Curve { label: format!("real time, {rate} Hz"), dt: run.recorder.dt, error: &run.recorder.ne_errors }));
-        let files = write_error_curves(&dir, &format!("rates_{name}"), &format!("{name}: Nash error at player rates (virtual time, 0.1-0.3 ms delays)"), &curves).unwrap();
+        curves.extend(runs.iter().map(|(rate, run)| Curve {
+            label: format!("real time, {rate} Hz"),
+            dt: run.recorder.dt,
+            error: &run.recorder.ne_errors,
+        }));
+        let files = write_error_curves(
+            &dir,
+            &format!("rates_{name}"),
+            &format!("{name}: Nash error at player rates (virtual time, 0.1-0.3 ms delays)"),
+            &curves,
+        )
+        .unwrap();
         println!("  figure {}", files[0].display());
     }
     // A player killed at t = 5 s and started again at t = 7 s (Example 1 RISE, 500 Hz).
@@ -440,7 +485,12 @@ fn fault_map() {
         for delay in [0.3e-3, 1e-3, 2e-3, 5e-3] {
             let worst = (1..=4)
                 .map(|seed| {
-                    let (run, _) = Sim::new(scenario("example1_rise", 6.0, 500.0), seed, Faults { loss, min_delay: delay / 10.0, max_delay: delay }).run(vec![]);
+                    let (run, _) = Sim::new(
+                        scenario("example1_rise", 6.0, 500.0),
+                        seed,
+                        Faults { loss, min_delay: delay / 10.0, max_delay: delay },
+                    )
+                    .run(vec![]);
                     max_last(&run, 1.0)
                 })
                 .fold(0.0, f64::max);
@@ -454,8 +504,16 @@ fn fault_map() {
 fn the_realtime_section_is_validated() {
     let base = scenario_text("example1_rise");
     let s = Scenario::from_yaml(&base, "default").unwrap();
-    assert_eq!((s.realtime.rate.clone(), s.realtime.measurement_rate, s.realtime.staleness, s.realtime.hold), (vec![500.0; 5], 1000.0, 0.05, 0.5), "the documented defaults");
-    let s = Scenario::from_yaml(&(base.clone() + "realtime:\n  rate: [100, 200, 300, 400, 500]\n  hold: 2\n"), "per player").unwrap();
+    assert_eq!(
+        (s.realtime.rate.clone(), s.realtime.measurement_rate, s.realtime.staleness, s.realtime.hold),
+        (vec![500.0; 5], 1000.0, 0.05, 0.5),
+        "the documented defaults"
+    );
+    let s = Scenario::from_yaml(
+        &(base.clone() + "realtime:\n  rate: [100, 200, 300, 400, 500]\n  hold: 2\n"),
+        "per player",
+    )
+    .unwrap();
     assert_eq!((s.realtime.rate[2], s.realtime.hold), (300.0, 2.0));
     for (bad, field) in [
         ("realtime:\n  rate: [100, 200]\n", "realtime.rate"),
@@ -464,7 +522,10 @@ fn the_realtime_section_is_validated() {
         ("realtime:\n  staleness: 0\n", "realtime.staleness"),
         ("realtime:\n  hold: .nan\n", "realtime.hold"),
     ] {
-        let e = Scenario::from_yaml(&(base.clone() + bad), "bad.yaml").err().unwrap_or_else(|| panic!("{bad} accepted")).to_string();
+        let e = Scenario::from_yaml(&(base.clone() + bad), "bad.yaml")
+            .err()
+            .unwrap_or_else(|| panic!("{bad} accepted"))
+            .to_string();
         assert!(e.contains(field), "{bad}: {e}");
     }
     let e = Scenario::from_yaml(&(base + "realtime:\n  rates: 5\n"), "bad.yaml").err().unwrap().to_string();

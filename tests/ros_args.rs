@@ -10,7 +10,8 @@ use std::time::{Duration, Instant};
 use nash_tests::{binary, in_process_reference, shortened, temp_dir, wait_child, with_field, DistributedRun};
 
 fn run(bin: &str, args: &[&str]) -> (Option<i32>, String) {
-    let out = Command::new(binary(bin)).args(args).env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST").output().expect("run");
+    let out =
+        Command::new(binary(bin)).args(args).env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST").output().expect("run");
     (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
 }
 
@@ -63,7 +64,16 @@ fn a_params_file_override_changes_what_the_coordinator_does() {
     std::fs::write(&params, "/nash/coordinator:\n  ros__parameters:\n    startup_timeout: 1.0\n").unwrap();
     let start = Instant::now();
     let mut c = Command::new(binary("nash_coordinator"))
-        .args(["--scenario", "example1_rise", "--out", dir.join("out").to_str().unwrap(), "--domain-id", "211", "--quiet", "--no-plots"])
+        .args([
+            "--scenario",
+            "example1_rise",
+            "--out",
+            dir.join("out").to_str().unwrap(),
+            "--domain-id",
+            "211",
+            "--quiet",
+            "--no-plots",
+        ])
         .args(["--ros-args", "--params-file", params.to_str().unwrap()])
         .stderr(std::fs::File::create(dir.join("c.log")).unwrap())
         .spawn()
@@ -84,9 +94,22 @@ fn ros_args_blocks_remaps_and_a_gain_override_reproduce_the_overridden_scenario(
     let reference = dir.join("beta20.yaml");
     std::fs::write(&reference, with_field(&std::fs::read_to_string(&scenario).unwrap(), "beta", "20")).unwrap();
     let params = dir.join("params.yaml");
-    std::fs::write(&params, "/**:\n  ros__parameters:\n    use_sim_time: true\n    gains:\n      beta: 20.0\n").unwrap();
+    std::fs::write(&params, "/**:\n  ros__parameters:\n    use_sim_time: true\n    gains:\n      beta: 20.0\n")
+        .unwrap();
     let p = params.to_str().unwrap();
-    let ros: Vec<&str> = vec!["--ros-args", "-r", "__ns:=/ra", "-r", "status:=run_status", "--", "--ros-args", "--params-file", p, "--log-level", "warn"];
+    let ros: Vec<&str> = vec![
+        "--ros-args",
+        "-r",
+        "__ns:=/ra",
+        "-r",
+        "status:=run_status",
+        "--",
+        "--ros-args",
+        "--params-file",
+        p,
+        "--log-level",
+        "warn",
+    ];
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
     let mut coordinator_args = vec!["--timeout", "10"];
     coordinator_args.extend(&ros);
@@ -94,12 +117,21 @@ fn ros_args_blocks_remaps_and_a_gain_override_reproduce_the_overridden_scenario(
     let code = run.wait_coordinator(Duration::from_secs(240));
     assert_eq!(code, Some(0), "coordinator failed:\n{}", run.coordinator_log());
     for (k, a) in run.agents.iter_mut().enumerate() {
-        assert_eq!(wait_child(a, Duration::from_secs(10)), Some(0), "player {} did not end cleanly:\n{}", k + 1, run.agent_log(k + 1));
+        assert_eq!(
+            wait_child(a, Duration::from_secs(10)),
+            Some(0),
+            "player {} did not end cleanly:\n{}",
+            k + 1,
+            run.agent_log(k + 1)
+        );
     }
     assert!(!run.coordinator_log().contains(" INFO "), "--log-level warn: no info lines:\n{}", run.coordinator_log());
     in_process_reference(&reference, &local);
     let dt = std::fs::read(dist.join("trajectory.csv")).unwrap();
-    assert!(dt == std::fs::read(local.join("trajectory.csv")).unwrap(), "the run with β overridden to 20 differs from the scenario with β = 20");
+    assert!(
+        dt == std::fs::read(local.join("trajectory.csv")).unwrap(),
+        "the run with β overridden to 20 differs from the scenario with β = 20"
+    );
     in_process_reference(&scenario, &dir.join("beta30"));
     assert!(dt != std::fs::read(dir.join("beta30").join("trajectory.csv")).unwrap(), "the override changed nothing");
     let _ = std::fs::remove_dir_all(&dir);

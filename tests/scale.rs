@@ -30,9 +30,21 @@ fn twenty_players(tag: &str, processes: &[String]) {
     let setup = "if ip link show lo | grep -q MULTICAST; then ip link set lo multicast off; fi";
     let st = run_in_namespace(setup, &scenario, &dist, 6, processes, &["--startup-timeout", "60", "--timeout", "20"]);
     let log = std::fs::read_to_string(dist.with_extension("coordinator.log")).unwrap_or_default();
-    assert!(st.status.success(), "{tag}: the 20-player run failed: {}\n{}", String::from_utf8_lossy(&st.stderr), &log[log.len().saturating_sub(3000)..]);
-    assert!(std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(), "the 20-player run differs from the in-process run");
-    println!("{tag}: 20 players in {} processes, lo without multicast: {:.1} s from start to end", processes.len(), start.elapsed().as_secs_f64());
+    assert!(
+        st.status.success(),
+        "{tag}: the 20-player run failed: {}\n{}",
+        String::from_utf8_lossy(&st.stderr),
+        &log[log.len().saturating_sub(3000)..]
+    );
+    assert!(
+        std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(),
+        "the 20-player run differs from the in-process run"
+    );
+    println!(
+        "{tag}: 20 players in {} processes, lo without multicast: {:.1} s from start to end",
+        processes.len(),
+        start.elapsed().as_secs_f64()
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -59,8 +71,14 @@ echo $((u1 - u0))"#,
         a = nash_tests::binary("nash_agent").display(),
         s = scenario.display()
     );
-    let out = std::process::Command::new("unshare").args(["-n", "bash", "-c", &script]).output().expect("unshare (util-linux) is needed");
-    let sent: u64 = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap_or_else(|_| panic!("no count: {}", String::from_utf8_lossy(&out.stderr)));
+    let out = std::process::Command::new("unshare")
+        .args(["-n", "bash", "-c", &script])
+        .output()
+        .expect("unshare (util-linux) is needed");
+    let sent: u64 = String::from_utf8_lossy(&out.stdout)
+        .trim()
+        .parse()
+        .unwrap_or_else(|_| panic!("no count: {}", String::from_utf8_lossy(&out.stderr)));
     println!("ten idle players, seconds 4-6 after start: {sent} UDP datagrams");
     // SPDP: at most 10 × 120 in two seconds; the heartbeat storm sent about 10,600.
     assert!(sent < 2000, "ten idle participants sent {sent} UDP datagrams in 2 s");

@@ -98,7 +98,15 @@ impl DistributedRun {
         use std::process::{Command, Stdio};
         let coord_log = std::fs::File::create(out.with_extension("coordinator.log")).unwrap();
         let coordinator = Command::new(binary("nash_coordinator"))
-            .args(["--scenario", scenario.to_str().unwrap(), "--out", out.to_str().unwrap(), "--domain-id", &domain.to_string(), "--quiet"])
+            .args([
+                "--scenario",
+                scenario.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--domain-id",
+                &domain.to_string(),
+                "--quiet",
+            ])
             .args(coordinator_args)
             .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
             .stdout(Stdio::piped())
@@ -109,7 +117,14 @@ impl DistributedRun {
             .map(|p| {
                 let log = std::fs::File::create(out.with_extension(format!("agent{p}.log"))).unwrap();
                 Command::new(binary("nash_agent"))
-                    .args(["--scenario", agent_scenario(p).to_str().unwrap(), "--player", &p.to_string(), "--domain-id", &domain.to_string()])
+                    .args([
+                        "--scenario",
+                        agent_scenario(p).to_str().unwrap(),
+                        "--player",
+                        &p.to_string(),
+                        "--domain-id",
+                        &domain.to_string(),
+                    ])
                     .args(agent_args)
                     .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
                     .stdout(Stdio::null())
@@ -180,7 +195,15 @@ pub fn interrupt(c: &std::process::Child) {
 /// distributed run must equal byte for byte.
 pub fn in_process_reference(scenario: &Path, out: &Path) {
     let st = std::process::Command::new(binary("nash_coordinator"))
-        .args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", out.to_str().unwrap()])
+        .args([
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--in-process",
+            "--quiet",
+            "--no-plots",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .status()
         .unwrap();
     assert!(st.success(), "the in-process reference run of {} failed", scenario.display());
@@ -190,7 +213,14 @@ pub fn in_process_reference(scenario: &Path, out: &Path) {
 /// in a fresh network namespace of its own (`unshare -n`) that has only loopback, after the shell
 /// lines `setup` (iptables rules, link flags). `args` go to every process; the logs are
 /// `<out>.coordinator.log` and `<out>.agent<p>.log`. Needs root and util-linux `unshare`.
-pub fn run_in_namespace(setup: &str, scenario: &Path, out: &Path, domain: u16, players: &[String], args: &[&str]) -> std::process::Output {
+pub fn run_in_namespace(
+    setup: &str,
+    scenario: &Path,
+    out: &Path,
+    domain: u16,
+    players: &[String],
+    args: &[&str],
+) -> std::process::Output {
     let (c, a) = (binary("nash_coordinator"), binary("nash_agent"));
     let script = format!(
         r#"set -e
@@ -208,5 +238,8 @@ wait"#,
         args = args.join(" "),
         players = players.join(" ")
     );
-    std::process::Command::new("unshare").args(["-n", "bash", "-c", &script]).output().expect("unshare (util-linux) is needed")
+    std::process::Command::new("unshare")
+        .args(["-n", "bash", "-c", &script])
+        .output()
+        .expect("unshare (util-linux) is needed")
 }

@@ -9,8 +9,13 @@ use nash_tests::{binary, root, shortened, temp_dir, DistributedRun};
 
 fn assert_figures(dir: &Path) {
     for stem in ["actions", "ne_error", "observer_error", "paths"] {
-        let png = std::fs::read(dir.join(format!("{stem}.png"))).unwrap_or_else(|_| panic!("{stem}.png missing in {}", dir.display()));
-        assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000, "{stem}.png is not a real figure ({} bytes)", png.len());
+        let png = std::fs::read(dir.join(format!("{stem}.png")))
+            .unwrap_or_else(|_| panic!("{stem}.png missing in {}", dir.display()));
+        assert!(
+            png.starts_with(b"\x89PNG") && png.len() > 10_000,
+            "{stem}.png is not a real figure ({} bytes)",
+            png.len()
+        );
         let svg = std::fs::read_to_string(dir.join(format!("{stem}.svg"))).unwrap();
         assert!(svg.contains("<svg") && svg.contains("<polyline") && svg.len() > 5_000, "{stem}.svg is empty");
         // The title says the scenario, the strategy and the gains.
@@ -22,7 +27,10 @@ fn assert_figures(dir: &Path) {
         assert!(!(0..10).any(|d| svg.contains(&format!("{d}e-"))), "{stem}.svg has a tick label in e-notation");
     }
     // x* is in the actions' legend, the paths mark x*.
-    assert!(std::fs::read_to_string(dir.join("actions.svg")).unwrap().contains("x* (Nash eq.)"), "actions.svg: no x* in the legend");
+    assert!(
+        std::fs::read_to_string(dir.join("actions.svg")).unwrap().contains("x* (Nash eq.)"),
+        "actions.svg: no x* in the legend"
+    );
     assert!(std::fs::read_to_string(dir.join("paths.svg")).unwrap().contains("x_i* (Nash eq.)"));
 }
 
@@ -30,7 +38,10 @@ fn assert_figures(dir: &Path) {
 fn the_start_up_of_a_whole_run_has_its_own_panel() {
     let dir = temp_dir("fig-startup");
     let out = dir.join("out");
-    let st = Command::new(binary("nash_coordinator")).args(["--scenario", "example1_rise", "--in-process", "--quiet", "--out", out.to_str().unwrap()]).output().unwrap();
+    let st = Command::new(binary("nash_coordinator"))
+        .args(["--scenario", "example1_rise", "--in-process", "--quiet", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     assert_figures(&out);
     // Example 1 settles in about 1.5 s of 20: the start-up panel ends well before T/2, and the
@@ -50,7 +61,10 @@ fn an_in_process_run_writes_figures() {
     let dir = temp_dir("fig-inproc");
     let scenario = shortened("example2_pi_loss", 3.0, &dir);
     let out = dir.join("out");
-    let st = Command::new(binary("nash_coordinator")).args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--out", out.to_str().unwrap()]).output().unwrap();
+    let st = Command::new(binary("nash_coordinator"))
+        .args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(st.status.success());
     assert_figures(&out);
     // The loss window is shaded and named in the legend.
@@ -73,13 +87,31 @@ fn a_distributed_run_writes_figures() {
 fn the_report_lists_the_eight_cases_with_numbers_from_the_runs() {
     let dir = temp_dir("report");
     let out = dir.join("report");
-    let st = Command::new(binary("nash_report")).args(["--scenarios", root().join("launch_scripts/scenarios").to_str().unwrap(), "--out", out.to_str().unwrap()]).output().unwrap();
+    let st = Command::new(binary("nash_report"))
+        .args([
+            "--scenarios",
+            root().join("launch_scripts/scenarios").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let rows: Vec<&str> = md.lines().filter(|l| l.starts_with("| example")).collect();
     assert_eq!(rows.len(), 16, "8 cases in the error table and 8 in the x* table");
-    for case in ["example1_pi", "example1_pi_loss", "example1_rise", "example1_rise_loss", "example2_pi", "example2_pi_loss", "example2_rise", "example2_rise_loss"] {
-        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join(case).join("summary.json")).unwrap()).unwrap();
+    for case in [
+        "example1_pi",
+        "example1_pi_loss",
+        "example1_rise",
+        "example1_rise_loss",
+        "example2_pi",
+        "example2_pi_loss",
+        "example2_rise",
+        "example2_rise_loss",
+    ] {
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join(case).join("summary.json")).unwrap()).unwrap();
         let want = format!("| {case} | {} |", s["strategy"].as_str().unwrap());
         let row = rows.iter().find(|r| r.starts_with(&want)).unwrap_or_else(|| panic!("no row for {case}"));
         let e = format!("{:.3e}", s["ne_error_final"].as_f64().unwrap());
@@ -100,7 +132,16 @@ fn a_two_point_sweep_writes_its_table_and_figure() {
     let scenario = shortened("example1_pi", 10.0, &dir);
     let out = dir.join("sweep");
     let st = Command::new(binary("nash_sweep"))
-        .args(["--scenario", scenario.to_str().unwrap(), "--param", "strategy.sigma=100,400", "--metric", "ne_error_max_last_period", "--out", out.to_str().unwrap()])
+        .args([
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--param",
+            "strategy.sigma=100,400",
+            "--metric",
+            "ne_error_max_last_period",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
@@ -118,13 +159,26 @@ fn a_two_point_sweep_writes_its_table_and_figure() {
 #[test]
 fn a_sweep_keeps_a_diverging_point_as_a_failed_row_and_goes_on() {
     let dir = temp_dir("sweep-diverge");
-    let text = nash_tests::with_field(&nash_tests::with_field(&nash_tests::scenario_text("example1_pi"), "method", "euler"), "sigma", "1000");
+    let text = nash_tests::with_field(
+        &nash_tests::with_field(&nash_tests::scenario_text("example1_pi"), "method", "euler"),
+        "sigma",
+        "1000",
+    );
     let text = nash_tests::with_field(&nash_tests::with_field(&text, "horizon", "2"), "output_every", "0.1");
     let scenario = dir.join("euler.yaml");
     std::fs::write(&scenario, text).unwrap();
     let out = dir.join("sweep");
     let st = Command::new(binary("nash_sweep"))
-        .args(["--scenario", scenario.to_str().unwrap(), "--param", "integration.dt=0.0001,0.1", "--metric", "ne_error_final", "--out", out.to_str().unwrap()])
+        .args([
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--param",
+            "integration.dt=0.0001,0.1",
+            "--metric",
+            "ne_error_final",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&st.stdout);
@@ -134,8 +188,16 @@ fn a_sweep_keeps_a_diverging_point_as_a_failed_row_and_goes_on() {
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines.len(), 3, "{csv}");
     assert!(lines[0].ends_with(",failure"));
-    assert!(lines[1].starts_with("0.0001,") && lines[1].ends_with(','), "the good point has metrics and no failure: {}", lines[1]);
-    assert!(lines[2].starts_with("0.1,,") && lines[2].contains("diverged"), "the failed point has no metrics, only its failure: {}", lines[2]);
+    assert!(
+        lines[1].starts_with("0.0001,") && lines[1].ends_with(','),
+        "the good point has metrics and no failure: {}",
+        lines[1]
+    );
+    assert!(
+        lines[2].starts_with("0.1,,") && lines[2].contains("diverged"),
+        "the failed point has no metrics, only its failure: {}",
+        lines[2]
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -150,7 +212,11 @@ fn sweep_refuses_bad_arguments_clearly() {
         (&["--param", "strategy.sigma=-1"], "strategy.sigma"),
     ];
     for (args, want) in cases {
-        let out = Command::new(binary("nash_sweep")).args(["--scenario", s.to_str().unwrap(), "--out", "/nonexistent-dir/never"]).args(args).output().unwrap();
+        let out = Command::new(binary("nash_sweep"))
+            .args(["--scenario", s.to_str().unwrap(), "--out", "/nonexistent-dir/never"])
+            .args(args)
+            .output()
+            .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
         assert!(err.contains(want), "{args:?}: `{err}` should say `{want}`");
@@ -161,12 +227,20 @@ fn sweep_refuses_bad_arguments_clearly() {
 #[test]
 fn the_paper_cases_run_by_name_from_any_directory() {
     let dir = temp_dir("by-name");
-    let out =
-        Command::new(binary("nash_coordinator")).current_dir(&dir).args(["--scenario", "example2_rise", "--in-process", "--quiet", "--no-plots", "--out", "o"]).output().unwrap();
+    let out = Command::new(binary("nash_coordinator"))
+        .current_dir(&dir)
+        .args(["--scenario", "example2_rise", "--in-process", "--quiet", "--no-plots", "--out", "o"])
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("o/summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("o/summary.json")).unwrap()).unwrap();
     assert_eq!(s["scenario"], "example2_rise");
-    let bad = Command::new(binary("nash_coordinator")).current_dir(&dir).args(["--scenario", "example9", "--in-process"]).output().unwrap();
+    let bad = Command::new(binary("nash_coordinator"))
+        .current_dir(&dir)
+        .args(["--scenario", "example9", "--in-process"])
+        .output()
+        .unwrap();
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("example9: cannot read the scenario"));
     let _ = std::fs::remove_dir_all(&dir);

@@ -219,7 +219,9 @@ impl Expr {
             Expr::Const(_) => false,
             Expr::Var(i) => *i == v,
             Expr::Neg(a) | Expr::Call(_, a) => a.uses(v),
-            Expr::Add(a, b) | Expr::Sub(a, b) | Expr::Mul(a, b) | Expr::Div(a, b) | Expr::Pow(a, b) => a.uses(v) || b.uses(v),
+            Expr::Add(a, b) | Expr::Sub(a, b) | Expr::Mul(a, b) | Expr::Div(a, b) | Expr::Pow(a, b) => {
+                a.uses(v) || b.uses(v)
+            }
         }
     }
 
@@ -228,7 +230,9 @@ impl Expr {
         match self {
             Expr::Const(_) | Expr::Var(_) => 1,
             Expr::Neg(a) | Expr::Call(_, a) => 1 + a.size(),
-            Expr::Add(a, b) | Expr::Sub(a, b) | Expr::Mul(a, b) | Expr::Div(a, b) | Expr::Pow(a, b) => 1 + a.size() + b.size(),
+            Expr::Add(a, b) | Expr::Sub(a, b) | Expr::Mul(a, b) | Expr::Div(a, b) | Expr::Pow(a, b) => {
+                1 + a.size() + b.size()
+            }
         }
     }
 
@@ -252,10 +256,15 @@ impl Expr {
         match self {
             Expr::Const(_) | Expr::Var(_) => 1,
             Expr::Neg(a) => 1 + a.derivative_size_bound(v),
-            Expr::Add(a, b) | Expr::Sub(a, b) => 1usize.saturating_add(a.derivative_size_bound(v)).saturating_add(b.derivative_size_bound(v)),
+            Expr::Add(a, b) | Expr::Sub(a, b) => {
+                1usize.saturating_add(a.derivative_size_bound(v)).saturating_add(b.derivative_size_bound(v))
+            }
             Expr::Mul(a, b) | Expr::Div(a, b) | Expr::Pow(a, b) | Expr::Call(_, a @ b) => {
                 let (sa, sb) = (a.size(), b.size());
-                (8usize).saturating_add(a.derivative_size_bound(v)).saturating_add(b.derivative_size_bound(v)).saturating_add(3usize.saturating_mul(sa.saturating_add(sb)))
+                (8usize)
+                    .saturating_add(a.derivative_size_bound(v))
+                    .saturating_add(b.derivative_size_bound(v))
+                    .saturating_add(3usize.saturating_mul(sa.saturating_add(sb)))
             }
         }
     }
@@ -267,23 +276,38 @@ impl Expr {
             Expr::Neg(a) => Expr::neg(a.derivative_unbounded(v)?),
             Expr::Add(a, b) => Expr::add(a.derivative_unbounded(v)?, b.derivative_unbounded(v)?),
             Expr::Sub(a, b) => Expr::sub(a.derivative_unbounded(v)?, b.derivative_unbounded(v)?),
-            Expr::Mul(a, b) => Expr::add(Expr::mul(a.derivative_unbounded(v)?, (**b).clone()), Expr::mul((**a).clone(), b.derivative_unbounded(v)?)),
+            Expr::Mul(a, b) => Expr::add(
+                Expr::mul(a.derivative_unbounded(v)?, (**b).clone()),
+                Expr::mul((**a).clone(), b.derivative_unbounded(v)?),
+            ),
             Expr::Div(a, b) => {
                 // (a/b)' = a'/b - a b'/b^2
                 let da = a.derivative_unbounded(v)?;
                 let db = b.derivative_unbounded(v)?;
-                Expr::sub(Expr::div(da, (**b).clone()), Expr::div(Expr::mul((**a).clone(), db), Expr::pow((**b).clone(), Expr::c(2.0))))
+                Expr::sub(
+                    Expr::div(da, (**b).clone()),
+                    Expr::div(Expr::mul((**a).clone(), db), Expr::pow((**b).clone(), Expr::c(2.0))),
+                )
             }
             Expr::Pow(a, b) => {
                 if !b.uses(v) {
                     // (a^b)' = b a^(b-1) a'  (b constant in v)
                     let da = a.derivative_unbounded(v)?;
-                    Expr::mul(Expr::mul((**b).clone(), Expr::pow((**a).clone(), Expr::sub((**b).clone(), Expr::c(1.0)))), da)
+                    Expr::mul(
+                        Expr::mul((**b).clone(), Expr::pow((**a).clone(), Expr::sub((**b).clone(), Expr::c(1.0)))),
+                        da,
+                    )
                 } else {
                     // (a^b)' = a^b (b' ln a + b a'/a)
                     let da = a.derivative_unbounded(v)?;
                     let db = b.derivative_unbounded(v)?;
-                    Expr::mul(self.clone(), Expr::add(Expr::mul(db, Expr::call(Func::Ln, (**a).clone())), Expr::div(Expr::mul((**b).clone(), da), (**a).clone())))
+                    Expr::mul(
+                        self.clone(),
+                        Expr::add(
+                            Expr::mul(db, Expr::call(Func::Ln, (**a).clone())),
+                            Expr::div(Expr::mul((**b).clone(), da), (**a).clone()),
+                        ),
+                    )
                 }
             }
             Expr::Call(f, a) => {
@@ -482,7 +506,10 @@ pub fn parse(src: &str, resolve: &dyn Fn(&str) -> Result<usize, String>) -> Resu
     // Bounds that keep every recursive walk of the tree (derivatives, compilation) far from the
     // stack's end, whatever the input.
     if chars.len() > MAX_FORMULA_CHARS {
-        return Err(ExprError::Syntax { column: MAX_FORMULA_CHARS, message: format!("formula longer than {MAX_FORMULA_CHARS} characters") });
+        return Err(ExprError::Syntax {
+            column: MAX_FORMULA_CHARS,
+            message: format!("formula longer than {MAX_FORMULA_CHARS} characters"),
+        });
     }
     let mut p = Parser { chars: &chars, pos: 0, resolve, depth: 0 };
     p.skip_ws();
@@ -603,7 +630,10 @@ impl Parser<'_> {
             }
             let text: String = self.chars[start..end].iter().collect();
             self.pos = end;
-            return text.parse::<f64>().map(Expr::c).map_err(|_| ExprError::Syntax { column: start + 1, message: format!("bad number `{text}`") });
+            return text
+                .parse::<f64>()
+                .map(Expr::c)
+                .map_err(|_| ExprError::Syntax { column: start + 1, message: format!("bad number `{text}`") });
         }
         if c.is_alphabetic() || c == '_' {
             let mut end = self.pos;
@@ -690,14 +720,20 @@ mod tests {
         #[allow(clippy::type_complexity)]
         let cases: Vec<(&str, Box<dyn Fn(f64, f64) -> f64>)> = vec![
             // f = a^2 + a + 1 + 10 exp(a) + (a - b)^2 : df/da = 2a + 1 + 10 exp(a) + 2(a - b)
-            ("a^2 + a + 1 + 10*exp(a) + (a - b)^2", Box::new(|a: f64, b: f64| 2.0 * a + 1.0 + 10.0 * a.exp() + 2.0 * (a - b))),
+            (
+                "a^2 + a + 1 + 10*exp(a) + (a - b)^2",
+                Box::new(|a: f64, b: f64| 2.0 * a + 1.0 + 10.0 * a.exp() + 2.0 * (a - b)),
+            ),
             ("sin(a*b)", Box::new(|a: f64, b: f64| b * (a * b).cos())),
             ("a/b", Box::new(|_a: f64, b: f64| 1.0 / b)),
             ("b/a", Box::new(|a: f64, b: f64| -b / (a * a))),
             ("ln(a) * sqrt(a)", Box::new(|a: f64, _b: f64| a.sqrt() / a + a.ln() * 0.5 / a.sqrt())),
             ("a^b", Box::new(|a: f64, b: f64| b * a.powf(b - 1.0))),
             ("b^a", Box::new(|a: f64, b: f64| b.powf(a) * b.ln())),
-            ("tanh(a) + tan(a) - cos(3*a)", Box::new(|a: f64, _b: f64| (1.0 - a.tanh().powi(2)) + (1.0 + a.tan().powi(2)) + 3.0 * (3.0 * a).sin())),
+            (
+                "tanh(a) + tan(a) - cos(3*a)",
+                Box::new(|a: f64, _b: f64| (1.0 - a.tanh().powi(2)) + (1.0 + a.tan().powi(2)) + 3.0 * (3.0 * a).sin()),
+            ),
         ];
         for (src, hand) in cases {
             let d = p(src).derivative(0).unwrap().compile();
@@ -721,7 +757,9 @@ mod tests {
 
     #[test]
     fn errors_say_where_and_what() {
-        assert!(matches!(parse("a + q", &vars), Err(ExprError::UnknownVariable { column: 5, ref name, .. }) if name == "q"));
+        assert!(
+            matches!(parse("a + q", &vars), Err(ExprError::UnknownVariable { column: 5, ref name, .. }) if name == "q")
+        );
         assert!(matches!(parse("foo(a)", &vars), Err(ExprError::UnknownFunction { column: 1, .. })));
         assert!(matches!(parse("a +", &vars), Err(ExprError::Syntax { .. })));
         assert!(matches!(parse("(a + b", &vars), Err(ExprError::Syntax { .. })));

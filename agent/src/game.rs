@@ -177,7 +177,13 @@ impl Game<'_> {
             let p: Vec<f64> = x.iter().zip(x0).map(|(a, b)| a + s * (b - a)).collect();
             m = m.min(self.monotonicity_at(&p));
         }
-        Ok(NashEquilibrium { x: x.as_slice().to_vec(), residual, iterations, monotonicity: m, strongly_monotone: m > 0.0 })
+        Ok(NashEquilibrium {
+            x: x.as_slice().to_vec(),
+            residual,
+            iterations,
+            monotonicity: m,
+            strongly_monotone: m > 0.0,
+        })
     }
 }
 
@@ -213,7 +219,8 @@ mod tests {
 
     #[test]
     fn jacobian_is_exact_for_example2() {
-        let s = Scenario::from_yaml(include_str!("../../launch_scripts/scenarios/example2_pi.yaml"), "fixture").unwrap();
+        let s =
+            Scenario::from_yaml(include_str!("../../launch_scripts/scenarios/example2_pi.yaml"), "fixture").unwrap();
         let g = Game { players: s.players, dim: s.dim, costs: &s.costs };
         let x = [0.3, -0.2, 0.1, 0.4, -0.7, 0.2, 0.0, 0.5, -0.1, 0.9];
         let j = g.pseudo_jacobian(&x);

@@ -26,7 +26,14 @@ pub struct Stepper {
 impl Stepper {
     pub fn new(method: Method, dt: f64, initial: Vec<f64>) -> Stepper {
         let len = initial.len();
-        Stepper { method, dt, stage_state: initial.clone(), start: initial, k: std::array::from_fn(|_| vec![0.0; len]), stage: 0 }
+        Stepper {
+            method,
+            dt,
+            stage_state: initial.clone(),
+            start: initial,
+            k: std::array::from_fn(|_| vec![0.0; len]),
+            stage: 0,
+        }
     }
 
     /// Number of stages per step: 1 (Euler) or 4 (RK4).

@@ -29,7 +29,13 @@ impl Estimates {
     /// state), and x_k at this round, which the plant measures and gives i. Under the default
     /// convention y_kk := x_k (what [`Player::estimates`] publishes in process); under
     /// `literal` y_kk is k's own state. The result equals k's [`Player::estimates`] bit for bit.
-    pub fn assemble(player: usize, dim: usize, self_estimate: SelfEstimate, published: &[f64], x_k: &[f64]) -> Estimates {
+    pub fn assemble(
+        player: usize,
+        dim: usize,
+        self_estimate: SelfEstimate,
+        published: &[f64],
+        x_k: &[f64],
+    ) -> Estimates {
         let mut estimates = published.to_vec();
         if self_estimate == SelfEstimate::Measured {
             estimates[player * dim..(player + 1) * dim].copy_from_slice(x_k);
@@ -86,7 +92,12 @@ pub struct Consensus {
 impl Consensus {
     /// Player `player`'s estimator, with θ_ij = `theta[j]` (N values) and actions of dimension `dim`.
     pub fn new(player: usize, dim: usize, theta: &[f64], self_estimate: SelfEstimate) -> Consensus {
-        Consensus { player, dim, theta: theta.iter().flat_map(|&t| std::iter::repeat_n(t, dim)).collect(), self_estimate }
+        Consensus {
+            player,
+            dim,
+            theta: theta.iter().flat_map(|&t| std::iter::repeat_n(t, dim)).collect(),
+            self_estimate,
+        }
     }
 
     /// dy_i/dt for every j and coordinate, into `out` (N·n values), given y_i and (a_ik,
@@ -98,7 +109,13 @@ impl Consensus {
     /// all N·n coordinates accumulates the disagreement Σ_k a_ik (y_ij - y_kj), in neighbour order
     /// and starting from 0, so the sum is the same, bit for bit, as coordinate by coordinate; the
     /// pass of the last neighbour also applies [`consensus_derivative`].
-    pub fn derivative<'a>(&self, y_i: &[f64], live: impl ExactSizeIterator<Item = (f64, &'a Estimates)> + Clone, direct: &mut [f64], out: &mut [f64]) {
+    pub fn derivative<'a>(
+        &self,
+        y_i: &[f64],
+        live: impl ExactSizeIterator<Item = (f64, &'a Estimates)> + Clone,
+        direct: &mut [f64],
+        out: &mut [f64],
+    ) {
         let (i, n, nd) = (self.player, self.dim, self.theta.len());
         let (y_i, out, direct, theta) = (&y_i[..nd], &mut out[..nd], &mut direct[..nd], &self.theta[..nd]);
         // a_ij (y_ij - x_j): a neighbour's action is directly accessible.
@@ -205,7 +222,14 @@ enum Observer {
 /// The control law (eq8/eq11) and an observer's derivative (eq9 or eq12, lines 2-3) for each of
 /// the n coordinates: `observer` = (x̂_i, ẑ_i) followed by their derivatives' slots in `rates`.
 #[inline]
-fn observe(derivative: impl Fn(f64, f64, f64, f64) -> (f64, f64), x_i: &[f64], gradient: &[f64], observer: &[f64], rates: &mut [f64], control: &mut ControlInput) {
+fn observe(
+    derivative: impl Fn(f64, f64, f64, f64) -> (f64, f64),
+    x_i: &[f64],
+    gradient: &[f64],
+    observer: &[f64],
+    rates: &mut [f64],
+    control: &mut ControlInput,
+) {
     let n = x_i.len();
     let (x_hat, z_hat) = (&observer[..n], &observer[n..2 * n]);
     let (dx_hat, dz_hat) = rates[..2 * n].split_at_mut(n);
@@ -316,7 +340,12 @@ impl Player {
     /// Computes the stage: the derivative of the player's whole state and its control input,
     /// from its measured action x_i and the estimates received from its live neighbours (any
     /// others in `received` are ignored). Call [`Player::commit`] to advance the integrator.
-    pub fn evaluate<E: Borrow<Estimates>>(&mut self, t: f64, x_i: &[f64], received: &[E]) -> Result<ControlInput, StageError> {
+    pub fn evaluate<E: Borrow<Estimates>>(
+        &mut self,
+        t: f64,
+        x_i: &[f64],
+        received: &[E],
+    ) -> Result<ControlInput, StageError> {
         let mut c = ControlInput { player: self.spec.index, u: Vec::new(), z_hat: Vec::new() };
         self.evaluate_into(t, x_i, received, &mut c)?;
         Ok(c)
@@ -324,7 +353,13 @@ impl Player {
 
     /// [`Player::evaluate`] into `control`, reusing its buffers: no allocation once they have
     /// their size.
-    pub fn evaluate_into<E: Borrow<Estimates>>(&mut self, t: f64, x_i: &[f64], received: &[E], control: &mut ControlInput) -> Result<(), StageError> {
+    pub fn evaluate_into<E: Borrow<Estimates>>(
+        &mut self,
+        t: f64,
+        x_i: &[f64],
+        received: &[E],
+        control: &mut ControlInput,
+    ) -> Result<(), StageError> {
         let (i, n, np) = (self.spec.index, self.spec.dim, self.spec.players);
         let nd = np * n;
         // The neighbour messages this stage uses, in neighbour order (received[k] is k's message
@@ -343,7 +378,12 @@ impl Player {
             };
             let msg = received[slot].borrow();
             if msg.estimates.len() != nd || msg.action.len() != n {
-                return Err(StageError::WrongLength { player: i + 1, from: k + 1, got: msg.estimates.len(), expected: nd });
+                return Err(StageError::WrongLength {
+                    player: i + 1,
+                    from: k + 1,
+                    got: msg.estimates.len(),
+                    expected: nd,
+                });
             }
             self.live.push((a_ik, slot));
         }
@@ -367,8 +407,22 @@ impl Player {
                     (*u, *zh) = (control_law(g, 0.0), 0.0);
                 }
             }
-            Observer::Pi(o) => observe(|u, x, xh, zh| o.derivative(u, x, xh, zh), x_i, gradient, &state[nd..], &mut derivative[nd..], control),
-            Observer::Rise(o) => observe(|u, x, xh, zh| o.derivative(u, x, xh, zh), x_i, gradient, &state[nd..], &mut derivative[nd..], control),
+            Observer::Pi(o) => observe(
+                |u, x, xh, zh| o.derivative(u, x, xh, zh),
+                x_i,
+                gradient,
+                &state[nd..],
+                &mut derivative[nd..],
+                control,
+            ),
+            Observer::Rise(o) => observe(
+                |u, x, xh, zh| o.derivative(u, x, xh, zh),
+                x_i,
+                gradient,
+                &state[nd..],
+                &mut derivative[nd..],
+                control,
+            ),
         }
         Ok(())
     }
@@ -441,7 +495,16 @@ mod tests {
             for count in 0..=3 {
                 let y: Vec<f64> = (0..np * n).map(|_| next()).collect();
                 let msgs: Vec<(f64, Estimates)> = (1..=count)
-                    .map(|k| (next().abs(), Estimates { player: k, action: (0..n).map(|_| next()).collect(), estimates: (0..np * n).map(|_| next()).collect() }))
+                    .map(|k| {
+                        (
+                            next().abs(),
+                            Estimates {
+                                player: k,
+                                action: (0..n).map(|_| next()).collect(),
+                                estimates: (0..np * n).map(|_| next()).collect(),
+                            },
+                        )
+                    })
                     .collect();
                 let mut out = vec![f64::NAN; np * n];
                 let mut direct = vec![0.0; np * n];
@@ -463,7 +526,11 @@ mod tests {
                             }
                             consensus_derivative(theta_j, disagreement, d)
                         };
-                        assert_eq!(out[k].to_bits(), want.to_bits(), "{self_estimate:?}, {count} neighbours, j = {j}, a = {a}");
+                        assert_eq!(
+                            out[k].to_bits(),
+                            want.to_bits(),
+                            "{self_estimate:?}, {count} neighbours, j = {j}, a = {a}"
+                        );
                     }
                 }
             }

@@ -72,8 +72,15 @@ enum Instr {
 impl Instr {
     fn registers(&self) -> [u32; 3] {
         match *self {
-            Instr::Neg { dst, a } | Instr::Square { dst, a } | Instr::Powi { dst, a, .. } | Instr::Call { dst, a, .. } => [dst, a, a],
-            Instr::Add { dst, a, b } | Instr::Sub { dst, a, b } | Instr::Mul { dst, a, b } | Instr::Div { dst, a, b } | Instr::Pow { dst, a, b } => [dst, a, b],
+            Instr::Neg { dst, a }
+            | Instr::Square { dst, a }
+            | Instr::Powi { dst, a, .. }
+            | Instr::Call { dst, a, .. } => [dst, a, a],
+            Instr::Add { dst, a, b }
+            | Instr::Sub { dst, a, b }
+            | Instr::Mul { dst, a, b }
+            | Instr::Div { dst, a, b }
+            | Instr::Pow { dst, a, b } => [dst, a, b],
         }
     }
 }
@@ -168,7 +175,12 @@ impl Builder {
             }
             Expr::Call(f, a) => {
                 let (f, a) = (*f, self.node(a));
-                self.register(Key::Call(f as u8, a), self.is_fast[a as usize], |dst| Some(Instr::Call { dst, a, f }), 0.0)
+                self.register(
+                    Key::Call(f as u8, a),
+                    self.is_fast[a as usize],
+                    |dst| Some(Instr::Call { dst, a, f }),
+                    0.0,
+                )
             }
             // The tape's rule (expr::Expr::emit): a small integer constant exponent is powi.
             Expr::Pow(a, b) if matches!(**b, Expr::Const(c) if c == c.trunc() && c.abs() <= 64.0) => {
@@ -213,7 +225,16 @@ impl Program {
             vars_needed: 0,
         };
         let outputs = formulas.iter().map(|f| b.node(f)).collect();
-        let p = Program { init: b.init, slow: b.slow, fast: b.fast, slow_loads: b.slow_loads, fast_loads: b.fast_loads, outputs, slow_input, vars_needed: b.vars_needed };
+        let p = Program {
+            init: b.init,
+            slow: b.slow,
+            fast: b.fast,
+            slow_loads: b.slow_loads,
+            fast_loads: b.fast_loads,
+            outputs,
+            slow_input,
+            vars_needed: b.vars_needed,
+        };
         // What `run`'s unchecked indexing relies on, checked once.
         assert!(p.valid(), "program refers to a register it did not allocate");
         p
@@ -253,7 +274,9 @@ impl Program {
     #[inline]
     pub fn eval_patched(&self, vars: &[f64], at: usize, patch: &[f64], regs: &mut Registers, out: &mut [f64]) {
         assert!(
-            regs.regs.len() == self.init.len() && vars.len().max(at.saturating_add(patch.len())) >= self.vars_needed && out.len() >= self.outputs.len(),
+            regs.regs.len() == self.init.len()
+                && vars.len().max(at.saturating_add(patch.len())) >= self.vars_needed
+                && out.len() >= self.outputs.len(),
             "program evaluated with mismatched buffers"
         );
         let source = Source { vars, at, patch };
@@ -371,7 +394,14 @@ mod tests {
                 p.eval(&v, &mut regs, &mut out);
                 for (k, e) in exprs.iter().enumerate() {
                     let tape = e.compile().eval(&v);
-                    assert_eq!(out[k].to_bits(), tape.to_bits(), "formula {} at {v:?}: {} vs tape {}", FORMULAS[k], out[k], tape);
+                    assert_eq!(
+                        out[k].to_bits(),
+                        tape.to_bits(),
+                        "formula {} at {v:?}: {} vs tape {}",
+                        FORMULAS[k],
+                        out[k],
+                        tape
+                    );
                     assert!(out[k].to_bits() == e.eval(&v).to_bits() || out[k].is_nan());
                 }
             }

@@ -250,7 +250,11 @@ impl PlayerProtocol {
             Phase::Ended => {}
             Phase::Admitted => {
                 if now >= self.last_heard + self.cfg.timeout {
-                    self.end(PlayerOutcome::CoordinatorSilent { silent: self.cfg.timeout, round: self.expected, suspended: None });
+                    self.end(PlayerOutcome::CoordinatorSilent {
+                        silent: self.cfg.timeout,
+                        round: self.expected,
+                        suspended: None,
+                    });
                 }
             }
             Phase::Joining => {
@@ -278,7 +282,11 @@ impl PlayerProtocol {
             Phase::Running => {
                 if now >= self.last_heard + self.cfg.timeout {
                     let suspended = self.suspended.filter(|&d| d >= self.cfg.timeout);
-                    self.end(PlayerOutcome::CoordinatorSilent { silent: self.cfg.timeout, round: self.expected, suspended });
+                    self.end(PlayerOutcome::CoordinatorSilent {
+                        silent: self.cfg.timeout,
+                        round: self.expected,
+                        suspended,
+                    });
                 }
             }
         }
@@ -296,7 +304,11 @@ impl PlayerProtocol {
             return;
         }
         if st.scenario_hash != self.cfg.scenario_hash {
-            if self.run_id.is_none() && st.phase == phase::WAITING && self.other_runs.len() < 16 && self.other_runs.insert(st.run_id.clone()) {
+            if self.run_id.is_none()
+                && st.phase == phase::WAITING
+                && self.other_runs.len() < 16
+                && self.other_runs.insert(st.run_id.clone())
+            {
                 warn!(
                     "player {}: coordinator of run {} has scenario hash {}…, this player's file has {}…: not the same scenario file",
                     self.me,
@@ -323,7 +335,12 @@ impl PlayerProtocol {
         }
         match self.coordinator {
             None => self.coordinator = Some(from),
-            Some(c) if c != from => return self.refuse(format!("status of run {} from participant {from} refused: the coordinator is {c}", st.run_id)),
+            Some(c) if c != from => {
+                return self.refuse(format!(
+                    "status of run {} from participant {from} refused: the coordinator is {c}",
+                    st.run_id
+                ))
+            }
             _ => {}
         }
         self.counts.received += 1;
@@ -332,7 +349,10 @@ impl PlayerProtocol {
             let roster: Option<Vec<Peer>> = st.participants.iter().map(|p| Peer::parse_hex(p)).collect();
             match roster {
                 Some(r) => self.roster = Some(r),
-                None => warn!("player {}: the coordinator's list of participants does not parse; estimates stay refused", self.me),
+                None => warn!(
+                    "player {}: the coordinator's list of participants does not parse; estimates stay refused",
+                    self.me
+                ),
             }
         }
         match st.phase.as_str() {
@@ -395,13 +415,20 @@ impl PlayerProtocol {
             return;
         }
         if self.run_id.as_deref() != Some(m.run_id.as_str()) {
-            return self.refuse(format!("measurement of run `{}` refused (this player is in run {:?})", m.run_id, self.run_id));
+            return self.refuse(format!(
+                "measurement of run `{}` refused (this player is in run {:?})",
+                m.run_id, self.run_id
+            ));
         }
         if !self.is_coordinator(from) {
-            return self.refuse(format!("measurement from participant {from} refused: the coordinator is {:?}", self.coordinator.map(|c| c.to_string())));
+            return self.refuse(format!(
+                "measurement from participant {from} refused: the coordinator is {:?}",
+                self.coordinator.map(|c| c.to_string())
+            ));
         }
         let (n, k) = (self.dim, self.neighbours.len());
-        let neighbours_ok = m.neighbours.len() == k && m.neighbours.iter().zip(&self.neighbours).all(|(&a, &b)| a as usize == b + 1);
+        let neighbours_ok =
+            m.neighbours.len() == k && m.neighbours.iter().zip(&self.neighbours).all(|(&a, &b)| a as usize == b + 1);
         if m.player != self.me
             || m.action.len() != n
             || m.stage >= self.stages
@@ -446,7 +473,10 @@ impl PlayerProtocol {
             // (After the final round `expected` is still that round.)
             self.publish_own_estimates();
         } else {
-            debug!("player {}: measurement of round {}.{} ignored (expecting {}.{})", self.me, r.0, r.1, self.expected.0, self.expected.1);
+            debug!(
+                "player {}: measurement of round {}.{} ignored (expecting {}.{})",
+                self.me, r.0, r.1, self.expected.0, self.expected.1
+            );
         }
     }
 
@@ -463,7 +493,11 @@ impl PlayerProtocol {
             match self.roster.as_ref().and_then(|r| r.get(from_player)) {
                 None => return,
                 Some(&pin) if pin != f => {
-                    return self.refuse(format!("estimates on player {}'s topic from participant {f} refused: player {} is participant {pin}", from_player + 1, from_player + 1))
+                    return self.refuse(format!(
+                        "estimates on player {}'s topic from participant {f} refused: player {} is participant {pin}",
+                        from_player + 1,
+                        from_player + 1
+                    ))
                 }
                 Some(_) => {}
             }
@@ -478,12 +512,23 @@ impl PlayerProtocol {
             || e.action.len() != self.dim
             || e.estimates.iter().any(|v| !v.is_finite())
         {
-            return self.refuse(format!("estimates on player {}'s topic refused (run `{}`, player {}, {} estimates)", from_player + 1, e.run_id, e.player, e.estimates.len()));
+            return self.refuse(format!(
+                "estimates on player {}'s topic refused (run `{}`, player {}, {} estimates)",
+                from_player + 1,
+                e.run_id,
+                e.player,
+                e.estimates.len()
+            ));
         }
         let r = (e.step, e.stage);
         let Some(h) = self.held.iter_mut().find(|h| h.round == r) else {
             if r > self.held[1].round {
-                self.refuse(format!("estimates of player {} for round {}.{} refused: more than one round ahead", from_player + 1, r.0, r.1));
+                self.refuse(format!(
+                    "estimates of player {} for round {}.{} refused: more than one round ahead",
+                    from_player + 1,
+                    r.0,
+                    r.1
+                ));
             }
             // Older: a retransmission of a round we are done with.
             return;
@@ -508,7 +553,13 @@ impl PlayerProtocol {
                 continue;
             }
             let Some(y_k) = &held.from[slot] else { return };
-            received.push(Estimates::assemble(k, n, self.self_estimate, y_k, &m.neighbour_actions[slot * n..(slot + 1) * n]));
+            received.push(Estimates::assemble(
+                k,
+                n,
+                self.self_estimate,
+                y_k,
+                &m.neighbour_actions[slot * n..(slot + 1) * n],
+            ));
         }
         let refs: Vec<&Estimates> = received.iter().collect();
         let m = self.measurement.take().expect("checked above");
@@ -517,7 +568,16 @@ impl PlayerProtocol {
             Err(e) => return self.end(PlayerOutcome::Stage { round: r, message: e.to_string() }),
         };
         let estimates = if r.1 == 0 { self.player.estimates(&m.action).estimates } else { Vec::new() };
-        let control = Control { run_id: m.run_id.clone(), player: self.me, step: r.0, stage: r.1, u: c.u, z_hat: c.z_hat, estimates, stamp: 0.0 };
+        let control = Control {
+            run_id: m.run_id.clone(),
+            player: self.me,
+            step: r.0,
+            stage: r.1,
+            u: c.u,
+            z_hat: c.z_hat,
+            estimates,
+            stamp: 0.0,
+        };
         self.out.push_back(PlayerTransmit::Control(control.clone()));
         self.last_control = Some(control);
         self.last_action = m.action;

@@ -344,7 +344,12 @@ impl RealtimePlayer {
         }
         match self.coordinator {
             None => self.coordinator = Some(from),
-            Some(c) if c != from => return self.refuse(format!("status of run {} from participant {from} refused: the coordinator is {c}", st.run_id)),
+            Some(c) if c != from => {
+                return self.refuse(format!(
+                    "status of run {} from participant {from} refused: the coordinator is {c}",
+                    st.run_id
+                ))
+            }
             _ => {}
         }
         self.counts.received += 1;
@@ -360,7 +365,9 @@ impl RealtimePlayer {
                 self.next_tick = now;
                 self.next_report = now + self.cfg.report_interval;
             }
-            phase::DONE if self.phase == Phase::Running => self.end(now, RealtimeOutcome::Done { run_id: st.run_id, t: st.t, ne_error: st.ne_error }),
+            phase::DONE if self.phase == Phase::Running => {
+                self.end(now, RealtimeOutcome::Done { run_id: st.run_id, t: st.t, ne_error: st.ne_error })
+            }
             phase::FAILED => self.end(now, RealtimeOutcome::CoordinatorFailed(st.message)),
             _ => {}
         }
@@ -368,14 +375,26 @@ impl RealtimePlayer {
 
     /// A message on `<ns>/player_<i>/measured_action`: the latest is kept.
     pub fn handle_measurement(&mut self, now: f64, from: Peer, m: Measurement) {
-        if self.phase == Phase::Ended || self.coordinator != Some(from) || self.run_id.as_deref() != Some(m.run_id.as_str()) {
+        if self.phase == Phase::Ended
+            || self.coordinator != Some(from)
+            || self.run_id.as_deref() != Some(m.run_id.as_str())
+        {
             return;
         }
         let (n, k) = (self.dim, self.neighbours.len());
-        let neighbours_ok = m.neighbours.len() == k && m.neighbours.iter().zip(&self.neighbours).all(|(&a, &b)| a as usize == b + 1);
-        if m.player != self.me || m.action.len() != n || !neighbours_ok || m.neighbour_actions.len() != k * n || m.action.iter().chain(&m.neighbour_actions).any(|v| !v.is_finite())
+        let neighbours_ok =
+            m.neighbours.len() == k && m.neighbours.iter().zip(&self.neighbours).all(|(&a, &b)| a as usize == b + 1);
+        if m.player != self.me
+            || m.action.len() != n
+            || !neighbours_ok
+            || m.neighbour_actions.len() != k * n
+            || m.action.iter().chain(&m.neighbour_actions).any(|v| !v.is_finite())
         {
-            return self.refuse(format!("malformed measurement refused (player {}, {} values)", m.player, m.action.len()));
+            return self.refuse(format!(
+                "malformed measurement refused (player {}, {} values)",
+                m.player,
+                m.action.len()
+            ));
         }
         self.counts.received += 1;
         self.last_heard = now;
@@ -407,7 +426,13 @@ impl RealtimePlayer {
             || e.action.len() != self.dim
             || e.estimates.iter().any(|v| !v.is_finite())
         {
-            return self.refuse(format!("estimates on player {}'s topic refused (run `{}`, player {}, {} estimates)", from_player + 1, e.run_id, e.player, e.estimates.len()));
+            return self.refuse(format!(
+                "estimates on player {}'s topic refused (run `{}`, player {}, {} estimates)",
+                from_player + 1,
+                e.run_id,
+                e.player,
+                e.estimates.len()
+            ));
         }
         self.counts.received += 1;
         if self.latest[slot].as_ref().is_none_or(|h| e.stamp > h.stamp) {
@@ -431,10 +456,20 @@ impl RealtimePlayer {
             }
             if fresh[slot] {
                 let y_k = &self.latest[slot].as_ref().expect("fresh").estimates;
-                self.received.push(Estimates::assemble(k, n, self.self_estimate, y_k, &m.neighbour_actions[slot * n..(slot + 1) * n]));
+                self.received.push(Estimates::assemble(
+                    k,
+                    n,
+                    self.self_estimate,
+                    y_k,
+                    &m.neighbour_actions[slot * n..(slot + 1) * n],
+                ));
             } else {
                 let y = own.get_or_insert_with(|| self.player.estimates(x_i).estimates);
-                self.received.push(Estimates { player: k, action: y[k * n..(k + 1) * n].to_vec(), estimates: y.clone() });
+                self.received.push(Estimates {
+                    player: k,
+                    action: y[k * n..(k + 1) * n].to_vec(),
+                    estimates: y.clone(),
+                });
             }
         }
     }

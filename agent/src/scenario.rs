@@ -274,7 +274,11 @@ pub struct Schedule {
 impl Schedule {
     /// Is the undirected link between players `i` and `j` (zero-based) up at time `t`?
     pub fn link_up(&self, i: usize, j: usize, t: f64) -> bool {
-        !self.outages.iter().any(|o| o.from < t && t < o.to && o.links.as_ref().is_none_or(|l| l.iter().any(|&(a, b)| (a, b) == (i, j) || (a, b) == (j, i))))
+        !self.outages.iter().any(|o| {
+            o.from < t
+                && t < o.to
+                && o.links.as_ref().is_none_or(|l| l.iter().any(|&(a, b)| (a, b) == (i, j) || (a, b) == (j, i)))
+        })
     }
 }
 
@@ -433,7 +437,8 @@ impl Scenario {
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
         let file = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|error| ScenarioError::Io { file: file.clone(), error })?;
-        let text = String::from_utf8(bytes).map_err(|e| ScenarioError::Syntax { file: file.clone(), message: format!("not UTF-8 text ({e})") })?;
+        let text = String::from_utf8(bytes)
+            .map_err(|e| ScenarioError::Syntax { file: file.clone(), message: format!("not UTF-8 text ({e})") })?;
         let mut s = Scenario::from_yaml(&text, &file)?;
         s.file = Some(path.to_path_buf());
         Ok(s)
@@ -442,13 +447,20 @@ impl Scenario {
     /// Parses and validates scenario text; `file` names it in error messages.
     pub fn from_yaml(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
         if text.len() > MAX_YAML_BYTES {
-            return Err(ScenarioError::Syntax { file: file.to_string(), message: format!("{} bytes; a scenario file may have at most {MAX_YAML_BYTES}", text.len()) });
+            return Err(ScenarioError::Syntax {
+                file: file.to_string(),
+                message: format!("{} bytes; a scenario file may have at most {MAX_YAML_BYTES}", text.len()),
+            });
         }
         let depth = yaml_depth(text);
         if depth > MAX_YAML_DEPTH {
-            return Err(ScenarioError::Syntax { file: file.to_string(), message: format!("nested {depth} levels deep; a scenario file may nest at most {MAX_YAML_DEPTH}") });
+            return Err(ScenarioError::Syntax {
+                file: file.to_string(),
+                message: format!("nested {depth} levels deep; a scenario file may nest at most {MAX_YAML_DEPTH}"),
+            });
         }
-        let raw: RawScenario = serde_yaml::from_str(text).map_err(|e| ScenarioError::Syntax { file: file.to_string(), message: e.to_string() })?;
+        let raw: RawScenario = serde_yaml::from_str(text)
+            .map_err(|e| ScenarioError::Syntax { file: file.to_string(), message: e.to_string() })?;
         let hash = hex(&Sha256::digest(text.as_bytes()));
         Validator { file }.scenario(raw, hash)
     }
@@ -601,7 +613,9 @@ impl Validator<'_> {
 
     fn required(&self, field: &str, v: Option<f64>) -> Result<f64, ScenarioError> {
         match v {
-            None => Err(self.err(field, format!("missing; the observer needs it (documented defaults: {DEFAULT_GAINS})"))),
+            None => {
+                Err(self.err(field, format!("missing; the observer needs it (documented defaults: {DEFAULT_GAINS})")))
+            }
             Some(x) => self.positive(field, x),
         }
     }
@@ -625,7 +639,8 @@ impl Validator<'_> {
     }
 
     fn formula(&self, field: &str, src: &str, n: usize, dim: usize, with_time: bool) -> Result<Expr, ScenarioError> {
-        expr::parse(src, &|name| resolve_variable(n, dim, with_time, name)).map_err(|e| self.err(field, format!("formula `{src}`: {e}")))
+        expr::parse(src, &|name| resolve_variable(n, dim, with_time, name))
+            .map_err(|e| self.err(field, format!("formula `{src}`: {e}")))
     }
 
     fn scenario(&self, raw: RawScenario, hash: String) -> Result<Scenario, ScenarioError> {
@@ -651,7 +666,10 @@ impl Validator<'_> {
         let nd = n * dim;
 
         if raw.initial_action.len() != nd {
-            return Err(self.err("initial_action", format!("has {} values, expected players × dim = {n} × {dim} = {nd}", raw.initial_action.len())));
+            return Err(self.err(
+                "initial_action",
+                format!("has {} values, expected players × dim = {n} × {dim} = {nd}", raw.initial_action.len()),
+            ));
         }
         for (c, &v) in raw.initial_action.iter().enumerate() {
             self.finite(&format!("initial_action[{c}]"), v)?;
@@ -666,11 +684,13 @@ impl Validator<'_> {
                 .collect(),
             Some(rows) => {
                 if rows.len() != n {
-                    return Err(self.err("initial_estimates", format!("has {} rows, expected one per player ({n})", rows.len())));
+                    return Err(self
+                        .err("initial_estimates", format!("has {} rows, expected one per player ({n})", rows.len())));
                 }
                 for (i, r) in rows.iter().enumerate() {
                     if r.len() != nd {
-                        return Err(self.err(format!("initial_estimates[{i}]"), format!("has {} values, expected {nd}", r.len())));
+                        return Err(self
+                            .err(format!("initial_estimates[{i}]"), format!("has {} values, expected {nd}", r.len())));
                     }
                     for (c, &v) in r.iter().enumerate() {
                         self.finite(&format!("initial_estimates[{i}][{c}]"), v)?;
@@ -727,17 +747,24 @@ impl Validator<'_> {
         }
 
         // Plant.
-        let plant_formulas = |field: &str, v: &Option<Vec<String>>| -> Result<(Vec<Expr>, Vec<String>), ScenarioError> {
-            let Some(v) = v else { return Ok((vec![Expr::c(0.0); nd], vec!["0".into(); nd])) };
-            if v.len() != nd {
-                return Err(self.err(field, format!("has {} formulas, expected one per coordinate ({nd}: x11, x12, ..., player-major)", v.len())));
-            }
-            let mut exprs = Vec::with_capacity(nd);
-            for (c, src) in v.iter().enumerate() {
-                exprs.push(self.formula(&format!("{field}[{c}]"), src, n, dim, true)?);
-            }
-            Ok((exprs, v.clone()))
-        };
+        let plant_formulas =
+            |field: &str, v: &Option<Vec<String>>| -> Result<(Vec<Expr>, Vec<String>), ScenarioError> {
+                let Some(v) = v else { return Ok((vec![Expr::c(0.0); nd], vec!["0".into(); nd])) };
+                if v.len() != nd {
+                    return Err(self.err(
+                        field,
+                        format!(
+                            "has {} formulas, expected one per coordinate ({nd}: x11, x12, ..., player-major)",
+                            v.len()
+                        ),
+                    ));
+                }
+                let mut exprs = Vec::with_capacity(nd);
+                for (c, src) in v.iter().enumerate() {
+                    exprs.push(self.formula(&format!("{field}[{c}]"), src, n, dim, true)?);
+                }
+                Ok((exprs, v.clone()))
+            };
         let (unmodeled, unmodeled_src) = plant_formulas("plant.unmodeled", &raw.plant.unmodeled)?;
         let (disturbance, disturbance_src) = plant_formulas("plant.disturbance", &raw.plant.disturbance)?;
         // Variables: x (N·n), then t.
@@ -751,7 +778,9 @@ impl Validator<'_> {
             None => vec![vec![1.0; n]; n],
             Some(rows) => {
                 if rows.len() != n || rows.iter().any(|r| r.len() != n) {
-                    return Err(self.err("strategy.theta_bar", format!("must be an N×N matrix ({n}×{n}), one row per player")));
+                    return Err(
+                        self.err("strategy.theta_bar", format!("must be an N×N matrix ({n}×{n}), one row per player"))
+                    );
                 }
                 for (i, r) in rows.iter().enumerate() {
                     for (j, &v) in r.iter().enumerate() {
@@ -786,7 +815,14 @@ impl Validator<'_> {
             }
             ObserverKind::Gradient => {
                 refuse(
-                    &[("sigma", st.sigma.is_some()), ("k1", st.k1.is_some()), ("k2", st.k2.is_some()), ("ks", st.ks.is_some()), ("c", st.c.is_some()), ("beta", st.beta.is_some())],
+                    &[
+                        ("sigma", st.sigma.is_some()),
+                        ("k1", st.k1.is_some()),
+                        ("k2", st.k2.is_some()),
+                        ("ks", st.ks.is_some()),
+                        ("c", st.c.is_some()),
+                        ("beta", st.beta.is_some()),
+                    ],
                     "gradient",
                 )?;
                 vec![ObserverGains::Gradient; n]
@@ -811,7 +847,9 @@ impl Validator<'_> {
                         let i = self.player(&f, p[0], n)?;
                         let j = self.player(&f, p[1], n)?;
                         if graph.weight(i, j) == 0.0 {
-                            return Err(self.err(&f, format!("players {} and {} are not linked in the graph", i + 1, j + 1)));
+                            return Err(
+                                self.err(&f, format!("players {} and {} are not linked in the graph", i + 1, j + 1))
+                            );
                         }
                         v.push((i, j));
                     }
@@ -827,7 +865,9 @@ impl Validator<'_> {
         let horizon = self.positive("integration.horizon", it.horizon)?;
         let steps_f = (horizon / dt).round();
         if (steps_f * dt - horizon).abs() > 1e-9 * horizon.max(1.0) {
-            return Err(self.err("integration.horizon", format!("{horizon} is not a whole number of steps of dt = {dt}")));
+            return Err(
+                self.err("integration.horizon", format!("{horizon} is not a whole number of steps of dt = {dt}"))
+            );
         }
         if steps_f > 1e10 {
             return Err(self.err("integration.dt", format!("{steps_f} steps is too many")));
@@ -836,7 +876,10 @@ impl Validator<'_> {
         let output_every = self.positive("integration.output_every", it.output_every.unwrap_or(dt))?;
         let stride_f = (output_every / dt).round();
         if stride_f < 1.0 || (stride_f * dt - output_every).abs() > 1e-9 * output_every.max(1.0) {
-            return Err(self.err("integration.output_every", format!("{output_every} is not a whole number of steps of dt = {dt}")));
+            return Err(self.err(
+                "integration.output_every",
+                format!("{output_every} is not a whole number of steps of dt = {dt}"),
+            ));
         }
         let period = match it.period {
             None => None,
@@ -863,19 +906,28 @@ impl Validator<'_> {
         };
         for (i, &r) in rate.iter().enumerate() {
             if !(r.is_finite() && (1.0..=100_000.0).contains(&r)) {
-                return Err(self.err("realtime.rate", format!("player {}: {r} Hz is not a timer rate (1 to 100000 Hz)", i + 1)));
+                return Err(
+                    self.err("realtime.rate", format!("player {}: {r} Hz is not a timer rate (1 to 100000 Hz)", i + 1))
+                );
             }
         }
         let measurement_rate = rt.measurement_rate.unwrap_or(DEFAULT_MEASUREMENT_RATE);
         if !(measurement_rate.is_finite() && (1.0..=100_000.0).contains(&measurement_rate)) {
-            return Err(self.err("realtime.measurement_rate", format!("{measurement_rate} Hz is not a rate (1 to 100000 Hz)")));
+            return Err(
+                self.err("realtime.measurement_rate", format!("{measurement_rate} Hz is not a rate (1 to 100000 Hz)"))
+            );
         }
         let staleness = self.positive("realtime.staleness", rt.staleness.unwrap_or(DEFAULT_STALENESS))?;
         let hold = self.positive("realtime.hold", rt.hold.unwrap_or(DEFAULT_HOLD))?;
         let realtime = Realtime { rate, measurement_rate, staleness, hold };
 
         Ok(Scenario {
-            name: raw.name.clone().unwrap_or_else(|| Path::new(self.file).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scenario".into())),
+            name: raw.name.clone().unwrap_or_else(|| {
+                Path::new(self.file)
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "scenario".into())
+            }),
             file: None,
             hash,
             players: n,
@@ -897,9 +949,18 @@ impl Validator<'_> {
     }
 
     /// Builds the eq16 cost x_iᵀ r_ii x_i + x_iᵀ r_i + b_i + Σ_j c_ij ||x_i - x_j||² as a formula.
-    fn connectivity(&self, field: &str, c: &RawConnectivity, i: usize, n: usize, dim: usize) -> Result<Expr, ScenarioError> {
+    fn connectivity(
+        &self,
+        field: &str,
+        c: &RawConnectivity,
+        i: usize,
+        n: usize,
+        dim: usize,
+    ) -> Result<Expr, ScenarioError> {
         let r_ii: Vec<Vec<f64>> = match &c.r_ii {
-            ScalarOrMatrix::Scalar(r) => (0..dim).map(|a| (0..dim).map(|b| if a == b { *r } else { 0.0 }).collect()).collect(),
+            ScalarOrMatrix::Scalar(r) => {
+                (0..dim).map(|a| (0..dim).map(|b| if a == b { *r } else { 0.0 }).collect()).collect()
+            }
             ScalarOrMatrix::Matrix(m) => {
                 if m.len() != dim || m.iter().any(|r| r.len() != dim) {
                     return Err(self.err(format!("{field}.r_ii"), format!("must be a scalar or a {dim}×{dim} matrix")));
@@ -965,7 +1026,12 @@ mod tests {
 
     #[test]
     fn schedule_windows_are_open_intervals() {
-        let s = Schedule { outages: vec![Outage { from: 0.01, to: 2.0, links: None }, Outage { from: 5.0, to: 6.0, links: Some(vec![(0, 1)]) }] };
+        let s = Schedule {
+            outages: vec![
+                Outage { from: 0.01, to: 2.0, links: None },
+                Outage { from: 5.0, to: 6.0, links: Some(vec![(0, 1)]) },
+            ],
+        };
         assert!(s.link_up(0, 1, 0.01));
         assert!(!s.link_up(0, 1, 0.011));
         assert!(!s.link_up(3, 4, 1.99));

@@ -51,7 +51,8 @@ fn now_ns() -> u64 {
 
 /// Little-endian CDR with the encapsulation header (CDR_LE = 0x0001, options 0).
 pub fn cdr<M: Serialize>(msg: &M) -> Result<Vec<u8>> {
-    let body = nash_msgs::rustdds::cdr_encoding::to_vec::<M, byteorder::LittleEndian>(msg).map_err(|e| anyhow!("CDR serialisation: {e}"))?;
+    let body = nash_msgs::rustdds::cdr_encoding::to_vec::<M, byteorder::LittleEndian>(msg)
+        .map_err(|e| anyhow!("CDR serialisation: {e}"))?;
     let mut v = Vec::with_capacity(body.len() + 4);
     v.extend_from_slice(&[0x00, 0x01, 0x00, 0x00]);
     v.extend_from_slice(&body);
@@ -204,7 +205,15 @@ impl Bag {
         self.last_ns = t;
         self.sequence = self.sequence.wrapping_add(1);
         let channel = &mut self.channel_list[k];
-        self.writer.write_to_known_channel(&mcap::records::MessageHeader { channel_id: channel.id, sequence: self.sequence, log_time: t, publish_time: t }, &data)?;
+        self.writer.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel.id,
+                sequence: self.sequence,
+                log_time: t,
+                publish_time: t,
+            },
+            &data,
+        )?;
         channel.messages += 1;
         self.messages += 1;
         Ok(())
@@ -273,8 +282,13 @@ impl Bag {
 
     pub fn finish(mut self) -> Result<PathBuf> {
         let serialized = self.rosbag2_metadata()?;
-        let metadata = mcap::records::Metadata { name: "rosbag2".into(), metadata: BTreeMap::from([("serialized_metadata".to_string(), serialized)]) };
-        self.writer.write_metadata(&metadata).with_context(|| format!("writing the metadata of {}", self.path.display()))?;
+        let metadata = mcap::records::Metadata {
+            name: "rosbag2".into(),
+            metadata: BTreeMap::from([("serialized_metadata".to_string(), serialized)]),
+        };
+        self.writer
+            .write_metadata(&metadata)
+            .with_context(|| format!("writing the metadata of {}", self.path.display()))?;
         self.writer.finish().with_context(|| format!("finishing {}", self.path.display()))?;
         Ok(self.path)
     }

@@ -82,7 +82,14 @@ impl fmt::Display for Topology {
 impl GameSpec {
     /// The ring game of N players in the plane with the connectivity cost and RISE.
     pub fn ring(players: usize, horizon: f64) -> GameSpec {
-        GameSpec { players, dim: 2, topology: Topology::Ring, cost: CostFamily::Connectivity, observer: ObserverKind::Rise, horizon }
+        GameSpec {
+            players,
+            dim: 2,
+            topology: Topology::Ring,
+            cost: CostFamily::Connectivity,
+            observer: ObserverKind::Rise,
+            horizon,
+        }
     }
 
     /// The scenario's name: the graph and N, then whatever differs from the ring game's
@@ -110,7 +117,9 @@ impl GameSpec {
             return Err(SpecError::Dim);
         }
         match self.topology {
-            Topology::Random { edges, .. } if edges < n - 1 || edges > n * (n - 1) / 2 => return Err(SpecError::Edges { edges, players: n }),
+            Topology::Random { edges, .. } if edges < n - 1 || edges > n * (n - 1) / 2 => {
+                return Err(SpecError::Edges { edges, players: n })
+            }
             Topology::Grid { width } if width == 0 || width > n => return Err(SpecError::Width { width, players: n }),
             _ => {}
         }
@@ -183,7 +192,8 @@ impl GameSpec {
             let r = 1 + i % 5;
             match self.cost {
                 CostFamily::Connectivity => {
-                    let coupling = around.iter().map(|j| format!("{{player: {j}, c: 1}}")).collect::<Vec<_>>().join(", ");
+                    let coupling =
+                        around.iter().map(|j| format!("{{player: {j}, c: 1}}")).collect::<Vec<_>>().join(", ");
                     let r_i = vec!["1"; dim].join(", ");
                     y += &format!("  - connectivity: {{r_ii: {r}, r_i: [{r_i}], b_i: 0, coupling: [{coupling}]}}\n");
                 }
@@ -200,15 +210,25 @@ impl GameSpec {
         y += "graph:\n  edges: [";
         y += &edges.iter().map(|(a, b)| format!("[{a}, {b}]")).collect::<Vec<_>>().join(", ");
         y += "]\nplant:\n  unmodeled: [";
-        y += &(1..=n).flat_map(|i| (1..=dim).map(move |k| format!("\"0.1*{}\"", x(i % n + 1, k)))).collect::<Vec<_>>().join(", ");
+        y += &(1..=n)
+            .flat_map(|i| (1..=dim).map(move |k| format!("\"0.1*{}\"", x(i % n + 1, k))))
+            .collect::<Vec<_>>()
+            .join(", ");
         y += "]\n  disturbance: [";
-        y += &(1..=n).flat_map(|i| (1..=dim).map(move |_| format!("\"sin({} * t)\"", 1 + i % 5))).collect::<Vec<_>>().join(", ");
+        y += &(1..=n)
+            .flat_map(|i| (1..=dim).map(move |_| format!("\"sin({} * t)\"", 1 + i % 5)))
+            .collect::<Vec<_>>()
+            .join(", ");
         let strategy = match self.observer {
             ObserverKind::Rise => "{observer: rise, theta: 20, ks: 50, c: 50, beta: 30}",
             ObserverKind::Pi => "{observer: pi, theta: 20, sigma: 200, k1: 2, k2: 1}",
         };
         // The disturbances' common period 2π, for the PI band metric, when the run is that long.
-        let period = if self.horizon >= std::f64::consts::TAU { format!(", period: {}", std::f64::consts::TAU) } else { String::new() };
+        let period = if self.horizon >= std::f64::consts::TAU {
+            format!(", period: {}", std::f64::consts::TAU)
+        } else {
+            String::new()
+        };
         y += &format!("]\nstrategy: {strategy}\nintegration: {{method: rk4, dt: 0.001, horizon: {}, output_every: 0.01{period}}}\n", self.horizon);
         Ok(y)
     }
@@ -217,7 +237,9 @@ impl GameSpec {
 /// The ring game of N ≥ 3 players in the plane: the connectivity cost of eq16 coupled to both
 /// ring neighbours, RISE observer ([`GameSpec::ring`]).
 pub fn ring_game(n: usize, horizon: f64) -> String {
-    GameSpec::ring(n, horizon).scenario_yaml().expect("a ring game needs at least 3 players and a horizon of whole milliseconds")
+    GameSpec::ring(n, horizon)
+        .scenario_yaml()
+        .expect("a ring game needs at least 3 players and a horizon of whole milliseconds")
 }
 
 /// SplitMix64 (Steele, Lea, Flood 2014): a few lines, so the same seed gives the same graph on
@@ -259,9 +281,11 @@ mod tests {
     fn every_kind_loads_with_the_edges_it_was_given() {
         for n in [3, 7, 12] {
             for topology in kinds(n) {
-                for (dim, cost, observer) in
-                    [(1, CostFamily::Exponential, ObserverKind::Pi), (2, CostFamily::Connectivity, ObserverKind::Rise), (3, CostFamily::Exponential, ObserverKind::Rise)]
-                {
+                for (dim, cost, observer) in [
+                    (1, CostFamily::Exponential, ObserverKind::Pi),
+                    (2, CostFamily::Connectivity, ObserverKind::Rise),
+                    (3, CostFamily::Exponential, ObserverKind::Rise),
+                ] {
                     let spec = GameSpec {
                         players: n,
                         dim,
@@ -278,7 +302,8 @@ mod tests {
                         assert!(matches!(spec.topology, Topology::Random { .. }) && n == 3);
                         continue;
                     };
-                    let s = Scenario::from_yaml(&yaml, &spec.name()).unwrap_or_else(|e| panic!("{}: {e}\n{yaml}", spec.name()));
+                    let s = Scenario::from_yaml(&yaml, &spec.name())
+                        .unwrap_or_else(|e| panic!("{}: {e}\n{yaml}", spec.name()));
                     assert_eq!((s.players, s.dim), (n, dim));
                     let degree: usize = (0..n).map(|i| s.graph.neighbours(i).len()).sum();
                     assert_eq!(degree, 2 * spec.edges().unwrap().len(), "{}", spec.name());
@@ -289,7 +314,9 @@ mod tests {
 
     #[test]
     fn the_same_seed_gives_the_same_graph_and_another_seed_another() {
-        let g = |seed| GameSpec { topology: Topology::Random { edges: 40, seed }, ..GameSpec::ring(20, 1.0) }.edges().unwrap();
+        let g = |seed| {
+            GameSpec { topology: Topology::Random { edges: 40, seed }, ..GameSpec::ring(20, 1.0) }.edges().unwrap()
+        };
         assert_eq!(g(3), g(3));
         assert_ne!(g(3), g(4));
         assert_eq!(g(3).len(), 40);
@@ -307,8 +334,14 @@ mod tests {
         let ring = GameSpec::ring(5, 1.0);
         assert_eq!(GameSpec { players: 2, ..ring }.edges(), Err(SpecError::Players { players: 2 }));
         assert_eq!(GameSpec { dim: 0, ..ring }.edges(), Err(SpecError::Dim));
-        assert_eq!(GameSpec { topology: Topology::Random { edges: 11, seed: 1 }, ..ring }.edges(), Err(SpecError::Edges { edges: 11, players: 5 }));
-        assert_eq!(GameSpec { topology: Topology::Grid { width: 6 }, ..ring }.edges(), Err(SpecError::Width { width: 6, players: 5 }));
+        assert_eq!(
+            GameSpec { topology: Topology::Random { edges: 11, seed: 1 }, ..ring }.edges(),
+            Err(SpecError::Edges { edges: 11, players: 5 })
+        );
+        assert_eq!(
+            GameSpec { topology: Topology::Grid { width: 6 }, ..ring }.edges(),
+            Err(SpecError::Width { width: 6, players: 5 })
+        );
         assert_eq!(GameSpec { horizon: 0.0005, ..ring }.edges(), Err(SpecError::Horizon { horizon: 0.0005 }));
         assert!(SpecError::Edges { edges: 11, players: 5 }.to_string().contains("between 4 and 10 edges"));
     }

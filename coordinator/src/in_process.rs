@@ -32,8 +32,10 @@ fn run_rounds(s: &Scenario, ls: &mut Lockstep, mut progress: impl FnMut(f64, f64
     let every = (1.0 / s.integration.dt).round().max(1.0) as u64;
     // Every buffer of the loop, allocated once: what each player publishes (indexed by player)
     // and answers.
-    let mut published: Vec<Estimates> = players.iter().map(|p| p.estimates(&s.initial_action[p.index() * n..(p.index() + 1) * n])).collect();
-    let mut controls: Vec<ControlInput> = (0..s.players).map(|i| ControlInput { player: i, u: vec![0.0; n], z_hat: vec![0.0; n] }).collect();
+    let mut published: Vec<Estimates> =
+        players.iter().map(|p| p.estimates(&s.initial_action[p.index() * n..(p.index() + 1) * n])).collect();
+    let mut controls: Vec<ControlInput> =
+        (0..s.players).map(|i| ControlInput { player: i, u: vec![0.0; n], z_hat: vec![0.0; n] }).collect();
     loop {
         let r = ls.round();
         let x = ls.measured();
@@ -41,7 +43,11 @@ fn run_rounds(s: &Scenario, ls: &mut Lockstep, mut progress: impl FnMut(f64, f64
             p.estimates_into(x_i, e);
         }
         for ((p, c), x_i) in players.iter_mut().zip(&mut controls).zip(x.chunks_exact(n)) {
-            p.evaluate_into(r.t, x_i, &published, c).map_err(|e| RunError::Round { step: r.step, stage: r.stage, message: e.to_string() })?;
+            p.evaluate_into(r.t, x_i, &published, c).map_err(|e| RunError::Round {
+                step: r.step,
+                stage: r.stage,
+                message: e.to_string(),
+            })?;
         }
         if !r.last {
             for p in &mut players {

@@ -99,7 +99,12 @@ impl Lockstep {
     }
 
     pub fn round(&self) -> Round {
-        Round { step: self.step, stage: self.stage, t: Stepper::stage_time(self.method, self.dt, self.step, self.stage), last: self.step == self.steps }
+        Round {
+            step: self.step,
+            stage: self.stage,
+            t: Stepper::stage_time(self.method, self.dt, self.step, self.stage),
+            last: self.step == self.steps,
+        }
     }
 
     /// x at this round: player i's measured action is `measured()[i*n..(i+1)*n]`.
@@ -113,7 +118,11 @@ impl Lockstep {
         let r = self.round();
         let n = self.dim;
         if controls.len() != self.players {
-            return Err(RunError::Round { step: r.step, stage: r.stage, message: format!("{} control inputs for {} players", controls.len(), self.players) });
+            return Err(RunError::Round {
+                step: r.step,
+                stage: r.stage,
+                message: format!("{} control inputs for {} players", controls.len(), self.players),
+            });
         }
         // t to the nanosecond, for a readable message.
         let diverged = |what: String| Err(RunError::Diverged { step: r.step, t: (r.t * 1e9).round() / 1e9, what });

@@ -104,7 +104,9 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
     let rosout = nash_ros::init_logging(ros, &[nash_ros::rosout::logger_name(&node_args.fqn())]);
     let scenario = Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
     let game = Game { players: scenario.players, dim: scenario.dim, costs: &scenario.costs };
-    let nash = game.solve_nash(&scenario.initial_action).with_context(|| format!("{}: computing the Nash equilibrium", cli.scenario.display()))?;
+    let nash = game
+        .solve_nash(&scenario.initial_action)
+        .with_context(|| format!("{}: computing the Nash equilibrium", cli.scenario.display()))?;
     if !nash.strongly_monotone {
         tracing::warn!(
             "{}: the pseudo-gradient is not strongly monotone between x(0) and x* (smallest eigenvalue of its symmetric Jacobian {:.3e}): Assumption 2 does not hold, convergence is not guaranteed",
@@ -124,7 +126,13 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         let start = std::time::Instant::now();
         let finished = in_process::run(&scenario, nash.x.clone(), |t, e| {
             let rounds = t / scenario.integration.dt * nash_agent::Stepper::stages(scenario.integration.method) as f64;
-            progress.update(t, scenario.integration.horizon, rounds / start.elapsed().as_secs_f64().max(1e-9), e, scenario.players);
+            progress.update(
+                t,
+                scenario.integration.horizon,
+                rounds / start.elapsed().as_secs_f64().max(1e-9),
+                e,
+                scenario.players,
+            );
         });
         progress.finish();
         let mut summary = finished.lockstep.recorder.summary(&scenario, "in_process", finished.wall_seconds, &nash);
@@ -165,7 +173,9 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         Err(e) => return usage(e.to_string()),
         Ok(unused) => {
             for (name, key) in unused.iter().filter(|(_, key)| !key.contains('*')) {
-                tracing::warn!("node {fqn}: no parameter `{name}` (override from `{key}` ignored, as rclcpp ignores it)");
+                tracing::warn!(
+                    "node {fqn}: no parameter `{name}` (override from `{key}` ignored, as rclcpp ignores it)"
+                );
             }
         }
     }
@@ -194,7 +204,8 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         }
         return realtime_node::run(cli, &scenario, &nash, cfg);
     }
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
+    let rt =
+        tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let outcome = rt.block_on(node::run(&scenario, nash.x.clone(), cfg))?;
     let run = &outcome.run;
     let mut summary = run.lockstep.recorder.summary(&scenario, "distributed", run.wall_seconds, &nash);
@@ -234,9 +245,11 @@ fn check_out_dir(out: &Path) -> Result<()> {
     if out.exists() && !out.is_dir() {
         anyhow::bail!("--out {}: exists and is not a directory", out.display());
     }
-    std::fs::create_dir_all(out).with_context(|| format!("--out {}: cannot create the output directory", out.display()))?;
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("--out {}: cannot create the output directory", out.display()))?;
     let probe = out.join(format!(".nash-write-test-{}", std::process::id()));
-    std::fs::write(&probe, b"").with_context(|| format!("--out {}: cannot write in the output directory", out.display()))?;
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("--out {}: cannot write in the output directory", out.display()))?;
     let _ = std::fs::remove_file(&probe);
     Ok(())
 }
@@ -265,7 +278,9 @@ fn write_outputs(cli: &Cli, scenario: &Scenario, rec: &Recorder, summary: &Summa
     let tp = out.join("trajectory.csv");
     write_atomically(&tp, |p| rec.write_csv(scenario, p))?;
     let figures = if cli.no_plots { Vec::new() } else { plot::write_figures(scenario, rec, out)? };
-    write_atomically(&sp, |p| std::fs::write(p, serde_json::to_string_pretty(summary).map_err(std::io::Error::other)? + "\n"))?;
+    write_atomically(&sp, |p| {
+        std::fs::write(p, serde_json::to_string_pretty(summary).map_err(std::io::Error::other)? + "\n")
+    })?;
     if cli.quiet {
         println!("{}: ||x(T) - x*|| = {:.3e}", summary.scenario, summary.ne_error_final);
     } else {

@@ -11,7 +11,9 @@ use futures::stream::{select_all, StreamExt};
 use tracing::warn;
 
 use nash_agent::Scenario;
-use nash_coordinator::protocol::{CoordinatorConfig, CoordinatorEvent, CoordinatorProtocol, CoordinatorRun, CoordinatorTransmit};
+use nash_coordinator::protocol::{
+    CoordinatorConfig, CoordinatorEvent, CoordinatorProtocol, CoordinatorRun, CoordinatorTransmit,
+};
 use nash_coordinator::record::distance;
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Names, Network, Peer, RunStatus};
@@ -67,7 +69,8 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outc
     let meas_topics: Vec<Name> = (1..=np).map(|p| topic(cfg.names.measured_action(p))).collect::<Result<_>>()?;
     let ctl_topics: Vec<Name> = (1..=np).map(|p| topic(cfg.names.control(p))).collect::<Result<_>>()?;
     let est_topics: Vec<Name> = (1..=np).map(|p| topic(cfg.names.estimates(p))).collect::<Result<_>>()?;
-    let (status_topic, join_topic, clock_topic) = (topic(cfg.names.status())?, topic(cfg.names.join())?, topic(Names::clock())?);
+    let (status_topic, join_topic, clock_topic) =
+        (topic(cfg.names.status())?, topic(cfg.names.join())?, topic(Names::clock())?);
     let params = nash_ros::ParameterServices::create(&ctx, &mut node, &cfg.args).map_err(|e| anyhow!(e))?;
     params.announce_declared(&cfg.table);
     cfg.rosout.add_node(&ctx, &mut node, &cfg.args.fqn(), None).map_err(|e| anyhow!(e))?;
@@ -75,12 +78,33 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outc
     let mut pub_meas = Vec::with_capacity(np);
     let mut sub_ctl = Vec::with_capacity(np);
     for p in 0..np {
-        pub_meas.push(nash_msgs::publisher::<Measurement>(&mut node, &meas_topics[p], Measurement::type_name(), nash_msgs::Traffic::Round).map_err(|e| anyhow!(e))?);
-        sub_ctl.push(nash_msgs::subscription::<Control>(&mut node, &ctl_topics[p], Control::type_name(), nash_msgs::Traffic::Round).map_err(|e| anyhow!(e))?);
+        pub_meas.push(
+            nash_msgs::publisher::<Measurement>(
+                &mut node,
+                &meas_topics[p],
+                Measurement::type_name(),
+                nash_msgs::Traffic::Round,
+            )
+            .map_err(|e| anyhow!(e))?,
+        );
+        sub_ctl.push(
+            nash_msgs::subscription::<Control>(
+                &mut node,
+                &ctl_topics[p],
+                Control::type_name(),
+                nash_msgs::Traffic::Round,
+            )
+            .map_err(|e| anyhow!(e))?,
+        );
     }
-    let pub_status = nash_msgs::publisher::<RunStatus>(&mut node, &status_topic, RunStatus::type_name(), nash_msgs::Traffic::Status).map_err(|e| anyhow!(e))?;
-    let pub_clock = nash_msgs::publisher::<Clock>(&mut node, &clock_topic, Clock::type_name(), nash_msgs::Traffic::Clock).map_err(|e| anyhow!(e))?;
-    let sub_join = nash_msgs::subscription::<Join>(&mut node, &join_topic, Join::type_name(), nash_msgs::Traffic::Join).map_err(|e| anyhow!(e))?;
+    let pub_status =
+        nash_msgs::publisher::<RunStatus>(&mut node, &status_topic, RunStatus::type_name(), nash_msgs::Traffic::Status)
+            .map_err(|e| anyhow!(e))?;
+    let pub_clock =
+        nash_msgs::publisher::<Clock>(&mut node, &clock_topic, Clock::type_name(), nash_msgs::Traffic::Clock)
+            .map_err(|e| anyhow!(e))?;
+    let sub_join = nash_msgs::subscription::<Join>(&mut node, &join_topic, Join::type_name(), nash_msgs::Traffic::Join)
+        .map_err(|e| anyhow!(e))?;
     // The players' estimates are read only when the machine asks (a round overdue) or for a
     // recording: a reader on every estimates topic would cost every player a packet per round.
     let mut sub_est: Vec<ros2_client::Subscription<Estimates>> = Vec::new();
@@ -89,7 +113,8 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outc
 
     let mut rec = Recording { bag: cfg.record.as_deref().map(crate::bag::Bag::create).transpose()? };
     let mut join_stream = sub_join.async_stream().boxed();
-    let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
+    let mut ctl_stream =
+        select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
     let mut pub_errors = nash_msgs::PublishErrors::default();
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -99,7 +124,10 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outc
     if rec.bag.is_some() {
         // A recording holds every topic, the players' estimates included.
         for t in &est_topics {
-            sub_est.push(nash_msgs::subscription::<Estimates>(&mut node, t, Estimates::type_name(), nash_msgs::Traffic::Round).map_err(|e| anyhow!(e))?);
+            sub_est.push(
+                nash_msgs::subscription::<Estimates>(&mut node, t, Estimates::type_name(), nash_msgs::Traffic::Round)
+                    .map_err(|e| anyhow!(e))?,
+            );
         }
     }
     let sleep = tokio::time::sleep_until(Instant::now().into());
@@ -130,7 +158,15 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outc
             match ev {
                 CoordinatorEvent::WatchEstimates if sub_est.is_empty() => {
                     for t in &est_topics {
-                        sub_est.push(nash_msgs::subscription::<Estimates>(&mut node, t, Estimates::type_name(), nash_msgs::Traffic::Round).map_err(|e| anyhow!(e))?);
+                        sub_est.push(
+                            nash_msgs::subscription::<Estimates>(
+                                &mut node,
+                                t,
+                                Estimates::type_name(),
+                                nash_msgs::Traffic::Round,
+                            )
+                            .map_err(|e| anyhow!(e))?,
+                        );
                     }
                 }
                 CoordinatorEvent::WatchEstimates | CoordinatorEvent::Started => {}
@@ -150,7 +186,13 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outc
         if m.is_running() && last_progress.elapsed() >= Duration::from_millis(200) {
             last_progress = Instant::now();
             let ls = m.lockstep();
-            cfg.progress.update(ls.round().t, m.horizon(), m.rounds_per_second(last_progress), distance(ls.measured(), &ls.recorder.x_star), np);
+            cfg.progress.update(
+                ls.round().t,
+                m.horizon(),
+                m.rounds_per_second(last_progress),
+                distance(ls.measured(), &ls.recorder.x_star),
+                np,
+            );
         }
         let deadline = m.poll_timeout().unwrap_or_else(|| Instant::now() + Duration::from_millis(100));
         if sleep.deadline() != deadline.into() {

@@ -22,18 +22,50 @@ pub struct Start<'a> {
 pub fn declare(s: &Scenario, start: &Start) -> ParameterTable {
     let mut t = ParameterTable::default();
     t.declare(Declaration::new("scenario", Value::String(start.scenario.into()), "the scenario file").fixed());
-    t.declare(Declaration::new("scenario_hash", Value::String(s.hash.clone()), "SHA-256 of the scenario file; players must have the same").fixed());
+    t.declare(
+        Declaration::new(
+            "scenario_hash",
+            Value::String(s.hash.clone()),
+            "SHA-256 of the scenario file; players must have the same",
+        )
+        .fixed(),
+    );
     t.declare(Declaration::new("players", Value::Integer(s.players as i64), "N, the number of players").fixed());
     t.declare(Declaration::new("dim", Value::Integer(s.dim as i64), "n, the dimension of each action").fixed());
     t.declare(Declaration::new("integration.dt", Value::Double(s.integration.dt), "the integration step [s]").fixed());
-    t.declare(Declaration::new("integration.horizon", Value::Double(s.integration.horizon), "T, the end of the run [s]").fixed());
-    t.declare(Declaration::new("integration.method", Value::String(s.integration.method.name().into()), "euler or rk4").fixed());
-    t.declare(Declaration::new("run_id", Value::String(start.run_id.into()), "the run id every message carries"));
-    t.declare(Declaration::new("timeout", Value::Double(start.timeout), "end the run if a round stays unanswered this long [s]").settable().range(SECONDS));
-    t.declare(Declaration::new("startup_timeout", Value::Double(start.startup_timeout), "end the run if the players have not all joined within this time [s]").range(SECONDS));
     t.declare(
-        Declaration::new("retransmit_ms", Value::Integer(start.retransmit_ms as i64), "the longest retransmission timeout of a late round [ms]")
-            .range(Range::Integer { from: 1, to: 3_600_000 }),
+        Declaration::new("integration.horizon", Value::Double(s.integration.horizon), "T, the end of the run [s]")
+            .fixed(),
+    );
+    t.declare(
+        Declaration::new("integration.method", Value::String(s.integration.method.name().into()), "euler or rk4")
+            .fixed(),
+    );
+    t.declare(Declaration::new("run_id", Value::String(start.run_id.into()), "the run id every message carries"));
+    t.declare(
+        Declaration::new(
+            "timeout",
+            Value::Double(start.timeout),
+            "end the run if a round stays unanswered this long [s]",
+        )
+        .settable()
+        .range(SECONDS),
+    );
+    t.declare(
+        Declaration::new(
+            "startup_timeout",
+            Value::Double(start.startup_timeout),
+            "end the run if the players have not all joined within this time [s]",
+        )
+        .range(SECONDS),
+    );
+    t.declare(
+        Declaration::new(
+            "retransmit_ms",
+            Value::Integer(start.retransmit_ms as i64),
+            "the longest retransmission timeout of a late round [ms]",
+        )
+        .range(Range::Integer { from: 1, to: 3_600_000 }),
     );
     t.declare(
         Declaration::new(

@@ -125,7 +125,11 @@ pub fn linear_labels(lo: f64, hi: f64, n: usize) -> impl Fn(&f64) -> String {
         let v = v * scale;
         let text = format!("{v:.decimals$}");
         // "-0.00" is zero.
-        let text = if text.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') { text.trim_start_matches('-').to_string() } else { text };
+        let text = if text.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') {
+            text.trim_start_matches('-').to_string()
+        } else {
+            text
+        };
         match exponent {
             Some(e) if text.chars().any(|c| c.is_ascii_digit() && c != '0') => format!("{text}·10{}", superscript(e)),
             _ => text,
@@ -316,15 +320,18 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
             for &(a, b) in p.outages {
                 let (a, b) = (a.max(p.from), b.min(p.to));
                 if a < b {
-                    c.draw_series(std::iter::once(Rectangle::new([(a, lo), (b, hi)], OUTAGE.mix(0.5).filled()))).map_err(fail)?;
+                    c.draw_series(std::iter::once(Rectangle::new([(a, lo), (b, hi)], OUTAGE.mix(0.5).filled())))
+                        .map_err(fail)?;
                 }
             }
             for (k, (_, pts)) in p.series.iter().enumerate() {
-                let pts = pts.iter().copied().filter(|&(t, v)| t >= p.from - 1e-12 && t <= p.to + 1e-12 && v.is_finite());
+                let pts =
+                    pts.iter().copied().filter(|&(t, v)| t >= p.from - 1e-12 && t <= p.to + 1e-12 && v.is_finite());
                 c.draw_series(LineSeries::new(pts, palette(k).stroke_width(p.width))).map_err(fail)?;
             }
             for &r in p.references {
-                c.draw_series(DashedLineSeries::new(vec![(p.from, r), (p.to, r)], 9, 6, REFERENCE.stroke_width(2))).map_err(fail)?;
+                c.draw_series(DashedLineSeries::new(vec![(p.from, r), (p.to, r)], 9, 6, REFERENCE.stroke_width(2)))
+                    .map_err(fail)?;
             }
         }};
     }
@@ -352,7 +359,12 @@ fn series_of(samples: &[Sample], f: impl Fn(&Sample) -> f64) -> Vec<(f64, f64)> 
     samples.iter().map(|p| (p.t, f(p))).collect()
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &Recorder, kind: Kind) -> Result<(), String> {
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    s: &Scenario,
+    rec: &Recorder,
+    kind: Kind,
+) -> Result<(), String> {
     root.fill(&WHITE).map_err(fail)?;
     if let Kind::Paths = kind {
         return draw_paths(root, s, rec);
@@ -377,12 +389,17 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &R
             .collect(),
     };
     let references = if matches!(kind, Kind::Actions) { distinct(&rec.x_star) } else { Vec::new() };
-    let outages: Vec<(f64, f64)> = s.schedule.outages.iter().map(|o| (o.from.max(0.0), o.to.min(t_end))).filter(|o| o.0 < o.1).collect();
+    let outages: Vec<(f64, f64)> =
+        s.schedule.outages.iter().map(|o| (o.from.max(0.0), o.to.min(t_end))).filter(|o| o.0 < o.1).collect();
 
     let body = root.margin(6, 0, 0, 0).titled(&title, ("sans-serif", 20)).map_err(fail)?;
     let (w, _) = body.dim_in_pixel();
     let (panels, legend) = body.split_horizontally(w - LEGEND_WIDTH);
-    let mut entries: Vec<Entry> = series.iter().enumerate().map(|(k, (name, _))| Entry { mark: Mark::Line(palette(k)), label: name.clone() }).collect();
+    let mut entries: Vec<Entry> = series
+        .iter()
+        .enumerate()
+        .map(|(k, (name, _))| Entry { mark: Mark::Line(palette(k)), label: name.clone() })
+        .collect();
     if !references.is_empty() {
         entries.push(Entry { mark: Mark::Dashed(REFERENCE), label: "x* (Nash eq.)".into() });
     }
@@ -396,7 +413,17 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &R
         Kind::Error => ("‖x − x*‖ (log)", true),
         _ => ("z_ik − ẑ_ik", false),
     };
-    let panel = |caption: String, from: f64, to: f64, width: u32| Panel { caption, from, to, series: &series, references: &references, outages: &outages, y_desc, log, width };
+    let panel = |caption: String, from: f64, to: f64, width: u32| Panel {
+        caption,
+        from,
+        to,
+        series: &series,
+        references: &references,
+        outages: &outages,
+        y_desc,
+        log,
+        width,
+    };
     // ||x - x*|| on a log axis shows the start-up and the rest at once; the linear figures split.
     let error = if matches!(kind, Kind::Observer) { &rec.observer_errors } else { &rec.ne_errors };
     match startup_end(error, rec, t_end).filter(|_| !log) {
@@ -420,7 +447,11 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &R
 /// title says so). Not drawn for n = 1.
 fn draw_paths<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &Recorder) -> Result<(), String> {
     let n = s.dim;
-    let what = if n == 2 { "paths of the actions in the plane".to_string() } else { format!("paths in the plane of the first 2 of {n} coordinates") };
+    let what = if n == 2 {
+        "paths of the actions in the plane".to_string()
+    } else {
+        format!("paths in the plane of the first 2 of {n} coordinates")
+    };
     let title = format!("{} — {}: {what} ({})", s.name, s.observer.name(), s.gains_label());
     let body = root.margin(6, 0, 0, 0).titled(&title, ("sans-serif", 20)).map_err(fail)?;
     let (w, _) = body.dim_in_pixel();
@@ -429,7 +460,12 @@ fn draw_paths<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, r
     let stars: Vec<(f64, f64)> = (0..s.players).map(|i| (rec.x_star[i * n], rec.x_star[i * n + 1])).collect();
     // Player i's path from `from` on, less `origin`.
     let path_of = |i: usize, from: f64, origin: (f64, f64)| -> Vec<(f64, f64)> {
-        rec.samples.iter().filter(|p| p.t >= from - 1e-12).map(|p| (p.x[i * n] - origin.0, p.x[i * n + 1] - origin.1)).filter(|q| q.0.is_finite() && q.1.is_finite()).collect()
+        rec.samples
+            .iter()
+            .filter(|p| p.t >= from - 1e-12)
+            .map(|p| (p.x[i * n] - origin.0, p.x[i * n + 1] - origin.1))
+            .filter(|q| q.0.is_finite() && q.1.is_finite())
+            .collect()
     };
     let whole: Vec<Vec<(f64, f64)>> = (0..s.players).map(|i| path_of(i, 0.0, (0.0, 0.0))).collect();
     let plain = ("x_i1, first coordinate of player i's action", "x_i2, second coordinate");
@@ -444,7 +480,8 @@ fn draw_paths<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, r
         }
         None => draw_plane(&plot, "the whole run", &whole, &stars, true, plain)?,
     }
-    let mut entries: Vec<Entry> = (0..s.players).map(|i| Entry { mark: Mark::Line(palette(i)), label: format!("player {}", i + 1) }).collect();
+    let mut entries: Vec<Entry> =
+        (0..s.players).map(|i| Entry { mark: Mark::Line(palette(i)), label: format!("player {}", i + 1) }).collect();
     entries.push(Entry { mark: Mark::Circle(REFERENCE), label: "x_i(0), numbered".into() });
     entries.push(Entry { mark: Mark::Cross(REFERENCE), label: "x_i* (Nash eq.)".into() });
     draw_legend(&legend, &entries, 36)?;
@@ -509,7 +546,8 @@ fn draw_plane<DB: DrawingBackend>(
         c.draw_series(LineSeries::new(path.iter().copied(), col.stroke_width(width))).map_err(fail)?;
         if let (true, Some(&a)) = (starts, path.first()) {
             c.draw_series([Circle::new(a, 6, col.stroke_width(2))]).map_err(fail)?;
-            c.draw_series([EmptyElement::at(a) + Text::new(format!("{}", i + 1), (8, -20), font.clone())]).map_err(fail)?;
+            c.draw_series([EmptyElement::at(a) + Text::new(format!("{}", i + 1), (8, -20), font.clone())])
+                .map_err(fail)?;
         }
     }
     for &p in stars {
@@ -563,13 +601,22 @@ pub fn metric_label(metric: &str) -> String {
 
 /// A sweep's figure: `metric` against the first parameter (one line per value of the second),
 /// on log axes when the values are positive and span more than a decade.
-pub fn write_sweep_figure(params: &[crate::sweep::Param], rows: &[crate::sweep::Row], metric: &str, title: &str, dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
+pub fn write_sweep_figure(
+    params: &[crate::sweep::Param],
+    rows: &[crate::sweep::Row],
+    metric: &str,
+    title: &str,
+    dir: &Path,
+) -> Result<Vec<PathBuf>, PlotError> {
     register_font();
     let png = dir.join("sweep.png");
     let svg = dir.join("sweep.svg");
     let err = |p: &Path, e: String| PlotError { file: p.display().to_string(), message: e };
     let series: Vec<(String, Vec<(f64, f64)>)> = match params.get(1) {
-        None => vec![(metric_label(metric), rows.iter().map(|r| (r.point[0], crate::sweep::row_metric(r, metric))).collect())],
+        None => vec![(
+            metric_label(metric),
+            rows.iter().map(|r| (r.point[0], crate::sweep::row_metric(r, metric))).collect(),
+        )],
         Some(p2) => {
             let name = parameter_label(&p2.path);
             // "dt [s] = 0.001" reads better as "dt = 0.001 s".
@@ -578,7 +625,13 @@ pub fn write_sweep_figure(params: &[crate::sweep::Param], rows: &[crate::sweep::
                 .iter()
                 .map(|&v2| {
                     let label = if unit.is_empty() { format!("{sym} = {v2}") } else { format!("{sym} = {v2} {unit}") };
-                    (label, rows.iter().filter(|r| r.point[1] == v2).map(|r| (r.point[0], crate::sweep::row_metric(r, metric))).collect())
+                    (
+                        label,
+                        rows.iter()
+                            .filter(|r| r.point[1] == v2)
+                            .map(|r| (r.point[0], crate::sweep::row_metric(r, metric)))
+                            .collect(),
+                    )
                 })
                 .collect()
         }
@@ -598,9 +651,16 @@ pub fn write_sweep_figure(params: &[crate::sweep::Param], rows: &[crate::sweep::
     Ok(vec![png, svg])
 }
 
-fn draw_sweep<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, xname: &str, yname: &str, title: &str, series: &[(String, Vec<(f64, f64)>)]) -> Result<(), String> {
+fn draw_sweep<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    xname: &str,
+    yname: &str,
+    title: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+) -> Result<(), String> {
     root.fill(&WHITE).map_err(fail)?;
-    let pts: Vec<(f64, f64)> = series.iter().flat_map(|(_, v)| v.iter().copied()).filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+    let pts: Vec<(f64, f64)> =
+        series.iter().flat_map(|(_, v)| v.iter().copied()).filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
     if pts.is_empty() {
         return Err(format!("no finite values of {yname} to plot"));
     }
@@ -657,8 +717,10 @@ fn draw_sweep<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, xname: &str, yn
                 xs.sort_by(f64::total_cmp);
                 xs.dedup();
                 for &x in &xs {
-                    c.draw_series([PathElement::new(vec![(x, y0), (x, y1)], RGBColor(225, 225, 225).stroke_width(1))]).map_err(fail)?;
-                    c.draw_series([EmptyElement::at((x, y0)) + Text::new(plain(x), (0, 8), style.clone())]).map_err(fail)?;
+                    c.draw_series([PathElement::new(vec![(x, y0), (x, y1)], RGBColor(225, 225, 225).stroke_width(1))])
+                        .map_err(fail)?;
+                    c.draw_series([EmptyElement::at((x, y0)) + Text::new(plain(x), (0, 8), style.clone())])
+                        .map_err(fail)?;
                 }
             }
         }};
@@ -670,7 +732,11 @@ fn draw_sweep<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, xname: &str, yn
         (false, false) => body!(cb.build_cartesian_2d(x0..x1, y0..y1).map_err(fail)?),
     }
     if legend_w > 0 {
-        let entries: Vec<Entry> = series.iter().enumerate().map(|(k, (name, _))| Entry { mark: Mark::Line(palette(k)), label: name.clone() }).collect();
+        let entries: Vec<Entry> = series
+            .iter()
+            .enumerate()
+            .map(|(k, (name, _))| Entry { mark: Mark::Line(palette(k)), label: name.clone() })
+            .collect();
         draw_legend(&legend, &entries, 20)?;
     }
     Ok(())
@@ -699,7 +765,10 @@ mod tests {
         let labels: Vec<String> = ticks.iter().map(&f).collect();
         let decimals: Vec<usize> = labels.iter().map(|l| l.split_once('.').map_or(0, |(_, d)| d.len())).collect();
         assert!(decimals.windows(2).all(|w| w[0] == w[1]), "{labels:?}");
-        assert!(labels.iter().all(|l| !(l.starts_with('-') && l.chars().all(|c| "-0.".contains(c)))), "minus zero in {labels:?}");
+        assert!(
+            labels.iter().all(|l| !(l.starts_with('-') && l.chars().all(|c| "-0.".contains(c)))),
+            "minus zero in {labels:?}"
+        );
         assert!(labels.contains(&"0.00".to_string()) || labels.contains(&"0.0".to_string()), "{labels:?}");
         assert!(!labels.iter().any(|l| l.contains('e')), "{labels:?}");
         assert_eq!(f(&-0.0), f(&0.0));
@@ -707,7 +776,13 @@ mod tests {
         let f = linear_labels(-3e-5, 3e-5, 7);
         let ticks = RangedCoordf64::from(-3e-5..3e-5).key_points(7);
         let labels: Vec<String> = ticks.iter().map(&f).collect();
-        assert!(labels.iter().filter(|l| *l != "0" && !l.chars().all(|c| c == '0' || c == '.')).all(|l| l.ends_with("·10⁻⁵")), "{labels:?}");
+        assert!(
+            labels
+                .iter()
+                .filter(|l| *l != "0" && !l.chars().all(|c| c == '0' || c == '.'))
+                .all(|l| l.ends_with("·10⁻⁵")),
+            "{labels:?}"
+        );
         // Around -0.5, at 1e-4: enough decimals, all alike.
         let f = linear_labels(-0.5003, -0.4997, 9);
         let ticks = RangedCoordf64::from(-0.5003..-0.4997).key_points(9);

@@ -19,7 +19,12 @@ impl Progress {
     /// Enabled when stderr is a terminal and `quiet` is false; with `on_stdout`, when stdout is.
     pub fn new(quiet: bool, on_stdout: bool) -> Progress {
         let to_stdout = on_stdout && std::io::stdout().is_terminal();
-        Progress { enabled: !quiet && (to_stdout || std::io::stderr().is_terminal()), to_stdout, last: Default::default(), drawn: Default::default() }
+        Progress {
+            enabled: !quiet && (to_stdout || std::io::stderr().is_terminal()),
+            to_stdout,
+            last: Default::default(),
+            drawn: Default::default(),
+        }
     }
 
     pub fn update(&self, t: f64, horizon: f64, rounds_per_second: f64, ne_error: f64, players: usize) {

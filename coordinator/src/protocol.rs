@@ -182,7 +182,9 @@ impl CoordinatorProtocol {
             dim: s.dim,
             output_stride: s.integration.output_stride,
             horizon: s.integration.horizon,
-            neighbours: (0..players).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| (k + 1) as u32).collect()).collect(),
+            neighbours: (0..players)
+                .map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| (k + 1) as u32).collect())
+                .collect(),
             lockstep: Lockstep::new(s, x_star),
             phase: Phase::Waiting,
             began: now,
@@ -292,7 +294,11 @@ impl CoordinatorProtocol {
             ne_error: distance(self.lockstep.measured(), &self.lockstep.recorder.x_star),
             missing,
             message,
-            participants: if self.phase == Phase::Waiting { Vec::new() } else { self.pinned.iter().map(|p| p.map(|p| p.to_string()).unwrap_or_default()).collect() },
+            participants: if self.phase == Phase::Waiting {
+                Vec::new()
+            } else {
+                self.pinned.iter().map(|p| p.map(|p| p.to_string()).unwrap_or_default()).collect()
+            },
         }
     }
 
@@ -358,7 +364,11 @@ impl CoordinatorProtocol {
                     };
                     let st = self.status(ph, vec![], msg);
                     self.out.push_back(CoordinatorTransmit::Status(st));
-                    self.phase = if left <= 1 { Phase::Finished } else { Phase::Ending { left: left - 1, next: now + ENDING_INTERVAL } };
+                    self.phase = if left <= 1 {
+                        Phase::Finished
+                    } else {
+                        Phase::Ending { left: left - 1, next: now + ENDING_INTERVAL }
+                    };
                 }
             }
             Phase::Waiting => {
@@ -394,7 +404,10 @@ impl CoordinatorProtocol {
     /// A round that is taking long: retransmit, watch the estimates, or give up.
     fn check_round(&mut self, now: Instant, sent: Instant) {
         let r = self.lockstep.round();
-        let waiting: Vec<usize> = (0..self.players).filter(|&i| self.controls[i].is_none() || (r.stage == 0 && self.estimates[i].is_none())).map(|i| i + 1).collect();
+        let waiting: Vec<usize> = (0..self.players)
+            .filter(|&i| self.controls[i].is_none() || (r.stage == 0 && self.estimates[i].is_none()))
+            .map(|i| i + 1)
+            .collect();
         let late = now - sent;
         if late >= self.cfg.timeout {
             // Every live player publishes its estimates for the round again when the round is
@@ -403,11 +416,19 @@ impl CoordinatorProtocol {
             // silent, whether or not it had answered; the others that did not answer were
             // waiting for it.
             let recent = now - self.cfg.timeout / 2;
-            let silent: Vec<usize> = (1..=self.players).filter(|&p| self.published[p - 1].is_none_or(|at| at < recent)).collect();
+            let silent: Vec<usize> =
+                (1..=self.players).filter(|&p| self.published[p - 1].is_none_or(|at| at < recent)).collect();
             let blocked: Vec<usize> = waiting.iter().copied().filter(|p| !silent.contains(p)).collect();
             let list = |v: &[usize]| v.iter().map(|p| format!("player {p}")).collect::<Vec<_>>().join(", ");
             let culprits = if silent.is_empty() { &waiting } else { &silent };
-            let mut m = format!("{} stopped answering: no answer to round step {} stage {} (t = {} s) within {:?}", list(culprits), r.step, r.stage, r.t, self.cfg.timeout);
+            let mut m = format!(
+                "{} stopped answering: no answer to round step {} stage {} (t = {} s) within {:?}",
+                list(culprits),
+                r.step,
+                r.stage,
+                r.t,
+                self.cfg.timeout
+            );
             if !silent.is_empty() && !blocked.is_empty() {
                 m += &format!(" ({} waited for it)", list(&blocked));
             }
@@ -444,10 +465,16 @@ impl CoordinatorProtocol {
     pub fn handle_join(&mut self, now: Instant, from: Peer, j: Join) {
         let p = j.player as usize;
         if p < 1 || p > self.players {
-            return self.refuse(format!("join from `{}` refused: player {} is out of range 1..={}", j.node_name, j.player, self.players));
+            return self.refuse(format!(
+                "join from `{}` refused: player {} is out of range 1..={}",
+                j.node_name, j.player, self.players
+            ));
         }
         if j.run_id != self.cfg.run_id {
-            return self.refuse(format!("join of player {p} (`{}`) refused: run id `{}` is not this run's `{}`", j.node_name, j.run_id, self.cfg.run_id));
+            return self.refuse(format!(
+                "join of player {p} (`{}`) refused: run id `{}` is not this run's `{}`",
+                j.node_name, j.run_id, self.cfg.run_id
+            ));
         }
         if j.scenario_hash != self.hash {
             return self.refuse(format!(
@@ -467,7 +494,10 @@ impl CoordinatorProtocol {
                     );
                     self.fail(now, m, vec![j.player]);
                 } else {
-                    warn!("join of player {p} from participant {from} (`{}`) refused: player {p} is participant {q}", j.node_name);
+                    warn!(
+                        "join of player {p} from participant {from} (`{}`) refused: player {p} is participant {q}",
+                        j.node_name
+                    );
                 }
             }
             None if self.phase == Phase::Waiting => {
@@ -516,7 +546,10 @@ impl CoordinatorProtocol {
                 t: r.t,
                 action: x[i * n..(i + 1) * n].to_vec(),
                 neighbours: nb.clone(),
-                neighbour_actions: nb.iter().flat_map(|&k| x[(k as usize - 1) * n..k as usize * n].iter().copied()).collect(),
+                neighbour_actions: nb
+                    .iter()
+                    .flat_map(|&k| x[(k as usize - 1) * n..k as usize * n].iter().copied())
+                    .collect(),
                 stamp: 0.0,
             };
             self.out.push_back(CoordinatorTransmit::Measurement(i, m));
@@ -529,7 +562,9 @@ impl CoordinatorProtocol {
         self.resends = 0;
         // RFC 6298's timer on the round time: srtt + 4 rttvar, within [min_retransmit, retransmit]
         // (10 ms before the first round has been timed).
-        let rto = self.srtt.map_or(self.cfg.retransmit.min(Duration::from_millis(10)), |s| Duration::from_secs_f64(s + 4.0 * self.rttvar));
+        let rto = self.srtt.map_or(self.cfg.retransmit.min(Duration::from_millis(10)), |s| {
+            Duration::from_secs_f64(s + 4.0 * self.rttvar)
+        });
         self.rto = rto.clamp(self.cfg.min_retransmit, self.cfg.retransmit.max(self.cfg.min_retransmit));
         self.next_resend = now + self.rto;
     }
@@ -541,23 +576,35 @@ impl CoordinatorProtocol {
         }
         let p = topic_player + 1;
         if c.run_id != self.cfg.run_id || c.player as usize != p {
-            return self.refuse(format!("control input on player {p}'s topic refused (run `{}`, player {})", c.run_id, c.player));
+            return self.refuse(format!(
+                "control input on player {p}'s topic refused (run `{}`, player {})",
+                c.run_id, c.player
+            ));
         }
         let pin = self.pinned[topic_player].expect("running: every player is pinned");
         if from != pin {
-            return self.refuse(format!("control input for player {p} from participant {from} refused: player {p} is participant {pin}"));
+            return self.refuse(format!(
+                "control input for player {p} from participant {from} refused: player {p} is participant {pin}"
+            ));
         }
         let r = self.lockstep.round();
         let (n, nd) = (self.dim, self.players * self.dim);
         if (c.step, c.stage as usize) != (r.step, r.stage) {
             if (c.step, c.stage as usize) > (r.step, r.stage) {
-                return self.refuse(format!("control input of player {p} for a future round {}.{} refused", c.step, c.stage));
+                return self
+                    .refuse(format!("control input of player {p} for a future round {}.{} refused", c.step, c.stage));
             }
             return; // a retransmission of a round that is complete
         }
         // The pinned player itself sent a bad value: that is its failure, not the plant's.
         let bad = if c.u.len() != n || c.z_hat.len() != n || (c.stage == 0 && c.estimates.len() != nd) {
-            Some(format!("{} u, {} ẑ, {} estimates values (expected {n}, {n}, {})", c.u.len(), c.z_hat.len(), c.estimates.len(), if c.stage == 0 { nd } else { 0 }))
+            Some(format!(
+                "{} u, {} ẑ, {} estimates values (expected {n}, {n}, {})",
+                c.u.len(),
+                c.z_hat.len(),
+                c.estimates.len(),
+                if c.stage == 0 { nd } else { 0 }
+            ))
         } else if c.u.iter().chain(&c.z_hat).chain(&c.estimates).any(|v| !v.is_finite()) {
             Some("a non-finite value".to_string())
         } else {
@@ -565,7 +612,10 @@ impl CoordinatorProtocol {
         };
         if let Some(b) = bad {
             self.counts.refused += 1;
-            let m = format!("player {p} (`{}`, participant {pin}) sent a bad control input for round {}.{}: {b}", self.node_names[topic_player], r.step, r.stage);
+            let m = format!(
+                "player {p} (`{}`, participant {pin}) sent a bad control input for round {}.{}: {b}",
+                self.node_names[topic_player], r.step, r.stage
+            );
             return self.fail(now, m, vec![p as u32]);
         }
         self.counts.received += 1;
@@ -584,7 +634,11 @@ impl CoordinatorProtocol {
     fn complete(&mut self, now: Instant) {
         let r = self.lockstep.round();
         let cs: Vec<ControlInput> = self.controls.iter_mut().map(|c| c.take().expect("complete")).collect();
-        let es: Vec<Vec<f64>> = if r.stage == 0 { self.estimates.iter_mut().map(|e| e.take().expect("complete")).collect() } else { Vec::new() };
+        let es: Vec<Vec<f64>> = if r.stage == 0 {
+            self.estimates.iter_mut().map(|e| e.take().expect("complete")).collect()
+        } else {
+            Vec::new()
+        };
         let refs: Vec<&[f64]> = es.iter().map(Vec::as_slice).collect();
         self.rounds += 1;
         let resent = self.round_resent;
@@ -643,7 +697,8 @@ impl CoordinatorProtocol {
     /// A message on player `topic_player`'s (zero-based) `estimates` topic, while watching.
     pub fn handle_estimates(&mut self, now: Instant, topic_player: usize, from: Peer, e: Estimates) {
         let p = topic_player + 1;
-        if e.run_id != self.cfg.run_id || e.player as usize != p || self.pinned[topic_player].is_some_and(|q| q != from) {
+        if e.run_id != self.cfg.run_id || e.player as usize != p || self.pinned[topic_player].is_some_and(|q| q != from)
+        {
             self.counts.refused += 1;
             return;
         }

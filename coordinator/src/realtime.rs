@@ -285,7 +285,12 @@ impl RealtimePlant {
             Phase::Ending { next, .. } => Some(next),
             Phase::Waiting => Some(self.next_status.min(self.began + self.cfg.startup_timeout)),
             Phase::Running => {
-                let silence = self.slots.iter().filter(|s| s.presence == Presence::Live).map(|s| s.last_heard + self.hold).fold(f64::INFINITY, f64::min);
+                let silence = self
+                    .slots
+                    .iter()
+                    .filter(|s| s.presence == Presence::Live)
+                    .map(|s| s.last_heard + self.hold)
+                    .fold(f64::INFINITY, f64::min);
                 let end = self.start + self.horizon();
                 Some(self.next_measurement.min(self.next_status).min(silence).min(end))
             }
@@ -307,7 +312,11 @@ impl RealtimePlant {
             ne_error,
             missing: self.missing(),
             message,
-            participants: if self.phase == Phase::Waiting { Vec::new() } else { self.slots.iter().map(|s| s.pin.map(|p| p.to_string()).unwrap_or_default()).collect() },
+            participants: if self.phase == Phase::Waiting {
+                Vec::new()
+            } else {
+                self.slots.iter().map(|s| s.pin.map(|p| p.to_string()).unwrap_or_default()).collect()
+            },
         }
     }
 
@@ -363,13 +372,18 @@ impl RealtimePlant {
                         Some(f) => self.status(phase::FAILED, f.clone()),
                     };
                     self.out.push_back(PlantTransmit::Status(st));
-                    self.phase = if left <= 1 { Phase::Finished } else { Phase::Ending { left: left - 1, next: now + ENDING_INTERVAL } };
+                    self.phase = if left <= 1 {
+                        Phase::Finished
+                    } else {
+                        Phase::Ending { left: left - 1, next: now + ENDING_INTERVAL }
+                    };
                 }
             }
             Phase::Waiting => {
                 if now >= self.began + self.cfg.startup_timeout {
                     let m = self.missing();
-                    return self.end(now, Some(format!("players {m:?} did not join within {} s", self.cfg.startup_timeout)));
+                    return self
+                        .end(now, Some(format!("players {m:?} did not join within {} s", self.cfg.startup_timeout)));
                 }
                 if now >= self.next_status {
                     self.push_status(now);
@@ -422,7 +436,11 @@ impl RealtimePlant {
         if self.slots.iter().all(|s| s.presence != Presence::Live) {
             let since = *self.all_silent_since.get_or_insert(now);
             if now >= since + self.cfg.timeout {
-                let m = format!("every player silent for {} s (players {:?}) at t = {t:.3} s", self.cfg.timeout, self.missing());
+                let m = format!(
+                    "every player silent for {} s (players {:?}) at t = {t:.3} s",
+                    self.cfg.timeout,
+                    self.missing()
+                );
                 self.end(now, Some(m));
             }
         } else {
@@ -444,7 +462,10 @@ impl RealtimePlant {
                 t,
                 action: x[i * n..(i + 1) * n].to_vec(),
                 neighbours: nb.clone(),
-                neighbour_actions: nb.iter().flat_map(|&k| x[(k as usize - 1) * n..k as usize * n].iter().copied()).collect(),
+                neighbour_actions: nb
+                    .iter()
+                    .flat_map(|&k| x[(k as usize - 1) * n..k as usize * n].iter().copied())
+                    .collect(),
                 stamp: now,
             };
             self.out.push_back(PlantTransmit::Measurement(i, m));
@@ -477,8 +498,19 @@ impl RealtimePlant {
         let stages = Stepper::stages(self.method);
         while self.step < target {
             self.record(false);
-            if let Some((c, v)) = self.plant.state().iter().copied().enumerate().find(|&(_, v)| !v.is_finite() || v.abs() > DIVERGENCE_BOUND) {
-                let m = format!("the run diverged at step {} (t = {} s): x[{c}] = {v:e}", self.step, self.step as f64 * self.dt);
+            if let Some((c, v)) = self
+                .plant
+                .state()
+                .iter()
+                .copied()
+                .enumerate()
+                .find(|&(_, v)| !v.is_finite() || v.abs() > DIVERGENCE_BOUND)
+            {
+                let m = format!(
+                    "the run diverged at step {} (t = {} s): x[{c}] = {v:e}",
+                    self.step,
+                    self.step as f64 * self.dt
+                );
                 self.end(now, Some(m));
                 return false;
             }
@@ -494,10 +526,14 @@ impl RealtimePlant {
         if self.step == self.steps {
             self.record(true);
             info!("real-time run done at t = {} s", self.horizon());
-            let silent: Vec<usize> = (0..self.players).filter(|&i| self.slots[i].presence != Presence::Live).map(|i| i + 1).collect();
+            let silent: Vec<usize> =
+                (0..self.players).filter(|&i| self.slots[i].presence != Presence::Live).map(|i| i + 1).collect();
             let failure = (!silent.is_empty()).then(|| {
                 let list = silent.iter().map(|p| format!("player {p}")).collect::<Vec<_>>().join(", ");
-                format!("{list} silent at the end of the run (control input zero since t = {})", self.silence_list(&silent))
+                format!(
+                    "{list} silent at the end of the run (control input zero since t = {})",
+                    self.silence_list(&silent)
+                )
             });
             self.end(now, failure);
             return false;
@@ -508,7 +544,13 @@ impl RealtimePlant {
     fn silence_list(&self, players: &[usize]) -> String {
         players
             .iter()
-            .map(|&p| self.silences.iter().rev().find(|s| s.player == p).map_or("the start".to_string(), |s| format!("{:.3} s", s.zeroed_at)))
+            .map(|&p| {
+                self.silences
+                    .iter()
+                    .rev()
+                    .find(|s| s.player == p)
+                    .map_or("the start".to_string(), |s| format!("{:.3} s", s.zeroed_at))
+            })
             .collect::<Vec<_>>()
             .join(", ")
     }
@@ -591,7 +633,11 @@ impl RealtimePlant {
             self.counts.refused += 1;
             return;
         }
-        if c.u.len() != n || c.z_hat.len() != n || c.estimates.len() != nd || c.u.iter().chain(&c.z_hat).chain(&c.estimates).any(|v| !v.is_finite()) {
+        if c.u.len() != n
+            || c.z_hat.len() != n
+            || c.estimates.len() != nd
+            || c.u.iter().chain(&c.z_hat).chain(&c.estimates).any(|v| !v.is_finite())
+        {
             self.counts.refused += 1;
             let m = format!(
                 "player {p} (`{}`) sent a bad control input ({} u, {} ẑ, {} estimates values, or a non-finite one)",
@@ -630,7 +676,11 @@ impl RealtimePlant {
 
     /// A message on player `topic_player`'s (zero-based) report topic: its latest counters.
     pub fn handle_report(&mut self, _now: f64, topic_player: usize, from: Peer, r: Report) {
-        if r.run_id != self.cfg.run_id || r.player as usize != topic_player + 1 || r.measurement_ages.len() > AgeHistogram::BINS || r.estimates_ages.len() > AgeHistogram::BINS {
+        if r.run_id != self.cfg.run_id
+            || r.player as usize != topic_player + 1
+            || r.measurement_ages.len() > AgeHistogram::BINS
+            || r.estimates_ages.len() > AgeHistogram::BINS
+        {
             self.counts.refused += 1;
             return;
         }
@@ -644,7 +694,9 @@ impl RealtimePlant {
     /// The summary's `realtime` part so far.
     pub fn summary(&self) -> RealtimeSummary {
         let (mut m, mut e) = (AgeHistogram::default(), AgeHistogram::default());
-        let mut players: Vec<PlayerStats> = (0..self.players).map(|i| PlayerStats { player: i + 1, rate: self.rates[i], ..PlayerStats::default() }).collect();
+        let mut players: Vec<PlayerStats> = (0..self.players)
+            .map(|i| PlayerStats { player: i + 1, rate: self.rates[i], ..PlayerStats::default() })
+            .collect();
         for ((i, _), r) in &self.reports {
             m.merge(&r.measurement_ages, r.measurement_age_max);
             e.merge(&r.estimates_ages, r.estimates_age_max);
@@ -672,6 +724,13 @@ impl RealtimePlant {
         let summary = self.summary();
         let end = self.wall_end.unwrap_or(now);
         let wall_seconds = if self.phase == Phase::Waiting { 0.0 } else { (end - self.start).max(0.0) };
-        RealtimeRun { recorder: self.recorder, wall_seconds, messages: self.counts, failure: self.failure, interrupted: self.interrupted, summary }
+        RealtimeRun {
+            recorder: self.recorder,
+            wall_seconds,
+            messages: self.counts,
+            failure: self.failure,
+            interrupted: self.interrupted,
+            summary,
+        }
     }
 }

@@ -26,7 +26,12 @@ fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
     r.map_err(|e| anyhow!("topic name: {e}"))
 }
 
-async fn drive(s: &Scenario, x_star: Vec<f64>, cfg: &crate::node::Config, pcfg: RealtimePlantConfig) -> Result<RealtimeRun> {
+async fn drive(
+    s: &Scenario,
+    x_star: Vec<f64>,
+    cfg: &crate::node::Config,
+    pcfg: RealtimePlantConfig,
+) -> Result<RealtimeRun> {
     let np = s.players;
     let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
     let mut node = nash_msgs::new_node(&ctx, &cfg.args.namespace, &cfg.args.name).map_err(|e| anyhow!(e))?;
@@ -34,16 +39,52 @@ async fn drive(s: &Scenario, x_star: Vec<f64>, cfg: &crate::node::Config, pcfg: 
     let topic = |n| args.topic(&name(n)?).map_err(|e| anyhow!(e));
     let (mut pub_meas, mut sub_ctl, mut sub_rep) = (Vec::new(), Vec::new(), Vec::new());
     for p in 1..=np {
-        pub_meas.push(nash_msgs::publisher::<Measurement>(&mut node, &topic(cfg.names.measured_action(p))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?);
-        sub_ctl.push(nash_msgs::subscription::<Control>(&mut node, &topic(cfg.names.control(p))?, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?);
-        sub_rep.push(nash_msgs::subscription::<Report>(&mut node, &topic(cfg.names.report(p))?, Report::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
+        pub_meas.push(
+            nash_msgs::publisher::<Measurement>(
+                &mut node,
+                &topic(cfg.names.measured_action(p))?,
+                Measurement::type_name(),
+                Traffic::Round,
+            )
+            .map_err(|e| anyhow!(e))?,
+        );
+        sub_ctl.push(
+            nash_msgs::subscription::<Control>(
+                &mut node,
+                &topic(cfg.names.control(p))?,
+                Control::type_name(),
+                Traffic::Round,
+            )
+            .map_err(|e| anyhow!(e))?,
+        );
+        sub_rep.push(
+            nash_msgs::subscription::<Report>(
+                &mut node,
+                &topic(cfg.names.report(p))?,
+                Report::type_name(),
+                Traffic::Status,
+            )
+            .map_err(|e| anyhow!(e))?,
+        );
     }
-    let pub_status = nash_msgs::publisher::<RunStatus>(&mut node, &topic(cfg.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?;
-    let pub_clock = nash_msgs::publisher::<Clock>(&mut node, &topic(Names::clock())?, Clock::type_name(), Traffic::Clock).map_err(|e| anyhow!(e))?;
-    let sub_join = nash_msgs::subscription::<Join>(&mut node, &topic(cfg.names.join())?, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
+    let pub_status = nash_msgs::publisher::<RunStatus>(
+        &mut node,
+        &topic(cfg.names.status())?,
+        RunStatus::type_name(),
+        Traffic::Status,
+    )
+    .map_err(|e| anyhow!(e))?;
+    let pub_clock =
+        nash_msgs::publisher::<Clock>(&mut node, &topic(Names::clock())?, Clock::type_name(), Traffic::Clock)
+            .map_err(|e| anyhow!(e))?;
+    let sub_join =
+        nash_msgs::subscription::<Join>(&mut node, &topic(cfg.names.join())?, Join::type_name(), Traffic::Join)
+            .map_err(|e| anyhow!(e))?;
     let mut join_stream = sub_join.async_stream().boxed();
-    let mut ctl_stream = select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
-    let mut rep_stream = select_all(sub_rep.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
+    let mut ctl_stream =
+        select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
+    let mut rep_stream =
+        select_all(sub_rep.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
     let mut pub_errors = nash_msgs::PublishErrors::default();
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -55,7 +96,9 @@ async fn drive(s: &Scenario, x_star: Vec<f64>, cfg: &crate::node::Config, pcfg: 
     loop {
         while let Some(t) = m.poll_transmit() {
             let (topic, r) = match t {
-                PlantTransmit::Measurement(i, msg) => ("measured_action", pub_meas[i].publish(msg).map_err(|e| e.to_string())),
+                PlantTransmit::Measurement(i, msg) => {
+                    ("measured_action", pub_meas[i].publish(msg).map_err(|e| e.to_string()))
+                }
                 PlantTransmit::Status(msg) => ("status", pub_status.publish(msg).map_err(|e| e.to_string())),
                 PlantTransmit::Clock(msg) => ("/clock", pub_clock.publish(msg).map_err(|e| e.to_string())),
             };
@@ -113,19 +156,32 @@ pub fn run(cli: &crate::Cli, s: &Scenario, nash: &NashEquilibrium, cfg: crate::n
     let mut pcfg = RealtimePlantConfig::new(cfg.protocol.run_id.clone());
     pcfg.timeout = cfg.protocol.timeout.as_secs_f64();
     pcfg.startup_timeout = cfg.protocol.startup_timeout.as_secs_f64();
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
+    let rt =
+        tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let run = rt.block_on(drive(s, nash.x.clone(), &cfg, pcfg))?;
     let mut summary = run.recorder.summary(s, "realtime", run.wall_seconds, nash);
     summary.messages = Some(run.messages.clone());
-    summary.real_time_factor_achieved = Some(summary.steps_completed as f64 * s.integration.dt / run.wall_seconds.max(1e-9));
+    summary.real_time_factor_achieved =
+        Some(summary.steps_completed as f64 * s.integration.dt / run.wall_seconds.max(1e-9));
     summary.failure = run.failure.clone();
     summary.realtime = Some(run.summary.clone());
     crate::write_outputs(cli, s, &run.recorder, &summary)?;
     if !cli.quiet {
         let r = &run.summary;
-        let age =
-            |a: &nash_coordinator::realtime::AgeStats| format!("p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", a.p50.unwrap_or(0.0) * 1e3, a.p99.unwrap_or(0.0) * 1e3, a.max * 1e3);
-        println!("  ages: measurement {}; estimates {}; control {}", age(&r.age_measurement), age(&r.age_estimates), age(&r.age_control));
+        let age = |a: &nash_coordinator::realtime::AgeStats| {
+            format!(
+                "p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+                a.p50.unwrap_or(0.0) * 1e3,
+                a.p99.unwrap_or(0.0) * 1e3,
+                a.max * 1e3
+            )
+        };
+        println!(
+            "  ages: measurement {}; estimates {}; control {}",
+            age(&r.age_measurement),
+            age(&r.age_estimates),
+            age(&r.age_control)
+        );
         let overruns: Vec<u64> = r.players.iter().map(|p| p.timer_overruns).collect();
         let stale: Vec<u64> = r.players.iter().map(|p| p.stale_neighbour_ticks).collect();
         println!("  timer overruns per player {overruns:?}; stale neighbour ticks {stale:?}");

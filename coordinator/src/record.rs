@@ -65,7 +65,14 @@ impl Recorder {
         // A sample at every stride, and one at T.
         let samples = (s.integration.steps / s.integration.output_stride) as usize + 2;
         let nd = s.players * s.dim;
-        let blank = Sample { t: 0.0, x: vec![0.0; nd], ne_error: 0.0, z_hat: vec![0.0; nd], z: vec![0.0; nd], consensus_error: 0.0 };
+        let blank = Sample {
+            t: 0.0,
+            x: vec![0.0; nd],
+            ne_error: 0.0,
+            z_hat: vec![0.0; nd],
+            z: vec![0.0; nd],
+            consensus_error: 0.0,
+        };
         Recorder {
             x_star,
             dt: s.integration.dt,
@@ -80,7 +87,15 @@ impl Recorder {
 
     /// Records the state at the start of step `step` (stage 0). `estimates` are the players'
     /// published y_i, concatenated.
-    pub fn record<E: AsRef<[f64]>>(&mut self, step: u64, last: bool, x: &[f64], z_hat: &[f64], z: &[f64], estimates: &[E]) {
+    pub fn record<E: AsRef<[f64]>>(
+        &mut self,
+        step: u64,
+        last: bool,
+        x: &[f64],
+        z_hat: &[f64],
+        z: &[f64],
+        estimates: &[E],
+    ) {
         let e = distance(x, &self.x_star);
         self.ne_errors.push(e);
         self.observer_errors.push(distance(z, z_hat));
@@ -276,25 +291,48 @@ impl Summary {
             self.scenario, self.strategy, self.players, self.dim, self.integrator, self.dt, self.horizon, self.mode
         );
         s += &format!("  gains         {}\n", self.gains);
-        s += &format!("  x*            [{}]{}\n", fmt_v(&self.nash_equilibrium), if self.strongly_monotone { "" } else { "  (WARNING: not strongly monotone here)" });
+        s += &format!(
+            "  x*            [{}]{}\n",
+            fmt_v(&self.nash_equilibrium),
+            if self.strongly_monotone { "" } else { "  (WARNING: not strongly monotone here)" }
+        );
         s += &format!("  x(T)          [{}]\n", fmt_v(&self.final_action));
-        s += &format!("  ||x(T) - x*|| {:.3e}   max over last 10%: {:.3e}", self.ne_error_final, self.ne_error_max_last_10pct);
+        s += &format!(
+            "  ||x(T) - x*|| {:.3e}   max over last 10%: {:.3e}",
+            self.ne_error_final, self.ne_error_max_last_10pct
+        );
         match (self.ne_error_max_last_period, self.period) {
             (Some(m), _) => s += &format!("   max over last period: {m:.3e}"),
             (None, Some(p)) => s += &format!("   (no full period of {p:.3} s: the run is shorter)"),
             (None, None) => {}
         }
         s += "\n";
-        s += &format!("  settles below 0.05 at {}, below 0.01 at {}\n", fmt_t(self.time_to_0_05), fmt_t(self.time_to_0_01));
-        s += &format!("  ||z - ẑ|| at T {:.3e} (max over last 10%: {:.3e})\n", self.observer_error_final, self.observer_error_max_last_10pct);
-        s += &format!("  {} of {} steps in {:.3} s wall ({:.0} steps/s)", self.steps_completed, self.steps, self.wall_seconds, self.steps_per_second);
+        s += &format!(
+            "  settles below 0.05 at {}, below 0.01 at {}\n",
+            fmt_t(self.time_to_0_05),
+            fmt_t(self.time_to_0_01)
+        );
+        s += &format!(
+            "  ||z - ẑ|| at T {:.3e} (max over last 10%: {:.3e})\n",
+            self.observer_error_final, self.observer_error_max_last_10pct
+        );
+        s += &format!(
+            "  {} of {} steps in {:.3} s wall ({:.0} steps/s)",
+            self.steps_completed, self.steps, self.wall_seconds, self.steps_per_second
+        );
         if let (Some(r), Some(rps)) = (self.rounds, self.rounds_per_second) {
-            s += &format!("\n  {r} lockstep rounds ({rps:.0} rounds/s, {} retransmitted)", self.retransmissions.unwrap_or(0));
+            s += &format!(
+                "\n  {r} lockstep rounds ({rps:.0} rounds/s, {} retransmitted)",
+                self.retransmissions.unwrap_or(0)
+            );
         }
         if let Some(f) = self.real_time_factor_achieved {
             s += &format!("\n  real-time factor achieved {f:.3}");
             if let Some(p) = &self.pacing {
-                s += &format!(" (asked {}; {} steps late, at most {:.3} s behind)", p.requested, p.overruns, p.max_lag_seconds);
+                s += &format!(
+                    " (asked {}; {} steps late, at most {:.3} s behind)",
+                    p.requested, p.overruns, p.max_lag_seconds
+                );
             }
         }
         if let Some(m) = &self.messages {
@@ -327,7 +365,8 @@ mod tests {
     }
 
     fn scenario(horizon: f64) -> Scenario {
-        let text = include_str!("../../launch_scripts/scenarios/example1_rise.yaml").replace("  horizon: 20", &format!("  horizon: {horizon}"));
+        let text = include_str!("../../launch_scripts/scenarios/example1_rise.yaml")
+            .replace("  horizon: 20", &format!("  horizon: {horizon}"));
         Scenario::from_yaml(&text, "example1_rise (test)").unwrap()
     }
 
@@ -347,7 +386,8 @@ mod tests {
         let m = summary.ne_error_max_last_period.unwrap();
         let rec = &done.lockstep.recorder;
         let first = (7.0 - p) / s.integration.dt;
-        let want = rec.ne_errors.iter().enumerate().filter(|(k, _)| *k as f64 >= first).map(|(_, &e)| e).fold(0.0, f64::max);
+        let want =
+            rec.ne_errors.iter().enumerate().filter(|(k, _)| *k as f64 >= first).map(|(_, &e)| e).fold(0.0, f64::max);
         assert_eq!(m, want);
         assert!(m < rec.ne_errors[0], "the start-up error is not in the last period");
     }
@@ -358,7 +398,9 @@ mod tests {
         let (summary, done) = crate::in_process::run_scenario(&s).unwrap();
         let json = serde_json::to_string(&summary).unwrap();
         for key in ["time_to_0_05", "time_to_0_01"] {
-            let v = serde_json::to_value(&summary).unwrap()[key].as_f64().unwrap_or_else(|| panic!("{key} is reached in 3 s"));
+            let v = serde_json::to_value(&summary).unwrap()[key]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{key} is reached in 3 s"));
             let text = format!("{v}");
             let decimals = text.split_once('.').map_or(0, |(_, d)| d.len());
             assert!(decimals <= 3, "{key} = {text} in {json}");

@@ -47,8 +47,11 @@ fn paper_value(name: &str) -> Option<&'static [f64; 10]> {
 /// each case's figures under `out/<case>/`.
 pub fn write(scenarios: &Path, out: &Path, threads: usize) -> Result<(PathBuf, Vec<Case>), ReportError> {
     let dir_err = |m: String| ReportError::Dir { dir: scenarios.display().to_string(), message: m };
-    let mut files: Vec<PathBuf> =
-        std::fs::read_dir(scenarios).map_err(|e| dir_err(e.to_string()))?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "yaml")).collect();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(scenarios)
+        .map_err(|e| dir_err(e.to_string()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
+        .collect();
     files.sort();
     if files.is_empty() {
         return Err(dir_err("no scenario files (*.yaml)".into()));
@@ -57,11 +60,13 @@ pub fn write(scenarios: &Path, out: &Path, threads: usize) -> Result<(PathBuf, V
     let write_err = |f: &Path, source| ReportError::Write { file: f.display().to_string(), source };
     std::fs::create_dir_all(out).map_err(|e| write_err(out, e))?;
     let runs = sweep::parallel_map(&loaded, threads, |_, s| {
-        let (summary, done) = in_process::run_scenario(s).map_err(|e| ReportError::Run { case: s.name.clone(), message: e.to_string() })?;
+        let (summary, done) = in_process::run_scenario(s)
+            .map_err(|e| ReportError::Run { case: s.name.clone(), message: e.to_string() })?;
         let d = out.join(&s.name);
         std::fs::create_dir_all(&d).map_err(|e| write_err(&d, e))?;
         let figures = plot::write_figures(s, &done.lockstep.recorder, &d)?;
-        std::fs::write(d.join("summary.json"), serde_json::to_string_pretty(&summary).unwrap_or_default()).map_err(|e| write_err(&d, e))?;
+        std::fs::write(d.join("summary.json"), serde_json::to_string_pretty(&summary).unwrap_or_default())
+            .map_err(|e| write_err(&d, e))?;
         Ok(Case { summary, figures })
     });
     let cases: Vec<Case> = runs.into_iter().collect::<Result<_, ReportError>>()?;

@@ -47,7 +47,9 @@ impl Param {
         }
         let mut values = Vec::new();
         for v in list.split(',').map(str::trim).filter(|v| !v.is_empty()) {
-            let x: f64 = v.parse().map_err(|_| SweepError::Parameter { path: path.into(), message: format!("`{v}` is not a number") })?;
+            let x: f64 = v
+                .parse()
+                .map_err(|_| SweepError::Parameter { path: path.into(), message: format!("`{v}` is not a number") })?;
             values.push(x);
         }
         if values.is_empty() {
@@ -64,7 +66,10 @@ pub fn set_field(doc: &mut Value, path: &str, value: f64) -> Result<(), String> 
     for comp in path.split('.') {
         let (key, idx) = match comp.split_once('[') {
             Some((k, rest)) => {
-                let i = rest.strip_suffix(']').and_then(|r| r.parse::<usize>().ok()).ok_or_else(|| format!("bad index in `{comp}`"))?;
+                let i = rest
+                    .strip_suffix(']')
+                    .and_then(|r| r.parse::<usize>().ok())
+                    .ok_or_else(|| format!("bad index in `{comp}`"))?;
                 (k.to_string(), Some(i))
             }
             None => (comp.to_string(), None),
@@ -107,7 +112,9 @@ pub struct Row {
 /// The names of the numeric fields of a summary (the metrics a sweep can report).
 pub fn numeric_metrics(s: &Summary) -> Vec<String> {
     let v = serde_json::to_value(s).expect("a summary serialises");
-    v.as_object().map(|o| o.iter().filter(|(_, x)| x.is_number() || x.is_null()).map(|(k, _)| k.clone()).collect()).unwrap_or_default()
+    v.as_object()
+        .map(|o| o.iter().filter(|(_, x)| x.is_number() || x.is_null()).map(|(k, _)| k.clone()).collect())
+        .unwrap_or_default()
 }
 
 /// The value of `metric` in a summary (NaN when null, for example a settling time never reached).
@@ -130,10 +137,12 @@ pub fn run(base: &str, file: &str, params: &[Param], threads: usize) -> Result<V
     if params.len() > 2 {
         return Err(SweepError::TooMany(params.len()));
     }
-    let doc: Value = serde_yaml::from_str(base).map_err(|e| nash_agent::ScenarioError::Syntax { file: file.into(), message: e.to_string() })?;
+    let doc: Value = serde_yaml::from_str(base)
+        .map_err(|e| nash_agent::ScenarioError::Syntax { file: file.into(), message: e.to_string() })?;
     let mut points: Vec<Vec<f64>> = vec![vec![]];
     for p in params {
-        points = points.into_iter().flat_map(|pt| p.values.iter().map(move |&v| [pt.clone(), vec![v]].concat())).collect();
+        points =
+            points.into_iter().flat_map(|pt| p.values.iter().map(move |&v| [pt.clone(), vec![v]].concat())).collect();
     }
     let mut scenarios = Vec::with_capacity(points.len());
     for pt in &points {
@@ -197,7 +206,8 @@ pub fn write_csv(path: &std::path::Path, params: &[Param], rows: &[Row], chosen:
         }
     }
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    let header: Vec<String> = params.iter().map(|p| p.path.clone()).chain(cols.iter().cloned()).chain(["failure".to_string()]).collect();
+    let header: Vec<String> =
+        params.iter().map(|p| p.path.clone()).chain(cols.iter().cloned()).chain(["failure".to_string()]).collect();
     writeln!(w, "{}", header.join(","))?;
     for r in rows {
         let mut f: Vec<String> = r.point.iter().map(|v| format!("{v}")).collect();
@@ -222,7 +232,10 @@ mod tests {
 
     #[test]
     fn params_parse_and_refuse() {
-        assert_eq!(Param::parse("strategy.sigma=100, 200").unwrap(), Param { path: "strategy.sigma".into(), values: vec![100.0, 200.0] });
+        assert_eq!(
+            Param::parse("strategy.sigma=100, 200").unwrap(),
+            Param { path: "strategy.sigma".into(), values: vec![100.0, 200.0] }
+        );
         assert!(matches!(Param::parse("strategy.sigma="), Err(SweepError::EmptyGrid(_))));
         assert!(matches!(Param::parse("strategy.sigma"), Err(SweepError::Syntax(_))));
         assert!(matches!(Param::parse("strategy.sigma=1,x"), Err(SweepError::Parameter { .. })));

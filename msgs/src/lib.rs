@@ -157,9 +157,11 @@ impl Names {
             return Err(format!("namespace `{namespace}` must be absolute (start with /)"));
         }
         if ns.len() > 1
-            && !ns[1..]
-                .split('/')
-                .all(|p| !p.is_empty() && p.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_') && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+            && !ns[1..].split('/').all(|p| {
+                !p.is_empty()
+                    && p.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+                    && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+            })
         {
             return Err(format!("namespace `{namespace}` is not a valid ROS 2 namespace (tokens of letters, digits and _, not starting with a digit)"));
         }
@@ -320,7 +322,9 @@ pub fn domain_id(cli: Option<u16>) -> Result<u16, String> {
     let id = match cli {
         Some(d) => d,
         None => match std::env::var("ROS_DOMAIN_ID") {
-            Ok(v) if !v.trim().is_empty() => v.trim().parse::<u16>().map_err(|_| format!("ROS_DOMAIN_ID=`{v}` is not a domain id (0..=232)"))?,
+            Ok(v) if !v.trim().is_empty() => {
+                v.trim().parse::<u16>().map_err(|_| format!("ROS_DOMAIN_ID=`{v}` is not a domain id (0..=232)"))?
+            }
             _ => 0,
         },
     };
@@ -381,7 +385,8 @@ mod tests {
         let msg = msg_fields(&text);
         let rust: Vec<(String, String)> = fields.iter().map(|(f, t)| (f.to_string(), ros_type(t))).collect();
         assert_eq!(rust, msg, "{path} and the Rust type {name} differ");
-        let cmake = std::fs::read_to_string(format!("{}/nash_msgs/CMakeLists.txt", env!("CARGO_MANIFEST_DIR"))).unwrap();
+        let cmake =
+            std::fs::read_to_string(format!("{}/nash_msgs/CMakeLists.txt", env!("CARGO_MANIFEST_DIR"))).unwrap();
         assert!(cmake.contains(&format!("\"msg/{name}.msg\"")), "CMakeLists.txt does not generate {name}");
     }
 
@@ -412,13 +417,54 @@ mod tests {
             seed
         };
         let samples: Vec<Vec<u8>> = vec![
-            to_vec::<_, Le>(&Join { run_id: "r".into(), player: 2, scenario_hash: "ab".repeat(32), node_name: "/nash/player_2".into() }).unwrap(),
-            to_vec::<_, Le>(&RunStatus { run_id: "r".into(), phase: "running".into(), missing: vec![1, 2], ..Default::default() }).unwrap(),
-            to_vec::<_, Le>(&Measurement { run_id: "r".into(), player: 1, action: vec![1.0; 2], neighbours: vec![2, 5], neighbour_actions: vec![2.0; 4], ..Default::default() })
-                .unwrap(),
-            to_vec::<_, Le>(&Estimates { run_id: "r".into(), player: 1, action: vec![1.0; 2], estimates: vec![0.5; 10], ..Default::default() }).unwrap(),
-            to_vec::<_, Le>(&Control { run_id: "r".into(), player: 1, u: vec![1.0; 2], z_hat: vec![0.0; 2], estimates: vec![0.5; 10], ..Default::default() }).unwrap(),
-            to_vec::<_, Le>(&Report { run_id: "r".into(), player: 1, measurement_ages: vec![3; 8], estimates_ages: vec![1; 8], ..Default::default() }).unwrap(),
+            to_vec::<_, Le>(&Join {
+                run_id: "r".into(),
+                player: 2,
+                scenario_hash: "ab".repeat(32),
+                node_name: "/nash/player_2".into(),
+            })
+            .unwrap(),
+            to_vec::<_, Le>(&RunStatus {
+                run_id: "r".into(),
+                phase: "running".into(),
+                missing: vec![1, 2],
+                ..Default::default()
+            })
+            .unwrap(),
+            to_vec::<_, Le>(&Measurement {
+                run_id: "r".into(),
+                player: 1,
+                action: vec![1.0; 2],
+                neighbours: vec![2, 5],
+                neighbour_actions: vec![2.0; 4],
+                ..Default::default()
+            })
+            .unwrap(),
+            to_vec::<_, Le>(&Estimates {
+                run_id: "r".into(),
+                player: 1,
+                action: vec![1.0; 2],
+                estimates: vec![0.5; 10],
+                ..Default::default()
+            })
+            .unwrap(),
+            to_vec::<_, Le>(&Control {
+                run_id: "r".into(),
+                player: 1,
+                u: vec![1.0; 2],
+                z_hat: vec![0.0; 2],
+                estimates: vec![0.5; 10],
+                ..Default::default()
+            })
+            .unwrap(),
+            to_vec::<_, Le>(&Report {
+                run_id: "r".into(),
+                player: 1,
+                measurement_ages: vec![3; 8],
+                estimates_ages: vec![1; 8],
+                ..Default::default()
+            })
+            .unwrap(),
         ];
         fn all(bytes: &[u8]) {
             let _ = from_bytes::<Join, Le>(bytes);
@@ -468,20 +514,31 @@ mod tests {
 /// Creates a node `name` in namespace `namespace`, without ros2-client's own rosout writer and
 /// parameter services: `nash_ros` gives every node both (its `Rosout` and `ParameterServices`).
 pub fn new_node(ctx: &ros2_client::Context, namespace: &str, name: &str) -> Result<ros2_client::Node, String> {
-    let node_name = ros2_client::NodeName::new(namespace, name).map_err(|e| format!("node name `{namespace}/{name}`: {e:?}"))?;
+    let node_name =
+        ros2_client::NodeName::new(namespace, name).map_err(|e| format!("node name `{namespace}/{name}`: {e:?}"))?;
     ctx.new_node(node_name, ros2_client::NodeOptions::new().enable_rosout(false).start_parameter_services(false))
         .map_err(|e| format!("cannot create node `{namespace}/{name}`: {e:?}"))
 }
 
 /// Creates a publisher on `name` with the QoS of `traffic`.
-pub fn publisher<M: Serialize>(node: &mut ros2_client::Node, name: &Name, type_name: MessageTypeName, traffic: Traffic) -> Result<ros2_client::Publisher<M>, String> {
+pub fn publisher<M: Serialize>(
+    node: &mut ros2_client::Node,
+    name: &Name,
+    type_name: MessageTypeName,
+    traffic: Traffic,
+) -> Result<ros2_client::Publisher<M>, String> {
     let q = qos(traffic);
     let topic = node.create_topic(name, type_name, &q).map_err(|e| format!("topic {name}: {e:?}"))?;
     node.create_publisher(&topic, Some(q)).map_err(|e| format!("publisher on {name}: {e:?}"))
 }
 
 /// Creates a subscription on `name` with the QoS of `traffic`.
-pub fn subscription<M: 'static>(node: &mut ros2_client::Node, name: &Name, type_name: MessageTypeName, traffic: Traffic) -> Result<ros2_client::Subscription<M>, String> {
+pub fn subscription<M: 'static>(
+    node: &mut ros2_client::Node,
+    name: &Name,
+    type_name: MessageTypeName,
+    traffic: Traffic,
+) -> Result<ros2_client::Subscription<M>, String> {
     let q = qos(traffic);
     let topic = node.create_topic(name, type_name, &q).map_err(|e| format!("topic {name}: {e:?}"))?;
     node.create_subscription(&topic, Some(q)).map_err(|e| format!("subscription to {name}: {e:?}"))

@@ -124,7 +124,10 @@ fn bad<T>(arg: &str, reason: impl Into<String>) -> Result<T, ArgError> {
 /// A token of a ROS name: letters, digits and `_`, not starting with a digit.
 /// rcl (and ros2-client) refuse `__` inside a name.
 pub fn valid_token(t: &str) -> bool {
-    !t.is_empty() && !t.starts_with(|c: char| c.is_ascii_digit()) && !t.contains("__") && t.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+    !t.is_empty()
+        && !t.starts_with(|c: char| c.is_ascii_digit())
+        && !t.contains("__")
+        && t.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
 }
 
 /// A fully qualified namespace: `/`, or `/tok/tok...`.
@@ -142,7 +145,9 @@ fn valid_name(s: &str) -> bool {
     } else {
         s.strip_prefix('/').unwrap_or(s)
     };
-    !body.is_empty() && !body.ends_with('/') && body.split('/').all(|t| valid_token(t) || ["{node}", "{ns}", "{namespace}"].contains(&t))
+    !body.is_empty()
+        && !body.ends_with('/')
+        && body.split('/').all(|t| valid_token(t) || ["{node}", "{ns}", "{namespace}"].contains(&t))
 }
 
 /// Splits an rcl rule `[node:]lhs:=rhs` into (node, lhs, rhs). The node prefix is the part
@@ -156,7 +161,9 @@ fn split_rule(rule: &str) -> Option<(Option<&str>, &str, &str)> {
 }
 
 fn parse_remap(arg: &str, rule: &str) -> Result<Remap, ArgError> {
-    let Some((node, from, to)) = split_rule(rule) else { return bad(arg, format!("the remap rule `{rule}` is not [node:]from:=to")) };
+    let Some((node, from, to)) = split_rule(rule) else {
+        return bad(arg, format!("the remap rule `{rule}` is not [node:]from:=to"));
+    };
     if let Some(n) = node {
         if !valid_token(n) {
             return bad(arg, format!("`{n}` in `{rule}` is not a node name"));
@@ -165,13 +172,19 @@ fn parse_remap(arg: &str, rule: &str) -> Result<Remap, ArgError> {
     let target = match from {
         "__ns" => {
             if !valid_namespace(to) {
-                return bad(arg, format!("`{to}` is not a fully qualified namespace (such as /g2; tokens of letters, digits and _)"));
+                return bad(
+                    arg,
+                    format!("`{to}` is not a fully qualified namespace (such as /g2; tokens of letters, digits and _)"),
+                );
             }
             RemapTarget::Namespace
         }
         "__node" | "__name" => {
             if !valid_token(to) {
-                return bad(arg, format!("`{to}` is not a node name (letters, digits and _, not starting with a digit)"));
+                return bad(
+                    arg,
+                    format!("`{to}` is not a node name (letters, digits and _, not starting with a digit)"),
+                );
             }
             RemapTarget::NodeName
         }
@@ -203,7 +216,10 @@ fn parse_remap(arg: &str, rule: &str) -> Result<Remap, ArgError> {
 
 /// Splits the command line into the program's own arguments and the ROS arguments. `read`
 /// reads a `--params-file` (so that this stays pure in tests).
-pub fn split_ros_args(args: Vec<String>, read: &dyn Fn(&Path) -> std::io::Result<String>) -> Result<(Vec<String>, RosArgs), ArgError> {
+pub fn split_ros_args(
+    args: Vec<String>,
+    read: &dyn Fn(&Path) -> std::io::Result<String>,
+) -> Result<(Vec<String>, RosArgs), ArgError> {
     let mut ours = Vec::new();
     let mut ros = RosArgs::default();
     let mut it = args.into_iter();
@@ -214,7 +230,8 @@ pub fn split_ros_args(args: Vec<String>, read: &dyn Fn(&Path) -> std::io::Result
         }
         // A block: up to a lone `--` or the end.
         while let Some(a) = it.next() {
-            let mut value = |what: &str| it.next().ok_or_else(|| ArgError { arg: a.clone(), reason: format!("needs {what}") });
+            let mut value =
+                |what: &str| it.next().ok_or_else(|| ArgError { arg: a.clone(), reason: format!("needs {what}") });
             match a.as_str() {
                 "--" => break,
                 "--ros-args" => {}
@@ -310,9 +327,25 @@ impl RosArgs {
     /// reach it.
     pub fn for_node(&self, namespace: &str, name: &str) -> NodeArgs {
         let reaches = |r: &&Remap| r.node.as_deref().is_none_or(|n| n == name);
-        let ns = self.remaps.iter().filter(reaches).find(|r| r.target == RemapTarget::Namespace).map_or(namespace.to_string(), |r| r.to.clone());
-        let node = self.remaps.iter().filter(reaches).find(|r| r.target == RemapTarget::NodeName).map_or(name.to_string(), |r| r.to.clone());
-        let rules = self.remaps.iter().filter(reaches).filter(|r| matches!(r.target, RemapTarget::Name { .. })).cloned().collect();
+        let ns = self
+            .remaps
+            .iter()
+            .filter(reaches)
+            .find(|r| r.target == RemapTarget::Namespace)
+            .map_or(namespace.to_string(), |r| r.to.clone());
+        let node = self
+            .remaps
+            .iter()
+            .filter(reaches)
+            .find(|r| r.target == RemapTarget::NodeName)
+            .map_or(name.to_string(), |r| r.to.clone());
+        let rules = self
+            .remaps
+            .iter()
+            .filter(reaches)
+            .filter(|r| matches!(r.target, RemapTarget::Name { .. }))
+            .cloned()
+            .collect();
         NodeArgs { original_name: name.to_string(), namespace: ns, name: node, rules }
     }
 
@@ -351,7 +384,8 @@ impl NodeArgs {
         } else {
             name.to_string()
         };
-        let s = s.replace("{node}", &self.name).replace("{namespace}", &self.namespace).replace("{ns}", &self.namespace);
+        let s =
+            s.replace("{node}", &self.name).replace("{namespace}", &self.namespace).replace("{ns}", &self.namespace);
         if s.starts_with('/') {
             s
         } else if self.namespace == "/" {
@@ -404,7 +438,8 @@ mod tests {
         let n = ros.for_node("/nash", "player_2");
         assert_eq!((n.namespace.as_str(), n.name.as_str()), ("/other", "p2"));
         // Two blocks, `--` ends one, our arguments between and after.
-        let (ours, ros) = split("x --ros-args -r __ns:=/a -- --player 3 --ros-args -p timeout:=2.0 --log-level debug").unwrap();
+        let (ours, ros) =
+            split("x --ros-args -r __ns:=/a -- --player 3 --ros-args -p timeout:=2.0 --log-level debug").unwrap();
         assert_eq!(ours, v("x --player 3"));
         assert_eq!(ros.overrides.for_node("/a/x")[0].1, Value::Double(2.0));
         assert_eq!(ros.log_level, Some(LogLevel::Debug));

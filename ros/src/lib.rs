@@ -37,11 +37,12 @@ pub fn command_line(program: &str) -> Result<(Vec<String>, RosArgs), ExitCode> {
 /// logger name of one of this process's nodes (`loggers`, e.g. `nash.player_1`) sets the level
 /// of our crates; any other names a `tracing` target (`rustdds`, `nash_coordinator.protocol`).
 pub fn log_filter(rust_log: Option<&str>, ros: &RosArgs, loggers: &[String]) -> String {
-    let mut d: Vec<String> = match (ros.log_level.and_then(LogLevel::directive), rust_log.filter(|s| !s.trim().is_empty())) {
-        (Some(l), _) => vec![l.to_string(), QUIET_TARGETS.to_string()],
-        (None, Some(r)) => vec![r.to_string()],
-        (None, None) => vec!["info".to_string(), QUIET_TARGETS.to_string()],
-    };
+    let mut d: Vec<String> =
+        match (ros.log_level.and_then(LogLevel::directive), rust_log.filter(|s| !s.trim().is_empty())) {
+            (Some(l), _) => vec![l.to_string(), QUIET_TARGETS.to_string()],
+            (None, Some(r)) => vec![r.to_string()],
+            (None, None) => vec!["info".to_string(), QUIET_TARGETS.to_string()],
+        };
     for (logger, level) in &ros.logger_levels {
         let Some(l) = level.directive() else { continue };
         if loggers.iter().any(|n| n == logger) {
@@ -63,7 +64,11 @@ pub fn init_logging(ros: &RosArgs, loggers: &[String]) -> Rosout {
         eprintln!("warning: log filter `{filter}`: {e}; using info");
         tracing_subscriber::EnvFilter::new("info")
     });
-    let stderr = ros.stdout_logs.then(|| tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())));
+    let stderr = ros.stdout_logs.then(|| {
+        tracing_subscriber::fmt::layer()
+            .with_writer(std::io::stderr)
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+    });
     let rosout = Rosout::default();
     let layer = ros.rosout_logs.then(|| rosout.clone());
     let _ = tracing_subscriber::registry().with(filter).with(stderr).with(layer).try_init();
@@ -101,11 +106,16 @@ mod tests {
 
     #[test]
     fn log_filters() {
-        let none = |s: &str| args::split_ros_args(s.split_whitespace().map(String::from).collect(), &|_| Ok(String::new())).unwrap().1;
+        let none = |s: &str| {
+            args::split_ros_args(s.split_whitespace().map(String::from).collect(), &|_| Ok(String::new())).unwrap().1
+        };
         let loggers = vec!["nash.player_1".to_string()];
         assert_eq!(log_filter(None, &none("x"), &loggers), "info,rustdds=error,ros2_client=error");
         assert_eq!(log_filter(Some("debug"), &none("x"), &loggers), "debug");
-        assert_eq!(log_filter(Some("debug"), &none("x --ros-args --log-level WARN"), &loggers), "warn,rustdds=error,ros2_client=error");
+        assert_eq!(
+            log_filter(Some("debug"), &none("x --ros-args --log-level WARN"), &loggers),
+            "warn,rustdds=error,ros2_client=error"
+        );
         assert_eq!(
             log_filter(None, &none("x --ros-args --log-level nash.player_1:=debug --log-level rustdds:=info --log-level nash_coordinator.protocol:=fatal"), &loggers),
             "info,rustdds=error,ros2_client=error,nash_agent=debug,nash_coordinator=debug,nash_msgs=debug,nash_ros=debug,rustdds=info,nash_coordinator::protocol=error"

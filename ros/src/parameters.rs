@@ -30,7 +30,15 @@ pub struct Declaration {
 
 impl Declaration {
     pub fn new(name: &str, value: Value, description: &str) -> Declaration {
-        Declaration { name: name.into(), value, description: description.into(), read_only: true, fixed: false, range: None, constraints: String::new() }
+        Declaration {
+            name: name.into(),
+            value,
+            description: description.into(),
+            read_only: true,
+            fixed: false,
+            range: None,
+            constraints: String::new(),
+        }
     }
     /// Given by the scenario or the command line: read-only, and no override may change it.
     pub fn fixed(mut self) -> Declaration {
@@ -54,11 +62,20 @@ impl Declaration {
 
     fn check(&self, v: &Value) -> Result<(), String> {
         if std::mem::discriminant(v) != std::mem::discriminant(&self.value) {
-            return Err(format!("parameter `{}` is of type {}, not {} (`{v}`)", self.name, self.value.type_name(), v.type_name()));
+            return Err(format!(
+                "parameter `{}` is of type {}, not {} (`{v}`)",
+                self.name,
+                self.value.type_name(),
+                v.type_name()
+            ));
         }
         match (&self.range, v) {
-            (Some(Range::Double { from, to }), Value::Double(x)) if !(from <= x && x <= to) => Err(format!("parameter `{}` must be between {from} and {to}, got {x}", self.name)),
-            (Some(Range::Integer { from, to }), Value::Integer(x)) if !(from <= x && x <= to) => Err(format!("parameter `{}` must be between {from} and {to}, got {x}", self.name)),
+            (Some(Range::Double { from, to }), Value::Double(x)) if !(from <= x && x <= to) => {
+                Err(format!("parameter `{}` must be between {from} and {to}, got {x}", self.name))
+            }
+            (Some(Range::Integer { from, to }), Value::Integer(x)) if !(from <= x && x <= to) => {
+                Err(format!("parameter `{}` must be between {from} and {to}, got {x}", self.name))
+            }
             _ => Ok(()),
         }
     }
@@ -100,7 +117,10 @@ impl ParameterTable {
             match self.decls.iter_mut().find(|d| d.name == name) {
                 None => unused.push((name, key)),
                 Some(d) if d.fixed => {
-                    return Err(OverrideError(format!("node {fqn}: parameter `{name}` (from `{key}`) is {}; it cannot be overridden", d.constraints)));
+                    return Err(OverrideError(format!(
+                        "node {fqn}: parameter `{name}` (from `{key}`) is {}; it cannot be overridden",
+                        d.constraints
+                    )));
                 }
                 Some(d) => {
                     let value = match (&d.value, value) {
@@ -141,7 +161,12 @@ impl ParameterTable {
             let hit = if prefixes.is_empty() {
                 within(n)
             } else {
-                prefixes.iter().any(|p| n == p || n.strip_prefix(p.as_str()).and_then(|r| r.strip_prefix('.')).is_some_and(|r| within(&format!(".{r}"))))
+                prefixes.iter().any(|p| {
+                    n == p
+                        || n.strip_prefix(p.as_str())
+                            .and_then(|r| r.strip_prefix('.'))
+                            .is_some_and(|r| within(&format!(".{r}")))
+                })
             };
             if hit {
                 names.push(n.to_string());
@@ -157,7 +182,9 @@ impl ParameterTable {
 
     /// Sets one parameter at run time, or says why not.
     pub fn set(&mut self, name: &str, value: Option<Value>) -> Result<Change, String> {
-        let Some(i) = self.decls.iter().position(|d| d.name == name) else { return Err(format!("parameter `{name}` is not declared")) };
+        let Some(i) = self.decls.iter().position(|d| d.name == name) else {
+            return Err(format!("parameter `{name}` is not declared"));
+        };
         let d = &self.decls[i];
         if d.fixed {
             return Err(format!("parameter `{name}` is read-only: it is {}", d.constraints));
@@ -206,7 +233,11 @@ mod tests {
 
     fn table() -> ParameterTable {
         let mut t = ParameterTable::default();
-        t.declare(Declaration::new("timeout", Value::Double(5.0), "s").settable().range(Range::Double { from: 1e-3, to: 3.2e7 }));
+        t.declare(
+            Declaration::new("timeout", Value::Double(5.0), "s")
+                .settable()
+                .range(Range::Double { from: 1e-3, to: 3.2e7 }),
+        );
         t.declare(Declaration::new("gains.beta", Value::Double(30.0), "β"));
         t.declare(Declaration::new("gains.ks", Value::Double(50.0), "ks"));
         t.declare(Declaration::new("player", Value::Integer(1), "i").fixed());
@@ -250,7 +281,12 @@ mod tests {
         assert!(t.set("timeout", None).unwrap_err().contains("undeclared"));
         assert!(t.set("nope", Some(Value::Bool(true))).unwrap_err().contains("not declared"));
         // All or none.
-        assert!(t.set_atomically(vec![("use_sim_time".into(), Some(Value::Bool(true))), ("player".into(), Some(Value::Integer(2)))]).is_err());
+        assert!(t
+            .set_atomically(vec![
+                ("use_sim_time".into(), Some(Value::Bool(true))),
+                ("player".into(), Some(Value::Integer(2)))
+            ])
+            .is_err());
         assert_eq!(t.get("use_sim_time"), Some(&Value::Bool(false)));
         assert_eq!(t.set_atomically(vec![("use_sim_time".into(), Some(Value::Bool(true)))]).unwrap().len(), 1);
     }

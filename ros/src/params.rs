@@ -186,7 +186,8 @@ fn c_integer(text: &str) -> Option<i64> {
 /// `strtod` consuming the whole text (decimal and exponent forms, `inf`, `nan`, and YAML's
 /// `.inf`/`.nan` spellings that rcl maps), or None. strtod's hexadecimal floats are not taken.
 fn c_double(text: &str) -> Option<f64> {
-    let yaml_special = [".nan", ".NaN", ".NAN", ".inf", ".Inf", ".INF", "+.inf", "+.Inf", "+.INF", "-.inf", "-.Inf", "-.INF"];
+    let yaml_special =
+        [".nan", ".NaN", ".NAN", ".inf", ".Inf", ".INF", "+.inf", "+.Inf", "+.INF", "-.inf", "-.Inf", "-.INF"];
     if yaml_special.contains(&text) {
         let v = if text.to_ascii_lowercase().contains("nan") { f64::NAN } else { f64::INFINITY };
         return Some(if text.starts_with('-') { -v } else { v });
@@ -194,7 +195,11 @@ fn c_double(text: &str) -> Option<f64> {
     let body = text.trim_start_matches(['+', '-']);
     let lower = body.to_ascii_lowercase();
     if ["inf", "infinity", "nan"].contains(&lower.as_str()) {
-        return text.parse::<f64>().ok().or(Some(if text.starts_with('-') { f64::NEG_INFINITY } else { f64::INFINITY }));
+        return text.parse::<f64>().ok().or(Some(if text.starts_with('-') {
+            f64::NEG_INFINITY
+        } else {
+            f64::INFINITY
+        }));
     }
     // Rust's float syntax is strtod's decimal syntax (digits, one point, optional exponent).
     if body.is_empty() || !body.starts_with(|c: char| c.is_ascii_digit() || c == '.') || text.len() - body.len() > 1 {
@@ -214,7 +219,9 @@ fn value_of(node: &Yaml, what: &str) -> Result<Value, ParamError> {
         Yaml::Seq(items, line) => {
             let values: Vec<Value> = items.iter().map(|i| value_of(i, what)).collect::<Result<_, _>>()?;
             let Some(first) = values.first() else {
-                return Err(ParamError(format!("line {line}: {what} is an empty sequence, which has no type (rcl refuses it too)")));
+                return Err(ParamError(format!(
+                    "line {line}: {what} is an empty sequence, which has no type (rcl refuses it too)"
+                )));
             };
             macro_rules! same {
                 ($variant:ident, $array:ident) => {{
@@ -257,7 +264,12 @@ pub fn parse_value(text: &str) -> Result<Value, ParamError> {
 /// Is `s` a valid parameter name: tokens of letters, digits and `_` separated by `.` (rcl's
 /// lexer also forbids a leading digit in a token).
 pub fn valid_param_name(s: &str) -> bool {
-    !s.is_empty() && s.split('.').all(|t| !t.is_empty() && !t.starts_with(|c: char| c.is_ascii_digit()) && t.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+    !s.is_empty()
+        && s.split('.').all(|t| {
+            !t.is_empty()
+                && !t.starts_with(|c: char| c.is_ascii_digit())
+                && t.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+        })
 }
 
 /// The overrides of a command line, in rcl's order: a list of node keys (fully qualified names,
@@ -300,33 +312,64 @@ impl Overrides {
     fn add_node_entries(&mut self, entries: &[(Yaml, Yaml)], prefix: &str, source: &str) -> Result<(), ParamError> {
         let err = |line: usize, m: String| ParamError(format!("{source}: line {line}: {m}"));
         for (k, v) in entries {
-            let Yaml::Scalar { text: key, line, .. } = k else { return Err(err(k.line(), "a key must be a name".into())) };
+            let Yaml::Scalar { text: key, line, .. } = k else {
+                return Err(err(k.line(), "a key must be a name".into()));
+            };
             if key == "ros__parameters" {
                 if prefix.is_empty() {
-                    return Err(err(*line, "`ros__parameters` needs a node name above it (use `/**` for every node)".into()));
+                    return Err(err(
+                        *line,
+                        "`ros__parameters` needs a node name above it (use `/**` for every node)".into(),
+                    ));
                 }
-                let Yaml::Map(params, _) = v else { return Err(err(v.line(), format!("`ros__parameters` of `{prefix}` must be a mapping of parameter names"))) };
+                let Yaml::Map(params, _) = v else {
+                    return Err(err(
+                        v.line(),
+                        format!("`ros__parameters` of `{prefix}` must be a mapping of parameter names"),
+                    ));
+                };
                 let node = prefix.to_string();
                 self.add_params(&node, params, "", source)?;
                 continue;
             }
             let node = format!("{prefix}/{}", key.trim_start_matches('/'));
             for tok in node.trim_start_matches('/').split('/') {
-                let ok =
-                    tok == "*" || tok == "**" || (!tok.is_empty() && !tok.starts_with(|c: char| c.is_ascii_digit()) && tok.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'));
+                let ok = tok == "*"
+                    || tok == "**"
+                    || (!tok.is_empty()
+                        && !tok.starts_with(|c: char| c.is_ascii_digit())
+                        && tok.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'));
                 if !ok {
-                    return Err(err(*line, format!("`{key}` is not a node name or namespace (tokens of letters, digits and _, or * and **)")));
+                    return Err(err(
+                        *line,
+                        format!(
+                            "`{key}` is not a node name or namespace (tokens of letters, digits and _, or * and **)"
+                        ),
+                    ));
                 }
             }
-            let Yaml::Map(children, _) = v else { return Err(err(v.line(), format!("`{key}` must map to `ros__parameters` (or to node names, as a namespace)"))) };
+            let Yaml::Map(children, _) = v else {
+                return Err(err(
+                    v.line(),
+                    format!("`{key}` must map to `ros__parameters` (or to node names, as a namespace)"),
+                ));
+            };
             self.add_node_entries(children, &node, source)?;
         }
         Ok(())
     }
 
-    fn add_params(&mut self, node: &str, params: &[(Yaml, Yaml)], prefix: &str, source: &str) -> Result<(), ParamError> {
+    fn add_params(
+        &mut self,
+        node: &str,
+        params: &[(Yaml, Yaml)],
+        prefix: &str,
+        source: &str,
+    ) -> Result<(), ParamError> {
         for (k, v) in params {
-            let Yaml::Scalar { text: key, line, .. } = k else { return Err(ParamError(format!("{source}: line {}: a parameter name must be a scalar", k.line()))) };
+            let Yaml::Scalar { text: key, line, .. } = k else {
+                return Err(ParamError(format!("{source}: line {}: a parameter name must be a scalar", k.line())));
+            };
             let name = if prefix.is_empty() { key.clone() } else { format!("{prefix}.{key}") };
             if !valid_param_name(&name) {
                 return Err(ParamError(format!("{source}: line {line}: `{name}` is not a valid parameter name")));
@@ -334,7 +377,8 @@ impl Overrides {
             match v {
                 Yaml::Map(children, _) => self.add_params(node, children, &name, source)?,
                 _ => {
-                    let value = value_of(v, &format!("parameter `{name}` of `{node}`")).map_err(|e| ParamError(format!("{source}: {}", e.0)))?;
+                    let value = value_of(v, &format!("parameter `{name}` of `{node}`"))
+                        .map_err(|e| ParamError(format!("{source}: {}", e.0)))?;
                     self.set(node, &name, value);
                 }
             }

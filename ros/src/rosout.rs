@@ -39,9 +39,16 @@ pub fn logger_name(fqn: &str) -> String {
 impl Rosout {
     /// Adds the `/rosout` publisher of a node (`fqn`), which publishes the logs of `player`
     /// (1-based) or, for `None`, of the process.
-    pub fn add_node(&self, ctx: &ros2_client::Context, node: &mut ros2_client::Node, fqn: &str, player: Option<u32>) -> Result<(), String> {
+    pub fn add_node(
+        &self,
+        ctx: &ros2_client::Context,
+        node: &mut ros2_client::Node,
+        fqn: &str,
+        player: Option<u32>,
+    ) -> Result<(), String> {
         let topic = ctx.get_rosout_topic();
-        let publisher = node.create_publisher::<Log>(&topic, None).map_err(|e| format!("publisher on /rosout: {e:?}"))?;
+        let publisher =
+            node.create_publisher::<Log>(&topic, None).map_err(|e| format!("publisher on /rosout: {e:?}"))?;
         self.sinks.lock().expect("rosout sinks").push(Sink { logger: logger_name(fqn), player, publisher });
         Ok(())
     }

@@ -64,8 +64,14 @@ impl ParameterServices {
             ($srv:literal) => {{
                 let full = args.remap(&format!("{fqn}/{}", $srv), NameKind::Service);
                 let name = Name::parse(&full).map_err(|e| format!("service name {full}: {e}"))?;
-                node.create_server(mapping, &name, &ServiceTypeName::new("rcl_interfaces", stringify_type($srv)), service_qos(), service_qos())
-                    .map_err(|e| format!("service {full}: {e:?}"))?
+                node.create_server(
+                    mapping,
+                    &name,
+                    &ServiceTypeName::new("rcl_interfaces", stringify_type($srv)),
+                    service_qos(),
+                    service_qos(),
+                )
+                .map_err(|e| format!("service {full}: {e:?}"))?
             }};
         }
         let list = server!("list_parameters");
@@ -75,7 +81,8 @@ impl ParameterServices {
         let set_atomically = server!("set_parameters_atomically");
         let describe = server!("describe_parameters");
         let topic = ctx.get_parameter_events_topic();
-        let events = node.create_publisher(&topic, None).map_err(|e| format!("publisher on /parameter_events: {e:?}"))?;
+        let events =
+            node.create_publisher(&topic, None).map_err(|e| format!("publisher on /parameter_events: {e:?}"))?;
         Ok(ParameterServices { node: fqn, list, get, get_types, set, set_atomically, describe, events })
     }
 
@@ -101,12 +108,17 @@ impl ParameterServices {
     /// Answers `req` from `table`; returns the changes a set made (already announced on
     /// `/parameter_events`), for the node to act on. A failed answer is returned as an error.
     pub fn answer(&self, table: &mut ParameterTable, req: Request) -> Result<Vec<Change>, String> {
-        let sent = |r: Result<(), ros2_client::WriteError<()>>| r.map_err(|e| format!("{}: answering a parameter request: {e:?}", self.node));
+        let sent = |r: Result<(), ros2_client::WriteError<()>>| {
+            r.map_err(|e| format!("{}: answering a parameter request: {e:?}", self.node))
+        };
         let mut changes = Vec::new();
         match req {
             Request::List(id, q) => {
                 let (names, prefixes) = table.list(&q.prefixes, q.depth);
-                sent(self.list.send_response(id, rcl::ListParametersResponse { result: rcl::ListParametersResult { names, prefixes } }))?;
+                sent(self.list.send_response(
+                    id,
+                    rcl::ListParametersResponse { result: rcl::ListParametersResult { names, prefixes } },
+                ))?;
             }
             Request::Get(id, q) => {
                 let values = q.names.iter().map(|n| raw_value(table.get(n))).collect();
@@ -134,7 +146,8 @@ impl ParameterServices {
                 sent(self.set.send_response(id, rcl::SetParametersResponse { results }))?;
             }
             Request::SetAtomically(id, q) => {
-                let values: Result<Vec<(String, Option<Value>)>, String> = q.parameter.iter().map(|p| from_raw(&p.value).map(|v| (p.name.clone(), v))).collect();
+                let values: Result<Vec<(String, Option<Value>)>, String> =
+                    q.parameter.iter().map(|p| from_raw(&p.value).map(|v| (p.name.clone(), v))).collect();
                 let result = match values.and_then(|v| table.set_atomically(v)) {
                     Ok(c) => {
                         changes = c;
@@ -155,7 +168,10 @@ impl ParameterServices {
     /// Announces the declared parameters on `/parameter_events` (rclcpp does so when a node
     /// declares them).
     pub fn announce_declared(&self, table: &ParameterTable) {
-        let all: Vec<Change> = table.names().map(|n| Change { name: n.to_string(), value: table.get(n).expect("listed").clone() }).collect();
+        let all: Vec<Change> = table
+            .names()
+            .map(|n| Change { name: n.to_string(), value: table.get(n).expect("listed").clone() })
+            .collect();
         self.announce(all, &[]);
     }
 
@@ -242,8 +258,12 @@ fn descriptor(name: &str, d: Option<&Declaration>) -> raw::ParameterDescriptor {
         };
     };
     let (floating_point_range, integer_range) = match d.range {
-        Some(Range::Double { from, to }) => (vec![raw::FloatingPointRange { from_value: from, to_value: to, step: 0.0 }], Vec::new()),
-        Some(Range::Integer { from, to }) => (Vec::new(), vec![raw::IntegerRange { from_value: from, to_value: to, step: 0 }]),
+        Some(Range::Double { from, to }) => {
+            (vec![raw::FloatingPointRange { from_value: from, to_value: to, step: 0.0 }], Vec::new())
+        }
+        Some(Range::Integer { from, to }) => {
+            (Vec::new(), vec![raw::IntegerRange { from_value: from, to_value: to, step: 0 }])
+        }
         None => (Vec::new(), Vec::new()),
     };
     raw::ParameterDescriptor {

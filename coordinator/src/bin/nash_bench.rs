@@ -91,8 +91,12 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.what {
         What::InProcess { scenarios, repeats } => in_process_bench(&scenarios, repeats.max(1)),
-        What::Distributed { scenarios, horizon, domain_id, pings, qos } => distributed_bench(&scenarios, horizon, domain_id, pings, &qos),
-        What::Scale { players, per_process, round_budget, domain_id } => scale_bench(&players, &per_process, round_budget, domain_id),
+        What::Distributed { scenarios, horizon, domain_id, pings, qos } => {
+            distributed_bench(&scenarios, horizon, domain_id, pings, &qos)
+        }
+        What::Scale { players, per_process, round_budget, domain_id } => {
+            scale_bench(&players, &per_process, round_budget, domain_id)
+        }
         What::Pong { domain_id } => pong(domain_id),
     };
     match r {
@@ -185,13 +189,23 @@ fn measure(s: &Scenario, repeats: usize) -> anyhow::Result<InProcessFigures> {
 
 fn in_process_bench(dir: &std::path::Path, repeats: usize) -> anyhow::Result<()> {
     println!("in-process RK4 steps per second on one core (median of {repeats}; by wall time, and by the thread's CPU time, which other load disturbs less)");
-    println!("{:<22} {:>8} {:>10} {:>14} {:>14} {:>12}", "case", "players", "steps", "steps/s wall", "steps/s CPU", "allocs/step");
+    println!(
+        "{:<22} {:>8} {:>10} {:>14} {:>14} {:>12}",
+        "case", "players", "steps", "steps/s wall", "steps/s CPU", "allocs/step"
+    );
     let row = |s: &Scenario, f: &InProcessFigures| {
         let cpu = f.cpu.map_or("-".to_string(), |c| format!("{c:.0}"));
         let allocations = f.allocations_per_step.map_or("-".to_string(), |a| format!("{a}"));
-        format!("{:<22} {:>8} {:>10} {:>14.0} {:>14} {:>12}", s.name, s.players, s.integration.steps, f.wall, cpu, allocations)
+        format!(
+            "{:<22} {:>8} {:>10} {:>14.0} {:>14} {:>12}",
+            s.name, s.players, s.integration.steps, f.wall, cpu, allocations
+        )
     };
-    let mut names: Vec<_> = std::fs::read_dir(dir)?.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "yaml")).collect();
+    let mut names: Vec<_> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
+        .collect();
     names.sort();
     for p in names {
         let s = Scenario::load(&p)?;
@@ -263,7 +277,12 @@ fn reap(pid: u32) -> Option<(i32, ProcessUsage)> {
     }
     let code = if libc::WIFEXITED(status) { libc::WEXITSTATUS(status) } else { 128 + libc::WTERMSIG(status) };
     let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    let usage = ProcessUsage { peak_rss_kb: ru.ru_maxrss as u64, cpu: secs(ru.ru_utime) + secs(ru.ru_stime), switches: (ru.ru_nvcsw + ru.ru_nivcsw) as u64, cpu_running: 0.0 };
+    let usage = ProcessUsage {
+        peak_rss_kb: ru.ru_maxrss as u64,
+        cpu: secs(ru.ru_utime) + secs(ru.ru_stime),
+        switches: (ru.ru_nvcsw + ru.ru_nivcsw) as u64,
+        cpu_running: 0.0,
+    };
     Some((code, usage))
 }
 
@@ -313,14 +332,33 @@ impl Drop for Children {
 /// instants of "waiting for" and "all players present" give the start-up, and at the second the
 /// CPU of every process and the UDP count are read, so that the running phase can be told from
 /// the start-up. Each process's peak RSS, CPU and context switches come from `wait4`.
-fn distributed_run(scenario: &std::path::Path, agents: &[String], domain: u16, out: &std::path::Path, qos: nash_msgs::RoundReliability) -> anyhow::Result<RunFigures> {
+fn distributed_run(
+    scenario: &std::path::Path,
+    agents: &[String],
+    domain: u16,
+    out: &std::path::Path,
+    qos: nash_msgs::RoundReliability,
+) -> anyhow::Result<RunFigures> {
     use std::io::BufRead;
     use std::process::{Command, Stdio};
-    let env = [("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"), ("NASH_ROUND_QOS", qos.env_value()), ("RUST_LOG", "info,rustdds=error,ros2_client=error")];
+    let env = [
+        ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+        ("NASH_ROUND_QOS", qos.env_value()),
+        ("RUST_LOG", "info,rustdds=error,ros2_client=error"),
+    ];
     let started = std::time::Instant::now();
     let udp0 = udp_out_datagrams().unwrap_or(0);
     let mut coord = Command::new(sibling("nash_coordinator")?)
-        .args(["--scenario", scenario.to_str().unwrap(), "--out", out.to_str().unwrap(), "--domain-id", &domain.to_string(), "--quiet", "--no-plots"])
+        .args([
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--domain-id",
+            &domain.to_string(),
+            "--quiet",
+            "--no-plots",
+        ])
         .envs(env)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -371,18 +409,37 @@ fn distributed_run(scenario: &std::path::Path, agents: &[String], domain: u16, o
         }
         if usage[0].is_some() {
             let since = *coordinator_done.get_or_insert_with(std::time::Instant::now);
-            anyhow::ensure!(since.elapsed() < std::time::Duration::from_secs(30), "players still running 30 s after the coordinator of {} ended", scenario.display());
+            anyhow::ensure!(
+                since.elapsed() < std::time::Duration::from_secs(30),
+                "players still running 30 s after the coordinator of {} ended",
+                scenario.display()
+            );
         }
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
     let datagrams_end = udp_out_datagrams().unwrap_or(0);
     let (ready, at_join, tail) = reader.join().expect("log reader");
     let (code, _) = usage[0].expect("reaped");
-    anyhow::ensure!(code == 0, "the distributed run of {} failed (exit {code}); the coordinator's last lines:\n{}", scenario.display(), tail.join("\n"));
-    let failed: Vec<_> = usage.iter().skip(1).zip(agents).filter(|(u, _)| u.is_some_and(|u| u.0 != 0)).map(|(_, a)| a.clone()).collect();
-    anyhow::ensure!(failed.is_empty(), "the nash_agent of players {failed:?} failed in the run of {}", scenario.display());
-    let (joined, cpu_at_join, udp_at_join) = at_join.ok_or_else(|| anyhow::anyhow!("the coordinator never said that all players were present"))?;
-    let usage = usage.iter().zip(&cpu_at_join).map(|(u, &c)| ProcessUsage { cpu_running: (u.unwrap().1.cpu - c).max(0.0), ..u.unwrap().1 }).collect();
+    anyhow::ensure!(
+        code == 0,
+        "the distributed run of {} failed (exit {code}); the coordinator's last lines:\n{}",
+        scenario.display(),
+        tail.join("\n")
+    );
+    let failed: Vec<_> =
+        usage.iter().skip(1).zip(agents).filter(|(u, _)| u.is_some_and(|u| u.0 != 0)).map(|(_, a)| a.clone()).collect();
+    anyhow::ensure!(
+        failed.is_empty(),
+        "the nash_agent of players {failed:?} failed in the run of {}",
+        scenario.display()
+    );
+    let (joined, cpu_at_join, udp_at_join) =
+        at_join.ok_or_else(|| anyhow::anyhow!("the coordinator never said that all players were present"))?;
+    let usage = usage
+        .iter()
+        .zip(&cpu_at_join)
+        .map(|(u, &c)| ProcessUsage { cpu_running: (u.unwrap().1.cpu - c).max(0.0), ..u.unwrap().1 })
+        .collect();
     Ok(RunFigures {
         summary: serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?,
         usage,
@@ -410,20 +467,48 @@ fn distributed_bench(dir: &std::path::Path, horizon: f64, domain: u16, pings: us
         println!("ping-pong between two nodes ({}, loopback, {pings} round trips): median {:.1} µs, p10 {:.1} µs, p90 {:.1} µs", k.env_value(), r.0, r.1, r.2);
         rtt.push(r.0);
     }
-    println!("distributed lockstep, 5 players, horizon {horizon} s; peak RSS of the coordinator and of the largest player");
+    println!(
+        "distributed lockstep, 5 players, horizon {horizon} s; peak RSS of the coordinator and of the largest player"
+    );
     println!("and, per round, the CPU time of all six processes, their context switches and the UDP datagrams sent (start-up included)");
     println!(
         "{:<20} {:>11} {:>7} {:>9} {:>8} {:>9} {:>7} {:>7} {:>9} {:>10} {:>9} {:>9} {:>9}",
-        "case", "qos", "rounds", "rounds/s", "steps/s", "µs/round", "× RTT", "resent", "coord MB", "player MB", "CPU µs/r", "switch/r", "UDP/r"
+        "case",
+        "qos",
+        "rounds",
+        "rounds/s",
+        "steps/s",
+        "µs/round",
+        "× RTT",
+        "resent",
+        "coord MB",
+        "player MB",
+        "CPU µs/r",
+        "switch/r",
+        "UDP/r"
     );
-    let mut names: Vec<_> = std::fs::read_dir(dir)?.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "yaml")).collect();
+    let mut names: Vec<_> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
+        .collect();
     names.sort();
     let mut rates = vec![Vec::new(); kinds.len()];
     let mut rss_players = Vec::new();
     for p in names {
         let text = std::fs::read_to_string(&p)?;
         let short: String =
-            text.lines().map(|l| if l.trim_start().starts_with("horizon:") { format!("  horizon: {horizon}") } else { l.to_string() }).collect::<Vec<_>>().join("\n") + "\n";
+            text.lines()
+                .map(|l| {
+                    if l.trim_start().starts_with("horizon:") {
+                        format!("  horizon: {horizon}")
+                    } else {
+                        l.to_string()
+                    }
+                })
+                .collect::<Vec<_>>()
+                .join("\n")
+                + "\n";
         let s = Scenario::from_yaml(&short, &p.display().to_string())?;
         let file = tmp.join(p.file_name().unwrap());
         std::fs::write(&file, &short)?;
@@ -458,9 +543,18 @@ fn distributed_bench(dir: &std::path::Path, horizon: f64, domain: u16, pings: us
     }
     for (q, &k) in kinds.iter().enumerate() {
         let m = median(rates[q].clone());
-        println!("median over the cases, {}: {m:.0} rounds/s ({:.1} µs per round = {:.1} × the ping-pong RTT)", k.env_value(), 1e6 / m, 1e6 / m / rtt[q]);
+        println!(
+            "median over the cases, {}: {m:.0} rounds/s ({:.1} µs per round = {:.1} × the ping-pong RTT)",
+            k.env_value(),
+            1e6 / m,
+            1e6 / m / rtt[q]
+        );
     }
-    println!("peak RSS of a player: median {:.1} MB, max {:.1} MB", median(rss_players.clone()), rss_players.iter().copied().fold(0.0, f64::max));
+    println!(
+        "peak RSS of a player: median {:.1} MB, max {:.1} MB",
+        median(rss_players.clone()),
+        rss_players.iter().copied().fold(0.0, f64::max)
+    );
     let _ = std::fs::remove_dir_all(&tmp);
     Ok(())
 }
@@ -521,13 +615,22 @@ fn scale_bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) 
         // The reference, and the arithmetic alone.
         let local = tmp.join(format!("ring{n}_in_process"));
         let st = std::process::Command::new(sibling("nash_coordinator")?)
-            .args(["--scenario", file.to_str().unwrap(), "--in-process", "--quiet", "--no-plots", "--out", local.to_str().unwrap()])
+            .args([
+                "--scenario",
+                file.to_str().unwrap(),
+                "--in-process",
+                "--quiet",
+                "--no-plots",
+                "--out",
+                local.to_str().unwrap(),
+            ])
             .stdout(std::process::Stdio::null())
             .status()?;
         anyhow::ensure!(st.success(), "the in-process run of ring{n} failed");
         let reference = std::fs::read(local.join("trajectory.csv"))?;
         let inproc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(local.join("summary.json"))?)?;
-        let inproc_us = inproc["wall_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6 / (4.0 * inproc["steps"].as_f64().unwrap_or(f64::NAN));
+        let inproc_us = inproc["wall_seconds"].as_f64().unwrap_or(f64::NAN) * 1e6
+            / (4.0 * inproc["steps"].as_f64().unwrap_or(f64::NAN));
         last.clear();
         for (q, &k) in per_process.iter().enumerate() {
             let k = k.min(n);
@@ -606,8 +709,20 @@ fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> any
     let r = rt.block_on(async {
         let (ctx, names) = bench_names(domain)?;
         let mut node = nash_msgs::new_node(&ctx, "/nash_bench", "ping").map_err(anyhow::Error::msg)?;
-        let ping = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(1)?, Estimates::type_name(), nash_msgs::Traffic::Round).map_err(anyhow::Error::msg)?;
-        let pong = nash_msgs::subscription::<Estimates>(&mut node, &names.estimates(2)?, Estimates::type_name(), nash_msgs::Traffic::Round).map_err(anyhow::Error::msg)?;
+        let ping = nash_msgs::publisher::<Estimates>(
+            &mut node,
+            &names.estimates(1)?,
+            Estimates::type_name(),
+            nash_msgs::Traffic::Round,
+        )
+        .map_err(anyhow::Error::msg)?;
+        let pong = nash_msgs::subscription::<Estimates>(
+            &mut node,
+            &names.estimates(2)?,
+            Estimates::type_name(),
+            nash_msgs::Traffic::Round,
+        )
+        .map_err(anyhow::Error::msg)?;
         let mut stream = pong.async_stream().boxed();
         let warm = 200;
         let mut rtts = Vec::with_capacity(count);
@@ -615,7 +730,15 @@ fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> any
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
         while rtts.len() < count {
             anyhow::ensure!(std::time::Instant::now() < deadline, "ping-pong did not finish within 60 s");
-            let msg = Estimates { run_id: "bench".into(), player: 1, step: k, stage: 0, action: vec![0.5; 2], estimates: vec![0.25; 10], stamp: 0.0 };
+            let msg = Estimates {
+                run_id: "bench".into(),
+                player: 1,
+                step: k,
+                stage: 0,
+                action: vec![0.5; 2],
+                estimates: vec![0.25; 10],
+                stamp: 0.0,
+            };
             let t0 = std::time::Instant::now();
             let _ = ping.publish(msg);
             // Wait for the echo of k (at start-up, until the endpoints match, resend every 20 ms).
@@ -625,7 +748,15 @@ fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> any
                     Ok(Some(_)) => continue,
                     Ok(None) => anyhow::bail!("pong stream ended"),
                     Err(_) => {
-                        let _ = ping.publish(Estimates { run_id: "bench".into(), player: 1, step: k, stage: 0, action: vec![0.5; 2], estimates: vec![0.25; 10], stamp: 0.0 });
+                        let _ = ping.publish(Estimates {
+                            run_id: "bench".into(),
+                            player: 1,
+                            step: k,
+                            stage: 0,
+                            action: vec![0.5; 2],
+                            estimates: vec![0.25; 10],
+                            stamp: 0.0,
+                        });
                     }
                 }
             }
@@ -635,7 +766,15 @@ fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> any
             }
             k += 1;
         }
-        let _ = ping.publish(Estimates { run_id: "bench".into(), player: 1, step: u64::MAX, stage: 0, action: vec![], estimates: vec![], stamp: 0.0 });
+        let _ = ping.publish(Estimates {
+            run_id: "bench".into(),
+            player: 1,
+            step: u64::MAX,
+            stage: 0,
+            action: vec![],
+            estimates: vec![],
+            stamp: 0.0,
+        });
         tokio::time::sleep(std::time::Duration::from_millis(100)).await;
         rtts.sort_by(|a, b| a.total_cmp(b));
         let q = |f: f64| rtts[((rtts.len() - 1) as f64 * f) as usize];
@@ -654,8 +793,20 @@ fn pong(domain: u16) -> anyhow::Result<()> {
     rt.block_on(async {
         let (ctx, names) = bench_names(domain)?;
         let mut node = nash_msgs::new_node(&ctx, "/nash_bench", "pong").map_err(anyhow::Error::msg)?;
-        let sub = nash_msgs::subscription::<Estimates>(&mut node, &names.estimates(1)?, Estimates::type_name(), nash_msgs::Traffic::Round).map_err(anyhow::Error::msg)?;
-        let echo = nash_msgs::publisher::<Estimates>(&mut node, &names.estimates(2)?, Estimates::type_name(), nash_msgs::Traffic::Round).map_err(anyhow::Error::msg)?;
+        let sub = nash_msgs::subscription::<Estimates>(
+            &mut node,
+            &names.estimates(1)?,
+            Estimates::type_name(),
+            nash_msgs::Traffic::Round,
+        )
+        .map_err(anyhow::Error::msg)?;
+        let echo = nash_msgs::publisher::<Estimates>(
+            &mut node,
+            &names.estimates(2)?,
+            Estimates::type_name(),
+            nash_msgs::Traffic::Round,
+        )
+        .map_err(anyhow::Error::msg)?;
         let mut stream = sub.async_stream().boxed();
         let end = tokio::time::sleep(std::time::Duration::from_secs(120));
         tokio::pin!(end);

@@ -37,7 +37,10 @@ enum Observer {
 }
 
 #[derive(Debug, Parser)]
-#[command(name = "nash_generate", about = "Writes a generated scenario: N players on a ring, a random connected graph or a grid")]
+#[command(
+    name = "nash_generate",
+    about = "Writes a generated scenario: N players on a ring, a random connected graph or a grid"
+)]
 struct Cli {
     /// N, the number of players.
     #[arg(long)]
@@ -71,7 +74,13 @@ struct Cli {
 /// The game the arguments describe; a misplaced option is refused rather than ignored.
 fn spec(cli: &Cli) -> Result<GameSpec, String> {
     let n = cli.players;
-    let only = |name: &str, set: bool, kind: &str| if set { Err(format!("--{name} applies to --graph {kind} only")) } else { Ok(()) };
+    let only = |name: &str, set: bool, kind: &str| {
+        if set {
+            Err(format!("--{name} applies to --graph {kind} only"))
+        } else {
+            Ok(())
+        }
+    };
     let topology = match cli.graph {
         Graph::Ring => {
             only("seed", cli.seed.is_some(), "random")?;
@@ -121,7 +130,13 @@ fn main() -> ExitCode {
 fn write(cli: &Cli, spec: &GameSpec) -> Result<()> {
     let yaml = spec.scenario_yaml()?;
     let edges = spec.edges()?.len();
-    let what = format!("{}: {} players, {edges} edges (mean degree {:.1}), dim {}", spec.name(), spec.players, 2.0 * edges as f64 / spec.players as f64, spec.dim);
+    let what = format!(
+        "{}: {} players, {edges} edges (mean degree {:.1}), dim {}",
+        spec.name(),
+        spec.players,
+        2.0 * edges as f64 / spec.players as f64,
+        spec.dim
+    );
     match &cli.out {
         None => {
             Scenario::from_yaml(&yaml, &spec.name()).context("the generated scenario does not load")?;

@@ -41,24 +41,39 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     let params: Vec<Param> = cli.params.iter().map(|p| Param::parse(p)).collect::<Result<_, _>>()?;
-    let text = std::fs::read_to_string(&cli.scenario).with_context(|| format!("{}: cannot read the scenario", cli.scenario.display()))?;
+    let text = std::fs::read_to_string(&cli.scenario)
+        .with_context(|| format!("{}: cannot read the scenario", cli.scenario.display()))?;
     // Check the metric against a summary's fields before running the grid.
     let base = nash_agent::Scenario::from_yaml(&text, &cli.scenario.display().to_string())?;
     let probe = nash_coordinator::Recorder::new(&base, base.initial_action.clone());
-    let dummy_ne = nash_agent::NashEquilibrium { x: base.initial_action.clone(), residual: 0.0, iterations: 0, monotonicity: 0.0, strongly_monotone: false };
+    let dummy_ne = nash_agent::NashEquilibrium {
+        x: base.initial_action.clone(),
+        residual: 0.0,
+        iterations: 0,
+        monotonicity: 0.0,
+        strongly_monotone: false,
+    };
     let known = sweep::numeric_metrics(&probe.summary(&base, "probe", 1.0, &dummy_ne));
     if !known.contains(&cli.metric) {
         return Err(SweepError::Metric { name: cli.metric.clone(), known: known.join(", ") }.into());
     }
     let threads = cli.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let points: usize = params.iter().map(|p| p.values.len()).product();
-    println!("sweeping {} over {points} points on {threads} threads", params.iter().map(|p| p.path.as_str()).collect::<Vec<_>>().join(" × "));
+    println!(
+        "sweeping {} over {points} points on {threads} threads",
+        params.iter().map(|p| p.path.as_str()).collect::<Vec<_>>().join(" × ")
+    );
     let start = std::time::Instant::now();
     let rows = sweep::run(&text, &cli.scenario.display().to_string(), &params, threads)?;
     std::fs::create_dir_all(&cli.out).with_context(|| format!("creating {}", cli.out.display()))?;
     let csv = cli.out.join("sweep.csv");
     sweep::write_csv(&csv, &params, &rows, &cli.metric).with_context(|| format!("writing {}", csv.display()))?;
-    let title = format!("{}: {} against {}", base.name, nash_coordinator::plot::metric_label(&cli.metric), nash_coordinator::plot::parameter_label(&params[0].path));
+    let title = format!(
+        "{}: {} against {}",
+        base.name,
+        nash_coordinator::plot::metric_label(&cli.metric),
+        nash_coordinator::plot::parameter_label(&params[0].path)
+    );
     let figs = nash_coordinator::plot::write_sweep_figure(&params, &rows, &cli.metric, &title, &cli.out)?;
     for r in &rows {
         let pt: Vec<String> = params.iter().zip(&r.point).map(|(p, v)| format!("{} = {v}", p.path)).collect();
@@ -69,6 +84,11 @@ fn run(cli: Cli) -> Result<()> {
     }
     let secs = start.elapsed().as_secs_f64();
     let failed = rows.iter().filter(|r| r.summary.failure.is_some()).count();
-    println!("{points} runs in {secs:.1} s ({:.1} cases/s); {failed} failed; wrote {} and {}", points as f64 / secs.max(1e-9), csv.display(), figs[0].display());
+    println!(
+        "{points} runs in {secs:.1} s ({:.1} cases/s); {failed} failed; wrote {} and {}",
+        points as f64 / secs.max(1e-9),
+        csv.display(),
+        figs[0].display()
+    );
     Ok(())
 }

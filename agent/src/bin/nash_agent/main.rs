@@ -65,7 +65,9 @@ pub struct Players(pub Vec<usize>);
 fn parse_players(s: &str) -> Result<Players, String> {
     let mut out: Vec<usize> = Vec::new();
     for part in s.split(',') {
-        let num = |x: &str| x.trim().parse::<usize>().map_err(|_| format!("`{x}` is not a player number (use 3, 1-10 or 1,4,7)"));
+        let num = |x: &str| {
+            x.trim().parse::<usize>().map_err(|_| format!("`{x}` is not a player number (use 3, 1-10 or 1,4,7)"))
+        };
         let (a, b) = match part.split_once('-') {
             Some((a, b)) => (num(a)?, num(b)?),
             None => (num(part)?, num(part)?),
@@ -112,13 +114,22 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
         ));
     }
     // The nodes' names follow from the command line alone; logging needs them (their logger names).
-    let node_args: Vec<nash_ros::NodeArgs> = cli.player.0.iter().map(|&p| ros.for_node(nash_msgs::DEFAULT_NAMESPACE, &nash_msgs::Names::player_node(p))).collect();
+    let node_args: Vec<nash_ros::NodeArgs> = cli
+        .player
+        .0
+        .iter()
+        .map(|&p| ros.for_node(nash_msgs::DEFAULT_NAMESPACE, &nash_msgs::Names::player_node(p)))
+        .collect();
     let loggers: Vec<String> = node_args.iter().map(|n| nash_ros::rosout::logger_name(&n.fqn())).collect();
     let rosout = nash_ros::init_logging(&ros, &loggers);
 
     let scenario = nash_agent::Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
     if let Some(&p) = cli.player.0.iter().find(|&&p| p < 1 || p > scenario.players) {
-        return usage(format!("--player {p}: out of range (the scenario {} has players 1..={})", cli.scenario.display(), scenario.players));
+        return usage(format!(
+            "--player {p}: out of range (the scenario {} has players 1..={})",
+            cli.scenario.display(),
+            scenario.players
+        ));
     }
     for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {
         // At most a year: beyond, instants overflow.
@@ -134,12 +145,21 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
         let fqn = args.fqn();
         let names = nash_msgs::Names::new(&args.namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?;
         let mut spec = scenario.player_spec(p - 1);
-        let mut table = params::declare(&spec, &cli.scenario.display().to_string(), &scenario.hash, cli.timeout, cli.startup_timeout, cli.run_id.as_deref());
+        let mut table = params::declare(
+            &spec,
+            &cli.scenario.display().to_string(),
+            &scenario.hash,
+            cli.timeout,
+            cli.startup_timeout,
+            cli.run_id.as_deref(),
+        );
         match table.apply_overrides(&fqn, &ros.overrides) {
             Err(e) => return usage(e.to_string()),
             Ok(unused) => {
                 for (name, key) in unused.iter().filter(|(_, key)| !key.contains('*')) {
-                    tracing::warn!("node {fqn}: no parameter `{name}` (override from `{key}` ignored, as rclcpp ignores it)");
+                    tracing::warn!(
+                        "node {fqn}: no parameter `{name}` (override from `{key}` ignored, as rclcpp ignores it)"
+                    );
                 }
             }
         }
@@ -159,7 +179,8 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
         }
     }
 
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
+    let rt =
+        tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let config = node::Config { hosted, hash, domain, network, rosout };
     let outcome = match cli.mode {
         Mode::Lockstep => rt.block_on(node::run(config))?,

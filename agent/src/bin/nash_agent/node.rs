@@ -71,21 +71,46 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
         let fq_name = a.fqn();
         let topic = |n| a.topic(&name(n)?).map_err(|e| anyhow!(e));
         let mut node = nash_msgs::new_node(&ctx, &a.namespace, &a.name).map_err(|e| anyhow!(e))?;
-        let (est_topic, ctl_topic, join_topic) = (topic(h.names.estimates(i + 1))?, topic(h.names.control(i + 1))?, topic(h.names.join())?);
-        let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
-        let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
-        let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
-        let sub_meas =
-            nash_msgs::subscription::<Measurement>(&mut node, &topic(h.names.measured_action(i + 1))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        let (est_topic, ctl_topic, join_topic) =
+            (topic(h.names.estimates(i + 1))?, topic(h.names.control(i + 1))?, topic(h.names.join())?);
+        let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round)
+            .map_err(|e| anyhow!(e))?;
+        let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round)
+            .map_err(|e| anyhow!(e))?;
+        let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join)
+            .map_err(|e| anyhow!(e))?;
+        let sub_meas = nash_msgs::subscription::<Measurement>(
+            &mut node,
+            &topic(h.names.measured_action(i + 1))?,
+            Measurement::type_name(),
+            Traffic::Round,
+        )
+        .map_err(|e| anyhow!(e))?;
         if sub_status.is_none() {
             // One reader of the status for the whole process: every hosted player gets each status.
-            sub_status = Some(nash_msgs::subscription::<RunStatus>(&mut node, &topic(h.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
+            sub_status = Some(
+                nash_msgs::subscription::<RunStatus>(
+                    &mut node,
+                    &topic(h.names.status())?,
+                    RunStatus::type_name(),
+                    Traffic::Status,
+                )
+                .map_err(|e| anyhow!(e))?,
+            );
         }
         let neighbours: Vec<usize> = spec.neighbours.iter().map(|&(k, _)| k).collect();
         let mut sub_neigh = Vec::new();
         for &k in &neighbours {
-            sub_neigh
-                .push((k, nash_msgs::subscription::<Estimates>(&mut node, &topic(h.names.estimates(k + 1))?, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?));
+            sub_neigh.push((
+                k,
+                nash_msgs::subscription::<Estimates>(
+                    &mut node,
+                    &topic(h.names.estimates(k + 1))?,
+                    Estimates::type_name(),
+                    Traffic::Round,
+                )
+                .map_err(|e| anyhow!(e))?,
+            ));
         }
         let params = ParameterServices::create(&ctx, &mut node, a).map_err(|e| anyhow!(e))?;
         params.announce_declared(&h.table);
@@ -100,7 +125,17 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
             join_interval: Duration::from_millis(200),
         };
         machines.push(PlayerProtocol::new(spec, pcfg, Instant::now()));
-        ends.push(Endpoints { est_topic, ctl_topic, join_topic, pub_est, pub_ctl, pub_join, sub_meas, sub_neigh, params });
+        ends.push(Endpoints {
+            est_topic,
+            ctl_topic,
+            join_topic,
+            pub_est,
+            pub_ctl,
+            pub_join,
+            sub_meas,
+            sub_neigh,
+            params,
+        });
         tables.push(h.table);
         nodes.push(node);
     }
@@ -108,10 +143,15 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
     let sub_status = sub_status.expect("at least one player");
 
-    let mut meas_stream = select_all(ends.iter().enumerate().map(|(h, e)| e.sub_meas.async_stream().map(move |r| (h, r)).boxed()));
+    let mut meas_stream =
+        select_all(ends.iter().enumerate().map(|(h, e)| e.sub_meas.async_stream().map(move |r| (h, r)).boxed()));
     let mut status_stream = sub_status.async_stream().boxed();
-    let mut neigh_stream = select_all(ends.iter().enumerate().flat_map(|(h, e)| e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())));
-    let mut param_stream = select_all(ends.iter().enumerate().map(|(h, e)| e.params.requests().map(move |r| (h, r)).boxed()));
+    let mut neigh_stream =
+        select_all(ends.iter().enumerate().flat_map(|(h, e)| {
+            e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())
+        }));
+    let mut param_stream =
+        select_all(ends.iter().enumerate().map(|(h, e)| e.params.requests().map(move |r| (h, r)).boxed()));
     let mut pub_errors = nash_msgs::PublishErrors::default();
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -123,7 +163,10 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
     // received each other's estimates), so the shell hands them over itself, and still publishes
     // them on DDS for everybody else.
     let hosted: Vec<usize> = machines.iter().map(|m| m.player_number() as usize - 1).collect();
-    let local_readers: Vec<Vec<usize>> = hosted.iter().map(|&i| (0..ends.len()).filter(|&h| ends[h].sub_neigh.iter().any(|(k, _)| *k == i)).collect()).collect();
+    let local_readers: Vec<Vec<usize>> = hosted
+        .iter()
+        .map(|&i| (0..ends.len()).filter(|&h| ends[h].sub_neigh.iter().any(|(k, _)| *k == i)).collect())
+        .collect();
     let interrupted = loop {
         loop {
             let mut local: Vec<(usize, Estimates)> = Vec::new();

@@ -12,41 +12,133 @@ use nash_ros::{Declaration, ParameterTable, Range, Value};
 pub const SECONDS: Range = Range::Double { from: 1e-3, to: 3.2e7 };
 
 /// The parameters of player `spec` before overrides.
-pub fn declare(spec: &PlayerSpec, scenario: &str, hash: &str, timeout: f64, startup_timeout: f64, run_id: Option<&str>) -> ParameterTable {
+pub fn declare(
+    spec: &PlayerSpec,
+    scenario: &str,
+    hash: &str,
+    timeout: f64,
+    startup_timeout: f64,
+    run_id: Option<&str>,
+) -> ParameterTable {
     let mut t = ParameterTable::default();
     let d = |t: &mut ParameterTable, x: Declaration| t.declare(x);
-    d(&mut t, Declaration::new("player", Value::Integer(spec.index as i64 + 1), "this node's player i (1-based)").fixed());
-    d(&mut t, Declaration::new("scenario", Value::String(scenario.into()), "the scenario file (the coordinator's, byte for byte)").fixed());
-    d(&mut t, Declaration::new("scenario_hash", Value::String(hash.into()), "SHA-256 of the scenario file, confirmed to the coordinator").fixed());
+    d(
+        &mut t,
+        Declaration::new("player", Value::Integer(spec.index as i64 + 1), "this node's player i (1-based)").fixed(),
+    );
+    d(
+        &mut t,
+        Declaration::new(
+            "scenario",
+            Value::String(scenario.into()),
+            "the scenario file (the coordinator's, byte for byte)",
+        )
+        .fixed(),
+    );
+    d(
+        &mut t,
+        Declaration::new(
+            "scenario_hash",
+            Value::String(hash.into()),
+            "SHA-256 of the scenario file, confirmed to the coordinator",
+        )
+        .fixed(),
+    );
     let (observer, gains): (&str, Vec<(&str, f64, &str)>) = match spec.gains {
-        ObserverGains::Pi { sigma, k1, k2 } => {
-            ("pi", vec![("sigma", sigma, "σ of the PI observer (eq9)"), ("k1", k1, "k_i1 (eq9: k̄_i1 = σ k_i1)"), ("k2", k2, "k_i2 (eq9: k̄_i2 = σ² k_i2)")])
-        }
-        ObserverGains::Rise { ks, c, beta } => ("rise", vec![("ks", ks, "k_i^s of the RISE observer (eq12)"), ("c", c, "c_i (eq12)"), ("beta", beta, "β_i (eq12)")]),
+        ObserverGains::Pi { sigma, k1, k2 } => (
+            "pi",
+            vec![
+                ("sigma", sigma, "σ of the PI observer (eq9)"),
+                ("k1", k1, "k_i1 (eq9: k̄_i1 = σ k_i1)"),
+                ("k2", k2, "k_i2 (eq9: k̄_i2 = σ² k_i2)"),
+            ],
+        ),
+        ObserverGains::Rise { ks, c, beta } => (
+            "rise",
+            vec![("ks", ks, "k_i^s of the RISE observer (eq12)"), ("c", c, "c_i (eq12)"), ("beta", beta, "β_i (eq12)")],
+        ),
         ObserverGains::Gradient => ("gradient", vec![]),
     };
-    d(&mut t, Declaration::new("observer", Value::String(observer.into()), "pi (eq8-9), rise (eq11-12) or gradient (no observer)").fixed());
+    d(
+        &mut t,
+        Declaration::new(
+            "observer",
+            Value::String(observer.into()),
+            "pi (eq8-9), rise (eq11-12) or gradient (no observer)",
+        )
+        .fixed(),
+    );
     for (name, v, what) in gains {
-        d(&mut t, Declaration::new(&format!("gains.{name}"), Value::Double(v), what).range(Range::Double { from: 0.0, to: 1e12 }).constraints("overridable at start only"));
+        d(
+            &mut t,
+            Declaration::new(&format!("gains.{name}"), Value::Double(v), what)
+                .range(Range::Double { from: 0.0, to: 1e12 })
+                .constraints("overridable at start only"),
+        );
     }
     d(
         &mut t,
-        Declaration::new("theta", Value::DoubleArray(spec.theta.clone()), "θ_ij = θ θ̄_ij of the consensus estimator (eq9/eq12), one per player j")
-            .constraints("N positive values; overridable at start only"),
+        Declaration::new(
+            "theta",
+            Value::DoubleArray(spec.theta.clone()),
+            "θ_ij = θ θ̄_ij of the consensus estimator (eq9/eq12), one per player j",
+        )
+        .constraints("N positive values; overridable at start only"),
     );
     d(
         &mut t,
-        Declaration::new("neighbours", Value::IntegerArray(spec.neighbours.iter().map(|&(k, _)| k as i64 + 1).collect()), "the players whose estimates i reads (the graph)")
-            .fixed(),
+        Declaration::new(
+            "neighbours",
+            Value::IntegerArray(spec.neighbours.iter().map(|&(k, _)| k as i64 + 1).collect()),
+            "the players whose estimates i reads (the graph)",
+        )
+        .fixed(),
     );
     d(
         &mut t,
-        Declaration::new("integration.dt", Value::Double(spec.dt), "the integration step [s]: one round per stage, so the round rate is stages/dt in simulated time").fixed(),
+        Declaration::new(
+            "integration.dt",
+            Value::Double(spec.dt),
+            "the integration step [s]: one round per stage, so the round rate is stages/dt in simulated time",
+        )
+        .fixed(),
     );
-    d(&mut t, Declaration::new("integration.method", Value::String(spec.method.name().into()), "euler or rk4 (stages per step)").fixed());
-    d(&mut t, Declaration::new("timeout", Value::Double(timeout), "give up if the coordinator is silent this long during a run [s]").settable().range(SECONDS));
-    d(&mut t, Declaration::new("startup_timeout", Value::Double(startup_timeout), "give up if no coordinator admits this player within this time [s]").range(SECONDS));
-    d(&mut t, Declaration::new("run_id", Value::String(run_id.unwrap_or("").into()), "join only the run with this id (empty: the coordinator's run of this scenario)"));
+    d(
+        &mut t,
+        Declaration::new(
+            "integration.method",
+            Value::String(spec.method.name().into()),
+            "euler or rk4 (stages per step)",
+        )
+        .fixed(),
+    );
+    d(
+        &mut t,
+        Declaration::new(
+            "timeout",
+            Value::Double(timeout),
+            "give up if the coordinator is silent this long during a run [s]",
+        )
+        .settable()
+        .range(SECONDS),
+    );
+    d(
+        &mut t,
+        Declaration::new(
+            "startup_timeout",
+            Value::Double(startup_timeout),
+            "give up if no coordinator admits this player within this time [s]",
+        )
+        .range(SECONDS),
+    );
+    d(
+        &mut t,
+        Declaration::new(
+            "run_id",
+            Value::String(run_id.unwrap_or("").into()),
+            "join only the run with this id (empty: the coordinator's run of this scenario)",
+        ),
+    );
     d(
         &mut t,
         Declaration::new(
@@ -62,13 +154,20 @@ pub fn declare(spec: &PlayerSpec, scenario: &str, hash: &str, timeout: f64, star
 /// Puts the (overridden) gains and θ back into the spec.
 pub fn apply_to_spec(t: &ParameterTable, spec: &mut PlayerSpec) -> Result<(), String> {
     spec.gains = match spec.gains {
-        ObserverGains::Pi { .. } => ObserverGains::Pi { sigma: t.double("gains.sigma"), k1: t.double("gains.k1"), k2: t.double("gains.k2") },
-        ObserverGains::Rise { .. } => ObserverGains::Rise { ks: t.double("gains.ks"), c: t.double("gains.c"), beta: t.double("gains.beta") },
+        ObserverGains::Pi { .. } => {
+            ObserverGains::Pi { sigma: t.double("gains.sigma"), k1: t.double("gains.k1"), k2: t.double("gains.k2") }
+        }
+        ObserverGains::Rise { .. } => {
+            ObserverGains::Rise { ks: t.double("gains.ks"), c: t.double("gains.c"), beta: t.double("gains.beta") }
+        }
         ObserverGains::Gradient => ObserverGains::Gradient,
     };
     let Some(Value::DoubleArray(theta)) = t.get("theta") else { unreachable!("theta is declared a double array") };
     if theta.len() != spec.players || !theta.iter().all(|v| v.is_finite() && *v > 0.0) {
-        return Err(format!("parameter `theta` must be {} positive numbers (one per player), got {theta:?}", spec.players));
+        return Err(format!(
+            "parameter `theta` must be {} positive numbers (one per player), got {theta:?}",
+            spec.players
+        ));
     }
     spec.theta = theta.clone();
     Ok(())

@@ -54,20 +54,51 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
         let fq_name = a.fqn();
         let topic = |n| a.topic(&name(n)?).map_err(|e| anyhow!(e));
         let mut node = nash_msgs::new_node(&ctx, &a.namespace, &a.name).map_err(|e| anyhow!(e))?;
-        let (est_topic, ctl_topic, join_topic) = (topic(h.names.estimates(i + 1))?, topic(h.names.control(i + 1))?, topic(h.names.join())?);
-        let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
-        let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
-        let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
-        let pub_report = nash_msgs::publisher::<Report>(&mut node, &topic(h.names.report(i + 1))?, Report::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?;
-        let sub_meas =
-            nash_msgs::subscription::<Measurement>(&mut node, &topic(h.names.measured_action(i + 1))?, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        let (est_topic, ctl_topic, join_topic) =
+            (topic(h.names.estimates(i + 1))?, topic(h.names.control(i + 1))?, topic(h.names.join())?);
+        let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round)
+            .map_err(|e| anyhow!(e))?;
+        let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round)
+            .map_err(|e| anyhow!(e))?;
+        let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join)
+            .map_err(|e| anyhow!(e))?;
+        let pub_report = nash_msgs::publisher::<Report>(
+            &mut node,
+            &topic(h.names.report(i + 1))?,
+            Report::type_name(),
+            Traffic::Status,
+        )
+        .map_err(|e| anyhow!(e))?;
+        let sub_meas = nash_msgs::subscription::<Measurement>(
+            &mut node,
+            &topic(h.names.measured_action(i + 1))?,
+            Measurement::type_name(),
+            Traffic::Round,
+        )
+        .map_err(|e| anyhow!(e))?;
         if sub_status.is_none() {
-            sub_status = Some(nash_msgs::subscription::<RunStatus>(&mut node, &topic(h.names.status())?, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
+            sub_status = Some(
+                nash_msgs::subscription::<RunStatus>(
+                    &mut node,
+                    &topic(h.names.status())?,
+                    RunStatus::type_name(),
+                    Traffic::Status,
+                )
+                .map_err(|e| anyhow!(e))?,
+            );
         }
         let mut sub_neigh = Vec::new();
         for &(k, _) in &spec.neighbours {
-            sub_neigh
-                .push((k, nash_msgs::subscription::<Estimates>(&mut node, &topic(h.names.estimates(k + 1))?, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?));
+            sub_neigh.push((
+                k,
+                nash_msgs::subscription::<Estimates>(
+                    &mut node,
+                    &topic(h.names.estimates(k + 1))?,
+                    Estimates::type_name(),
+                    Traffic::Round,
+                )
+                .map_err(|e| anyhow!(e))?,
+            ));
         }
         // Our participant, as the coordinator will list it: the GUID prefix of our writers.
         let mut me = [0u8; 12];
@@ -87,13 +118,27 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
             report_interval: 0.25,
         };
         machines.push(RealtimePlayer::new(spec, pcfg, wall()));
-        ends.push(Endpoints { est_topic, ctl_topic, join_topic, pub_est, pub_ctl, pub_join, pub_report, sub_meas, sub_neigh });
+        ends.push(Endpoints {
+            est_topic,
+            ctl_topic,
+            join_topic,
+            pub_est,
+            pub_ctl,
+            pub_join,
+            pub_report,
+            sub_meas,
+            sub_neigh,
+        });
         nodes.push(node);
     }
     let sub_status = sub_status.expect("at least one player");
-    let mut meas_stream = select_all(ends.iter().enumerate().map(|(h, e)| e.sub_meas.async_stream().map(move |r| (h, r)).boxed()));
+    let mut meas_stream =
+        select_all(ends.iter().enumerate().map(|(h, e)| e.sub_meas.async_stream().map(move |r| (h, r)).boxed()));
     let mut status_stream = sub_status.async_stream().boxed();
-    let mut neigh_stream = select_all(ends.iter().enumerate().flat_map(|(h, e)| e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())));
+    let mut neigh_stream =
+        select_all(ends.iter().enumerate().flat_map(|(h, e)| {
+            e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())
+        }));
     let mut pub_errors = nash_msgs::PublishErrors::default();
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -102,7 +147,10 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
     // Co-hosted neighbours get each other's estimates from the shell (RustDDS does not deliver
     // within a participant).
     let hosted: Vec<usize> = machines.iter().map(|m| m.player_number() as usize - 1).collect();
-    let local_readers: Vec<Vec<usize>> = hosted.iter().map(|&i| (0..ends.len()).filter(|&h| ends[h].sub_neigh.iter().any(|(k, _)| *k == i)).collect()).collect();
+    let local_readers: Vec<Vec<usize>> = hosted
+        .iter()
+        .map(|&i| (0..ends.len()).filter(|&h| ends[h].sub_neigh.iter().any(|(k, _)| *k == i)).collect())
+        .collect();
     let interrupted = loop {
         let mut local: Vec<(usize, Estimates)> = Vec::new();
         for (h, (m, e)) in machines.iter_mut().zip(&ends).enumerate() {
@@ -114,9 +162,15 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
                         }
                         (e.est_topic.to_string(), e.pub_est.publish(x).map_err(|e| e.to_string()))
                     }
-                    RealtimeTransmit::Control(x) => (e.ctl_topic.to_string(), e.pub_ctl.publish(x).map_err(|e| e.to_string())),
-                    RealtimeTransmit::Join(x) => (e.join_topic.to_string(), e.pub_join.publish(x).map_err(|e| e.to_string())),
-                    RealtimeTransmit::Report(x) => ("report".to_string(), e.pub_report.publish(x).map_err(|e| e.to_string())),
+                    RealtimeTransmit::Control(x) => {
+                        (e.ctl_topic.to_string(), e.pub_ctl.publish(x).map_err(|e| e.to_string()))
+                    }
+                    RealtimeTransmit::Join(x) => {
+                        (e.join_topic.to_string(), e.pub_join.publish(x).map_err(|e| e.to_string()))
+                    }
+                    RealtimeTransmit::Report(x) => {
+                        ("report".to_string(), e.pub_report.publish(x).map_err(|e| e.to_string()))
+                    }
                 };
                 if let Some(w) = pub_errors.check(&topic, r) {
                     warn!("{w}");
@@ -132,7 +186,9 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
             }
             continue;
         }
-        let Some(deadline) = machines.iter().filter_map(|m| m.poll_timeout()).min_by(f64::total_cmp) else { break false };
+        let Some(deadline) = machines.iter().filter_map(|m| m.poll_timeout()).min_by(f64::total_cmp) else {
+            break false;
+        };
         // Tokio's timer wakes us up to a millisecond early; the thread sleeps the rest.
         let ahead = (deadline - wall() - 1e-3).max(0.0);
         let at = Instant::now() + Duration::from_secs_f64(ahead.min(3600.0));
@@ -193,7 +249,10 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
         let c = &m.counts;
         match m.outcome() {
             Some(o @ RealtimeOutcome::Done { .. }) => {
-                info!("player {me}: {o}; {} ticks, {} overruns, {} stale neighbour ticks, {} messages refused", c.ticks, c.overruns, c.stale_neighbour_ticks, c.refused)
+                info!(
+                    "player {me}: {o}; {} ticks, {} overruns, {} stale neighbour ticks, {} messages refused",
+                    c.ticks, c.overruns, c.stale_neighbour_ticks, c.refused
+                )
             }
             Some(o) => {
                 error!("player {me}: {o}");
