@@ -85,7 +85,7 @@ enum Kind {
     Paths,
 }
 
-fn palette(k: usize) -> RGBColor {
+pub(crate) fn palette(k: usize) -> RGBColor {
     const C: [RGBColor; 10] = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
@@ -102,7 +102,7 @@ fn palette(k: usize) -> RGBColor {
 }
 
 const OUTAGE: RGBColor = RGBColor(255, 200, 200);
-const REFERENCE: RGBColor = RGBColor(20, 20, 20);
+pub(crate) const REFERENCE: RGBColor = RGBColor(20, 20, 20);
 
 fn fail(x: impl std::fmt::Display) -> String {
     x.to_string()

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use crate::plot::{log_label, register_font, PlotError};
+use crate::plot::{log_label, palette, register_font, PlotError, REFERENCE};
 
 /// One curve: its label and ||x - x*|| at every step of `dt`.
 pub struct Curve<'a> {
@@ -14,15 +14,14 @@ pub struct Curve<'a> {
     pub error: &'a [f64],
 }
 
-const COLOURS: [RGBColor; 7] = [
-    RGBColor(20, 20, 20),
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-];
+/// The first curve (the reference) in the colour of x* in the run figures, then the run palette.
+fn colour(k: usize) -> RGBColor {
+    if k == 0 {
+        REFERENCE
+    } else {
+        palette(k - 1)
+    }
+}
 
 /// Writes `<stem>.png` and `<stem>.svg` into `dir`; returns their paths.
 pub fn write_error_curves(dir: &Path, stem: &str, title: &str, curves: &[Curve]) -> Result<Vec<PathBuf>, PlotError> {
@@ -70,7 +69,7 @@ fn draw<DB: DrawingBackend>(
         .draw()
         .map_err(|e| fail(&e))?;
     for (k, c) in curves.iter().enumerate() {
-        let colour = COLOURS[k % COLOURS.len()];
+        let colour = colour(k);
         // At most about 4000 points a curve.
         let every = (c.error.len() / 4000).max(1);
         let pts: Vec<(f64, f64)> = c

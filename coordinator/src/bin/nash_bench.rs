@@ -724,23 +724,24 @@ fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> any
         )
         .map_err(anyhow::Error::msg)?;
         let mut stream = pong.async_stream().boxed();
+        // Ping k: the size of a five-player round's estimates.
+        let ping_message = |step| Estimates {
+            run_id: "bench".into(),
+            player: 1,
+            step,
+            stage: 0,
+            action: vec![0.5; 2],
+            estimates: vec![0.25; 10],
+            stamp: 0.0,
+        };
         let warm = 200;
         let mut rtts = Vec::with_capacity(count);
         let mut k: u64 = 0;
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
         while rtts.len() < count {
             anyhow::ensure!(std::time::Instant::now() < deadline, "ping-pong did not finish within 60 s");
-            let msg = Estimates {
-                run_id: "bench".into(),
-                player: 1,
-                step: k,
-                stage: 0,
-                action: vec![0.5; 2],
-                estimates: vec![0.25; 10],
-                stamp: 0.0,
-            };
             let t0 = std::time::Instant::now();
-            let _ = ping.publish(msg);
+            let _ = ping.publish(ping_message(k));
             // Wait for the echo of k (at start-up, until the endpoints match, resend every 20 ms).
             loop {
                 match tokio::time::timeout(std::time::Duration::from_millis(20), stream.next()).await {
@@ -748,15 +749,7 @@ fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> any
                     Ok(Some(_)) => continue,
                     Ok(None) => anyhow::bail!("pong stream ended"),
                     Err(_) => {
-                        let _ = ping.publish(Estimates {
-                            run_id: "bench".into(),
-                            player: 1,
-                            step: k,
-                            stage: 0,
-                            action: vec![0.5; 2],
-                            estimates: vec![0.25; 10],
-                            stamp: 0.0,
-                        });
+                        let _ = ping.publish(ping_message(k));
                     }
                 }
             }
