@@ -38,7 +38,7 @@ pub struct Config {
     pub rosout: nash_ros::Rosout,
 }
 
-fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
+pub(crate) fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
     r.map_err(|e| anyhow!("topic name: {e}"))
 }
 
@@ -69,49 +69,10 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
         let i = spec.index;
         let a = &h.args;
         let fq_name = a.fqn();
-        let topic = |n| a.topic(&name(n)?).map_err(|e| anyhow!(e));
         let mut node = nash_msgs::new_node(&ctx, &a.namespace, &a.name).map_err(|e| anyhow!(e))?;
-        let (est_topic, ctl_topic, join_topic) =
-            (topic(h.names.estimates(i + 1))?, topic(h.names.control(i + 1))?, topic(h.names.join())?);
-        let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round)
-            .map_err(|e| anyhow!(e))?;
-        let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round)
-            .map_err(|e| anyhow!(e))?;
-        let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join)
-            .map_err(|e| anyhow!(e))?;
-        let sub_meas = nash_msgs::subscription::<Measurement>(
-            &mut node,
-            &topic(h.names.measured_action(i + 1))?,
-            Measurement::type_name(),
-            Traffic::Round,
-        )
-        .map_err(|e| anyhow!(e))?;
-        if sub_status.is_none() {
-            // One reader of the status for the whole process: every hosted player gets each status.
-            sub_status = Some(
-                nash_msgs::subscription::<RunStatus>(
-                    &mut node,
-                    &topic(h.names.status())?,
-                    RunStatus::type_name(),
-                    Traffic::Status,
-                )
-                .map_err(|e| anyhow!(e))?,
-            );
-        }
+        let RoundEndpoints { est_topic, ctl_topic, join_topic, pub_est, pub_ctl, pub_join, sub_meas, sub_neigh } =
+            round_endpoints(&mut node, a, &h.names, i, &spec.neighbours, &mut sub_status)?;
         let neighbours: Vec<usize> = spec.neighbours.iter().map(|&(k, _)| k).collect();
-        let mut sub_neigh = Vec::new();
-        for &k in &neighbours {
-            sub_neigh.push((
-                k,
-                nash_msgs::subscription::<Estimates>(
-                    &mut node,
-                    &topic(h.names.estimates(k + 1))?,
-                    Estimates::type_name(),
-                    Traffic::Round,
-                )
-                .map_err(|e| anyhow!(e))?,
-            ));
-        }
         let params = ParameterServices::create(&ctx, &mut node, a).map_err(|e| anyhow!(e))?;
         params.announce_declared(&h.table);
         cfg.rosout.add_node(&ctx, &mut node, &fq_name, Some(i as u32 + 1)).map_err(|e| anyhow!(e))?;
@@ -281,4 +242,59 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
     } else {
         Err(anyhow!(failures.join("; ")))
     }
+}
+
+/// The endpoints of one hosted player's rounds, the same in lockstep and in real time.
+pub(crate) struct RoundEndpoints {
+    pub est_topic: Name,
+    pub ctl_topic: Name,
+    pub join_topic: Name,
+    pub pub_est: ros2_client::Publisher<Estimates>,
+    pub pub_ctl: ros2_client::Publisher<Control>,
+    pub pub_join: ros2_client::Publisher<Join>,
+    pub sub_meas: ros2_client::Subscription<Measurement>,
+    /// (zero-based neighbour, its estimates).
+    pub sub_neigh: Vec<(usize, ros2_client::Subscription<Estimates>)>,
+}
+
+/// Creates player `i`'s round endpoints on its node, under its remapped topic names (`args`),
+/// and the process's reader of the run status if there is none yet: one reader for the whole
+/// process, every hosted player gets each status.
+pub(crate) fn round_endpoints(
+    node: &mut ros2_client::Node,
+    args: &NodeArgs,
+    names: &Names,
+    i: usize,
+    neighbours: &[(usize, f64)],
+    sub_status: &mut Option<ros2_client::Subscription<RunStatus>>,
+) -> Result<RoundEndpoints> {
+    let topic = |n| args.topic(&name(n)?).map_err(|e| anyhow!(e));
+    let (est_topic, ctl_topic, join_topic) =
+        (topic(names.estimates(i + 1))?, topic(names.control(i + 1))?, topic(names.join())?);
+    let pub_est = nash_msgs::publisher::<Estimates>(node, &est_topic, Estimates::type_name(), Traffic::Round)
+        .map_err(|e| anyhow!(e))?;
+    let pub_ctl = nash_msgs::publisher::<Control>(node, &ctl_topic, Control::type_name(), Traffic::Round)
+        .map_err(|e| anyhow!(e))?;
+    let pub_join =
+        nash_msgs::publisher::<Join>(node, &join_topic, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
+    let meas_topic = topic(names.measured_action(i + 1))?;
+    let sub_meas = nash_msgs::subscription::<Measurement>(node, &meas_topic, Measurement::type_name(), Traffic::Round)
+        .map_err(|e| anyhow!(e))?;
+    if sub_status.is_none() {
+        let status_topic = topic(names.status())?;
+        *sub_status = Some(
+            nash_msgs::subscription::<RunStatus>(node, &status_topic, RunStatus::type_name(), Traffic::Status)
+                .map_err(|e| anyhow!(e))?,
+        );
+    }
+    let mut sub_neigh = Vec::with_capacity(neighbours.len());
+    for &(k, _) in neighbours {
+        let t = topic(names.estimates(k + 1))?;
+        sub_neigh.push((
+            k,
+            nash_msgs::subscription::<Estimates>(node, &t, Estimates::type_name(), Traffic::Round)
+                .map_err(|e| anyhow!(e))?,
+        ));
+    }
+    Ok(RoundEndpoints { est_topic, ctl_topic, join_topic, pub_est, pub_ctl, pub_join, sub_meas, sub_neigh })
 }

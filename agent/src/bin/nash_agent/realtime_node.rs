@@ -15,17 +15,13 @@ use tracing::{error, info, warn};
 use nash_agent::realtime::{RealtimeOutcome, RealtimePlayer, RealtimePlayerConfig, RealtimeTransmit};
 use nash_agent::scenario::Realtime;
 use nash_msgs::ros2_client::{self, Name};
-use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, RunStatus, Traffic};
+use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, Traffic};
 
-use crate::node::Config;
+use crate::node::{name, round_endpoints, Config, RoundEndpoints};
 
 /// The shared clock: seconds since the UNIX epoch.
 pub fn wall() -> f64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
-}
-
-fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
-    r.map_err(|e| anyhow!("topic name: {e}"))
 }
 
 struct Endpoints {
@@ -54,14 +50,8 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
         let fq_name = a.fqn();
         let topic = |n| a.topic(&name(n)?).map_err(|e| anyhow!(e));
         let mut node = nash_msgs::new_node(&ctx, &a.namespace, &a.name).map_err(|e| anyhow!(e))?;
-        let (est_topic, ctl_topic, join_topic) =
-            (topic(h.names.estimates(i + 1))?, topic(h.names.control(i + 1))?, topic(h.names.join())?);
-        let pub_est = nash_msgs::publisher::<Estimates>(&mut node, &est_topic, Estimates::type_name(), Traffic::Round)
-            .map_err(|e| anyhow!(e))?;
-        let pub_ctl = nash_msgs::publisher::<Control>(&mut node, &ctl_topic, Control::type_name(), Traffic::Round)
-            .map_err(|e| anyhow!(e))?;
-        let pub_join = nash_msgs::publisher::<Join>(&mut node, &join_topic, Join::type_name(), Traffic::Join)
-            .map_err(|e| anyhow!(e))?;
+        let RoundEndpoints { est_topic, ctl_topic, join_topic, pub_est, pub_ctl, pub_join, sub_meas, sub_neigh } =
+            round_endpoints(&mut node, a, &h.names, i, &spec.neighbours, &mut sub_status)?;
         let pub_report = nash_msgs::publisher::<Report>(
             &mut node,
             &topic(h.names.report(i + 1))?,
@@ -69,37 +59,6 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
             Traffic::Status,
         )
         .map_err(|e| anyhow!(e))?;
-        let sub_meas = nash_msgs::subscription::<Measurement>(
-            &mut node,
-            &topic(h.names.measured_action(i + 1))?,
-            Measurement::type_name(),
-            Traffic::Round,
-        )
-        .map_err(|e| anyhow!(e))?;
-        if sub_status.is_none() {
-            sub_status = Some(
-                nash_msgs::subscription::<RunStatus>(
-                    &mut node,
-                    &topic(h.names.status())?,
-                    RunStatus::type_name(),
-                    Traffic::Status,
-                )
-                .map_err(|e| anyhow!(e))?,
-            );
-        }
-        let mut sub_neigh = Vec::new();
-        for &(k, _) in &spec.neighbours {
-            sub_neigh.push((
-                k,
-                nash_msgs::subscription::<Estimates>(
-                    &mut node,
-                    &topic(h.names.estimates(k + 1))?,
-                    Estimates::type_name(),
-                    Traffic::Round,
-                )
-                .map_err(|e| anyhow!(e))?,
-            ));
-        }
         // Our participant, as the coordinator will list it: the GUID prefix of our writers.
         let mut me = [0u8; 12];
         me.copy_from_slice(&pub_ctl.guid().to_bytes()[..12]);
