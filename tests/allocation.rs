@@ -3,42 +3,14 @@
 //! call (one per simulated second), for every shipped case and a generated game of each graph
 //! kind. `nash_bench in-process` prints the same count per step.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
+use nash_coordinator::allocations::{allocations, CountingAllocator};
 use nash_coordinator::in_process;
 
-struct Counting;
-
-thread_local! {
-    /// Allocations by this thread (the tests run in parallel threads).
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count() {
-    // `try_with`: the slot is gone while a thread exits.
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        System.alloc(layout)
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        System.dealloc(ptr, layout)
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        System.realloc(ptr, layout, new_size)
-    }
-}
-
+/// Counts per thread (the tests run in parallel threads).
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// Allocations made by the loop of an in-process run of `s` between its first and last
 /// progress call, and the number of those calls.
@@ -47,7 +19,7 @@ fn allocations_in_loop(s: &Scenario) -> (u64, usize) {
     let mut marks: Vec<u64> = Vec::with_capacity(64);
     let done = in_process::run(s, ne.x.clone(), |_, _| {
         if marks.len() < marks.capacity() {
-            marks.push(ALLOCATIONS.with(Cell::get));
+            marks.push(allocations());
         }
     });
     assert!(done.failure.is_none(), "{}: {:?}", s.name, done.failure);

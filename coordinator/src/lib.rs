@@ -3,6 +3,7 @@
 //! protocol machine of a distributed run (no I/O), the in-process simulator, the run's bookkeeping (summary, trajectory) and its figures. The
 //! `nash_coordinator` binary wraps this in a ROS 2 node, or runs everything in process.
 
+pub mod allocations;
 pub mod generated;
 pub mod in_process;
 pub mod lockstep;

@@ -114,27 +114,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Counts heap allocations, to show that the step loop makes none.
-struct CountingAllocator;
-
-static ALLOCATIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-unsafe impl std::alloc::GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        std::alloc::System.alloc(layout)
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
-        std::alloc::System.dealloc(ptr, layout)
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        std::alloc::System.realloc(ptr, layout, new_size)
-    }
-}
-
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
+static GLOBAL: nash_coordinator::allocations::CountingAllocator = nash_coordinator::allocations::CountingAllocator;
 
 /// CPU time of the calling thread [s] (CLOCK_THREAD_CPUTIME_ID, to the nanosecond): what a run
 /// costs on one core, whatever else the machine runs.
@@ -157,7 +138,6 @@ struct InProcessFigures {
 
 /// Medians over `repeats` runs, and the allocations per step of the loop.
 fn measure(s: &Scenario, repeats: usize) -> anyhow::Result<InProcessFigures> {
-    use std::sync::atomic::Ordering::Relaxed;
     let game = Game { players: s.players, dim: s.dim, costs: &s.costs };
     let ne = game.solve_nash(&s.initial_action)?;
     let (mut wall, mut cpu) = (Vec::new(), Vec::new());
@@ -167,7 +147,7 @@ fn measure(s: &Scenario, repeats: usize) -> anyhow::Result<InProcessFigures> {
         let mut marks: Vec<(f64, u64)> = Vec::with_capacity(2);
         let c0 = thread_cpu_seconds();
         let done = in_process::run(s, ne.x.clone(), |t, _| {
-            let mark = (t, ALLOCATIONS.load(Relaxed));
+            let mark = (t, nash_coordinator::allocations::allocations());
             if marks.len() < 2 {
                 marks.push(mark);
             } else {
