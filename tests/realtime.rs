@@ -6,15 +6,15 @@
 //! - a player killed and started again with the same command rejoins and the run ends within
 //!   tolerance.
 //!
-//! The tolerance: on this shared builder (2 cores, load average 7 to 9 from other jobs) a 4 s
-//! run measured ||x - x*|| ≤ 3.6e-2 over its last 10 % (lockstep: 2.5e-4 at t = 3 s), with
-//! measurement ages p99 ≈ 29 ms: the RISE term switches on inputs that old, and the band grows
-//! with the delay (tests/realtime_sim.rs, about 7e-3 per ms). 0.1 leaves a factor of about three
-//! over that and is 230 times below the initial error (≈ 23): a run that does not converge, or
-//! converges elsewhere, fails. After a kill and a restart the band measured 2.5e-2 to 1.2e-1
-//! over the last 10 % of 6 to 10 s runs (a clean 10 s run: 5.4e-2), and once 3.2e-1 in an 8 s
-//! run under heavier load (the plant is unstable without control, x' = x + d for player 3, so a
-//! late rejoin starts further away); that test runs 10 s and allows 0.2.
+//! The tolerance: on this builder (2 cores) a 4 s run measured ||x - x*|| ≤ 3e-3 to 6e-3 over its
+//! last 10 % with the machine otherwise idle and ≤ 1.1e-2 with two busy loops taking both cores
+//! (lockstep: 2.5e-4 at t = 3 s); with 5 % loss 6.6e-3 and 7.7e-3; after a kill and a restart
+//! 3.5e-3 and 1.0e-2 (measurement ages p99 1-6 ms). The RISE term switches on inputs a tick old,
+//! and the band grows with the delay (tests/realtime_sim.rs, about 7e-3 per ms), so 0.05 leaves a
+//! factor of about five over the loaded runs and is 460 times below the initial error (≈ 23): a
+//! run that does not converge, or converges elsewhere, fails. (Before the shells' timers were
+//! precise, `nash_ros::WallTimer`, tokio's millisecond timer made the plant send 270 instead of
+//! 1,000 measurements per second, ages reached 30-90 ms at p99 and bands 0.14.)
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -23,8 +23,7 @@ use std::time::Duration;
 
 use nash_tests::{binary, run_in_namespace, scenario_text, temp_dir, wait_child, with_field, DistributedRun};
 
-const TOLERANCE: f64 = 0.1;
-const TOLERANCE_AFTER_RESTART: f64 = 0.2;
+const TOLERANCE: f64 = 0.05;
 
 /// One real-time run at a time: they share the builder's two cores with each other.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -178,6 +177,6 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
     println!("silences {silences:?}");
     assert!(silences.len() == 1 && silences[0]["player"] == 3 && silences[0]["back_at"].is_number(), "{silences:?}");
     assert_eq!(s["realtime"]["players"][2]["processes"], 2);
-    within_tolerance(&s, "after a restart", TOLERANCE_AFTER_RESTART);
+    within_tolerance(&s, "after a restart", TOLERANCE);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,8 +1,8 @@
 //! The coordinator's ROS 2 node in a real-time run (`--mode realtime`): a thin shell around a
 //! [`RealtimePlant`], which makes every decision. The shell reads the wall clock
 //! (CLOCK_REALTIME, the clock the stamps are on), publishes what the machine hands it, passes on
-//! what arrives with the participant it came from, ticks the machine when it asks (tokio's 1 ms
-//! timer, the last stretch slept by the thread), and writes the outputs as a lockstep run does,
+//! what arrives with the participant it came from, ticks the machine when it asks (on a
+//! [`nash_ros::WallTimer`], precise to tens of µs), and writes the outputs as a lockstep run does,
 //! with the `realtime` part of `summary.json`.
 
 use std::process::ExitCode;
@@ -90,8 +90,7 @@ async fn drive(
     tokio::pin!(ctrl_c);
     tracing::info!(run_id = %pcfg.run_id, domain = cfg.domain, namespace = %cfg.names.namespace, "coordinator up (real time)");
     let mut m = RealtimePlant::new(s, x_star, pcfg, wall());
-    let sleep = tokio::time::sleep_until(Instant::now().into());
-    tokio::pin!(sleep);
+    let mut timer = nash_ros::WallTimer::new().map_err(|e| anyhow!("the plant's timer (timerfd): {e}"))?;
     let (mut last_progress, mut interrupted) = (Instant::now(), false);
     loop {
         while let Some(t) = m.poll_transmit() {
@@ -115,11 +114,7 @@ async fn drive(
             cfg.progress.update(t, m.horizon(), t / s.integration.dt, e, np);
         }
         let deadline = m.poll_timeout().unwrap_or_else(|| wall() + 0.1);
-        let ahead = (deadline - wall() - 1e-3).max(0.0);
-        let at = Instant::now() + Duration::from_secs_f64(ahead.min(3600.0));
-        if sleep.deadline() != at.into() {
-            sleep.as_mut().reset(at.into());
-        }
+        timer.set(deadline).map_err(|e| anyhow!("the plant's timer (timerfd): {e}"))?;
         tokio::select! {
             biased;
             Some((i, c)) = ctl_stream.next() => match c {
@@ -138,11 +133,8 @@ async fn drive(
                 interrupted = true;
                 m.handle_interrupt(wall());
             }
-            _ = &mut sleep => {
-                let rest = deadline - wall();
-                if rest > 0.0 && rest < 2e-3 {
-                    std::thread::sleep(Duration::from_secs_f64(rest));
-                }
+            r = timer.expired() => {
+                r.map_err(|e| anyhow!("the plant's timer (timerfd): {e}"))?;
                 m.handle_timeout(wall());
             }
         }

@@ -1,14 +1,15 @@
 //! What makes our processes ROS 2 citizens, shared by both binaries: the rcl command line
 //! ([`args`]: `--ros-args` blocks with remaps, parameter rules, params files, log levels and the
 //! logging switches), parameter values and files ([`params`]), each node's parameter table
-//! ([`parameters`]) and the services that serve it ([`services`]), and logs on `/rosout`
-//! ([`rosout`]). The message contract stays in `nash_msgs`.
+//! ([`parameters`]) and the services that serve it ([`services`]), logs on `/rosout`
+//! ([`rosout`]), and the precise wall-clock timer of real-time nodes ([`timer`]). The message contract stays in `nash_msgs`.
 
 pub mod args;
 pub mod parameters;
 pub mod params;
 pub mod rosout;
 pub mod services;
+pub mod timer;
 
 use std::process::ExitCode;
 
@@ -17,6 +18,7 @@ pub use parameters::{Declaration, ParameterTable, Range};
 pub use params::Value;
 pub use rosout::Rosout;
 pub use services::ParameterServices;
+pub use timer::WallTimer;
 
 /// Our crates: what `--log-level LEVEL` and a node's logger name set the level of.
 const OUR_TARGETS: [&str; 4] = ["nash_agent", "nash_coordinator", "nash_msgs", "nash_ros"];

@@ -2,11 +2,11 @@
 //! [`RealtimePlayer`] per hosted player, which makes every decision. The shell reads the wall
 //! clock (CLOCK_REALTIME, the clock the stamps are on; on one host every process shares it),
 //! publishes what each machine hands it, passes on what arrives with the participant it came
-//! from, and ticks each machine when it asks. Tokio's timer has a resolution of 1 ms, so the
-//! last stretch before a deadline is slept with the thread's own sleep (sub-millisecond).
+//! from, and ticks each machine when it asks, on a [`nash_ros::WallTimer`] (tokio's own timer
+//! is a millisecond or two late, which is most of a 500 Hz period).
 
 use std::process::ExitCode;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{anyhow, Result};
 use futures::stream::{select_all, StreamExt};
@@ -101,8 +101,7 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
     let mut pub_errors = nash_msgs::PublishErrors::default();
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
-    let sleep = tokio::time::sleep_until(Instant::now().into());
-    tokio::pin!(sleep);
+    let mut timer = nash_ros::WallTimer::new().map_err(|e| anyhow!("the tick timer (timerfd): {e}"))?;
     // Co-hosted neighbours get each other's estimates from the shell (RustDDS does not deliver
     // within a participant).
     let hosted: Vec<usize> = machines.iter().map(|m| m.player_number() as usize - 1).collect();
@@ -148,12 +147,7 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
         let Some(deadline) = machines.iter().filter_map(|m| m.poll_timeout()).min_by(f64::total_cmp) else {
             break false;
         };
-        // Tokio's timer wakes us up to a millisecond early; the thread sleeps the rest.
-        let ahead = (deadline - wall() - 1e-3).max(0.0);
-        let at = Instant::now() + Duration::from_secs_f64(ahead.min(3600.0));
-        if sleep.deadline() != at.into() {
-            sleep.as_mut().reset(at.into());
-        }
+        timer.set(deadline).map_err(|e| anyhow!("the tick timer (timerfd): {e}"))?;
         tokio::select! {
             biased;
             Some((h, r)) = meas_stream.next() => match r {
@@ -174,11 +168,8 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
                 Err(e) => machines.iter_mut().for_each(|m| m.handle_malformed("status", &format!("{e:?}"))),
             },
             _ = &mut ctrl_c => break true,
-            _ = &mut sleep => {
-                let rest = deadline - wall();
-                if rest > 0.0 && rest < 2e-3 {
-                    std::thread::sleep(Duration::from_secs_f64(rest));
-                }
+            r = timer.expired() => {
+                r.map_err(|e| anyhow!("the tick timer (timerfd): {e}"))?;
                 let now = wall();
                 for m in &mut machines {
                     if m.poll_timeout().is_some_and(|t| t <= now) {
