@@ -20,31 +20,7 @@ use nash_coordinator::protocol::{
 };
 use nash_coordinator::Recorder;
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, RunStatus};
-use nash_tests::{load, with_field};
-
-/// A small deterministic generator (xorshift64*).
-struct Rng(u64);
-
-impl Rng {
-    fn new(seed: u64) -> Rng {
-        Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1)
-    }
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn chance(&mut self, p: f64) -> bool {
-        self.unit() < p
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n.max(1)
-    }
-}
+use nash_tests::{load, with_field, Rng};
 
 /// What the network does to messages.
 #[derive(Debug, Clone, Copy)]
@@ -647,7 +623,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                     (0..l).map(|_| val(g)).collect::<Vec<f64>>()
                 };
                 let round = sim.coordinator.lockstep().round();
-                let step = if g.chance(0.5) { round.step } else { g.next() % 1000 };
+                let step = if g.chance(0.5) { round.step } else { g.next_u64() % 1000 };
                 let stage = g.below(6) as u8;
                 let player = g.below(8) as u32;
                 let target = g.below(s.players as u64) as usize;

@@ -26,28 +26,11 @@ use nash_agent::Game;
 use nash_coordinator::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
 use nash_coordinator::realtime_plot::{write_error_curves, Curve};
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
-use nash_tests::{scenario_text, with_field};
+use nash_tests::{scenario_text, with_field, Rng};
 
 /// Example 1 RISE in real time on a clean loopback stays within this of x* over its last
 /// second (see the module's documentation).
 const TOLERANCE: f64 = 0.01;
-
-struct Rng(u64);
-
-impl Rng {
-    fn new(seed: u64) -> Rng {
-        Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1)
-    }
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
 
 /// What the network does to round traffic: loss, and a delay uniform in [min, max] s.
 #[derive(Debug, Clone, Copy)]

@@ -1,5 +1,6 @@
 //! The figure of a real-time study: the Nash error ||x - x*|| over time of several runs (player
-//! rates, the lockstep reference, a kill and restart), on a log axis, into PNG and SVG.
+//! rates, the lockstep reference, a kill and restart), on a log axis; and the map of runs under
+//! network faults (loss × delay), each cell coloured by its band; into PNG and SVG.
 
 use std::path::{Path, PathBuf};
 
@@ -93,5 +94,85 @@ fn draw<DB: DrawingBackend>(
         .label_font(("sans-serif", 14))
         .draw()
         .map_err(|e| fail(&e))?;
+    root.present().map_err(|e| fail(&e))
+}
+
+/// One cell of a fault map: the run's band (max of ||x - x*|| over the last 10 %), its final
+/// error, its time to 0.05, and whether it failed.
+pub struct FaultCell {
+    pub band: f64,
+    pub final_error: f64,
+    pub time_to_0_05: Option<f64>,
+    pub failed: bool,
+}
+
+/// A map of runs under faults (rows × columns, e.g. loss × delay), each cell coloured by
+/// log10 of its band (green 1e-3 or less, red 1 or more) and labelled with its numbers, into
+/// `<stem>.png` and `<stem>.svg`.
+pub fn write_fault_map(
+    dir: &Path,
+    stem: &str,
+    title: &str,
+    rows: &[String],
+    cols: &[String],
+    cells: &[Vec<FaultCell>],
+) -> Result<Vec<PathBuf>, PlotError> {
+    register_font();
+    let size = (260 + 250 * cols.len() as u32, 120 + 110 * rows.len() as u32);
+    let (png, svg) = (dir.join(format!("{stem}.png")), dir.join(format!("{stem}.svg")));
+    draw_map(BitMapBackend::new(&png, size).into_drawing_area(), title, rows, cols, cells)
+        .map_err(|message| PlotError { file: png.display().to_string(), message })?;
+    draw_map(SVGBackend::new(&svg, size).into_drawing_area(), title, rows, cols, cells)
+        .map_err(|message| PlotError { file: svg.display().to_string(), message })?;
+    Ok(vec![png, svg])
+}
+
+/// Green (band ≤ 1e-3) through yellow to red (band ≥ 1), on log10 of the band.
+fn heat(band: f64) -> RGBColor {
+    let u = ((band.max(1e-12).log10() + 3.0) / 3.0).clamp(0.0, 1.0);
+    let (r, g) = if u < 0.5 { (2.0 * u, 1.0) } else { (1.0, 2.0 * (1.0 - u)) };
+    RGBColor((90.0 + 160.0 * r) as u8, (90.0 + 150.0 * g) as u8, 110)
+}
+
+fn draw_map<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    rows: &[String],
+    cols: &[String],
+    cells: &[Vec<FaultCell>],
+) -> Result<(), String> {
+    let fail = |e: &dyn std::fmt::Display| e.to_string();
+    root.fill(&WHITE).map_err(|e| fail(&e))?;
+    let (w, _) = root.dim_in_pixel();
+    root.draw(&Text::new(title.to_string(), (16, 14), ("sans-serif", 18))).map_err(|e| fail(&e))?;
+    let (x0, y0, cw, ch) = (200i32, 80i32, ((w as i32 - 240) / cols.len().max(1) as i32), 110i32);
+    root.draw(&Text::new("one-way delay ± jitter:".to_string(), (16, y0 - 26), ("sans-serif", 16)))
+        .map_err(|e| fail(&e))?;
+    for (j, c) in cols.iter().enumerate() {
+        root.draw(&Text::new(c.clone(), (x0 + j as i32 * cw + 12, y0 - 26), ("sans-serif", 16)))
+            .map_err(|e| fail(&e))?;
+    }
+    for (i, r) in rows.iter().enumerate() {
+        let y = y0 + i as i32 * ch;
+        root.draw(&Text::new(r.clone(), (16, y + ch / 2 - 8), ("sans-serif", 16))).map_err(|e| fail(&e))?;
+        for (j, cell) in cells.get(i).into_iter().flatten().enumerate().take(cols.len()) {
+            let x = x0 + j as i32 * cw;
+            let fill = if cell.failed || !cell.band.is_finite() { RGBColor(200, 200, 200) } else { heat(cell.band) };
+            root.draw(&Rectangle::new([(x, y), (x + cw - 6, y + ch - 6)], fill.filled())).map_err(|e| fail(&e))?;
+            let lines = if cell.failed {
+                vec!["failed".to_string()]
+            } else {
+                vec![
+                    format!("band {:.1e}", cell.band),
+                    format!("final {:.1e}", cell.final_error),
+                    format!("t0.05 {}", cell.time_to_0_05.map_or("never".into(), |t| format!("{t:.2} s"))),
+                ]
+            };
+            for (k, l) in lines.iter().enumerate() {
+                root.draw(&Text::new(l.clone(), (x + 12, y + 14 + 26 * k as i32), ("sans-serif", 17)))
+                    .map_err(|e| fail(&e))?;
+            }
+        }
+    }
     root.present().map_err(|e| fail(&e))
 }

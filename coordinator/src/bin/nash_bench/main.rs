@@ -16,6 +16,11 @@
 //! the coordinator and of the players, UDP datagrams per round, the in-process µs per round (the
 //! arithmetic alone), and whether each run equals the in-process run bit for bit. Run it under
 //! `unshare -n` (a namespace with only loopback, no multicast flag) for clean UDP counts.
+//!
+//! `nash_bench realtime`: real-time runs of real processes at player rates, under packet loss
+//! and delay with jitter, and through a kill and restart (module `realtime`).
+
+mod realtime;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -70,6 +75,37 @@ enum What {
         #[arg(long, default_value_t = 92)]
         domain_id: u16,
     },
+    /// Real-time runs of real processes (`--mode realtime`), each in a network namespace of its
+    /// own: player rates against lockstep, a map of packet loss × delay, a kill and restart.
+    /// Needs root. Prints tables; `--figures DIR` also draws them.
+    Realtime {
+        #[arg(long, default_value = "launch_scripts/scenarios")]
+        scenarios: PathBuf,
+        /// Cases of the rate sweep.
+        #[arg(long, value_delimiter = ',', default_value = "example1_rise,example1_pi,example2_rise,example2_pi")]
+        cases: Vec<String>,
+        /// Player rates [Hz].
+        #[arg(long, value_delimiter = ',', default_value = "1000,500,200,100")]
+        rates: Vec<f64>,
+        /// Simulated (and wall) seconds per run; the restart runs at least 14 s.
+        #[arg(long, default_value_t = 10.0)]
+        horizon: f64,
+        /// The case of the fault map and the restart.
+        #[arg(long, default_value = "example1_rise")]
+        fault_case: String,
+        /// Packet loss probabilities of the fault map (each datagram).
+        #[arg(long, value_delimiter = ',', default_value = "0,0.01,0.05,0.2")]
+        losses: Vec<f64>,
+        /// One-way delays of the fault map, DELAY:JITTER in ms (uniform in DELAY ± JITTER).
+        #[arg(long, value_delimiter = ',', default_value = "0:0,1:0.5,5:2.5")]
+        delays: Vec<String>,
+        /// Which parts: rates, faults, restart, all.
+        #[arg(long, value_delimiter = ',', default_value = "all")]
+        parts: Vec<String>,
+        /// Where to draw the figures (PNG and SVG).
+        #[arg(long)]
+        figures: Option<PathBuf>,
+    },
     /// The echo side of the ping-pong (started by `distributed`).
     #[command(hide = true)]
     Pong {
@@ -97,6 +133,9 @@ fn main() -> ExitCode {
         What::Scale { players, per_process, round_budget, domain_id } => {
             scale_bench(&players, &per_process, round_budget, domain_id)
         }
+        What::Realtime { scenarios, cases, rates, horizon, fault_case, losses, delays, parts, figures } => {
+            realtime_study(scenarios, cases, rates, horizon, fault_case, losses, delays, parts, figures)
+        }
         What::Pong { domain_id } => pong(domain_id),
     };
     match r {
@@ -106,6 +145,53 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+#[allow(clippy::too_many_arguments)] // one per command-line option
+fn realtime_study(
+    scenarios: PathBuf,
+    cases: Vec<String>,
+    rates: Vec<f64>,
+    horizon: f64,
+    fault_case: String,
+    losses: Vec<f64>,
+    delays: Vec<String>,
+    parts: Vec<String>,
+    figures: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    use clap::CommandFactory;
+    let bad = |m: &str| Cli::command().error(clap::error::ErrorKind::ValueValidation, m).exit();
+    if rates.iter().any(|r| !(r.is_finite() && *r > 0.0)) {
+        bad("--rates: player rates are positive numbers of Hz");
+    }
+    if !(horizon.is_finite() && horizon >= 1.0) {
+        bad("--horizon: at least 1 s");
+    }
+    if losses.iter().any(|p| !(0.0..1.0).contains(p)) {
+        bad("--losses: probabilities in [0, 1)");
+    }
+    if let Some(p) = parts.iter().find(|p| !["rates", "faults", "restart", "all"].contains(&p.as_str())) {
+        bad(&format!("--parts: `{p}` is not one of rates, faults, restart, all"));
+    }
+    let mut pairs = Vec::new();
+    for d in &delays {
+        let parsed = d.split_once(':').and_then(|(a, b)| Some((a.parse::<f64>().ok()?, b.parse::<f64>().ok()?)));
+        match parsed {
+            Some((a, b)) if a >= 0.0 && b >= 0.0 && a <= 10_000.0 && b <= 10_000.0 => pairs.push((a, b)),
+            _ => bad(&format!("--delays: `{d}` is not DELAY:JITTER in ms (for example 5:2.5)")),
+        }
+    }
+    realtime::study(&realtime::Study {
+        scenarios,
+        cases,
+        rates,
+        horizon,
+        fault_case,
+        losses,
+        delays: pairs,
+        parts,
+        figures,
+    })
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
