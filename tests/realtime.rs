@@ -1,7 +1,8 @@
 //! Real-time runs of real processes (`--mode realtime`): the coordinator and five `nash_agent`s
 //! on the wall clock, Example 1 RISE shortened to a few seconds. Outcomes only, never speed:
 //! - the run converges to the tolerance below, on loopback and inside a network namespace of
-//!   its own whose loopback drops 5 % of all packets (iptables);
+//!   its own whose loopback drops 5 % of all packets (iptables) or delays them all by 1 to 3 ms
+//!   (`nash_netem`);
 //! - a player killed mid-run is named by the coordinator (log, summary, exit code);
 //! - a player killed and started again with the same command rejoins and the run ends within
 //!   tolerance.
@@ -24,6 +25,9 @@ use std::time::Duration;
 use nash_tests::{binary, run_in_namespace, scenario_text, temp_dir, wait_child, with_field, DistributedRun};
 
 const TOLERANCE: f64 = 0.05;
+/// With every datagram delayed 1 to 3 ms the band measured 2.8e-2 to 3.5e-2, idle and with both
+/// cores busy alike (the delay sets it, not the load): 0.1 leaves a factor of about three.
+const TOLERANCE_DELAYED: f64 = 0.1;
 
 /// One real-time run at a time: they share the builder's two cores with each other.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -133,6 +137,37 @@ fn example1_rise_converges_in_real_time_with_5_percent_loss() {
         std::fs::read_to_string(out.with_extension("coordinator.log")).unwrap_or_default()
     );
     within_tolerance(&summary(&out), "5 % loss", TOLERANCE);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Every datagram on the namespace's loopback held 1 to 3 ms by `nash_netem` (NFQUEUE): the
+/// delay shows in the measurements' ages (p50 ≥ 1.5 ms, where a clean loopback measured
+/// 0.45-1.1 ms even with both cores busy), and the run still converges.
+#[test]
+fn example1_rise_converges_in_real_time_with_2_ms_delay_and_jitter() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("realtime-delay");
+    let sc = scenario(&dir, 4.0);
+    let out = dir.join("run");
+    let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
+    let ready = dir.join("netem.ready");
+    let delay = format!(
+        "\"{}\" --delay-ms 2 --jitter-ms 1 --ready \"{r}\" 2> \"{o}.netem.log\" & disown\nfor i in $(seq 500); do [ -e \"{r}\" ] && break; sleep 0.01; done\niptables -A INPUT -i lo -j NFQUEUE --queue-num 0",
+        binary("nash_netem").display(),
+        r = ready.display(),
+        o = out.display()
+    );
+    let st = run_in_namespace(&delay, &sc, &out, 6, &players, &["--mode", "realtime"]);
+    assert!(
+        st.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&st.stderr),
+        std::fs::read_to_string(out.with_extension("coordinator.log")).unwrap_or_default()
+    );
+    let s = summary(&out);
+    within_tolerance(&s, "2 ± 1 ms delay", TOLERANCE_DELAYED);
+    let p50 = s["realtime"]["age_measurement"]["p50"].as_f64().unwrap();
+    assert!(p50 >= 1.5e-3, "measurement age p50 {:.2} ms: the delay was not applied", p50 * 1e3);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
