@@ -245,3 +245,19 @@ fn the_paper_cases_run_by_name_from_any_directory() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("example9: cannot read the scenario"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn nash_netem_refuses_bad_arguments_naming_them() {
+    for (args, names) in [
+        (vec!["--jitter-ms", "1"], "--delay-ms is required"),
+        (vec!["--delay-ms", "five"], "--delay-ms: `five`"),
+        (vec!["--delay-ms", "-1"], "--delay-ms: `-1`"),
+        (vec!["--delay-ms", "1", "--queue", "70000"], "--queue: `70000`"),
+        (vec!["--delay-ms", "1", "--loss", "0.1"], "unknown argument `--loss`"),
+    ] {
+        let out = Command::new(binary("nash_netem")).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(names), "{args:?}: {err}");
+    }
+}
