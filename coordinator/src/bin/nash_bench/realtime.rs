@@ -95,7 +95,12 @@ struct Run<'a> {
     restart: Option<(f64, f64)>,
 }
 
-impl Run<'_> {
+impl<'a> Run<'a> {
+    /// At `rate`, on a clean loopback.
+    fn clean(scenario: &'a Path, out: PathBuf, rate: f64) -> Run<'a> {
+        Run { scenario, out, rate, loss: 0.0, delay_ms: 0.0, jitter_ms: 0.0, restart: None }
+    }
+
     fn script(&self) -> Result<String> {
         let (c, a, netem) = (sibling("nash_coordinator")?, sibling("nash_agent")?, sibling("nash_netem")?);
         let (s, o) = (self.scenario.display(), self.out.display());
@@ -249,15 +254,7 @@ pub fn study(st: &Study) -> Result<()> {
             );
             let mut runs = Vec::new();
             for &rate in &st.rates {
-                let r = Run {
-                    scenario: &sc,
-                    out: tmp.join(format!("{case}_{rate}")),
-                    rate,
-                    loss: 0.0,
-                    delay_ms: 0.0,
-                    jitter_ms: 0.0,
-                    restart: None,
-                };
+                let r = Run::clean(&sc, tmp.join(format!("{case}_{rate}")), rate);
                 let o = r.go(limit)?;
                 println!(
                     "{case:<16} {:>9} {:>10.2e} {:>10.2e} {:>9} {:>12} {:>12} {:>12}{}",
@@ -300,13 +297,10 @@ pub fn study(st: &Study) -> Result<()> {
             let mut row = Vec::new();
             for &(delay_ms, jitter_ms) in &st.delays {
                 let r = Run {
-                    scenario: &sc,
-                    out: tmp.join(format!("{case}_loss{loss}_delay{delay_ms}")),
-                    rate: 500.0,
                     loss,
                     delay_ms,
                     jitter_ms,
-                    restart: None,
+                    ..Run::clean(&sc, tmp.join(format!("{case}_loss{loss}_delay{delay_ms}")), 500.0)
                 };
                 let o = r.go(limit)?;
                 println!(
@@ -348,15 +342,7 @@ pub fn study(st: &Study) -> Result<()> {
         let horizon = st.horizon.max(14.0);
         let sc = shortened(&st.scenarios, case, horizon, &tmp)?;
         let reference = lockstep(&sc, &tmp.join(format!("{case}_restart_lockstep")))?;
-        let r = Run {
-            scenario: &sc,
-            out: tmp.join(format!("{case}_restart")),
-            rate: 500.0,
-            loss: 0.0,
-            delay_ms: 0.0,
-            jitter_ms: 0.0,
-            restart: Some((5.0, 2.0)),
-        };
+        let r = Run { restart: Some((5.0, 2.0)), ..Run::clean(&sc, tmp.join(format!("{case}_restart")), 500.0) };
         let o = r.go(Duration::from_secs_f64(horizon + 90.0))?;
         let silences = &o.summary["realtime"]["silences"];
         // When the run is back within 0.05 for good after the restart.
