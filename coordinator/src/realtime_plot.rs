@@ -89,6 +89,8 @@ fn draw<DB: DrawingBackend>(
     }
     chart
         .configure_series_labels()
+        // Upper right: every curve starts high on the left and settles low on the right.
+        .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
