@@ -4,6 +4,7 @@
 //!   its own whose loopback drops 5 % of all packets (iptables) or delays them all by 1 to 3 ms
 //!   (`nash_netem`);
 //! - a player killed mid-run is named by the coordinator (log, summary, exit code);
+//! - the coordinator killed mid-run ends every player within its timeout;
 //! - a player killed and started again with the same command rejoins and the run ends within
 //!   tolerance.
 //!
@@ -213,5 +214,34 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
     assert!(silences.len() == 1 && silences[0]["player"] == 3 && silences[0]["back_at"].is_number(), "{silences:?}");
     assert_eq!(s["realtime"]["players"][2]["processes"], 2);
     within_tolerance(&s, "after a restart", TOLERANCE);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The coordinator killed mid-run (no last status): every player ends on its own within its
+/// `--timeout` (2 s here), exit code 1, saying the coordinator fell silent; none waits forever.
+#[test]
+fn players_end_when_the_coordinator_is_killed_in_real_time() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("realtime-coordinator-killed");
+    let sc = scenario(&dir, 20.0);
+    let out = dir.join("run");
+    let mut run = DistributedRun::start(
+        &sc,
+        5,
+        64,
+        &out,
+        &["--mode", "realtime", "--no-plots"],
+        &["--mode", "realtime", "--timeout", "2"],
+        &|_| sc.to_path_buf(),
+    );
+    run.wait_running(Duration::from_secs(1));
+    run.coordinator.kill().unwrap();
+    let _ = run.coordinator.wait();
+    for p in 0..5 {
+        let c = wait_child(&mut run.agents[p], Duration::from_secs(15));
+        let log = run.agent_log(p + 1);
+        assert_eq!(c, Some(1), "player {} did not give up on its own: {log}", p + 1);
+        assert!(log.contains("the coordinator has been silent for 2 s"), "player {}: {log}", p + 1);
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
