@@ -6,7 +6,9 @@
 //! - a player killed mid-run is named by the coordinator (log, summary, exit code);
 //! - the coordinator killed mid-run ends every player within its timeout;
 //! - a player killed and started again with the same command rejoins and the run ends within
-//!   tolerance.
+//!   tolerance;
+//! - the summary has the lockstep reference, run in process after the run; a `--reference` run
+//!   of another scenario is refused before the run, naming the file.
 //!
 //! The tolerance: on this builder (2 cores) a 4 s run measured ||x - x*|| ≤ 3e-3 to 6e-3 over its
 //! last 10 % with the machine otherwise idle and ≤ 1.1e-2 with two busy loops taking both cores
@@ -23,7 +25,9 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::Duration;
 
-use nash_tests::{binary, run_in_namespace, scenario_text, temp_dir, wait_child, with_field, DistributedRun};
+use nash_tests::{
+    binary, in_process_reference, run_in_namespace, scenario_text, temp_dir, wait_child, with_field, DistributedRun,
+};
 
 const TOLERANCE: f64 = 0.05;
 /// With every datagram delayed 1 to 3 ms the band measured 2.8e-2 to 3.5e-2, idle and with both
@@ -115,6 +119,38 @@ fn example1_rise_converges_in_real_time() {
         );
     }
     assert_eq!(s["mode"], "realtime");
+    // The lockstep reference: the in-process run of the same scenario, beside the run's band.
+    let lockstep = nash_tests::run(&nash_agent::Scenario::load(&sc).unwrap());
+    let r = &s["reference"];
+    assert_eq!(r["source"], "in-process lockstep", "{r}");
+    assert_eq!(r["ne_error_max_last_10pct"].as_f64(), Some(lockstep.ne_error_max_last_10pct), "{r}");
+    assert_eq!(r["time_to_0_05"].as_f64(), lockstep.time_to_0_05, "{r}");
+    let ratio = s["ne_error_max_last_10pct"].as_f64().unwrap() / lockstep.ne_error_max_last_10pct;
+    assert_eq!(r["band_ratio"].as_f64(), Some(ratio), "{r}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_reference_of_another_scenario_is_refused_naming_the_file() {
+    let dir = temp_dir("realtime-reference");
+    let other = scenario(&dir, 2.0);
+    let lockstep = dir.join("lockstep");
+    in_process_reference(&other, &lockstep);
+    let sc = dir.join("example1_rise_4s.yaml");
+    std::fs::write(&sc, with_field(&scenario_text("example1_rise"), "horizon", "4")).unwrap();
+    let out = dir.join("run");
+    // Refused before the run starts: no player is needed, and nothing is written.
+    let o = Command::new(binary("nash_coordinator"))
+        .args(["--scenario", sc.to_str().unwrap(), "--mode", "realtime", "--domain-id", "64"])
+        .args(["--reference", lockstep.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let file = lockstep.join("summary.json").display().to_string();
+    assert!(err.contains(&file) && err.contains("another scenario"), "{err}");
+    assert!(!out.exists(), "{} was created", out.display());
     let _ = std::fs::remove_dir_all(&dir);
 }
 

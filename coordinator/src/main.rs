@@ -17,6 +17,7 @@ use clap::Parser;
 
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
+use nash_coordinator::reference::Reference;
 use nash_coordinator::{in_process, plot, record::Summary, Recorder};
 
 #[derive(Debug, Parser)]
@@ -69,6 +70,14 @@ struct Cli {
     /// timer: `nash_agent --mode realtime`; README, "Real time").
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     mode: Mode,
+    /// A real-time run's lockstep reference, drawn beside it in its figures and compared in its
+    /// summary: an earlier lockstep run of the same scenario, its output directory (default:
+    /// the scenario run in lockstep, in process, after the real-time run).
+    #[arg(long, value_name = "DIR", conflicts_with = "no_reference")]
+    reference: Option<PathBuf>,
+    /// A real-time run without its lockstep reference.
+    #[arg(long)]
+    no_reference: bool,
 }
 
 /// How a distributed run advances.
@@ -114,6 +123,11 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
             nash.monotonicity
         );
     }
+    if (cli.reference.is_some() || cli.no_reference) && (cli.mode != Mode::Realtime || cli.in_process) {
+        anyhow::bail!("--reference and --no-reference are for --mode realtime (a lockstep run is its own reference)");
+    }
+    // Read before the run: a reference that cannot be used ends it before it starts.
+    let reference = cli.reference.as_ref().map(|dir| Reference::load(&scenario, dir)).transpose()?;
     check_out_dir(&cli.out)?;
     if cli.in_process {
         if cli.mode == Mode::Realtime {
@@ -137,7 +151,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         progress.finish();
         let mut summary = finished.lockstep.recorder.summary(&scenario, "in_process", finished.wall_seconds, &nash);
         summary.failure = finished.failure.as_ref().map(|e| e.to_string());
-        write_outputs(cli, &scenario, &finished.lockstep.recorder, &summary)?;
+        write_outputs(cli, &scenario, &finished.lockstep.recorder, None, &summary)?;
         if let Some(f) = &finished.failure {
             eprintln!("nash_coordinator: error: {f}; wrote what the run had");
             return Ok(ExitCode::FAILURE);
@@ -202,7 +216,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         if cli.real_time_factor.is_some() || cli.record.is_some() {
             anyhow::bail!("--mode realtime runs on the wall clock and records no MCAP file: --real-time-factor and --record are for lockstep runs");
         }
-        return realtime_node::run(cli, &scenario, &nash, cfg);
+        return realtime_node::run(cli, &scenario, &nash, cfg, reference);
     }
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
@@ -216,7 +230,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
     summary.real_time_factor_achieved = Some(run.real_time_factor_achieved);
     summary.pacing = run.pacing.clone();
     summary.failure = run.failure.clone();
-    write_outputs(cli, &scenario, &run.lockstep.recorder, &summary)?;
+    write_outputs(cli, &scenario, &run.lockstep.recorder, None, &summary)?;
     if let Some((path, n)) = &outcome.recording {
         println!("  recorded {n} messages to {}", path.display());
     }
@@ -266,7 +280,15 @@ fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> std::io::Result<()
     Ok(())
 }
 
-fn write_outputs(cli: &Cli, scenario: &Scenario, rec: &Recorder, summary: &Summary) -> Result<()> {
+/// Writes `trajectory.csv`, the figures (with a real-time run's lockstep `reference` beside it)
+/// and `summary.json`, last; prints the summary.
+fn write_outputs(
+    cli: &Cli,
+    scenario: &Scenario,
+    rec: &Recorder,
+    reference: Option<&Reference>,
+    summary: &Summary,
+) -> Result<()> {
     let out: &Path = &cli.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating the output directory {}", out.display()))?;
     let sp = out.join("summary.json");
@@ -277,7 +299,11 @@ fn write_outputs(cli: &Cli, scenario: &Scenario, rec: &Recorder, summary: &Summa
     }
     let tp = out.join("trajectory.csv");
     write_atomically(&tp, |p| rec.write_csv(scenario, p))?;
-    let figures = if cli.no_plots { Vec::new() } else { plot::write_figures(scenario, rec, out)? };
+    let figures = if cli.no_plots {
+        Vec::new()
+    } else {
+        plot::write_figures(scenario, rec, reference.map(|r| r.samples.as_slice()), out)?
+    };
     write_atomically(&sp, |p| {
         std::fs::write(p, serde_json::to_string_pretty(summary).map_err(std::io::Error::other)? + "\n")
     })?;

@@ -3,8 +3,10 @@
 //! (the paper's actions are sensor positions) with x* marked; outage windows are shaded. The
 //! start-up, where most of a run happens, gets its own panel beside the rest of the run (each on
 //! its own scale), the legend sits beside the panels so that it covers no data, and every axis
-//! labels its ticks alike (one number of decimals per axis, powers of ten on log axes). PNG and
-//! SVG, with an embedded font (DejaVu Sans) so they render on machines with no fonts installed.
+//! labels its ticks alike (one number of decimals per axis, powers of ten on log axes). A
+//! real-time run has its lockstep reference drawn beside it, thin dark-grey dots over its lines.
+//! PNG and SVG, with an embedded font (DejaVu Sans) so they render on machines with no fonts
+//! installed.
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -44,8 +46,15 @@ const X_LABELS: usize = 8;
 const Y_LABELS: usize = 9;
 
 /// Writes the figures (PNG and SVG) into `dir`: `actions`, `ne_error`, `observer_error`, and
-/// `paths` when the actions have two or more coordinates; returns the paths.
-pub fn write_figures(s: &Scenario, rec: &Recorder, dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
+/// `paths` when the actions have two or more coordinates; returns the paths. The samples of a
+/// real-time run's lockstep `reference`, when given, are drawn beside the run's in `actions`,
+/// `ne_error` and the whole-run panel of `paths`.
+pub fn write_figures(
+    s: &Scenario,
+    rec: &Recorder,
+    reference: Option<&[Sample]>,
+    dir: &Path,
+) -> Result<Vec<PathBuf>, PlotError> {
     register_font();
     let mut figures = vec![("actions", Kind::Actions), ("ne_error", Kind::Error), ("observer_error", Kind::Observer)];
     if s.dim >= 2 {
@@ -61,13 +70,13 @@ pub fn write_figures(s: &Scenario, rec: &Recorder, dir: &Path) -> Result<Vec<Pat
         let err = |p: &Path, e: String| PlotError { file: p.display().to_string(), message: e };
         {
             let root = BitMapBackend::new(&png_tmp, size).into_drawing_area();
-            draw(&root, s, rec, kind).map_err(|e| err(&png, e))?;
+            draw(&root, s, rec, reference, kind).map_err(|e| err(&png, e))?;
             root.present().map_err(|e| err(&png, e.to_string()))?;
         }
         std::fs::rename(&png_tmp, &png).map_err(|e| err(&png, e.to_string()))?;
         {
             let root = SVGBackend::new(&svg_tmp, size).into_drawing_area();
-            draw(&root, s, rec, kind).map_err(|e| err(&svg, e))?;
+            draw(&root, s, rec, reference, kind).map_err(|e| err(&svg, e))?;
             root.present().map_err(|e| err(&svg, e.to_string()))?;
         }
         std::fs::rename(&svg_tmp, &svg).map_err(|e| err(&svg, e.to_string()))?;
@@ -103,6 +112,16 @@ pub(crate) fn palette(k: usize) -> RGBColor {
 
 const OUTAGE: RGBColor = RGBColor(255, 200, 200);
 pub(crate) const REFERENCE: RGBColor = RGBColor(20, 20, 20);
+/// The lockstep reference of a real-time run, in dots (the palette has a solid grey, x* is black
+/// dashes).
+pub(crate) const LOCKSTEP: RGBColor = RGBColor(50, 50, 50);
+pub const LOCKSTEP_LABEL: &str = "lockstep (reference)";
+
+/// The lockstep reference's line through `pts`: one-pixel dots every 4 px, drawn over the run's
+/// lines, which show between them where the two coincide.
+fn lockstep_line<I: Iterator<Item = (f64, f64)> + Clone>(pts: I) -> DottedLineSeries<I, i32, Pixel<(i32, i32)>> {
+    DottedLineSeries::new(pts, 0, 4, |c| Pixel::new(c, LOCKSTEP.filled()))
+}
 
 fn fail(x: impl std::fmt::Display) -> String {
     x.to_string()
@@ -187,6 +206,7 @@ pub fn log_label(v: &f64) -> String {
 enum Mark {
     Line(RGBColor),
     Dashed(RGBColor),
+    Dotted(RGBColor),
     Swatch(RGBColor),
     Circle(RGBColor),
     Cross(RGBColor),
@@ -211,6 +231,11 @@ fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, entries: &[Ent
             Mark::Dashed(c) => {
                 for a in [x0, x0 + 12, x0 + 24] {
                     area.draw(&PathElement::new(vec![(a, y), (a + 7, y)], c.stroke_width(2))).map_err(fail)?;
+                }
+            }
+            Mark::Dotted(c) => {
+                for a in (x0..=x1).step_by(5) {
+                    area.draw(&Circle::new((a, y), 1, c.filled())).map_err(fail)?;
                 }
             }
             Mark::Swatch(c) => area.draw(&Rectangle::new([(x0, y - 6), (x1, y + 6)], c.filled())).map_err(fail)?,
@@ -262,6 +287,8 @@ struct Panel<'a> {
     from: f64,
     to: f64,
     series: &'a [(String, Vec<(f64, f64)>)],
+    /// The same series of the lockstep reference (a real-time run), dotted over the run's.
+    lockstep: &'a [Vec<(f64, f64)>],
     /// Horizontal dashed reference lines (x*), drawn over the data.
     references: &'a [f64],
     outages: &'a [(f64, f64)],
@@ -275,7 +302,7 @@ struct Panel<'a> {
 fn y_range(p: &Panel) -> (f64, f64) {
     let mut lo = f64::INFINITY;
     let mut hi = f64::NEG_INFINITY;
-    for (_, pts) in p.series {
+    for pts in p.series.iter().map(|(_, pts)| pts).chain(p.lockstep) {
         for &(t, v) in pts {
             if t >= p.from - 1e-12 && t <= p.to + 1e-12 && v.is_finite() && (!p.log || v > 0.0) {
                 lo = lo.min(v);
@@ -329,6 +356,11 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
                     pts.iter().copied().filter(|&(t, v)| t >= p.from - 1e-12 && t <= p.to + 1e-12 && v.is_finite());
                 c.draw_series(LineSeries::new(pts, palette(k).stroke_width(p.width))).map_err(fail)?;
             }
+            for pts in p.lockstep {
+                let pts =
+                    pts.iter().copied().filter(|&(t, v)| t >= p.from - 1e-12 && t <= p.to + 1e-12 && v.is_finite());
+                c.draw_series(lockstep_line(pts)).map_err(fail)?;
+            }
             for &r in p.references {
                 c.draw_series(DashedLineSeries::new(vec![(p.from, r), (p.to, r)], 9, 6, REFERENCE.stroke_width(2)))
                     .map_err(fail)?;
@@ -363,11 +395,12 @@ fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     s: &Scenario,
     rec: &Recorder,
+    reference: Option<&[Sample]>,
     kind: Kind,
 ) -> Result<(), String> {
     root.fill(&WHITE).map_err(fail)?;
     if let Kind::Paths = kind {
-        return draw_paths(root, s, rec);
+        return draw_paths(root, s, rec, reference);
     }
     let smp = &rec.samples;
     let t_end = s.integration.horizon;
@@ -378,15 +411,24 @@ fn draw<DB: DrawingBackend>(
         _ => "observation errors z - ẑ",
     };
     let title = format!("{} — {}: {} ({})", s.name, s.observer.name(), what, s.gains_label());
-    let series: Vec<(String, Vec<(f64, f64)>)> = match kind {
-        Kind::Actions => (0..nd).map(|c| (s.coordinate_name(c), series_of(smp, |p| p.x[c]))).collect(),
-        Kind::Error => vec![("‖x − x*‖".to_string(), series_of(smp, |p| p.ne_error.max(1e-300)))],
-        _ => (0..nd)
-            .map(|c| {
-                let ik = &s.coordinate_name(c)[1..];
-                (format!("z{ik} − ẑ{ik}"), series_of(smp, |p| p.z[c] - p.z_hat[c]))
-            })
-            .collect(),
+    let series_from = |smp: &[Sample]| -> Vec<(String, Vec<(f64, f64)>)> {
+        match kind {
+            Kind::Actions => (0..nd).map(|c| (s.coordinate_name(c), series_of(smp, |p| p.x[c]))).collect(),
+            Kind::Error => vec![("‖x − x*‖".to_string(), series_of(smp, |p| p.ne_error.max(1e-300)))],
+            _ => (0..nd)
+                .map(|c| {
+                    let ik = &s.coordinate_name(c)[1..];
+                    (format!("z{ik} − ẑ{ik}"), series_of(smp, |p| p.z[c] - p.z_hat[c]))
+                })
+                .collect(),
+        }
+    };
+    let series = series_from(smp);
+    // Not beside z − ẑ: it chatters in both runs (RISE's sgn), and the reference's would fill the
+    // middle of the run's band.
+    let lockstep: Vec<Vec<(f64, f64)>> = match reference {
+        Some(r) if !matches!(kind, Kind::Observer) => series_from(r).into_iter().map(|(_, pts)| pts).collect(),
+        _ => Vec::new(),
     };
     let references = if matches!(kind, Kind::Actions) { distinct(&rec.x_star) } else { Vec::new() };
     let outages: Vec<(f64, f64)> =
@@ -400,6 +442,9 @@ fn draw<DB: DrawingBackend>(
         .enumerate()
         .map(|(k, (name, _))| Entry { mark: Mark::Line(palette(k)), label: name.clone() })
         .collect();
+    if !lockstep.is_empty() {
+        entries.push(Entry { mark: Mark::Dotted(LOCKSTEP), label: LOCKSTEP_LABEL.into() });
+    }
     if !references.is_empty() {
         entries.push(Entry { mark: Mark::Dashed(REFERENCE), label: "x* (Nash eq.)".into() });
     }
@@ -418,6 +463,7 @@ fn draw<DB: DrawingBackend>(
         from,
         to,
         series: &series,
+        lockstep: &lockstep,
         references: &references,
         outages: &outages,
         y_desc,
@@ -445,7 +491,12 @@ fn draw<DB: DrawingBackend>(
 /// beside it, after the start-up, each player's distance from its x_i* in the plane,
 /// x_i - x_i* (where the PI band and the RISE residual show, every player around 0). For n > 2 the plane of the first two coordinates of each action (a projection; the
 /// title says so). Not drawn for n = 1.
-fn draw_paths<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, rec: &Recorder) -> Result<(), String> {
+fn draw_paths<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    s: &Scenario,
+    rec: &Recorder,
+    reference: Option<&[Sample]>,
+) -> Result<(), String> {
     let n = s.dim;
     let what = if n == 2 {
         "paths of the actions in the plane".to_string()
@@ -458,47 +509,58 @@ fn draw_paths<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, s: &Scenario, r
     let (plot, legend) = body.split_horizontally(w - LEGEND_WIDTH);
 
     let stars: Vec<(f64, f64)> = (0..s.players).map(|i| (rec.x_star[i * n], rec.x_star[i * n + 1])).collect();
-    // Player i's path from `from` on, less `origin`.
-    let path_of = |i: usize, from: f64, origin: (f64, f64)| -> Vec<(f64, f64)> {
-        rec.samples
+    // Player i's path in `samples` from `from` on, less `origin`.
+    let path_in = |samples: &[Sample], i: usize, from: f64, origin: (f64, f64)| -> Vec<(f64, f64)> {
+        samples
             .iter()
             .filter(|p| p.t >= from - 1e-12)
             .map(|p| (p.x[i * n] - origin.0, p.x[i * n + 1] - origin.1))
             .filter(|q| q.0.is_finite() && q.1.is_finite())
             .collect()
     };
+    let path_of = |i: usize, from: f64, origin: (f64, f64)| path_in(&rec.samples, i, from, origin);
     let whole: Vec<Vec<(f64, f64)>> = (0..s.players).map(|i| path_of(i, 0.0, (0.0, 0.0))).collect();
+    let whole_lockstep: Vec<Vec<(f64, f64)>> =
+        reference.map_or(Vec::new(), |r| (0..s.players).map(|i| path_in(r, i, 0.0, (0.0, 0.0))).collect());
     let plain = ("x_i1, first coordinate of player i's action", "x_i2, second coordinate");
     match startup_end(&rec.ne_errors, rec, s.integration.horizon) {
         Some(t1) => {
             let (pw, _) = plot.dim_in_pixel();
             let (left, right) = plot.split_horizontally(pw / 2);
-            draw_plane(&left, "the whole run", &whole, &stars, true, plain)?;
+            draw_plane(&left, "the whole run", &whole, &whole_lockstep, &stars, true, plain)?;
+            // Without the reference: its orbits after the start-up retrace themselves (PI's band)
+            // and would bury the run's, or sit on x_i* below a pixel (RISE's residual).
             let late: Vec<Vec<(f64, f64)>> = (0..s.players).map(|i| path_of(i, t1, stars[i])).collect();
             let caption = format!("x_i − x_i* from t = {t1} s on (own scale)");
-            draw_plane(&right, &caption, &late, &[(0.0, 0.0)], false, ("x_i1 − x_i1*", "x_i2 − x_i2*"))?;
+            let desc = ("x_i1 − x_i1*", "x_i2 − x_i2*");
+            draw_plane(&right, &caption, &late, &[], &[(0.0, 0.0)], false, desc)?;
         }
-        None => draw_plane(&plot, "the whole run", &whole, &stars, true, plain)?,
+        None => draw_plane(&plot, "the whole run", &whole, &whole_lockstep, &stars, true, plain)?,
     }
     let mut entries: Vec<Entry> =
         (0..s.players).map(|i| Entry { mark: Mark::Line(palette(i)), label: format!("player {}", i + 1) }).collect();
+    if reference.is_some() {
+        entries.push(Entry { mark: Mark::Dotted(LOCKSTEP), label: LOCKSTEP_LABEL.into() });
+    }
     entries.push(Entry { mark: Mark::Circle(REFERENCE), label: "x_i(0), numbered".into() });
     entries.push(Entry { mark: Mark::Cross(REFERENCE), label: "x_i* (Nash eq.)".into() });
     draw_legend(&legend, &entries, 36)?;
     Ok(())
 }
 
-/// One panel of paths in the plane, on equal scales (a distance looks the same either way).
+/// One panel of paths in the plane, on equal scales (a distance looks the same either way), with
+/// the lockstep reference's paths (a real-time run; none otherwise) dotted over them.
 fn draw_plane<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     caption: &str,
     paths: &[Vec<(f64, f64)>],
+    lockstep: &[Vec<(f64, f64)>],
     stars: &[(f64, f64)],
     starts: bool,
     (x_desc, y_desc): (&str, &str),
 ) -> Result<(), String> {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-    for &(x, y) in paths.iter().flatten().chain(stars) {
+    for &(x, y) in paths.iter().chain(lockstep).flatten().chain(stars) {
         x0 = x0.min(x);
         x1 = x1.max(x);
         y0 = y0.min(y);
@@ -549,6 +611,9 @@ fn draw_plane<DB: DrawingBackend>(
             c.draw_series([EmptyElement::at(a) + Text::new(format!("{}", i + 1), (8, -20), font.clone())])
                 .map_err(fail)?;
         }
+    }
+    for path in lockstep {
+        c.draw_series(lockstep_line(path.iter().copied())).map_err(fail)?;
     }
     for &p in stars {
         c.draw_series([Cross::new(p, 6, REFERENCE.stroke_width(2))]).map_err(fail)?;

@@ -3,7 +3,8 @@
 //! (CLOCK_REALTIME, the clock the stamps are on), publishes what the machine hands it, passes on
 //! what arrives with the participant it came from, ticks the machine when it asks (on a
 //! [`nash_ros::WallTimer`], precise to tens of µs), and writes the outputs as a lockstep run does,
-//! with the `realtime` part of `summary.json`.
+//! with the `realtime` part of `summary.json` and the lockstep reference drawn beside the run and
+//! compared in `reference` (reference.rs: read before the run, or run in process after it).
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -14,6 +15,7 @@ use tracing::warn;
 
 use nash_agent::{NashEquilibrium, Scenario};
 use nash_coordinator::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
+use nash_coordinator::reference::Reference;
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Clock, Control, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
 
@@ -143,8 +145,16 @@ async fn drive(
     Ok(m.finish(wall()))
 }
 
-/// `nash_coordinator --mode realtime`: the run, its outputs and its exit code.
-pub fn run(cli: &crate::Cli, s: &Scenario, nash: &NashEquilibrium, cfg: crate::node::Config) -> Result<ExitCode> {
+/// `nash_coordinator --mode realtime`: the run, its outputs and its exit code. `reference` is
+/// `--reference DIR`'s, already read; without it the reference is run in process after the run,
+/// unless `--no-reference`.
+pub fn run(
+    cli: &crate::Cli,
+    s: &Scenario,
+    nash: &NashEquilibrium,
+    cfg: crate::node::Config,
+    reference: Option<Reference>,
+) -> Result<ExitCode> {
     let mut pcfg = RealtimePlantConfig::new(cfg.protocol.run_id.clone());
     pcfg.timeout = cfg.protocol.timeout.as_secs_f64();
     pcfg.startup_timeout = cfg.protocol.startup_timeout.as_secs_f64();
@@ -157,7 +167,9 @@ pub fn run(cli: &crate::Cli, s: &Scenario, nash: &NashEquilibrium, cfg: crate::n
         Some(summary.steps_completed as f64 * s.integration.dt / run.wall_seconds.max(1e-9));
     summary.failure = run.failure.clone();
     summary.realtime = Some(run.summary.clone());
-    crate::write_outputs(cli, s, &run.recorder, &summary)?;
+    let reference = (!cli.no_reference).then(|| reference.unwrap_or_else(|| Reference::in_process(s, nash)));
+    summary.reference = reference.as_ref().map(|r| r.compare(&summary));
+    crate::write_outputs(cli, s, &run.recorder, reference.as_ref(), &summary)?;
     if !cli.quiet {
         let r = &run.summary;
         let age = |a: &nash_coordinator::realtime::AgeStats| {

@@ -189,6 +189,7 @@ impl Recorder {
             real_time_factor_achieved: None,
             pacing: None,
             realtime: None,
+            reference: None,
             failure: None,
         }
     }
@@ -196,15 +197,7 @@ impl Recorder {
     /// Writes the trajectory: t, every x coordinate, ||x - x*||, every ẑ and z, consensus error.
     pub fn write_csv(&self, s: &Scenario, path: &Path) -> std::io::Result<()> {
         let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-        let nd = s.players * s.dim;
-        let names: Vec<String> = (0..nd).map(|c| s.coordinate_name(c)).collect();
-        let mut header = vec!["t".to_string()];
-        header.extend(names.iter().cloned());
-        header.push("ne_error".into());
-        header.extend(names.iter().map(|n| format!("zhat_{}", &n[1..])));
-        header.extend(names.iter().map(|n| format!("z_{}", &n[1..])));
-        header.push("consensus_error".into());
-        writeln!(w, "{}", header.join(","))?;
+        writeln!(w, "{}", csv_header(s).join(","))?;
         for smp in &self.samples {
             let mut row = vec![format!("{}", smp.t)];
             row.extend(smp.x.iter().map(|v| format!("{v:e}")));
@@ -216,6 +209,54 @@ impl Recorder {
         }
         w.flush()
     }
+}
+
+/// The columns of `trajectory.csv`.
+fn csv_header(s: &Scenario) -> Vec<String> {
+    let names: Vec<String> = (0..s.players * s.dim).map(|c| s.coordinate_name(c)).collect();
+    let mut header = vec!["t".to_string()];
+    header.extend(names.iter().cloned());
+    header.push("ne_error".into());
+    header.extend(names.iter().map(|n| format!("zhat_{}", &n[1..])));
+    header.extend(names.iter().map(|n| format!("z_{}", &n[1..])));
+    header.push("consensus_error".into());
+    header
+}
+
+/// Reads the samples of a `trajectory.csv` that [`Recorder::write_csv`] wrote for scenario `s`;
+/// the error names the line (its columns must be this scenario's).
+pub fn read_csv(s: &Scenario, text: &str) -> Result<Vec<Sample>, String> {
+    let mut lines = text.lines();
+    let want = csv_header(s).join(",");
+    match lines.next() {
+        Some(h) if h.trim_end() == want => {}
+        Some(h) => return Err(format!("line 1: columns `{h}` are not this scenario's (`{want}`)")),
+        None => return Err("empty".into()),
+    }
+    let nd = s.players * s.dim;
+    let mut samples = Vec::new();
+    for (k, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|f| f.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("line {}: {e}", k + 2))?;
+        if v.len() != 3 * nd + 3 {
+            return Err(format!("line {}: {} values, the header has {}", k + 2, v.len(), 3 * nd + 3));
+        }
+        samples.push(Sample {
+            t: v[0],
+            x: v[1..=nd].to_vec(),
+            ne_error: v[nd + 1],
+            z_hat: v[nd + 2..2 * nd + 2].to_vec(),
+            z: v[2 * nd + 2..3 * nd + 2].to_vec(),
+            consensus_error: v[3 * nd + 2],
+        });
+    }
+    if samples.is_empty() {
+        return Err("no samples after the header".into());
+    }
+    Ok(samples)
 }
 
 /// Message counts of a distributed run.
@@ -276,6 +317,9 @@ pub struct Summary {
     /// A real-time run (`--mode realtime`): message ages, stale ticks, timer overruns, silences.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub realtime: Option<crate::realtime::RealtimeSummary>,
+    /// A real-time run: its lockstep reference and how the run compares (`reference.rs`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference: Option<crate::reference::Comparison>,
     /// Why a run ended early.
     pub failure: Option<String>,
 }
@@ -337,6 +381,9 @@ impl Summary {
         }
         if let Some(m) = &self.messages {
             s += &format!("\n  messages: {} sent, {} received, {} refused", m.sent, m.received, m.refused);
+        }
+        if let Some(r) = &self.reference {
+            s += &format!("\n  {}", r.human());
         }
         if let Some(f) = &self.failure {
             s += &format!("\n  FAILED: {f}");

@@ -64,7 +64,7 @@ pub fn write(scenarios: &Path, out: &Path, threads: usize) -> Result<(PathBuf, V
             .map_err(|e| ReportError::Run { case: s.name.clone(), message: e.to_string() })?;
         let d = out.join(&s.name);
         std::fs::create_dir_all(&d).map_err(|e| write_err(&d, e))?;
-        let figures = plot::write_figures(s, &done.lockstep.recorder, &d)?;
+        let figures = plot::write_figures(s, &done.lockstep.recorder, None, &d)?;
         std::fs::write(d.join("summary.json"), serde_json::to_string_pretty(&summary).unwrap_or_default())
             .map_err(|e| write_err(&d, e))?;
         Ok(Case { summary, figures })

@@ -1,0 +1,258 @@
+//! The lockstep reference of a real-time run: the same scenario in lockstep, run in process after
+//! the real-time run (in_process.rs) or read from an earlier lockstep run's outputs
+//! (`--reference DIR`: its `trajectory.csv`, and its `summary.json`, whose scenario hash must be
+//! this scenario's). It is drawn beside the run in the run's figures and compared in its summary.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use nash_agent::scenario::Scenario;
+use nash_agent::NashEquilibrium;
+
+use crate::record::{read_csv, Sample, Summary};
+
+/// The source of a reference computed in process.
+pub const IN_PROCESS: &str = "in-process lockstep";
+
+/// A lockstep run of the scenario, as a real-time run is compared with it.
+#[derive(Debug, Clone)]
+pub struct Reference {
+    /// [`IN_PROCESS`], or the directory it was read from.
+    pub source: String,
+    /// Its trajectory at the output samples.
+    pub samples: Vec<Sample>,
+    /// Its metrics, as its own summary has them (measured at every step).
+    pub ne_error_final: f64,
+    pub ne_error_max_last_10pct: f64,
+    pub time_to_0_05: Option<f64>,
+    /// Why the reference run ended early.
+    pub failure: Option<String>,
+}
+
+/// `summary.json`'s `reference`: the reference's metrics beside the run's.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    pub source: String,
+    pub ne_error_final: f64,
+    pub ne_error_max_last_10pct: f64,
+    pub time_to_0_05: Option<f64>,
+    /// The real-time band over the reference band: the run's `ne_error_max_last_10pct` over the
+    /// reference's.
+    pub band_ratio: f64,
+    pub failure: Option<String>,
+}
+
+/// Why `--reference DIR` cannot be used.
+#[derive(Debug, thiserror::Error)]
+#[error("--reference {file}: {message}")]
+pub struct ReferenceError {
+    pub file: String,
+    pub message: String,
+}
+
+impl Reference {
+    /// Runs the scenario in lockstep, in process (x* as the real-time run has it).
+    pub fn in_process(s: &Scenario, nash: &NashEquilibrium) -> Reference {
+        let done = crate::in_process::run(s, nash.x.clone(), |_, _| {});
+        let summary = done.lockstep.recorder.summary(s, "in_process", done.wall_seconds, nash);
+        Reference {
+            source: IN_PROCESS.to_string(),
+            samples: done.lockstep.recorder.samples,
+            ne_error_final: summary.ne_error_final,
+            ne_error_max_last_10pct: summary.ne_error_max_last_10pct,
+            time_to_0_05: summary.time_to_0_05,
+            failure: done.failure.map(|e| e.to_string()),
+        }
+    }
+
+    /// Reads an earlier lockstep run of `s` from its output directory `dir`.
+    pub fn load(s: &Scenario, dir: &Path) -> Result<Reference, ReferenceError> {
+        let sp = dir.join("summary.json");
+        let err = |p: &Path, message: String| ReferenceError { file: p.display().to_string(), message };
+        let text = std::fs::read_to_string(&sp).map_err(|e| err(&sp, format!("cannot read it: {e}")))?;
+        let j: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| err(&sp, format!("not a run's summary (JSON): {e}")))?;
+        let hash = j["scenario_hash"].as_str().ok_or_else(|| err(&sp, "no `scenario_hash`".into()))?;
+        if hash != s.hash {
+            return Err(err(
+                &sp,
+                format!(
+                    "a run of another scenario (`{}`, scenario_hash {hash}); this one is `{}` ({})",
+                    j["scenario"].as_str().unwrap_or("?"),
+                    s.name,
+                    s.hash
+                ),
+            ));
+        }
+        let mode = j["mode"].as_str().unwrap_or("?");
+        if !matches!(mode, "in_process" | "distributed") {
+            return Err(err(&sp, format!("mode `{mode}`: a reference is a lockstep run (in_process or distributed)")));
+        }
+        // Non-finite values are written as null.
+        let number = |key: &str| match j.get(key) {
+            None => Err(err(&sp, format!("no `{key}`"))),
+            Some(serde_json::Value::Null) => Ok(f64::NAN),
+            Some(v) => v.as_f64().ok_or_else(|| err(&sp, format!("`{key}` is not a number: {v}"))),
+        };
+        let (ne_error_final, ne_error_max_last_10pct) = (number("ne_error_final")?, number("ne_error_max_last_10pct")?);
+        let time_to_0_05 = match number("time_to_0_05")? {
+            t if t.is_nan() => None,
+            t => Some(t),
+        };
+        let tp = dir.join("trajectory.csv");
+        let csv = std::fs::read_to_string(&tp).map_err(|e| err(&tp, format!("cannot read it: {e}")))?;
+        let samples = read_csv(s, &csv).map_err(|e| err(&tp, e))?;
+        Ok(Reference {
+            source: dir.display().to_string(),
+            samples,
+            ne_error_final,
+            ne_error_max_last_10pct,
+            time_to_0_05,
+            failure: j["failure"].as_str().map(str::to_string),
+        })
+    }
+
+    /// The reference beside the run's summary.
+    pub fn compare(&self, run: &Summary) -> Comparison {
+        Comparison {
+            source: self.source.clone(),
+            ne_error_final: self.ne_error_final,
+            ne_error_max_last_10pct: self.ne_error_max_last_10pct,
+            time_to_0_05: self.time_to_0_05,
+            band_ratio: run.ne_error_max_last_10pct / self.ne_error_max_last_10pct,
+            failure: self.failure.clone(),
+        }
+    }
+}
+
+impl Comparison {
+    /// One line of the console summary.
+    pub fn human(&self) -> String {
+        let t = self.time_to_0_05.map_or("never".to_string(), |t| format!("{t:.3} s"));
+        let failed = self.failure.as_ref().map_or(String::new(), |f| format!(" (FAILED: {f})"));
+        format!(
+            "lockstep reference ({}): ||x(T) - x*|| {:.3e}, max over last 10% {:.3e}, below 0.05 at {t}; real-time band {:.2} times the reference's{failed}",
+            self.source, self.ne_error_final, self.ne_error_max_last_10pct, self.band_ratio
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario(horizon: f64) -> Scenario {
+        let text = include_str!("../../launch_scripts/scenarios/example1_rise.yaml")
+            .replace("  horizon: 20", &format!("  horizon: {horizon}"));
+        Scenario::from_yaml(&text, "example1_rise (test)").unwrap()
+    }
+
+    /// A lockstep run's outputs, as `nash_coordinator` writes them, in a fresh directory.
+    fn lockstep_dir(s: &Scenario, tag: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("nash-reference-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let (summary, done) = crate::in_process::run_scenario(s).unwrap();
+        done.lockstep.recorder.write_csv(s, &dir.join("trajectory.csv")).unwrap();
+        std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary).unwrap()).unwrap();
+        dir
+    }
+
+    #[test]
+    fn a_reference_read_back_is_the_one_run_in_process() {
+        let s = scenario(2.0);
+        let (summary, done) = crate::in_process::run_scenario(&s).unwrap();
+        let nash =
+            nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs }.solve_nash(&s.initial_action).unwrap();
+        let r = Reference::in_process(&s, &nash);
+        assert_eq!(r.source, IN_PROCESS);
+        assert_eq!(r.ne_error_max_last_10pct, summary.ne_error_max_last_10pct);
+        assert_eq!(r.time_to_0_05, summary.time_to_0_05);
+        assert_eq!(r.samples.len(), done.lockstep.recorder.samples.len());
+        let c = r.compare(&summary);
+        assert_eq!(c.band_ratio, 1.0);
+        let json = serde_json::to_value(&c).unwrap();
+        for key in ["source", "ne_error_final", "ne_error_max_last_10pct", "time_to_0_05", "band_ratio"] {
+            assert!(!json[key].is_null(), "{key} in {json}");
+        }
+
+        let dir = lockstep_dir(&s, "read");
+        let read = Reference::load(&s, &dir).unwrap();
+        assert_eq!(read.source, dir.display().to_string());
+        assert_eq!((read.ne_error_final, read.ne_error_max_last_10pct), (r.ne_error_final, r.ne_error_max_last_10pct));
+        assert_eq!(read.time_to_0_05, r.time_to_0_05);
+        // The trajectory is written exactly (shortest round-trip floats).
+        assert_eq!(read.samples.len(), r.samples.len());
+        for (a, b) in read.samples.iter().zip(&r.samples) {
+            assert_eq!((a.t, &a.x, a.ne_error, &a.z_hat, &a.z), (b.t, &b.x, b.ne_error, &b.z_hat, &b.z));
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_reference_of_another_scenario_or_a_bad_file_is_refused_naming_the_file() {
+        let s = scenario(2.0);
+        let other = lockstep_dir(&scenario(3.0), "other");
+        let e = Reference::load(&s, &other).unwrap_err().to_string();
+        let sp = other.join("summary.json").display().to_string();
+        assert!(e.contains(&sp) && e.contains("another scenario"), "{e}");
+        let _ = std::fs::remove_dir_all(&other);
+
+        // This scenario, but a real-time run.
+        let dir = lockstep_dir(&s, "mode");
+        let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+        std::fs::write(dir.join("summary.json"), text.replace("\"in_process\"", "\"realtime\"")).unwrap();
+        let e = Reference::load(&s, &dir).unwrap_err().to_string();
+        assert!(e.contains(&dir.join("summary.json").display().to_string()) && e.contains("mode `realtime`"), "{e}");
+        std::fs::write(dir.join("summary.json"), text).unwrap();
+
+        // A damaged trajectory: the file and the line.
+        let tp = dir.join("trajectory.csv");
+        let csv = std::fs::read_to_string(&tp).unwrap();
+        let mut lines: Vec<&str> = csv.lines().collect();
+        lines[5] = "0.04,1,2";
+        std::fs::write(&tp, lines.join("\n")).unwrap();
+        let e = Reference::load(&s, &dir).unwrap_err().to_string();
+        assert!(e.contains(&tp.display().to_string()) && e.contains("line 6"), "{e}");
+        std::fs::remove_file(&tp).unwrap();
+        let e = Reference::load(&s, &dir).unwrap_err().to_string();
+        assert!(e.contains(&tp.display().to_string()) && e.contains("cannot read"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_figures_of_a_run_with_a_reference_draw_and_label_it() {
+        let s = scenario(2.0);
+        let (_, done) = crate::in_process::run_scenario(&s).unwrap();
+        let reference = done.lockstep.recorder.samples.clone();
+        // A synthetic real-time run: the lockstep one with a band around x* after 1 s.
+        let mut rec = done.lockstep.recorder;
+        for (k, p) in rec.samples.iter_mut().enumerate().filter(|(_, p)| p.t > 1.0) {
+            for (c, x) in p.x.iter_mut().enumerate() {
+                *x += 0.01 * ((k + 3 * c) as f64).sin();
+            }
+            p.ne_error = crate::record::distance(&p.x, &rec.x_star);
+        }
+        let dir = std::env::temp_dir().join(format!("nash-reference-figures-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let grey =
+            format!("#{:02X}{:02X}{:02X}", crate::plot::LOCKSTEP.0, crate::plot::LOCKSTEP.1, crate::plot::LOCKSTEP.2);
+        for with in [true, false] {
+            let files = crate::plot::write_figures(&s, &rec, with.then_some(reference.as_slice()), &dir).unwrap();
+            assert_eq!(files.len(), 8, "actions, ne_error, observer_error, paths: {files:?}");
+            for f in files.iter().filter(|f| f.extension().is_some_and(|e| e == "svg")) {
+                let svg = std::fs::read_to_string(f).unwrap();
+                let (label, dots) = (svg.contains(crate::plot::LOCKSTEP_LABEL), svg.matches(&grey).count());
+                // Not beside z − ẑ (plot.rs says why).
+                if with && !f.ends_with("observer_error.svg") {
+                    // The legend's mark and the curves' dots.
+                    assert!(label && dots > 100, "{}: label {label}, {dots} grey dots", f.display());
+                } else {
+                    assert!(!label && dots == 0, "{}: label {label}, {dots} grey dots", f.display());
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
