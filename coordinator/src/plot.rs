@@ -268,18 +268,21 @@ pub fn startup_end(e: &[f64], rec: &Recorder, horizon: f64) -> Option<f64> {
     (end <= 0.5 * horizon).then_some(end)
 }
 
-/// The smallest of 1, 2, 2.5, 3, 4, 5, 6, 8 (times a power of ten) at or above `v`.
+/// The smallest of 1, 2, 2.5, 3, 4, 5, 6, 8 (times a power of ten) at or above `v`, as the
+/// nearest float (0.6, not 6 × 0.1 = 0.6000000000000001: it is written in a panel's caption).
 fn round_up(v: f64) -> f64 {
     if v <= 0.0 {
         return 0.0;
     }
-    let p = 10f64.powf(v.log10().floor());
+    let e = v.log10().floor() as i32;
+    // A division by an exact power of ten rounds once.
+    let times = |m: f64| if e < 0 { m / 10f64.powi(-e) } else { m * 10f64.powi(e) };
     for m in [1.0, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0] {
-        if m * p >= v * (1.0 - 1e-12) {
-            return m * p;
+        if times(m) >= v * (1.0 - 1e-12) {
+            return times(m);
         }
     }
-    10.0 * p
+    times(10.0)
 }
 
 struct Panel<'a> {
@@ -882,5 +885,9 @@ mod tests {
         assert_eq!(round_up(0.7), 0.8);
         assert_eq!(round_up(9.0), 10.0);
         assert_eq!(round_up(3.0), 3.0);
+        // A real-time run's observer start-up: "0 to 0.6 s", not 0.6000000000000001.
+        assert_eq!(format!("{}", round_up(0.55)), "0.6");
+        assert_eq!(format!("{}", round_up(0.0021)), "0.0025");
+        assert_eq!(format!("{}", round_up(0.07)), "0.08");
     }
 }
