@@ -104,6 +104,26 @@ pub struct RealtimePlayerConfig {
     pub report_interval: f64,
 }
 
+/// A setting a real-time machine refuses: not a finite number above 0. (The shells check each
+/// parameter's range first; the machines still guard themselves.)
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{what} must be a finite number above 0, got {value}")]
+pub struct InvalidSetting {
+    pub what: &'static str,
+    pub value: f64,
+}
+
+impl InvalidSetting {
+    /// `value` if it is finite and above 0.
+    pub fn check(what: &'static str, value: f64) -> Result<f64, InvalidSetting> {
+        if value > 0.0 && value.is_finite() {
+            Ok(value)
+        } else {
+            Err(InvalidSetting { what, value })
+        }
+    }
+}
+
 /// Something to publish.
 #[derive(Debug, Clone, PartialEq)]
 pub enum RealtimeTransmit {
@@ -253,6 +273,48 @@ impl RealtimePlayer {
         self.outcome.as_ref()
     }
 
+    /// The timer rate [Hz].
+    pub fn rate(&self) -> f64 {
+        self.cfg.rate
+    }
+
+    /// The staleness limit [s].
+    pub fn staleness(&self) -> f64 {
+        self.cfg.staleness
+    }
+
+    /// Changes the timer rate from the next tick on (parameter `realtime.rate`). The next tick is
+    /// due one new period after the last one (after the instant it was due, or after the instant
+    /// it fired if it was a period or more late), or at `now` when that has passed already; the
+    /// ticks after it follow at the new period. Before the first tick only the rate changes (the
+    /// first tick is at admission). The integration does not depend on the rate: a tick
+    /// integrates over the interval it measures since the last one, in steps of dt.
+    pub fn set_rate(&mut self, now: f64, rate: f64) -> Result<(), InvalidSetting> {
+        let rate = InvalidSetting::check("the timer rate [Hz]", rate)?;
+        let period = 1.0 / rate;
+        if self.phase == Phase::Running && self.counts.ticks > 0 {
+            // `tick` set next_tick one period after the reference instant of the last tick.
+            let last = self.next_tick - self.period;
+            self.next_tick = (last + period).max(now);
+        }
+        self.period = period;
+        self.cfg.rate = rate;
+        Ok(())
+    }
+
+    /// Changes the staleness limit from the next tick on (parameter `realtime.staleness`).
+    pub fn set_staleness(&mut self, staleness: f64) -> Result<(), InvalidSetting> {
+        self.cfg.staleness = InvalidSetting::check("the staleness limit [s]", staleness)?;
+        Ok(())
+    }
+
+    /// Changes how long the coordinator may be silent (parameter `timeout`), counted from the last
+    /// message heard, as before.
+    pub fn set_timeout(&mut self, timeout: f64) -> Result<(), InvalidSetting> {
+        self.cfg.timeout = InvalidSetting::check("the timeout [s]", timeout)?;
+        Ok(())
+    }
+
     pub fn is_running(&self) -> bool {
         self.phase == Phase::Running
     }
@@ -325,6 +387,8 @@ impl RealtimePlayer {
             measurement_age_max: c.measurement_ages.max,
             estimates_age_max: c.estimates_ages.max,
             stamp: now,
+            rate: self.cfg.rate,
+            staleness: self.cfg.staleness,
         }));
     }
 
@@ -562,6 +626,162 @@ impl RealtimePlayer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scenario::Scenario;
+
+    const COORDINATOR: Peer = Peer([9; 12]);
+    const ME: Peer = Peer([1; 12]);
+
+    /// Player 1 of Example 1 (RISE) at `rate`, admitted at t = 0 (virtual time); reports every
+    /// `report` s, the coordinator's silence never ends it.
+    fn admitted(rate: f64, report: f64) -> (RealtimePlayer, Scenario) {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios/example1_rise.yaml");
+        let s = Scenario::load(&path).unwrap();
+        let cfg = RealtimePlayerConfig {
+            scenario_hash: s.hash.clone(),
+            node_name: "/nash/player_1".into(),
+            run_id: Some("r".into()),
+            me: ME,
+            rate,
+            staleness: 0.05,
+            timeout: 1e6,
+            startup_timeout: 1e6,
+            join_interval: 0.2,
+            report_interval: report,
+        };
+        let mut p = RealtimePlayer::new(s.player_spec(0), cfg, 0.0);
+        let mut participants = vec![Peer([2; 12]).to_string(); s.players];
+        participants[0] = ME.to_string();
+        let st = RunStatus {
+            run_id: "r".into(),
+            scenario_hash: s.hash.clone(),
+            phase: phase::RUNNING.into(),
+            participants,
+            ..RunStatus::default()
+        };
+        p.handle_status(0.0, COORDINATOR, st);
+        assert!(p.is_running());
+        (p, s)
+    }
+
+    /// Runs the machine's timers in virtual time until `until` (each at the instant it asks
+    /// for); returns the instants its ticks fired at.
+    fn ticks_until(p: &mut RealtimePlayer, until: f64) -> Vec<f64> {
+        let mut at = Vec::new();
+        while let Some(t) = p.poll_timeout().filter(|&t| t <= until) {
+            let before = p.counts.ticks;
+            p.handle_timeout(t);
+            if p.counts.ticks > before {
+                at.push(t);
+            }
+        }
+        at
+    }
+
+    fn assert_period(at: &[f64], period: f64) {
+        for w in at.windows(2) {
+            assert!((w[1] - w[0] - period).abs() < 1e-9, "ticks {w:?}: not {period} s apart (all: {at:?})");
+        }
+    }
+
+    #[test]
+    fn a_rate_set_takes_effect_from_the_next_tick() {
+        let (mut p, _) = admitted(500.0, 1e6);
+        let before = ticks_until(&mut p, 0.0195);
+        assert_eq!(before.len(), 10, "{before:?}");
+        assert_period(&before, 0.002);
+        // Lowered between two ticks: the next one is a new period after the last (0.018 + 0.01).
+        p.set_rate(0.0195, 100.0).unwrap();
+        assert!((p.poll_timeout().unwrap() - 0.028).abs() < 1e-12, "{:?}", p.poll_timeout());
+        let after = ticks_until(&mut p, 0.1);
+        assert!((after[0] - 0.028).abs() < 1e-12, "{after:?}");
+        assert_eq!(after.len(), 8, "{after:?}");
+        assert_period(&after, 0.01);
+        // Raised long after the last tick (0.098): a new period after it has passed, so the
+        // next tick is now, then every millisecond; none of them an overrun.
+        p.set_rate(0.1005, 1000.0).unwrap();
+        assert_eq!(p.poll_timeout(), Some(0.1005));
+        let fast = ticks_until(&mut p, 0.1108);
+        assert_eq!(fast.len(), 11, "{fast:?}");
+        assert_eq!(fast[0], 0.1005);
+        assert_period(&fast, 0.001);
+        assert_eq!(p.counts.overruns, 0);
+        assert_eq!(p.rate(), 1000.0);
+    }
+
+    #[test]
+    fn a_rate_set_before_admission_sets_the_first_ticks() {
+        let (mut p, _) = admitted(500.0, 1e6);
+        // The first tick is at admission whatever the rate; the rate counts from there.
+        p.set_rate(0.0, 50.0).unwrap();
+        assert_eq!(p.poll_timeout(), Some(0.0));
+        let at = ticks_until(&mut p, 0.105);
+        assert_eq!(at.len(), 6, "{at:?}");
+        assert_period(&at, 0.02);
+    }
+
+    #[test]
+    fn bad_settings_are_refused_and_change_nothing() {
+        let (mut p, _) = admitted(500.0, 1e6);
+        ticks_until(&mut p, 0.0101);
+        for bad in [0.0, -5.0, f64::NAN, f64::INFINITY] {
+            let e = p.set_rate(0.0101, bad).unwrap_err();
+            assert!(e.to_string().contains("timer rate"), "{e}");
+            assert!(p.set_staleness(bad).is_err());
+            assert!(p.set_timeout(bad).is_err());
+        }
+        assert_eq!((p.rate(), p.staleness()), (500.0, 0.05));
+        assert_period(&ticks_until(&mut p, 0.03), 0.002);
+    }
+
+    #[test]
+    fn staleness_and_rate_sets_reach_the_ticks_and_the_report() {
+        let (mut p, s) = admitted(100.0, 0.03);
+        let (n, np) = (s.dim, s.players);
+        let neighbours: Vec<u32> = s.graph.neighbours(0).iter().map(|&(k, _)| (k + 1) as u32).collect();
+        // A measurement and each neighbour's estimates, stamped at t = 0 and never renewed.
+        p.handle_measurement(
+            0.0,
+            COORDINATOR,
+            Measurement {
+                run_id: "r".into(),
+                player: 1,
+                action: vec![0.0; n],
+                neighbours: neighbours.clone(),
+                neighbour_actions: vec![0.0; neighbours.len() * n],
+                ..Measurement::default()
+            },
+        );
+        for &k in &neighbours {
+            let e = EstimatesMsg {
+                run_id: "r".into(),
+                player: k,
+                action: vec![0.0; n],
+                estimates: vec![0.0; np * n],
+                ..EstimatesMsg::default()
+            };
+            p.handle_estimates(0.0, Some(Peer([2; 12])), k as usize - 1, e);
+        }
+        // Ticks at 0, 0.01, ..., 0.04: the estimates are at most 40 ms old, within 50 ms.
+        ticks_until(&mut p, 0.045);
+        assert_eq!((p.counts.ticks, p.counts.stale_neighbour_ticks), (5, 0));
+        // 10 ms and 50 Hz from now on: the ticks at 0.06 and 0.08 find every neighbour stale.
+        p.set_staleness(0.01).unwrap();
+        p.set_rate(0.045, 50.0).unwrap();
+        ticks_until(&mut p, 0.085);
+        assert_eq!(p.counts.ticks, 7);
+        assert_eq!(p.counts.stale_neighbour_ticks, 2 * neighbours.len() as u64);
+        let reports: Vec<Report> = std::iter::from_fn(|| p.poll_transmit())
+            .filter_map(|t| match t {
+                RealtimeTransmit::Report(r) => Some(r),
+                _ => None,
+            })
+            .collect();
+        // At 0.03 (the settings of the start) and 0.06.
+        assert_eq!(reports.len(), 2, "{reports:?}");
+        assert_eq!((reports[0].rate, reports[0].staleness), (100.0, 0.05));
+        assert_eq!((reports[1].rate, reports[1].staleness), (50.0, 0.01), "the report carries the settings in force");
+    }
 
     #[test]
     fn histogram_quantiles() {

@@ -306,6 +306,13 @@ pub const DEFAULT_MEASUREMENT_RATE: f64 = 1000.0;
 pub const DEFAULT_STALENESS: f64 = 0.05;
 /// The default hold time [s].
 pub const DEFAULT_HOLD: f64 = 0.5;
+/// The timer and measurement rates a real-time run accepts [Hz], in the scenario, on the command
+/// line (`nash_agent --rate`) and as ROS parameters (`realtime.rate`, `realtime.measurement_rate`).
+pub const RATES: std::ops::RangeInclusive<f64> = 1.0..=100_000.0;
+/// The real-time settings' ROS parameters (`realtime.*`) exist in real-time runs only: the
+/// prefix, and what an override of one in a lockstep run is told (`nash_ros::warn_unused`).
+pub const REALTIME_PARAMETERS: (&str, &str) =
+    ("realtime.", "does not exist in lockstep: the real-time settings are parameters with --mode realtime only");
 
 /// Integrator settings.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -905,17 +912,19 @@ impl Validator<'_> {
             Some(_) => self.per_player("realtime.rate", rt.rate.as_ref(), n)?,
         };
         for (i, &r) in rate.iter().enumerate() {
-            if !(r.is_finite() && (1.0..=100_000.0).contains(&r)) {
-                return Err(
-                    self.err("realtime.rate", format!("player {}: {r} Hz is not a timer rate (1 to 100000 Hz)", i + 1))
-                );
+            if !RATES.contains(&r) {
+                return Err(self.err(
+                    "realtime.rate",
+                    format!("player {}: {r} Hz is not a timer rate ({} to {} Hz)", i + 1, RATES.start(), RATES.end()),
+                ));
             }
         }
         let measurement_rate = rt.measurement_rate.unwrap_or(DEFAULT_MEASUREMENT_RATE);
-        if !(measurement_rate.is_finite() && (1.0..=100_000.0).contains(&measurement_rate)) {
-            return Err(
-                self.err("realtime.measurement_rate", format!("{measurement_rate} Hz is not a rate (1 to 100000 Hz)"))
-            );
+        if !RATES.contains(&measurement_rate) {
+            return Err(self.err(
+                "realtime.measurement_rate",
+                format!("{measurement_rate} Hz is not a rate ({} to {} Hz)", RATES.start(), RATES.end()),
+            ));
         }
         let staleness = self.positive("realtime.staleness", rt.staleness.unwrap_or(DEFAULT_STALENESS))?;
         let hold = self.positive("realtime.hold", rt.hold.unwrap_or(DEFAULT_HOLD))?;

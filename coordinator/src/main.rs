@@ -183,15 +183,17 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         real_time_factor: cli.real_time_factor,
     };
     let mut table = params::declare(&scenario, &start);
+    // The real-time parameters exist in real-time runs only; an override of one in lockstep says so.
+    let elsewhere: &[(&str, &str)] = match cli.mode {
+        Mode::Realtime => {
+            params::declare_realtime(&mut table, &scenario.realtime);
+            &[]
+        }
+        Mode::Lockstep => &[nash_agent::scenario::REALTIME_PARAMETERS],
+    };
     match table.apply_overrides(&fqn, &ros.overrides) {
         Err(e) => return usage(e.to_string()),
-        Ok(unused) => {
-            for (name, key) in unused.iter().filter(|(_, key)| !key.contains('*')) {
-                tracing::warn!(
-                    "node {fqn}: no parameter `{name}` (override from `{key}` ignored, as rclcpp ignores it)"
-                );
-            }
-        }
+        Ok(unused) => nash_ros::warn_unused(&fqn, &unused, elsewhere),
     }
     let mut protocol = nash_coordinator::protocol::CoordinatorConfig::new(table.string("run_id").to_string());
     protocol.timeout = Duration::from_secs_f64(table.double("timeout"));

@@ -71,9 +71,8 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outc
     let est_topics: Vec<Name> = (1..=np).map(|p| topic(cfg.names.estimates(p))).collect::<Result<_>>()?;
     let (status_topic, join_topic, clock_topic) =
         (topic(cfg.names.status())?, topic(cfg.names.join())?, topic(Names::clock())?);
-    let params = nash_ros::ParameterServices::create(&ctx, &mut node, &cfg.args).map_err(|e| anyhow!(e))?;
-    params.announce_declared(&cfg.table);
-    cfg.rosout.add_node(&ctx, &mut node, &cfg.args.fqn(), None).map_err(|e| anyhow!(e))?;
+    let params = nash_ros::ParameterServices::serve(&ctx, &mut node, &cfg.args, &cfg.table, &cfg.rosout, None)
+        .map_err(|e| anyhow!(e))?;
     let mut param_stream = params.requests();
     let mut pub_meas = Vec::with_capacity(np);
     let mut sub_ctl = Vec::with_capacity(np);
@@ -214,17 +213,13 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outc
                 }
                 Err(e) => m.handle_malformed(&join_topic.to_string(), &format!("{e:?}")),
             },
-            Some(req) = param_stream.next() => match params.answer(&mut cfg.table, req) {
-                Ok(changes) => {
-                    for c in changes {
-                        tracing::info!("parameter {} set to {}", c.name, c.value);
-                        if c.name == "timeout" {
-                            m.set_timeout(Duration::from_secs_f64(cfg.table.double("timeout")));
-                        }
+            Some(req) = param_stream.next() => {
+                for c in params.answer_logged(&mut cfg.table, req, "") {
+                    if c.name == "timeout" {
+                        m.set_timeout(Duration::from_secs_f64(cfg.table.double("timeout")));
                     }
                 }
-                Err(e) => warn!("{e}"),
-            },
+            }
             _ = &mut ctrl_c, if !interrupted => {
                 interrupted = true;
                 m.handle_interrupt(Instant::now());

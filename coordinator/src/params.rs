@@ -1,9 +1,10 @@
-//! The coordinator's ROS 2 parameters: what the run is (scenario, players, integration) and how
-//! it is driven (timeouts, retransmission, pacing, run id). The driving ones take
-//! `-p`/`--params-file` overrides at start; `timeout` (and `use_sim_time`) can also be set while
-//! it runs. Pure: the node serves the table.
+//! The coordinator's ROS 2 parameters: what the run is (scenario, players, integration), how
+//! it is driven (timeouts, retransmission, pacing, run id) and, in a real-time run only, the
+//! plant's real-time settings (`realtime.measurement_rate`, `realtime.hold`). The driving ones
+//! take `-p`/`--params-file` overrides at start; `timeout`, `realtime.hold` (and `use_sim_time`)
+//! can also be set while it runs. Pure: the node serves the table.
 
-use nash_agent::scenario::Scenario;
+use nash_agent::scenario::{Realtime, Scenario, RATES};
 use nash_ros::{Declaration, ParameterTable, Range, Value};
 
 /// Timeouts [s]: at most a year (beyond, instants overflow).
@@ -17,6 +18,30 @@ pub struct Start<'a> {
     pub startup_timeout: f64,
     pub retransmit_ms: u64,
     pub real_time_factor: Option<f64>,
+}
+
+/// Declares the plant's real-time parameters (`--mode realtime`; a lockstep coordinator has none),
+/// from the scenario's `realtime:` section: the measurement rate, overridable at start, and the
+/// hold time, settable while the run goes too.
+pub fn declare_realtime(t: &mut ParameterTable, rt: &Realtime) {
+    t.declare(
+        Declaration::new(
+            "realtime.measurement_rate",
+            Value::Double(rt.measurement_rate),
+            "how often the plant publishes each player's measurement [Hz] (--mode realtime); from the scenario",
+        )
+        .range(Range::Double { from: *RATES.start(), to: *RATES.end() })
+        .constraints("overridable at start only"),
+    );
+    t.declare(
+        Declaration::new(
+            "realtime.hold",
+            Value::Double(rt.hold),
+            "a player silent this long [s] gets u = 0 (--mode realtime); from the scenario",
+        )
+        .settable()
+        .range(Range::Double { from: 1e-6, to: 3.2e7 }),
+    );
 }
 
 pub fn declare(s: &Scenario, start: &Start) -> ParameterTable {

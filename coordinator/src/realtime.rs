@@ -15,7 +15,7 @@
 use std::collections::{BTreeMap, VecDeque};
 
 use nash_agent::integrator::Stepper;
-use nash_agent::realtime::AgeHistogram;
+use nash_agent::realtime::{AgeHistogram, InvalidSetting};
 use nash_agent::scenario::{Method, Scenario};
 use nash_msgs::{phase, Clock, Control, Join, Measurement, Peer, Report, RunStatus};
 use serde::Serialize;
@@ -33,11 +33,22 @@ pub struct RealtimePlantConfig {
     pub timeout: f64,
     pub startup_timeout: f64,
     pub status_interval: f64,
+    /// The measurement rate [Hz] (parameter `realtime.measurement_rate`; None: the scenario's).
+    pub measurement_rate: Option<f64>,
+    /// The hold time [s] (parameter `realtime.hold`; None: the scenario's).
+    pub hold: Option<f64>,
 }
 
 impl RealtimePlantConfig {
     pub fn new(run_id: String) -> RealtimePlantConfig {
-        RealtimePlantConfig { run_id, timeout: 5.0, startup_timeout: 60.0, status_interval: 0.2 }
+        RealtimePlantConfig {
+            run_id,
+            timeout: 5.0,
+            startup_timeout: 60.0,
+            status_interval: 0.2,
+            measurement_rate: None,
+            hold: None,
+        }
     }
 }
 
@@ -79,7 +90,10 @@ impl AgeStats {
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct PlayerStats {
     pub player: usize,
+    /// The timer rate [Hz] and staleness limit [s] of its latest report (they can be set while
+    /// it runs; the scenario's before any report).
     pub rate: f64,
+    pub staleness: f64,
     pub ticks: u64,
     pub timer_overruns: u64,
     pub stale_neighbour_ticks: u64,
@@ -90,7 +104,9 @@ pub struct PlayerStats {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RealtimeSummary {
     pub measurement_rate: f64,
+    /// The scenario's staleness limit [s] (each player's own, which it may override, is in `players`).
     pub staleness: f64,
+    /// The hold time at the end [s] (it can be set while the run goes).
     pub hold: f64,
     /// Message ages (receiver's clock minus sender's stamp) per topic class: measurements and
     /// neighbours' estimates as the players used them at their ticks, control inputs as the
@@ -222,9 +238,9 @@ impl RealtimePlant {
             steps: s.integration.steps,
             output_stride: s.integration.output_stride,
             rates: s.realtime.rate.clone(),
-            measurement_period: 1.0 / s.realtime.measurement_rate,
+            measurement_period: 1.0 / cfg.measurement_rate.unwrap_or(s.realtime.measurement_rate),
             staleness: s.realtime.staleness,
-            hold: s.realtime.hold,
+            hold: cfg.hold.unwrap_or(s.realtime.hold),
             neighbours: (0..np).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| (k + 1) as u32).collect()).collect(),
             plant: Plant::new(s),
             recorder: Recorder::new(s, x_star),
@@ -277,6 +293,20 @@ impl RealtimePlant {
 
     pub fn horizon(&self) -> f64 {
         self.steps as f64 * self.dt
+    }
+
+    /// Changes the hold time (parameter `realtime.hold`): from now on a live player silent longer
+    /// than `hold` since it was last heard gets u = 0, at the next tick (one that is silent longer
+    /// already, at once); a player silent already stays so until it is heard again.
+    pub fn set_hold(&mut self, hold: f64) -> Result<(), InvalidSetting> {
+        self.hold = InvalidSetting::check("the hold time [s]", hold)?;
+        Ok(())
+    }
+
+    /// Changes how long every player may be silent before the run ends (parameter `timeout`).
+    pub fn set_timeout(&mut self, timeout: f64) -> Result<(), InvalidSetting> {
+        self.cfg.timeout = InvalidSetting::check("the timeout [s]", timeout)?;
+        Ok(())
     }
 
     pub fn poll_timeout(&self) -> Option<f64> {
@@ -695,8 +725,21 @@ impl RealtimePlant {
     pub fn summary(&self) -> RealtimeSummary {
         let (mut m, mut e) = (AgeHistogram::default(), AgeHistogram::default());
         let mut players: Vec<PlayerStats> = (0..self.players)
-            .map(|i| PlayerStats { player: i + 1, rate: self.rates[i], ..PlayerStats::default() })
+            .map(|i| PlayerStats {
+                player: i + 1,
+                rate: self.rates[i],
+                staleness: self.staleness,
+                ..PlayerStats::default()
+            })
             .collect();
+        // Each player's settings as its latest report says (a sender without them sends 0).
+        let mut latest: Vec<f64> = vec![f64::NEG_INFINITY; self.players];
+        for ((i, _), r) in &self.reports {
+            if r.stamp >= latest[*i] && r.rate > 0.0 && r.staleness > 0.0 {
+                latest[*i] = r.stamp;
+                (players[*i].rate, players[*i].staleness) = (r.rate, r.staleness);
+            }
+        }
         for ((i, _), r) in &self.reports {
             m.merge(&r.measurement_ages, r.measurement_age_max);
             e.merge(&r.estimates_ages, r.estimates_age_max);
@@ -732,5 +775,70 @@ impl RealtimePlant {
             interrupted: self.interrupted,
             summary,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Example 1 (RISE) with every player joined at t = 0 (virtual time), none sending control.
+    fn started() -> RealtimePlant {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios/example1_rise.yaml");
+        let s = Scenario::load(&path).unwrap();
+        let mut m = RealtimePlant::new(&s, vec![0.0; s.players * s.dim], RealtimePlantConfig::new("r".into()), 0.0);
+        for p in 1..=s.players {
+            let j = Join {
+                run_id: "r".into(),
+                player: p as u32,
+                scenario_hash: s.hash.clone(),
+                node_name: format!("/nash/player_{p}"),
+            };
+            m.handle_join(0.0, Peer([p as u8; 12]), j);
+        }
+        assert!(m.is_running());
+        m
+    }
+
+    fn run_until(m: &mut RealtimePlant, until: f64) {
+        while let Some(t) = m.poll_timeout().filter(|&t| t <= until) {
+            m.handle_timeout(t);
+        }
+    }
+
+    #[test]
+    fn a_hold_set_while_running_applies_to_the_silences_from_then_on() {
+        // The scenario's hold, 0.5 s: nobody is silent at 0.15 s.
+        let mut m = started();
+        run_until(&mut m, 0.15);
+        assert!(m.summary().silences.is_empty());
+        // Set to 0.1 s at 0.05 s: every player, unheard since the start, is silent from 0.1 s.
+        let mut m = started();
+        run_until(&mut m, 0.05);
+        m.set_hold(0.1).unwrap();
+        run_until(&mut m, 0.15);
+        let s = m.summary();
+        assert_eq!(s.silences.len(), 5, "{:?}", s.silences);
+        assert!(s.silences.iter().all(|x| (x.zeroed_at - 0.1).abs() < 1e-9), "{:?}", s.silences);
+        assert_eq!(s.hold, 0.1);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(m.set_hold(bad).unwrap_err().to_string().contains("hold"));
+            assert!(m.set_timeout(bad).is_err());
+        }
+        assert_eq!(m.summary().hold, 0.1);
+    }
+
+    #[test]
+    fn the_measurement_rate_and_hold_of_the_config_replace_the_scenarios() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios/example1_rise.yaml");
+        let s = Scenario::load(&path).unwrap();
+        let mut cfg = RealtimePlantConfig::new("r".into());
+        (cfg.measurement_rate, cfg.hold) = (Some(250.0), Some(0.2));
+        let m = RealtimePlant::new(&s, vec![0.0; s.players * s.dim], cfg, 0.0);
+        let r = m.summary();
+        assert_eq!((r.measurement_rate, r.hold), (250.0, 0.2));
+        assert_eq!(r.players[0].rate, s.realtime.rate[0], "before any report, the scenario's rate");
     }
 }

@@ -2,8 +2,10 @@
 //! [`RealtimePlant`], which makes every decision. The shell reads the wall clock
 //! (CLOCK_REALTIME, the clock the stamps are on), publishes what the machine hands it, passes on
 //! what arrives with the participant it came from, ticks the machine when it asks (on a
-//! [`nash_ros::WallTimer`], precise to tens of µs), and writes the outputs as a lockstep run does,
-//! with the `realtime` part of `summary.json` and the lockstep reference drawn beside the run and
+//! [`nash_ros::WallTimer`], precise to tens of µs), serves the node's parameters as in lockstep
+//! (with `realtime.measurement_rate` and `realtime.hold` besides; a set of `realtime.hold` or
+//! `timeout` goes to the machine), and writes the outputs as a lockstep run does, with the
+//! `realtime` part of `summary.json` and the lockstep reference drawn beside the run and
 //! compared in `reference` (reference.rs: read before the run, or run in process after it).
 
 use std::process::ExitCode;
@@ -32,7 +34,7 @@ async fn drive(
     s: &Scenario,
     x_star: Vec<f64>,
     cfg: &crate::node::Config,
-    pcfg: RealtimePlantConfig,
+    mut pcfg: RealtimePlantConfig,
 ) -> Result<RealtimeRun> {
     let np = s.players;
     let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
@@ -82,6 +84,12 @@ async fn drive(
     let sub_join =
         nash_msgs::subscription::<Join>(&mut node, &topic(cfg.names.join())?, Join::type_name(), Traffic::Join)
             .map_err(|e| anyhow!(e))?;
+    let mut table = cfg.table.clone();
+    let params = nash_ros::ParameterServices::serve(&ctx, &mut node, &cfg.args, &table, &cfg.rosout, None)
+        .map_err(|e| anyhow!(e))?;
+    let mut param_stream = params.requests();
+    pcfg.measurement_rate = Some(table.double("realtime.measurement_rate"));
+    pcfg.hold = Some(table.double("realtime.hold"));
     let mut join_stream = sub_join.async_stream().boxed();
     let mut ctl_stream =
         select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
@@ -131,6 +139,19 @@ async fn drive(
                 Ok((r, info)) => m.handle_report(wall(), i, Peer::of(&info), r),
                 Err(e) => m.handle_malformed(&format!("player {}'s report", i + 1), &format!("{e:?}")),
             },
+            Some(req) = param_stream.next() => {
+                for c in params.answer_logged(&mut table, req, "") {
+                    // The table checked the range.
+                    let r = match c.name.as_str() {
+                        "realtime.hold" => m.set_hold(table.double(&c.name)),
+                        "timeout" => m.set_timeout(table.double(&c.name)),
+                        _ => Ok(()),
+                    };
+                    if let Err(e) = r {
+                        tracing::error!("parameter {}: {e}", c.name);
+                    }
+                }
+            }
             _ = &mut ctrl_c, if !interrupted => {
                 interrupted = true;
                 m.handle_interrupt(wall());

@@ -68,6 +68,8 @@ wire_message!(
     Report: "Report" {
         run_id: String, player: u32, ticks: u64, overruns: u64, stale_neighbour_ticks: u64,
         measurement_ages: Vec<u32>, estimates_ages: Vec<u32>, measurement_age_max: f64, estimates_age_max: f64, stamp: f64,
+        /// The timer rate [Hz] and staleness limit [s] when the report was sent (both can be set while the player runs).
+        rate: f64, staleness: f64,
     }
 );
 

@@ -83,6 +83,27 @@ pub fn init_logging(ros: &RosArgs, loggers: &[String]) -> Rosout {
     rosout
 }
 
+/// Warns about the overrides that reached node `fqn` and match none of its parameters (`unused`,
+/// as [`ParameterTable::apply_overrides`] returns them; rclcpp ignores them silently): those whose
+/// key names the node (a wildcard key, `/**` from a plain `-p`, is meant for many nodes) and,
+/// whatever their key, those under a prefix of `elsewhere`, with its reason (parameters that
+/// exist in another mode, say).
+pub fn warn_unused(fqn: &str, unused: &[(String, String)], elsewhere: &[(&str, &str)]) {
+    for (name, key) in unused {
+        match elsewhere.iter().find(|(prefix, _)| name.starts_with(prefix)) {
+            Some((_, why)) => {
+                tracing::warn!("node {fqn}: parameter `{name}` {why} (override from `{key}` ignored)")
+            }
+            None if !key.contains('*') => {
+                tracing::warn!(
+                    "node {fqn}: no parameter `{name}` (override from `{key}` ignored, as rclcpp ignores it)"
+                )
+            }
+            None => {}
+        }
+    }
+}
+
 /// The end of both binaries' `--help`: the ROS arguments and the environment they read.
 pub const HELP_ROS_AND_ENVIRONMENT: &str = "ROS arguments (rcl's syntax; any number of blocks, each ended by -- or the end):
   --ros-args

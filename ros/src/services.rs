@@ -86,6 +86,41 @@ impl ParameterServices {
         Ok(ParameterServices { node: fqn, list, get, get_types, set, set_atomically, describe, events })
     }
 
+    /// A node's parameter services and `/rosout`, as every shell (lockstep or real time, player
+    /// or coordinator) sets them up: the services of the node `args` names, its declared
+    /// parameters (`table`) announced on `/parameter_events`, and its `/rosout` publisher for the
+    /// logs of `player` (1-based; None: the process's).
+    pub fn serve(
+        ctx: &ros2_client::Context,
+        node: &mut Node,
+        args: &NodeArgs,
+        table: &ParameterTable,
+        rosout: &crate::Rosout,
+        player: Option<u32>,
+    ) -> Result<ParameterServices, String> {
+        let services = ParameterServices::create(ctx, node, args)?;
+        services.announce_declared(table);
+        rosout.add_node(ctx, node, &args.fqn(), player)?;
+        Ok(services)
+    }
+
+    /// [`ParameterServices::answer`], with each change logged (`who` begins the line: `"player
+    /// 1: "`, or `""`) and a failed answer logged as a warning: the changes, for the node to act on.
+    pub fn answer_logged(&self, table: &mut ParameterTable, req: Request, who: &str) -> Vec<Change> {
+        match self.answer(table, req) {
+            Ok(changes) => {
+                for c in &changes {
+                    tracing::info!("{who}parameter {} set to {}", c.name, c.value);
+                }
+                changes
+            }
+            Err(e) => {
+                tracing::warn!("{e}");
+                Vec::new()
+            }
+        }
+    }
+
     /// Every request to these services, as it arrives.
     pub fn requests(&self) -> BoxStream<'_, Request> {
         fn lift<T>(r: Result<(RmwRequestId, T), ros2_client::ReadError>, f: fn(RmwRequestId, T) -> Request) -> Request {

@@ -12,3 +12,5 @@ uint32[] estimates_ages         # histogram of the ages of the neighbours' estim
 float64 measurement_age_max     # [s]
 float64 estimates_age_max       # [s]
 float64 stamp                   # the sender's clock when it sent this (s since the UNIX epoch)
+float64 rate                    # the timer rate when this was sent [Hz] (parameter realtime.rate, settable while it runs)
+float64 staleness               # the staleness limit when this was sent [s] (parameter realtime.staleness)

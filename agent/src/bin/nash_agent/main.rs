@@ -45,7 +45,8 @@ pub struct Cli {
     /// (each player on its own timer; the coordinator must run `--mode realtime` too).
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     pub mode: Mode,
-    /// Real time: the hosted players' timer rate [Hz] (default: the scenario's `realtime.rate`, else 500).
+    /// Real time: the hosted players' timer rate [Hz] (default: the scenario's `realtime.rate`, else 500);
+    /// the starting value of parameter `realtime.rate`, which an override must not contradict.
     #[arg(long)]
     pub rate: Option<f64>,
 }
@@ -137,8 +138,23 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
             anyhow::bail!("{name}: must be a positive number of seconds, at most 3.2e7 (a year), got {v}");
         }
     }
+    if let Some(r) = cli.rate {
+        let rates = nash_agent::scenario::RATES;
+        if !rates.contains(&r) || cli.mode != Mode::Realtime {
+            return usage(format!(
+                "--rate {r}: a timer rate of {} to {} Hz, with --mode realtime",
+                rates.start(),
+                rates.end()
+            ));
+        }
+    }
     let domain = nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?;
     let network = nash_msgs::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?;
+    // The real-time parameters exist in real-time runs only; an override of one in lockstep says so.
+    let elsewhere: &[(&str, &str)] = match cli.mode {
+        Mode::Lockstep => &[nash_agent::scenario::REALTIME_PARAMETERS],
+        Mode::Realtime => &[],
+    };
 
     let mut hosted = Vec::with_capacity(node_args.len());
     for (&p, args) in cli.player.0.iter().zip(node_args) {
@@ -153,15 +169,23 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
             cli.startup_timeout,
             cli.run_id.as_deref(),
         );
+        if cli.mode == Mode::Realtime {
+            let rate = cli.rate.unwrap_or(scenario.realtime.rate[p - 1]);
+            params::declare_realtime(&mut table, rate, scenario.realtime.staleness);
+        }
         match table.apply_overrides(&fqn, &ros.overrides) {
             Err(e) => return usage(e.to_string()),
-            Ok(unused) => {
-                for (name, key) in unused.iter().filter(|(_, key)| !key.contains('*')) {
-                    tracing::warn!(
-                        "node {fqn}: no parameter `{name}` (override from `{key}` ignored, as rclcpp ignores it)"
-                    );
-                }
-            }
+            Ok(unused) => nash_ros::warn_unused(&fqn, &unused, elsewhere),
+        }
+        // `-p realtime.rate` is the ROS way, `--rate` a shorthand for its starting value: two
+        // different values would leave one silently unused, so they are an error naming both.
+        if let Some(r) = cli.rate.filter(|&r| table.double("realtime.rate") != r) {
+            let key = ros.overrides.for_node(&fqn).into_iter().find(|(n, _, _)| n == "realtime.rate").map(|x| x.2);
+            return usage(format!(
+                "node {fqn}: --rate {r} and the override realtime.rate:={:?} (from `{}`) disagree; give one of them",
+                table.double("realtime.rate"),
+                key.unwrap_or_default()
+            ));
         }
         if let Err(e) = params::apply_to_spec(&table, &mut spec) {
             return usage(format!("node {fqn}: {e}"));
@@ -170,21 +194,15 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
         hosted.push(node::Hosted { spec, args, names, table, timeout, startup_timeout, run_id });
     }
     let hash = scenario.hash.clone();
-    let realtime = scenario.realtime.clone();
-    // From here on each player uses only its own spec.
+    // From here on each player uses only its own spec (and, in real time, its parameters).
     drop(scenario);
-    if let Some(r) = cli.rate {
-        if !(r.is_finite() && (1.0..=100_000.0).contains(&r)) || cli.mode != Mode::Realtime {
-            return usage(format!("--rate {r}: a timer rate of 1 to 100000 Hz, with --mode realtime"));
-        }
-    }
 
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let config = node::Config { hosted, hash, domain, network, rosout };
     let outcome = match cli.mode {
         Mode::Lockstep => rt.block_on(node::run(config))?,
-        Mode::Realtime => rt.block_on(realtime_node::run(config, &realtime, cli.rate))?,
+        Mode::Realtime => rt.block_on(realtime_node::run(config))?,
     };
     Ok(outcome)
 }

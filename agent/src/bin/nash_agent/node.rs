@@ -73,9 +73,8 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
         let RoundEndpoints { est_topic, ctl_topic, join_topic, pub_est, pub_ctl, pub_join, sub_meas, sub_neigh } =
             round_endpoints(&mut node, a, &h.names, i, &spec.neighbours, &mut sub_status)?;
         let neighbours: Vec<usize> = spec.neighbours.iter().map(|&(k, _)| k).collect();
-        let params = ParameterServices::create(&ctx, &mut node, a).map_err(|e| anyhow!(e))?;
-        params.announce_declared(&h.table);
-        cfg.rosout.add_node(&ctx, &mut node, &fq_name, Some(i as u32 + 1)).map_err(|e| anyhow!(e))?;
+        let params = ParameterServices::serve(&ctx, &mut node, a, &h.table, &cfg.rosout, Some(i as u32 + 1))
+            .map_err(|e| anyhow!(e))?;
         info!(node = %fq_name, domain = cfg.domain, neighbours = ?neighbours.iter().map(|k| k + 1).collect::<Vec<_>>(), "player {} up; joining", i + 1);
         let pcfg = PlayerConfig {
             scenario_hash: cfg.hash.clone(),
@@ -198,17 +197,13 @@ pub async fn run(cfg: Config) -> Result<ExitCode> {
                 }
                 Err(e) => machines.iter_mut().for_each(|m| m.handle_malformed("status", &format!("{e:?}"))),
             },
-            Some((h, req)) = param_stream.next() => match ends[h].params.answer(&mut tables[h], req) {
-                Ok(changes) => {
-                    for c in changes {
-                        info!("player {}: parameter {} set to {}", hosted[h] + 1, c.name, c.value);
-                        if c.name == "timeout" {
-                            machines[h].set_timeout(Duration::from_secs_f64(tables[h].double("timeout")));
-                        }
+            Some((h, req)) = param_stream.next() => {
+                for c in ends[h].params.answer_logged(&mut tables[h], req, &format!("player {}: ", hosted[h] + 1)) {
+                    if c.name == "timeout" {
+                        machines[h].set_timeout(Duration::from_secs_f64(tables[h].double("timeout")));
                     }
                 }
-                Err(e) => warn!("{e}"),
-            },
+            }
             _ = &mut ctrl_c => break true,
             _ = &mut sleep => {
                 let now = Instant::now();

@@ -1,7 +1,9 @@
 //! A player's ROS 2 parameters: what it was given (its player number, the scenario, its
-//! observer, gains and θ_ij, its neighbours, the integration step) and how it waits (timeouts,
-//! run id). Gains, θ, timeouts and the run id take `-p`/`--params-file` overrides at start;
-//! `timeout` (and `use_sim_time`) can also be set while it runs. Pure: the node serves the table.
+//! observer, gains and θ_ij, its neighbours, the integration step), how it waits (timeouts,
+//! run id) and, in a real-time run only, its timer (`realtime.rate`, `realtime.staleness`).
+//! Gains, θ, timeouts, the run id and the timer take `-p`/`--params-file` overrides at start;
+//! `timeout`, the timer's two (and `use_sim_time`) can also be set while it runs. Pure: the
+//! node serves the table.
 
 use std::time::Duration;
 
@@ -10,6 +12,38 @@ use nash_ros::{Declaration, ParameterTable, Range, Value};
 
 /// The run-time settable timeouts' range [s]: at most a year (beyond, instants overflow).
 pub const SECONDS: Range = Range::Double { from: 1e-3, to: 3.2e7 };
+
+/// The timer rates a real-time player takes [Hz]: the scenario's range.
+pub const RATE: Range =
+    Range::Double { from: *nash_agent::scenario::RATES.start(), to: *nash_agent::scenario::RATES.end() };
+
+/// The staleness limits a real-time player takes [s]: above 0 (1 µs, below any message's age,
+/// makes every neighbour stale at every tick), at most a year.
+pub const STALENESS: Range = Range::Double { from: 1e-6, to: 3.2e7 };
+
+/// Declares the parameters of a real-time player (`--mode realtime`; a lockstep player has
+/// none): its timer rate (`rate`: `--rate`, else the scenario's) and staleness limit, both
+/// overridable at start and settable while it runs.
+pub fn declare_realtime(t: &mut ParameterTable, rate: f64, staleness: f64) {
+    t.declare(
+        Declaration::new(
+            "realtime.rate",
+            Value::Double(rate),
+            "the timer rate [Hz] (--mode realtime): from the scenario's realtime.rate, or --rate; a set takes effect from the next tick",
+        )
+        .settable()
+        .range(RATE),
+    );
+    t.declare(
+        Declaration::new(
+            "realtime.staleness",
+            Value::Double(staleness),
+            "a neighbour's latest estimates older than this [s] are a lost link for the tick (--mode realtime); from the scenario",
+        )
+        .settable()
+        .range(STALENESS),
+    );
+}
 
 /// The parameters of player `spec` before overrides.
 pub fn declare(

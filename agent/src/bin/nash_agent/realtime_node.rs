@@ -3,7 +3,9 @@
 //! clock (CLOCK_REALTIME, the clock the stamps are on; on one host every process shares it),
 //! publishes what each machine hands it, passes on what arrives with the participant it came
 //! from, and ticks each machine when it asks, on a [`nash_ros::WallTimer`] (tokio's own timer
-//! is a millisecond or two late, which is most of a 500 Hz period).
+//! is a millisecond or two late, which is most of a 500 Hz period). Each player's node serves
+//! its parameters as in lockstep, with `realtime.rate` and `realtime.staleness` besides; a set
+//! of one of them (or of `timeout`) goes to that player's machine.
 
 use std::process::ExitCode;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -13,9 +15,9 @@ use futures::stream::{select_all, StreamExt};
 use tracing::{error, info, warn};
 
 use nash_agent::realtime::{RealtimeOutcome, RealtimePlayer, RealtimePlayerConfig, RealtimeTransmit};
-use nash_agent::scenario::Realtime;
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, Traffic};
+use nash_ros::ParameterServices;
 
 use crate::node::{name, round_endpoints, Config, RoundEndpoints};
 
@@ -34,14 +36,15 @@ struct Endpoints {
     pub_report: ros2_client::Publisher<Report>,
     sub_meas: ros2_client::Subscription<Measurement>,
     sub_neigh: Vec<(usize, ros2_client::Subscription<Estimates>)>,
+    params: ParameterServices,
 }
 
-/// Runs the hosted players in real time, with the scenario's real-time settings; `rate`
-/// overrides the scenario's rates (`--rate`).
-pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCode> {
+/// Runs the hosted players in real time, each with the timer its parameters say
+/// (`realtime.rate`, `realtime.staleness`: the scenario's, `--rate`, or an override).
+pub async fn run(cfg: Config) -> Result<ExitCode> {
     let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
     let hosted_numbers: Vec<usize> = cfg.hosted.iter().map(|h| h.spec.index + 1).collect();
-    let (mut nodes, mut ends, mut machines) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut nodes, mut ends, mut machines, mut tables) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut sub_status = None;
     for h in cfg.hosted {
         let spec = h.spec;
@@ -62,7 +65,9 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
         // Our participant, as the coordinator will list it: the GUID prefix of our writers.
         let mut me = [0u8; 12];
         me.copy_from_slice(&pub_ctl.guid().to_bytes()[..12]);
-        let r = rate.unwrap_or(rt.rate[i]);
+        let params = ParameterServices::serve(&ctx, &mut node, a, &h.table, &cfg.rosout, Some(i as u32 + 1))
+            .map_err(|e| anyhow!(e))?;
+        let r = h.table.double("realtime.rate");
         info!(node = %fq_name, domain = cfg.domain, "player {} up (real time, {r} Hz); joining", i + 1);
         let pcfg = RealtimePlayerConfig {
             scenario_hash: cfg.hash.clone(),
@@ -70,7 +75,7 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
             run_id: h.run_id.clone(),
             me: Peer(me),
             rate: r,
-            staleness: rt.staleness,
+            staleness: h.table.double("realtime.staleness"),
             timeout: h.timeout.as_secs_f64(),
             startup_timeout: h.startup_timeout.as_secs_f64(),
             join_interval: 0.2,
@@ -87,7 +92,9 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
             pub_report,
             sub_meas,
             sub_neigh,
+            params,
         });
+        tables.push(h.table);
         nodes.push(node);
     }
     let sub_status = sub_status.expect("at least one player");
@@ -98,6 +105,8 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
         select_all(ends.iter().enumerate().flat_map(|(h, e)| {
             e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())
         }));
+    let mut param_stream =
+        select_all(ends.iter().enumerate().map(|(h, e)| e.params.requests().map(move |r| (h, r)).boxed()));
     let mut pub_errors = nash_msgs::PublishErrors::default();
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -167,6 +176,21 @@ pub async fn run(cfg: Config, rt: &Realtime, rate: Option<f64>) -> Result<ExitCo
                 }
                 Err(e) => machines.iter_mut().for_each(|m| m.handle_malformed("status", &format!("{e:?}"))),
             },
+            Some((h, req)) = param_stream.next() => {
+                let (m, t) = (&mut machines[h], &mut tables[h]);
+                for c in ends[h].params.answer_logged(t, req, &format!("player {}: ", hosted[h] + 1)) {
+                    // The table checked the range; the machine takes the value from its next tick.
+                    let r = match c.name.as_str() {
+                        "realtime.rate" => m.set_rate(wall(), t.double(&c.name)),
+                        "realtime.staleness" => m.set_staleness(t.double(&c.name)),
+                        "timeout" => m.set_timeout(t.double(&c.name)),
+                        _ => Ok(()),
+                    };
+                    if let Err(e) = r {
+                        error!("player {}: parameter {}: {e}", hosted[h] + 1, c.name);
+                    }
+                }
+            }
             _ = &mut ctrl_c => break true,
             r = timer.expired() => {
                 r.map_err(|e| anyhow!("the tick timer (timerfd): {e}"))?;
