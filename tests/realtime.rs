@@ -9,6 +9,8 @@
 //!   tolerance;
 //! - the summary has the lockstep reference, run in process after the run; a `--reference` run
 //!   of another scenario is refused before the run, naming the file.
+//! - the real-time ROS parameters given at start (`-p`, `--params-file`) are what the run does:
+//!   the plant's measurement rate and hold, a player's timer rate and staleness.
 //!
 //! The tolerance: on this builder (2 cores) a 4 s run measured ||x - x*|| ≤ 3e-3 to 6e-3 over its
 //! last 10 % with the machine otherwise idle and ≤ 1.1e-2 with two busy loops taking both cores
@@ -279,5 +281,39 @@ fn players_end_when_the_coordinator_is_killed_in_real_time() {
         assert_eq!(c, Some(1), "player {} did not give up on its own: {log}", p + 1);
         assert!(log.contains("the coordinator has been silent for 2 s"), "player {}: {log}", p + 1);
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn realtime_parameter_overrides_are_what_the_run_does() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("realtime-params");
+    let sc = scenario(&dir, 1.5);
+    let out = dir.join("run");
+    let file = dir.join("player_1.yaml");
+    std::fs::write(
+        &file,
+        "/nash/player_1:\n  ros__parameters:\n    realtime:\n      rate: 100.0\n      staleness: 0.02\n",
+    )
+    .unwrap();
+    let coordinator = ["--mode", "realtime", "--no-plots", "--ros-args", "-p", "realtime.measurement_rate:=500.0"];
+    let coordinator: Vec<&str> = coordinator.into_iter().chain(["-p", "realtime.hold:=2.0"]).collect();
+    let players = ["--mode", "realtime", "--ros-args", "--params-file", file.to_str().unwrap()];
+    let mut run = DistributedRun::start(&sc, 5, 97, &out, &coordinator, &players, &|_| sc.clone());
+    let code = run.wait_coordinator(Duration::from_secs(60));
+    assert_eq!(code, Some(0), "{}", run.coordinator_log());
+    let rt = &summary(&out)["realtime"];
+    println!("realtime: {rt}");
+    assert_eq!((rt["measurement_rate"].as_f64(), rt["hold"].as_f64()), (Some(500.0), Some(2.0)), "{rt}");
+    let p = rt["players"].as_array().unwrap();
+    // The rate and staleness each player reported: player 1's from the file, the others' the
+    // scenario's (500 Hz, 50 ms).
+    assert_eq!((p[0]["rate"].as_f64(), p[0]["staleness"].as_f64()), (Some(100.0), Some(0.02)), "{}", p[0]);
+    for q in &p[1..] {
+        assert_eq!((q["rate"].as_f64(), q["staleness"].as_f64()), (Some(500.0), Some(0.05)), "{q}");
+    }
+    // And the ticks: a fifth of the others' (2/5 leaves room for their missed ticks on a loaded machine).
+    let ticks: Vec<u64> = p.iter().map(|q| q["ticks"].as_u64().unwrap()).collect();
+    assert!(ticks[0] > 0 && ticks[1..].iter().all(|&t| 5 * ticks[0] < 2 * t), "ticks {ticks:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -2,7 +2,10 @@
 //! arguments are exit code 2 naming the argument; a `--params-file` override changes what a
 //! node does; and a distributed run given two `--ros-args` blocks (a namespace, a topic remap,
 //! a params file with `/**` that overrides every player's β) reproduces, bit for bit, the
-//! in-process run of the scenario with that β.
+//! in-process run of the scenario with that β. The real-time parameters (`realtime.*`): a bad
+//! value, or `--rate` contradicting `-p realtime.rate`, is exit code 2 naming it; in lockstep
+//! they do not exist, and an override of one is ignored with a warning that says so. (That
+//! overrides change what a real-time run does: `tests/realtime.rs`.)
 
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -52,6 +55,101 @@ fn bad_ros_arguments_are_exit_2_naming_them() {
             assert!(err.contains(needle), "{bin} {args:?}: stderr does not name `{needle}`:\n{err}");
             assert!(err.lines().count() <= 3, "{bin} {args:?}: a short message, not a trace:\n{err}");
         }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_realtime_parameters_are_exit_2_naming_them() {
+    let dir = temp_dir("ros-args-realtime-bad");
+    let file = dir.join("rate.yaml");
+    std::fs::write(&file, "/nash/player_1:\n  ros__parameters:\n    realtime:\n      rate: 200000.0\n").unwrap();
+    let out = dir.join("out");
+    let out = out.to_str().unwrap();
+    let agent: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["-p", "realtime.rate:=0.0"], "`realtime.rate` must be between 1 and 100000, got 0"),
+        (vec!["-p", "realtime.rate:=-inf"], "`realtime.rate` must be between"),
+        (vec!["-p", "realtime.rate:=.nan"], "`realtime.rate` must be between"),
+        (vec!["--params-file", file.to_str().unwrap()], "`realtime.rate` must be between 1 and 100000, got 200000"),
+        (vec!["-p", "realtime.rate:=100"], "`realtime.rate` (from `/**`) is a double; write 100.0"),
+        (vec!["-p", "realtime.rate:=fast"], "`realtime.rate` is of type double, not string"),
+        (vec!["-p", "realtime.staleness:=0.0"], "`realtime.staleness` must be between"),
+        (vec!["-p", "realtime.staleness:=-1.0"], "`realtime.staleness` must be between"),
+    ];
+    let mut cases: Vec<(&str, Vec<&str>, &str)> = agent
+        .into_iter()
+        .map(|(p, needle)| {
+            let mut a = vec!["--player", "1", "--mode", "realtime", "--ros-args"];
+            a.extend(p);
+            ("nash_agent", a, needle)
+        })
+        .collect();
+    cases.extend([
+        (
+            "nash_agent",
+            vec!["--player", "1", "--mode", "realtime", "--rate", "100", "--ros-args", "-p", "realtime.rate:=200.0"],
+            "--rate 100 and the override realtime.rate:=200.0 (from `/**`) disagree",
+        ),
+        (
+            "nash_agent",
+            vec!["--player", "1", "--rate", "100"],
+            "--rate 100: a timer rate of 1 to 100000 Hz, with --mode realtime",
+        ),
+        (
+            "nash_agent",
+            vec!["--player", "1", "--mode", "realtime", "--rate", "0"],
+            "--rate 0: a timer rate of 1 to 100000 Hz",
+        ),
+        (
+            "nash_coordinator",
+            vec!["--out", out, "--mode", "realtime", "--ros-args", "-p", "realtime.measurement_rate:=0.5"],
+            "`realtime.measurement_rate` must be between 1 and 100000, got 0.5",
+        ),
+        (
+            "nash_coordinator",
+            vec!["--out", out, "--mode", "realtime", "--ros-args", "-p", "realtime.hold:=0.0"],
+            "`realtime.hold` must be between",
+        ),
+        (
+            "nash_coordinator",
+            vec!["--out", out, "--mode", "realtime", "--ros-args", "-p", "realtime.hold:=1"],
+            "`realtime.hold` (from `/**`) is a double; write 1.0",
+        ),
+    ]);
+    for (bin, extra, needle) in &cases {
+        let mut args = vec!["--scenario", "example1_rise", "--domain-id", "95"];
+        args.extend(extra);
+        let (code, err) = run(bin, &args);
+        assert_eq!(code, Some(2), "{bin} {args:?}: exit {code:?}, stderr:\n{err}");
+        assert!(err.contains(needle), "{bin} {args:?}: stderr does not say `{needle}`:\n{err}");
+        assert!(err.lines().count() <= 3, "{bin} {args:?}: a short message, not a trace:\n{err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn realtime_parameters_do_not_exist_in_lockstep_and_an_override_says_so() {
+    // Nobody to join: each process ends at its 0.5 s startup timeout (exit 1), having started
+    // with the override ignored and a warning naming it.
+    let dir = temp_dir("ros-args-realtime-lockstep");
+    let out = dir.join("out");
+    let runs: [(&str, Vec<&str>, &str); 2] = [
+        ("nash_agent", vec!["--player", "1"], "realtime.rate:=100.0"),
+        ("nash_coordinator", vec!["--out", out.to_str().unwrap(), "--no-plots"], "realtime.hold:=1.0"),
+    ];
+    for (bin, extra, param) in runs {
+        let mut args = vec!["--scenario", "example1_rise", "--domain-id", "95"];
+        args.extend(extra);
+        args.extend(["--ros-args", "-p", param, "-p", "startup_timeout:=0.5"]);
+        let (code, err) = run(bin, &args);
+        assert_eq!(code, Some(1), "{bin} {args:?}: stderr:\n{err}");
+        let name = param.split(":=").next().unwrap();
+        assert!(
+            err.contains(&format!("parameter `{name}` does not exist in lockstep"))
+                && err.contains("--mode realtime only (override from `/**` ignored)"),
+            "{bin} {args:?}: no warning about {name}:\n{err}"
+        );
+        assert!(err.contains("within 500ms"), "{bin}: the run went on to its startup timeout:\n{err}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
