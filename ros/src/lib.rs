@@ -116,7 +116,7 @@ pub const HELP_ROS_AND_ENVIRONMENT: &str = "ROS arguments (rcl's syntax; any num
     --enable-stdout-logs | --disable-stdout-logs   logs on stderr (default on)
     -e, --enclave ENCLAVE              accepted; no effect (no DDS Security in these nodes)
     --log-config-file F, --log-file-name N, --enable/--disable-external-lib-logs   accepted; no effect (no log files)
-  Parameters (list, get, set from rclpy / ros2 param): see README, \"ROS arguments and parameters\"; an override wins over the option.
+  Parameters (list, get, set from rclpy / ros2 param): see README, \"ROS arguments and parameters\"; an override wins over the option (--rate and realtime.rate must agree).
 Environment:
   ROS_DOMAIN_ID                   the DDS domain when --domain-id is not given (default 0)
   RUST_LOG                        log filter for stderr and /rosout (default: info, RustDDS and ros2-client at error); --log-level wins
