@@ -288,7 +288,7 @@ impl RealtimePlant {
 
     /// The plant's time [s] and ||x - x*||.
     pub fn progress(&self) -> (f64, f64) {
-        (self.step as f64 * self.dt, distance(self.plant.state(), &self.recorder.x_star))
+        (crate::record::grid_time(self.step, self.dt), distance(self.plant.state(), &self.recorder.x_star))
     }
 
     pub fn horizon(&self) -> f64 {
@@ -539,7 +539,7 @@ impl RealtimePlant {
                 let m = format!(
                     "the run diverged at step {} (t = {} s): x[{c}] = {v:e}",
                     self.step,
-                    self.step as f64 * self.dt
+                    crate::record::grid_time(self.step, self.dt)
                 );
                 self.end(now, Some(m));
                 return false;

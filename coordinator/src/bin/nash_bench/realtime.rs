@@ -133,7 +133,7 @@ impl<'a> Run<'a> {
         let restart = match self.restart {
             None => String::new(),
             Some((at, after)) => format!(
-                "for i in $(seq 3000); do grep -q 'running in real time' \"{o}.coordinator.log\" && break; sleep 0.01; done\nsleep {at}\n{{ kill -9 $P3; wait $P3; }} 2>/dev/null\nsleep {after}\n{} &\nR3=$!\n",
+                "for i in $(seq 3000); do grep -q 'running in real time' \"{o}.coordinator.log\" && break; sleep 0.01; done\nsleep {at}\n{{ kill -9 $P3; wait $P3 || true; }} 2>/dev/null\nsleep {after}\n{} &\nR3=$!\n",
                 agent(3, "agent3.restarted")
             ),
         };
