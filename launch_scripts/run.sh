@@ -2,10 +2,13 @@
 # Runs one scenario distributed: the coordinator and one nash_agent process per player, each its
 # own ROS 2 node, on DDS over loopback. Builds what is missing first. Ctrl-C stops every process.
 #
-#   launch_scripts/run.sh [SCENARIO.yaml | NAME] [--out DIR] [-- extra nash_coordinator options [--ros-args ...]]
+#   launch_scripts/run.sh [SCENARIO.yaml | NAME] [--out DIR] [--mode lockstep|realtime] [--rate HZ]
+#                         [-- extra nash_coordinator options [--ros-args ...]]
 #
-# A `--ros-args ...` block among the extra options goes to every node (the players too), so that
-# `run.sh -- --ros-args -r __ns:=/g2` runs the whole game in /g2.
+# `--mode realtime` runs every node on its own clock (README, "Real time"), `--rate` sets the
+# players' timer rate there. A `--ros-args ...` block or a `--mode` among the extra options goes
+# to every node (the players too), so that `run.sh -- --ros-args -r __ns:=/g2` runs the whole game
+# in /g2.
 # With no scenario it runs the paper's Example 1 with the RISE observer. The summary is printed
 # at the end; summary.json, trajectory.csv and the figures are written to DIR
 # (default out/<scenario name>). ROS_DOMAIN_ID picks the DDS domain (default 0).
@@ -15,11 +18,15 @@ root="$(cd "$here/.." && pwd)"
 scenario="$here/scenarios/example1_rise.yaml"
 out=""
 extra=()
+every=()      # options for every node
+player_only=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out="$2"; shift 2 ;;
+    --mode) [ $# -ge 2 ] || { echo "run.sh: --mode needs lockstep or realtime" >&2; exit 2; }; every+=(--mode "$2"); shift 2 ;;
+    --rate) [ $# -ge 2 ] || { echo "run.sh: --rate needs a rate in Hz" >&2; exit 2; }; player_only+=(--rate "$2"); shift 2 ;;
     --) shift; extra=("$@"); break ;;
-    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
     *) scenario="$1"; shift ;;
   esac
 done
@@ -52,23 +59,32 @@ cleanup() {
 trap 'echo; echo "run.sh: interrupted; stopping every process"; cleanup; exit 130' INT TERM
 
 # The --ros-args block (up to a lone --) is for every node; the rest is the coordinator's.
-coord_extra=(); ros_args=(); in_ros=0
+# A --mode (and its value) is for every node too.
+coord_extra=(); ros_args=(); in_ros=0; next_is_mode=0
 for a in ${extra[@]+"${extra[@]}"}; do
   if [ "$in_ros" = 1 ]; then
     if [ "$a" = "--" ]; then in_ros=0; else ros_args+=("$a"); fi
+  elif [ "$next_is_mode" = 1 ]; then
+    every+=("$a"); next_is_mode=0
+  elif [ "$a" = "--mode" ]; then
+    every+=("$a"); next_is_mode=1
   elif [ "$a" = "--ros-args" ]; then
     in_ros=1; ros_args+=("$a")
   else
     coord_extra+=("$a")
   fi
 done
-extra=(${coord_extra[@]+"${coord_extra[@]}"} ${ros_args[@]+"${ros_args[@]}"})
+[ "$next_is_mode" = 0 ] || { echo "run.sh: --mode needs lockstep or realtime" >&2; exit 2; }
+if [ ${#player_only[@]} -gt 0 ] && [[ " ${every[*]-} " != *" --mode realtime "* ]]; then
+  echo "run.sh: --rate is for --mode realtime" >&2; exit 2
+fi
+extra=(${every[@]+"${every[@]}"} ${coord_extra[@]+"${coord_extra[@]}"} ${ros_args[@]+"${ros_args[@]}"})
 
 echo "== $name: coordinator + $players players (domain $domain, run $run_id); logs in $logs"
 "$bin/nash_coordinator" --scenario "$scenario" --out "$out" --domain-id "$domain" --run-id "$run_id" --progress ${extra[@]+"${extra[@]}"} 2> "$logs/coordinator.log" &
 coord=$!; pids+=("$coord")
 for i in $(seq 1 "$players"); do
-  "$bin/nash_agent" --scenario "$scenario" --player "$i" --domain-id "$domain" --run-id "$run_id" ${ros_args[@]+"${ros_args[@]}"} 2> "$logs/player_$i.log" &
+  "$bin/nash_agent" --scenario "$scenario" --player "$i" --domain-id "$domain" --run-id "$run_id" ${every[@]+"${every[@]}"} ${player_only[@]+"${player_only[@]}"} ${ros_args[@]+"${ros_args[@]}"} 2> "$logs/player_$i.log" &
   pids+=("$!")
 done
 set +e
