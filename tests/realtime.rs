@@ -4,7 +4,8 @@
 //!   its own whose loopback drops 5 % of all packets (iptables) or delays them all by 1 to 3 ms
 //!   (`nash_netem`);
 //! - a player killed mid-run is named by the coordinator (log, summary, exit code);
-//! - the coordinator killed mid-run ends every player within its timeout;
+//! - the coordinator killed mid-run ends every player within its timeout; stopped for 1.5 s
+//!   (SIGSTOP), it says so and blames no player;
 //! - a player killed and started again with the same command rejoins and the run ends within
 //!   tolerance;
 //! - the summary has the lockstep reference, run in process after the run; a `--reference` run
@@ -315,5 +316,34 @@ fn realtime_parameter_overrides_are_what_the_run_does() {
     // And the ticks: a fifth of the others' (2/5 leaves room for their missed ticks on a loaded machine).
     let ticks: Vec<u64> = p.iter().map(|q| q["ticks"].as_u64().unwrap()).collect();
     assert!(ticks[0] > 0 && ticks[1..].iter().all(|&t| 5 * ticks[0] < 2 * t), "ticks {ticks:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The coordinator stopped (SIGSTOP) for 1.5 s mid-run and continued: it says it was suspended,
+/// blames no player (nobody silent, exit 0), and the game converges again (the plant ran on
+/// with the inputs held, 1.5 s open loop near x*).
+#[test]
+fn a_suspended_coordinator_blames_no_player_in_real_time() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("realtime-coordinator-stopped");
+    let sc = scenario(&dir, 8.0);
+    let out = dir.join("run");
+    let mut run = start(&sc, &out, 65);
+    run.wait_running(Duration::from_secs(3));
+    let pid = run.coordinator.id().to_string();
+    let signal = |s: &str| assert!(Command::new("kill").args([s, &pid]).status().unwrap().success());
+    signal("-STOP");
+    std::thread::sleep(Duration::from_millis(1500));
+    signal("-CONT");
+    let code = run.wait_coordinator(Duration::from_secs(60));
+    let log = run.coordinator_log();
+    assert_eq!(code, Some(0), "{log}");
+    assert!(log.contains("this process (the plant) was suspended for"), "{log}");
+    let s = summary(&out);
+    let rt = &s["realtime"];
+    assert_eq!(rt["silences"].as_array().unwrap().len(), 0, "{}", rt["silences"]);
+    let sus = rt["suspensions"].as_array().unwrap();
+    assert!(sus.len() == 1 && (1.2..3.0).contains(&sus[0]["seconds"].as_f64().unwrap()), "{}", rt["suspensions"]);
+    within_tolerance(&s, "after the coordinator's suspension", TOLERANCE);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -179,9 +179,11 @@ struct Clock {
     steps: u64,
 }
 
-/// Sub-steps per tick at most: a process suspended longer is not integrated through its
-/// absence (the clock jumps, and the tick counts as an overrun).
-const MAX_STEPS_PER_TICK: u64 = 10_000;
+/// The longest interval a tick integrates over [s]: a longer one means this process did not run
+/// (stopped, or starved; the lockstep machines' threshold, `protocol::SUSPENSION`), and its
+/// held measurement and estimates say nothing of that stretch. Then only one timer period is
+/// integrated (the clock jumps over the rest), and the tick counts as an overrun.
+const MAX_INTERVAL_PER_TICK: f64 = crate::protocol::SUSPENSION.as_secs_f64();
 
 /// One player's real-time machine.
 pub struct RealtimePlayer {
@@ -542,7 +544,8 @@ impl RealtimePlayer {
     fn tick(&mut self, now: f64) {
         let due = self.next_tick;
         self.counts.ticks += 1;
-        if now >= due + self.period {
+        let late = now >= due + self.period;
+        if late {
             self.counts.overruns += 1;
         }
         self.next_tick = if due + self.period > now { due + self.period } else { now + self.period };
@@ -565,13 +568,22 @@ impl RealtimePlayer {
         }
         // Integrate over the interval since the last tick, in steps of dt on the plant's time.
         let mut target = ((now - clock.at) / self.dt + 1e-9).floor().max(0.0) as u64;
-        if target > clock.steps + MAX_STEPS_PER_TICK {
-            warn!("player {}: {:.3} s behind; not integrated", self.me, (target - clock.steps) as f64 * self.dt);
-            let skipped = target - clock.steps - MAX_STEPS_PER_TICK;
+        let max_steps = ((MAX_INTERVAL_PER_TICK / self.dt).ceil() as u64).max(1);
+        if target > clock.steps + max_steps {
+            warn!(
+                "player {}: this process was suspended for {:.3} s: that stretch is not integrated",
+                self.me,
+                (target - clock.steps) as f64 * self.dt
+            );
+            // One period of the timer is integrated, as a tick on time would.
+            let keep = ((self.period / self.dt).ceil() as u64).clamp(1, max_steps);
+            let skipped = target - clock.steps - keep;
             self.clock.as_mut().expect("set").t0 += skipped as f64 * self.dt;
             self.clock.as_mut().expect("set").at += skipped as f64 * self.dt;
             target -= skipped;
-            self.counts.overruns += 1;
+            if !late {
+                self.counts.overruns += 1;
+            }
         }
         let c = self.clock.expect("set");
         let stages = Stepper::stages(self.method);
@@ -732,6 +744,41 @@ mod tests {
         }
         assert_eq!((p.rate(), p.staleness()), (500.0, 0.05));
         assert_period(&ticks_until(&mut p, 0.03), 0.002);
+    }
+
+    #[test]
+    fn a_suspended_player_does_not_integrate_the_stretch_it_missed() {
+        let (mut p, s) = admitted(100.0, 10.0);
+        let n = s.dim;
+        let neighbours: Vec<u32> = s.graph.neighbours(0).iter().map(|&(k, _)| (k + 1) as u32).collect();
+        p.handle_measurement(
+            0.0,
+            COORDINATOR,
+            Measurement {
+                run_id: "r".into(),
+                player: 1,
+                action: vec![0.0; n],
+                neighbours: neighbours.clone(),
+                neighbour_actions: vec![0.0; neighbours.len() * n],
+                ..Measurement::default()
+            },
+        );
+        ticks_until(&mut p, 0.05);
+        let (before, overruns) = (p.clock.expect("set"), p.counts.overruns);
+        assert_eq!(before.steps, 50);
+        // Stopped from 0.05 s to 3.0 s: the next tick integrates one period (10 steps of 1 ms),
+        // not the 2.95 s it missed, and its plant time still follows the clock.
+        p.handle_timeout(3.0);
+        let after = p.clock.expect("set");
+        assert_eq!(p.counts.overruns, overruns + 1);
+        // (The clock's steps count what was integrated; t0 moved over the stretch skipped.)
+        assert_eq!(after.steps - before.steps, 10, "{before:?} -> {after:?}");
+        assert!((after.t0 - before.t0 - 2.94).abs() < 1e-9, "{before:?} -> {after:?}");
+        assert!((after.t0 + after.steps as f64 * s.integration.dt - 3.0).abs() < 2e-3, "{after:?}");
+        // A late tick within the limit (0.5 s) is integrated whole.
+        p.handle_timeout(3.5);
+        let later = p.clock.expect("set");
+        assert_eq!((later.t0, later.steps - after.steps), (after.t0, 500));
     }
 
     #[test]

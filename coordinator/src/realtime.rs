@@ -22,6 +22,10 @@ use serde::Serialize;
 use tracing::{info, warn};
 
 use crate::lockstep::DIVERGENCE_BOUND;
+
+/// An event this much later than the last one means this process did not run in between (the
+/// same threshold as the lockstep machines').
+const SUSPENSION: f64 = nash_agent::protocol::SUSPENSION.as_secs_f64();
 use crate::plant::Plant;
 use crate::record::{distance, MessageCounts, Recorder};
 
@@ -71,6 +75,15 @@ pub struct Silence {
     pub back_at: Option<f64>,
 }
 
+/// A stretch in which this (the plant's) process did not run: stopped (SIGSTOP, a debugger) or
+/// starved. Nobody is blamed for it; the plant ran on with the inputs held, as an actuator does.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Suspension {
+    /// Plant time when the process stopped running [s].
+    pub at: f64,
+    pub seconds: f64,
+}
+
 /// p50, p99 and max of the ages of one topic class [s].
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct AgeStats {
@@ -116,6 +129,8 @@ pub struct RealtimeSummary {
     pub age_control: AgeStats,
     pub players: Vec<PlayerStats>,
     pub silences: Vec<Silence>,
+    /// Stretches in which the plant's own process did not run (longer than 1 s).
+    pub suspensions: Vec<Suspension>,
     pub measurements_sent: u64,
     pub controls_applied: u64,
 }
@@ -194,6 +209,9 @@ pub struct RealtimePlant {
     interrupted: bool,
     all_silent_since: Option<f64>,
     silences: Vec<Silence>,
+    /// Our clock at the last event handled, and the suspensions seen.
+    last_event: f64,
+    suspensions: Vec<Suspension>,
     reports: BTreeMap<(usize, Peer), Report>,
     control_ages: AgeHistogram,
     counts: MessageCounts,
@@ -257,6 +275,8 @@ impl RealtimePlant {
             interrupted: false,
             all_silent_since: None,
             silences: Vec::new(),
+            last_event: now,
+            suspensions: Vec::new(),
             reports: BTreeMap::new(),
             control_ages: AgeHistogram::default(),
             counts: MessageCounts::default(),
@@ -379,6 +399,30 @@ impl RealtimePlant {
         self.phase = Phase::Ending { left: ENDING_REPEATS, next: now + ENDING_INTERVAL };
     }
 
+    /// Called first by every handler. While waiting or running the machine asks to be called at
+    /// least every status interval (0.2 s), so an event more than [`SUSPENSION`] after the last
+    /// one means that this process did not run meanwhile: the players are not to blame for the
+    /// silence (each gets a fresh hold from now) and the start-up clock does not count it.
+    fn notice(&mut self, now: f64) {
+        let gap = now - self.last_event;
+        self.last_event = self.last_event.max(now);
+        if gap <= SUSPENSION || !matches!(self.phase, Phase::Waiting | Phase::Running) {
+            return;
+        }
+        let t = self.progress().0;
+        warn!(
+            "this process (the plant) was suspended for {gap:.3} s (from t = {t:.3} s): the players are not blamed for its silence; the plant runs on with the inputs held"
+        );
+        for s in self.slots.iter_mut().filter(|s| s.presence == Presence::Live) {
+            s.last_heard = s.last_heard.max(now);
+        }
+        self.all_silent_since = None;
+        if self.phase == Phase::Waiting {
+            self.began += gap;
+        }
+        self.suspensions.push(Suspension { at: t, seconds: gap });
+    }
+
     pub fn handle_interrupt(&mut self, now: f64) {
         if matches!(self.phase, Phase::Waiting | Phase::Running) {
             self.interrupted = true;
@@ -393,6 +437,7 @@ impl RealtimePlant {
     }
 
     pub fn handle_timeout(&mut self, now: f64) {
+        self.notice(now);
         match self.phase {
             Phase::Finished => {}
             Phase::Ending { left, next } => {
@@ -589,6 +634,7 @@ impl RealtimePlant {
     /// silent longer than the hold time (a restarted process is a new participant) is admitted
     /// again.
     pub fn handle_join(&mut self, now: f64, from: Peer, j: Join) {
+        self.notice(now);
         let p = j.player as usize;
         if p < 1 || p > self.players || j.run_id != self.cfg.run_id || j.scenario_hash != self.hash {
             self.counts.refused += 1;
@@ -654,6 +700,7 @@ impl RealtimePlant {
 
     /// A message on player `topic_player`'s (zero-based) control topic: applied from now on.
     pub fn handle_control(&mut self, now: f64, topic_player: usize, from: Peer, c: Control) {
+        self.notice(now);
         if self.phase != Phase::Running {
             return;
         }
@@ -705,7 +752,8 @@ impl RealtimePlant {
     }
 
     /// A message on player `topic_player`'s (zero-based) report topic: its latest counters.
-    pub fn handle_report(&mut self, _now: f64, topic_player: usize, from: Peer, r: Report) {
+    pub fn handle_report(&mut self, now: f64, topic_player: usize, from: Peer, r: Report) {
+        self.notice(now);
         if r.run_id != self.cfg.run_id
             || r.player as usize != topic_player + 1
             || r.measurement_ages.len() > AgeHistogram::BINS
@@ -758,6 +806,7 @@ impl RealtimePlant {
             age_control: AgeStats::of(&self.control_ages),
             players,
             silences: self.silences.clone(),
+            suspensions: self.suspensions.clone(),
             measurements_sent: self.measurements_sent,
             controls_applied: self.controls_applied,
         }
@@ -827,6 +876,30 @@ mod tests {
             assert!(m.set_timeout(bad).is_err());
         }
         assert_eq!(m.summary().hold, 0.1);
+    }
+
+    #[test]
+    fn a_suspension_of_the_plant_is_noticed_and_blames_no_player() {
+        // (Example 1 without any control input diverges at t = 1.726 s: x11' = x11² + ...; every
+        // time below stays before it.)
+        let mut m = started();
+        run_until(&mut m, 0.1);
+        // Nothing handled for 1.1 s (SIGSTOP): the next event notices it.
+        m.handle_timeout(1.2);
+        let s = m.summary();
+        assert!(s.silences.is_empty(), "{:?}", s.silences);
+        assert_eq!(s.suspensions.len(), 1, "{:?}", s.suspensions);
+        assert!((s.suspensions[0].seconds - 1.1).abs() < 0.01, "{:?}", s.suspensions);
+        // The plant ran on to the present with the inputs held.
+        assert!((m.progress().0 - 1.2).abs() < 2e-3, "t = {}", m.progress().0);
+        // Each player got a fresh hold (0.5 s) from 1.2 s: nobody silent at 1.65 s; at 1.7 s
+        // every player (none has ever sent a control input) is.
+        run_until(&mut m, 1.65);
+        assert!(m.summary().silences.is_empty());
+        run_until(&mut m, 1.71);
+        assert_eq!(m.summary().silences.len(), 5);
+        // The ticks in between were no suspensions.
+        assert_eq!(m.summary().suspensions.len(), 1);
     }
 
     #[test]

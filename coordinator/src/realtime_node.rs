@@ -210,6 +210,12 @@ pub fn run(
         let overruns: Vec<u64> = r.players.iter().map(|p| p.timer_overruns).collect();
         let stale: Vec<u64> = r.players.iter().map(|p| p.stale_neighbour_ticks).collect();
         println!("  timer overruns per player {overruns:?}; stale neighbour ticks {stale:?}");
+        for x in &r.suspensions {
+            println!(
+                "  this process (the plant) was suspended for {:.3} s from t = {:.3} s: no player blamed",
+                x.seconds, x.at
+            );
+        }
         for x in &r.silences {
             println!(
                 "  player {} silent: control input zero from t = {:.3} s{}",
