@@ -18,7 +18,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, ensure, Context, Result};
 
+use nash_agent::scenario::Scenario;
+use nash_agent::Game;
 use nash_coordinator::realtime_plot::{write_error_curves, write_fault_map, Curve, FaultCell};
+use nash_coordinator::record::{read_csv, Sample};
+use nash_coordinator::reference::Reference;
 
 use crate::sibling;
 
@@ -32,6 +36,10 @@ struct Outcome {
 }
 
 impl Outcome {
+    fn of(summary: serde_json::Value, samples: &[Sample]) -> Outcome {
+        let every = samples.get(1).map_or(f64::NAN, |b| b.t - samples[0].t);
+        Outcome { summary, error: samples.iter().map(|x| x.ne_error).collect(), every }
+    }
     fn f(&self, key: &str) -> f64 {
         self.summary[key].as_f64().unwrap_or(f64::NAN)
     }
@@ -47,43 +55,41 @@ impl Outcome {
         let p = &self.summary["realtime"]["players"][player];
         format!("{}/{}", p["timer_overruns"], p["ticks"])
     }
+    /// A real-time run's columns of the tables: final, band, t0.05, ages, overruns, and why it
+    /// failed if it did.
+    fn columns(&self) -> String {
+        format!(
+            "{:>10.2e} {:>10.2e} {:>9} {:>12} {:>12} {:>12}{}",
+            self.f("ne_error_final"),
+            self.f("ne_error_max_last_10pct"),
+            self.t05(),
+            self.age("age_measurement"),
+            self.age("age_estimates"),
+            self.ticks(0),
+            self.failure().map_or(String::new(), |f| format!("  FAILED: {f}"))
+        )
+    }
     /// Why the run failed, if it did.
     fn failure(&self) -> Option<String> {
         self.summary["failure"].as_str().map(str::to_string)
     }
 }
 
-/// `trajectory.csv`'s t and ne_error columns.
-fn error_curve(csv: &Path) -> Result<(Vec<f64>, f64)> {
-    let text = std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().context("empty trajectory.csv")?.split(',').collect();
-    let col = |name: &str| {
-        header.iter().position(|h| *h == name).with_context(|| format!("{}: no column {name}", csv.display()))
-    };
-    let (ct, ce) = (col("t")?, col("ne_error")?);
-    let (mut ts, mut es) = (Vec::new(), Vec::new());
-    for l in lines {
-        let v: Vec<&str> = l.split(',').collect();
-        ts.push(v.get(ct).and_then(|x| x.parse::<f64>().ok()).context("bad t")?);
-        es.push(v.get(ce).and_then(|x| x.parse::<f64>().ok()).context("bad ne_error")?);
-    }
-    ensure!(ts.len() >= 2, "{}: fewer than two samples", csv.display());
-    Ok((es, ts[1] - ts[0]))
-}
-
-fn outcome(out: &Path) -> Result<Outcome> {
+/// A run's outcome from its output directory (`trajectory.csv` read as the recorder wrote it).
+fn outcome(out: &Path, case: &Case) -> Result<Outcome> {
     let summary: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(out.join("summary.json"))
             .with_context(|| format!("{}/summary.json", out.display()))?,
     )?;
-    let (error, every) = error_curve(&out.join("trajectory.csv"))?;
-    Ok(Outcome { summary, error, every })
+    let csv = out.join("trajectory.csv");
+    let text = std::fs::read_to_string(&csv).with_context(|| format!("reading {}", csv.display()))?;
+    let samples = read_csv(&case.scenario, &text).map_err(|e| anyhow::anyhow!("{}: {e}", csv.display()))?;
+    Ok(Outcome::of(summary, &samples))
 }
 
 /// One real-time run in a namespace of its own.
 struct Run<'a> {
-    scenario: &'a Path,
+    case: &'a Case,
     out: PathBuf,
     rate: f64,
     /// Packet loss on the namespace's loopback (each datagram, once).
@@ -97,13 +103,13 @@ struct Run<'a> {
 
 impl<'a> Run<'a> {
     /// At `rate`, on a clean loopback.
-    fn clean(scenario: &'a Path, out: PathBuf, rate: f64) -> Run<'a> {
-        Run { scenario, out, rate, loss: 0.0, delay_ms: 0.0, jitter_ms: 0.0, restart: None }
+    fn clean(case: &'a Case, out: PathBuf, rate: f64) -> Run<'a> {
+        Run { case, out, rate, loss: 0.0, delay_ms: 0.0, jitter_ms: 0.0, restart: None }
     }
 
     fn script(&self) -> Result<String> {
         let (c, a, netem) = (sibling("nash_coordinator")?, sibling("nash_agent")?, sibling("nash_netem")?);
-        let (s, o) = (self.scenario.display(), self.out.display());
+        let (s, o) = (self.case.path.display(), self.out.display());
         let mut setup = String::new();
         if self.delay_ms > 0.0 || self.jitter_ms > 0.0 {
             // The queue first, then the rule: a rule without a program drops everything.
@@ -162,7 +168,7 @@ impl<'a> Run<'a> {
             }
             std::thread::sleep(Duration::from_millis(50));
         };
-        let o = outcome(&self.out).with_context(|| {
+        let o = outcome(&self.out, self.case).with_context(|| {
             format!(
                 "{} (exit {status}); coordinator log: {}",
                 self.out.display(),
@@ -173,8 +179,14 @@ impl<'a> Run<'a> {
     }
 }
 
+/// A case of the study: its scenario shortened to the study's horizon, as a file and loaded.
+struct Case {
+    path: PathBuf,
+    scenario: Scenario,
+}
+
 /// The scenario shortened to `horizon`, written into `dir`.
-fn shortened(scenarios: &Path, case: &str, horizon: f64, dir: &Path) -> Result<PathBuf> {
+fn shortened(scenarios: &Path, case: &str, horizon: f64, dir: &Path) -> Result<Case> {
     let src = scenarios.join(format!("{case}.yaml"));
     let text = std::fs::read_to_string(&src).with_context(|| format!("reading {}", src.display()))?;
     let mut found = false;
@@ -192,18 +204,25 @@ fn shortened(scenarios: &Path, case: &str, horizon: f64, dir: &Path) -> Result<P
     ensure!(found, "{}: no `  horizon:` line under integration", src.display());
     let p = dir.join(format!("{case}.yaml"));
     std::fs::write(&p, text)?;
-    Ok(p)
+    let scenario = Scenario::load(&p).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(Case { path: p, scenario })
 }
 
-/// The lockstep run of the same scenario, in process.
-fn lockstep(scenario: &Path, out: &Path) -> Result<Outcome> {
-    let st = Command::new(sibling("nash_coordinator")?)
-        .args(["--scenario", scenario.to_str().context("path")?, "--in-process", "--quiet", "--no-plots", "--out"])
-        .arg(out)
-        .stdout(std::process::Stdio::null())
-        .status()?;
-    ensure!(st.success(), "the in-process run of {} failed", scenario.display());
-    outcome(out)
+/// The lockstep run of the same scenario, in process (what a real-time run compares itself
+/// with: `nash_coordinator::reference`).
+fn lockstep(case: &Case) -> Result<Outcome> {
+    let s = &case.scenario;
+    let nash = Game { players: s.players, dim: s.dim, costs: &s.costs }
+        .solve_nash(&s.initial_action)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", case.path.display()))?;
+    let r = Reference::in_process(s, &nash);
+    let summary = serde_json::json!({
+        "ne_error_final": r.ne_error_final,
+        "ne_error_max_last_10pct": r.ne_error_max_last_10pct,
+        "time_to_0_05": r.time_to_0_05,
+        "failure": r.failure,
+    });
+    Ok(Outcome::of(summary, &r.samples))
 }
 
 pub struct Study {
@@ -244,7 +263,7 @@ pub fn study(st: &Study) -> Result<()> {
         );
         for case in &st.cases {
             let sc = shortened(&st.scenarios, case, st.horizon, &tmp)?;
-            let reference = lockstep(&sc, &tmp.join(format!("{case}_lockstep")))?;
+            let reference = lockstep(&sc)?;
             println!(
                 "{case:<16} {:>9} {:>10.2e} {:>10.2e} {:>9}",
                 "lockstep",
@@ -256,17 +275,7 @@ pub fn study(st: &Study) -> Result<()> {
             for &rate in &st.rates {
                 let r = Run::clean(&sc, tmp.join(format!("{case}_{rate}")), rate);
                 let o = r.go(limit)?;
-                println!(
-                    "{case:<16} {:>9} {:>10.2e} {:>10.2e} {:>9} {:>12} {:>12} {:>12}{}",
-                    format!("{rate} Hz"),
-                    o.f("ne_error_final"),
-                    o.f("ne_error_max_last_10pct"),
-                    o.t05(),
-                    o.age("age_measurement"),
-                    o.age("age_estimates"),
-                    o.ticks(0),
-                    o.failure().map_or(String::new(), |f| format!("  FAILED: {f}"))
-                );
+                println!("{case:<16} {:>9} {}", format!("{rate} Hz"), o.columns());
                 if let Some(f) = o.failure() {
                     failed.push(format!("{case} at {rate} Hz: {f}"));
                 }
@@ -304,16 +313,10 @@ pub fn study(st: &Study) -> Result<()> {
                 };
                 let o = r.go(limit)?;
                 println!(
-                    "{:<7} {:>12} {:>10.2e} {:>10.2e} {:>9} {:>12} {:>12} {:>12}{}",
+                    "{:<7} {:>12} {}",
                     format!("{} %", loss * 100.0),
                     format!("{delay_ms} ± {jitter_ms} ms"),
-                    o.f("ne_error_final"),
-                    o.f("ne_error_max_last_10pct"),
-                    o.t05(),
-                    o.age("age_measurement"),
-                    o.age("age_estimates"),
-                    o.ticks(0),
-                    o.failure().map_or(String::new(), |f| format!("  FAILED: {f}"))
+                    o.columns()
                 );
                 row.push(FaultCell {
                     band: o.f("ne_error_max_last_10pct"),
@@ -341,7 +344,7 @@ pub fn study(st: &Study) -> Result<()> {
         let case = &st.fault_case;
         let horizon = st.horizon.max(14.0);
         let sc = shortened(&st.scenarios, case, horizon, &tmp)?;
-        let reference = lockstep(&sc, &tmp.join(format!("{case}_restart_lockstep")))?;
+        let reference = lockstep(&sc)?;
         let r = Run { restart: Some((5.0, 2.0)), ..Run::clean(&sc, tmp.join(format!("{case}_restart")), 500.0) };
         let o = r.go(Duration::from_secs_f64(horizon + 90.0))?;
         let silences = &o.summary["realtime"]["silences"];
