@@ -690,6 +690,19 @@ mod tests {
         at
     }
 
+    /// Player 1's measurement, all zeros, stamped at t = 0.
+    fn measurement_at_zero(s: &Scenario) -> Measurement {
+        let neighbours: Vec<u32> = s.graph.neighbours(0).iter().map(|&(k, _)| (k + 1) as u32).collect();
+        Measurement {
+            run_id: "r".into(),
+            player: 1,
+            action: vec![0.0; s.dim],
+            neighbour_actions: vec![0.0; neighbours.len() * s.dim],
+            neighbours,
+            ..Measurement::default()
+        }
+    }
+
     fn assert_period(at: &[f64], period: f64) {
         for w in at.windows(2) {
             assert!((w[1] - w[0] - period).abs() < 1e-9, "ticks {w:?}: not {period} s apart (all: {at:?})");
@@ -749,20 +762,7 @@ mod tests {
     #[test]
     fn a_suspended_player_does_not_integrate_the_stretch_it_missed() {
         let (mut p, s) = admitted(100.0, 10.0);
-        let n = s.dim;
-        let neighbours: Vec<u32> = s.graph.neighbours(0).iter().map(|&(k, _)| (k + 1) as u32).collect();
-        p.handle_measurement(
-            0.0,
-            COORDINATOR,
-            Measurement {
-                run_id: "r".into(),
-                player: 1,
-                action: vec![0.0; n],
-                neighbours: neighbours.clone(),
-                neighbour_actions: vec![0.0; neighbours.len() * n],
-                ..Measurement::default()
-            },
-        );
+        p.handle_measurement(0.0, COORDINATOR, measurement_at_zero(&s));
         ticks_until(&mut p, 0.05);
         let (before, overruns) = (p.clock.expect("set"), p.counts.overruns);
         assert_eq!(before.steps, 50);
@@ -787,18 +787,7 @@ mod tests {
         let (n, np) = (s.dim, s.players);
         let neighbours: Vec<u32> = s.graph.neighbours(0).iter().map(|&(k, _)| (k + 1) as u32).collect();
         // A measurement and each neighbour's estimates, stamped at t = 0 and never renewed.
-        p.handle_measurement(
-            0.0,
-            COORDINATOR,
-            Measurement {
-                run_id: "r".into(),
-                player: 1,
-                action: vec![0.0; n],
-                neighbours: neighbours.clone(),
-                neighbour_actions: vec![0.0; neighbours.len() * n],
-                ..Measurement::default()
-            },
-        );
+        p.handle_measurement(0.0, COORDINATOR, measurement_at_zero(&s));
         for &k in &neighbours {
             let e = EstimatesMsg {
                 run_id: "r".into(),
