@@ -13,7 +13,8 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::time::{Duration, Instant};
 
-use nash_agent::protocol::{PlayerConfig, PlayerOutcome, PlayerProtocol, PlayerTransmit};
+use nash_agent::proto::lockstep::Player as PlayerProtocol;
+use nash_agent::proto::{Config as PlayerConfig, Machine, Outcome as PlayerOutcome, Transmit as PlayerTransmit};
 use nash_agent::scenario::Scenario;
 use nash_coordinator::protocol::{
     CoordinatorConfig, CoordinatorEvent, CoordinatorProtocol, CoordinatorRun, CoordinatorTransmit,
@@ -73,6 +74,20 @@ struct Sim {
 
 const COORDINATOR: Peer = Peer([0xc0; 12]);
 
+/// Virtual µs as the players' seconds.
+fn seconds(us: u64) -> f64 {
+    us as f64 * 1e-6
+}
+
+/// The first virtual µs at which a players' deadline `t` [s] has come.
+fn micros(t: f64) -> u64 {
+    let mut us = (t * 1e6).ceil().max(0.0) as u64;
+    while seconds(us) < t {
+        us += 1;
+    }
+    us
+}
+
 fn player_peer(i: usize) -> Peer {
     Peer([i as u8 + 1; 12])
 }
@@ -91,11 +106,11 @@ impl Sim {
                     scenario_hash: s.hash.clone(),
                     node_name: format!("/sim/player_{}", i + 1),
                     run_id: None,
-                    timeout,
-                    startup_timeout: Duration::from_secs(30),
-                    join_interval: Duration::from_millis(200),
+                    timeout: timeout.as_secs_f64(),
+                    startup_timeout: 30.0,
+                    join_interval: 0.2,
                 };
-                PlayerProtocol::new(s.player_spec(i), cfg, base)
+                PlayerProtocol::new(s.player_spec(i), cfg, 0.0)
             })
             .collect();
         Sim {
@@ -121,6 +136,11 @@ impl Sim {
 
     fn now(&self) -> Instant {
         self.base + Duration::from_micros(self.now_us)
+    }
+
+    /// The players' clock: seconds of virtual time.
+    fn now_s(&self) -> f64 {
+        seconds(self.now_us)
     }
 
     /// Puts a delivery on the wire, with the network's faults (`lossy`: round traffic).
@@ -176,6 +196,7 @@ impl Sim {
                             self.send(Delivery::EstimatesToCoordinator(i, player_peer(i), e), true);
                         }
                     }
+                    PlayerTransmit::Report(_) => panic!("a lockstep player sent a real-time report"),
                 }
             }
         }
@@ -193,17 +214,17 @@ impl Sim {
             self.queue.push(Reverse((self.paused_until[target], self.seq, self.slots.len() - 1)));
             return;
         }
-        let now = self.now();
+        let (now, now_s) = (self.now(), self.now_s());
         match d {
             Delivery::Join(p, j) if self.coordinator_alive => self.coordinator.handle_join(now, p, j),
             Delivery::Control(i, p, c) if self.coordinator_alive => self.coordinator.handle_control(now, i, p, c),
             Delivery::EstimatesToCoordinator(i, p, e) if self.coordinator_alive => {
                 self.coordinator.handle_estimates(now, i, p, e)
             }
-            Delivery::Status(i, p, st) if self.alive[i] => self.players[i].handle_status(now, p, st),
-            Delivery::Measurement(i, p, m) if self.alive[i] => self.players[i].handle_measurement(now, p, m),
+            Delivery::Status(i, p, st) if self.alive[i] => self.players[i].handle_status(now_s, p, st),
+            Delivery::Measurement(i, p, m) if self.alive[i] => self.players[i].handle_measurement(now_s, p, m),
             Delivery::Estimates(i, k, e) if self.alive[i] => {
-                self.players[i].handle_estimates(now, Some(player_peer(k)), k, e)
+                self.players[i].handle_estimates(now_s, Some(player_peer(k)), k, e)
             }
             _ => {}
         }
@@ -235,7 +256,7 @@ impl Sim {
         };
         let p = (0..self.players.len())
             .filter(|&i| self.alive[i])
-            .filter_map(|i| self.players[i].poll_timeout().map(|t| us(t).max(self.paused_until[i + 1])));
+            .filter_map(|i| self.players[i].poll_timeout().map(|t| micros(t).max(self.paused_until[i + 1])));
         c.into_iter().chain(p).min()
     }
 
@@ -279,7 +300,7 @@ impl Sim {
     }
 
     fn fire_timers(&mut self) {
-        let now = self.now();
+        let (now, now_s) = (self.now(), self.now_s());
         if self.coordinator_alive
             && self.paused_until[0] <= self.now_us
             && self.coordinator.poll_timeout().is_some_and(|t| t <= now)
@@ -289,9 +310,9 @@ impl Sim {
         for i in 0..self.players.len() {
             if self.alive[i]
                 && self.paused_until[i + 1] <= self.now_us
-                && self.players[i].poll_timeout().is_some_and(|t| t <= now)
+                && self.players[i].poll_timeout().is_some_and(|t| t <= now_s)
             {
-                self.players[i].handle_timeout(now);
+                self.players[i].handle_timeout(now_s);
             }
         }
     }
@@ -551,7 +572,7 @@ fn impostor_controls_and_measurements_are_refused() {
     sim.run_until(|sim| sim.coordinator.is_running());
     while !sim.all_ended() {
         let round = sim.coordinator.lockstep().round();
-        let now = sim.now();
+        let (now, now_s) = (sim.now(), sim.now_s());
         let c = Control {
             run_id: "sim-7".into(),
             player: 2,
@@ -575,12 +596,12 @@ fn impostor_controls_and_measurements_are_refused() {
             neighbour_actions: vec![7.0; 4],
             stamp: 0.0,
         };
-        sim.players[2].handle_measurement(now, rogue, m);
+        sim.players[2].handle_measurement(now_s, rogue, m);
         forged += 2;
         sim.step_once();
         assert!(forged < 20_000_000, "the run does not end at {} µs", sim.now_us);
     }
-    let refused = sim.coordinator.counts().refused + sim.players[2].counts.refused;
+    let refused = sim.coordinator.counts().refused + sim.players[2].counts().refused;
     let now = sim.now();
     let run = sim.coordinator.finish(now);
     assert_eq!(run.failure, None);
@@ -614,7 +635,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
             assert!(n < 5_000_000, "seed {seed}: the run does not end");
             if g.chance(0.3) {
                 let rogue = Peer([0x80 | g.below(8) as u8; 12]);
-                let now = sim.now();
+                let (now, now_s) = (sim.now(), sim.now_s());
                 let id = if g.chance(0.7) { run_id.clone() } else { "other".into() };
                 let len = |g: &mut Rng| g.below(12) as usize;
                 let val = |g: &mut Rng| [f64::NAN, f64::INFINITY, -1e308, 0.0, 1.5][g.below(5) as usize];
@@ -654,7 +675,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                         },
                     ),
                     2 => sim.players[target].handle_measurement(
-                        now,
+                        now_s,
                         rogue,
                         Measurement {
                             run_id: id,
@@ -672,7 +693,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                     3 => {
                         let phase = ["waiting", "running", "done", "failed", "bogus"][g.below(5) as usize].to_string();
                         sim.players[target].handle_status(
-                            now,
+                            now_s,
                             rogue,
                             RunStatus {
                                 run_id: id,
@@ -713,7 +734,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                                 stamp: 0.0,
                             }
                         };
-                        sim.players[target].handle_estimates(now, Some(rogue), k, e);
+                        sim.players[target].handle_estimates(now_s, Some(rogue), k, e);
                     }
                 }
             }

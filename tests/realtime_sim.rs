@@ -20,7 +20,8 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use nash_agent::realtime::{RealtimeOutcome, RealtimePlayer, RealtimePlayerConfig, RealtimeTransmit};
+use nash_agent::proto::realtime::{Player as RealtimePlayer, Settings};
+use nash_agent::proto::{Config, Machine, Outcome as RealtimeOutcome, Transmit as RealtimeTransmit};
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
 use nash_coordinator::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
@@ -97,6 +98,8 @@ struct Sim {
     incarnation: Vec<u8>,
     neighbours: Vec<Vec<usize>>,
     ended: Vec<Option<RealtimeOutcome>>,
+    /// The run's scenario, seed, faults and actions, for [`dump`].
+    label: String,
 }
 
 fn player_peer(i: usize, incarnation: u8) -> Peer {
@@ -123,6 +126,7 @@ impl Sim {
             incarnation: vec![0; s.players],
             neighbours: (0..s.players).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| k).collect()).collect(),
             ended: vec![None; s.players],
+            label: format!("{}_{}_{}_{seed}_{faults:?}", s.name, s.realtime.rate[0], s.integration.horizon),
             scenario: s,
         };
         for i in 0..sim.players.len() {
@@ -133,19 +137,21 @@ impl Sim {
 
     fn spawn(&mut self, i: usize) {
         let s = &self.scenario;
-        let cfg = RealtimePlayerConfig {
+        let cfg = Config {
             scenario_hash: s.hash.clone(),
             node_name: format!("/sim/player_{}", i + 1),
             run_id: None,
-            me: self.peers[i],
-            rate: s.realtime.rate[i],
-            staleness: s.realtime.staleness,
             timeout: 5.0,
             startup_timeout: 30.0,
             join_interval: 0.2,
+        };
+        let settings = Settings {
+            me: self.peers[i],
+            rate: s.realtime.rate[i],
+            staleness: s.realtime.staleness,
             report_interval: 0.25,
         };
-        self.players[i] = Some(RealtimePlayer::new(s.player_spec(i), cfg, self.now));
+        self.players[i] = Some(RealtimePlayer::new(s.player_spec(i), cfg, settings, self.now));
     }
 
     fn send(&mut self, d: Delivery, lossy: bool) {
@@ -221,6 +227,7 @@ impl Sim {
     /// Runs to the end (bounded), applying `actions` at their plant times.
     fn run(mut self, mut actions: Vec<(f64, Action)>) -> (RealtimeRun, Vec<Option<RealtimeOutcome>>) {
         actions.sort_by(|a, b| a.0.total_cmp(&b.0));
+        self.label += &format!("_{actions:?}");
         let limit = EPOCH + self.scenario.integration.horizon + 60.0;
         loop {
             self.flush();
@@ -273,8 +280,23 @@ impl Sim {
                 }
             }
         }
-        (self.plant.finish(self.now), self.ended)
+        let run = self.plant.finish(self.now);
+        dump(&self.scenario, &self.label, &run);
+        (run, self.ended)
     }
+}
+
+/// With `NASH_SIM_DUMP=DIR`, every simulated run writes its trajectory and its real-time
+/// summary there, named after its scenario, seed, faults and actions: two builds' runs can then
+/// be compared file by file.
+fn dump(s: &Scenario, label: &str, run: &RealtimeRun) {
+    let Ok(dir) = std::env::var("NASH_SIM_DUMP") else { return };
+    let name: String = label.chars().map(|c| if c.is_ascii_alphanumeric() || c == '.' { c } else { '_' }).collect();
+    let dir = std::path::Path::new(&dir);
+    std::fs::create_dir_all(dir).expect("NASH_SIM_DUMP directory");
+    run.recorder.write_csv(s, &dir.join(format!("{name}.csv"))).expect("dump trajectory");
+    let summary = serde_json::to_string_pretty(&run.summary).expect("summary");
+    std::fs::write(dir.join(format!("{name}.json")), summary).expect("dump summary");
 }
 
 /// Example 1 RISE (or `name`) with `horizon`, and `rate` Hz for every player.

@@ -5,8 +5,8 @@
 //! ([`expr`]) and its compilation for the loop ([`program`]), scenario files ([`scenario`]), the communication graph ([`graph`]), costs and the
 //! equilibrium ([`game`]), the stage-by-stage integrator ([`integrator`]) and the player itself
 //! ([`player`]: consensus, PI and RISE observers, control law), and the player's side of the
-//! distributed protocol as a state machine without I/O ([`protocol`]). The `nash_agent` binary
-//! wraps a [`protocol::PlayerProtocol`] in a ROS 2 node.
+//! distributed protocol as one family of state machines without I/O or clock, lockstep and real
+//! time ([`proto`]). The `nash_agent` binary wraps them in ROS 2 nodes.
 
 pub mod expr;
 pub mod game;
@@ -14,8 +14,7 @@ pub mod graph;
 pub mod integrator;
 pub mod player;
 pub mod program;
-pub mod protocol;
-pub mod realtime;
+pub mod proto;
 pub mod scenario;
 
 pub use game::{Cost, Game, NashEquilibrium};

@@ -343,7 +343,7 @@ impl CoordinatorProtocol {
         // Ctrl-Z, a debugger, a frozen container): the players did not keep it waiting. Start
         // the round's clock again and send it at once.
         if let Some(due) = self.poll_timeout() {
-            if now > due + nash_agent::protocol::SUSPENSION {
+            if now > due + Duration::from_secs_f64(nash_agent::proto::SUSPENSION) {
                 let d = now - due;
                 warn!("this process (the coordinator) was suspended for {:.1} s", d.as_secs_f64());
                 self.suspended = Some(self.suspended.map_or(d, |s| s.max(d)));

@@ -15,7 +15,7 @@
 use std::collections::{BTreeMap, VecDeque};
 
 use nash_agent::integrator::Stepper;
-use nash_agent::realtime::{AgeHistogram, InvalidSetting};
+use nash_agent::proto::{AgeHistogram, InvalidSetting};
 use nash_agent::scenario::{Method, Scenario};
 use nash_msgs::{phase, Clock, Control, Join, Measurement, Peer, Report, RunStatus};
 use serde::Serialize;
@@ -25,7 +25,7 @@ use crate::lockstep::DIVERGENCE_BOUND;
 
 /// An event this much later than the last one means this process did not run in between (the
 /// same threshold as the lockstep machines').
-const SUSPENSION: f64 = nash_agent::protocol::SUSPENSION.as_secs_f64();
+const SUSPENSION: f64 = nash_agent::proto::SUSPENSION;
 use crate::plant::Plant;
 use crate::record::{distance, MessageCounts, Recorder};
 

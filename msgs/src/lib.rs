@@ -14,6 +14,9 @@ use serde::{Deserialize, Serialize};
 pub use ros2_client;
 pub use rustdds;
 
+mod age;
+pub use age::AgeHistogram;
+
 /// Declares a message struct and the list of its fields (name, Rust type) from the same tokens,
 /// so that a test can compare the struct with its `.msg` file field by field.
 macro_rules! wire_message {

@@ -1,6 +1,8 @@
-//! A wall-clock deadline timer for real-time nodes, precise to tens of microseconds, that waits
-//! inside the async event loop (a `timerfd` on CLOCK_REALTIME, the clock our stamps are on,
-//! watched by tokio). Tokio's own timer rounds every sleep up to its 1 ms wheel and epoll's
+//! The clocks a node shell runs its machines on, and a deadline timer on either, precise to tens
+//! of microseconds, that waits inside the async event loop (a `timerfd` watched by tokio): a
+//! lockstep node's machines run on CLOCK_MONOTONIC (no step of the system clock moves their
+//! timeouts), a real-time node's on CLOCK_REALTIME (the clock the messages' stamps are on, which
+//! every process of a host shares). Tokio's own timer rounds every sleep up to its 1 ms wheel and epoll's
 //! millisecond timeout: measured on this machine, a node asking for a 1 ms period got one of
 //! about 3.7 ms (the plant sent 270 of its 1,000 measurements per second). A thread sleep for
 //! the last stretch is precise but deaf: messages arriving meanwhile wait for the tick after.
@@ -11,17 +13,48 @@ use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 
 use tokio::io::unix::AsyncFd;
 
-/// One deadline at a time, on CLOCK_REALTIME (seconds since the UNIX epoch, as `f64`).
+/// A clock, read as seconds (`f64`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Clock {
+    /// CLOCK_MONOTONIC: seconds since boot; never steps.
+    Monotonic,
+    /// CLOCK_REALTIME: seconds since the UNIX epoch.
+    Realtime,
+}
+
+impl Clock {
+    fn id(self) -> libc::clockid_t {
+        match self {
+            Clock::Monotonic => libc::CLOCK_MONOTONIC,
+            Clock::Realtime => libc::CLOCK_REALTIME,
+        }
+    }
+
+    /// The time now [s].
+    pub fn now(self) -> f64 {
+        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: the pointer is valid for the call; both clocks exist on every Linux.
+        unsafe { libc::clock_gettime(self.id(), &mut ts) };
+        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    }
+}
+
+/// One deadline at a time, on a [`Clock`] (CLOCK_REALTIME unless made with [`WallTimer::on`]).
 pub struct WallTimer {
     fd: AsyncFd<OwnedFd>,
     armed: Option<f64>,
 }
 
 impl WallTimer {
-    /// Needs a tokio runtime with I/O enabled.
+    /// A timer on CLOCK_REALTIME. Needs a tokio runtime with I/O enabled.
     pub fn new() -> io::Result<WallTimer> {
+        WallTimer::on(Clock::Realtime)
+    }
+
+    /// A timer on `clock`. Needs a tokio runtime with I/O enabled.
+    pub fn on(clock: Clock) -> io::Result<WallTimer> {
         // SAFETY: timerfd_create takes no pointers; a non-negative result is a new descriptor we own.
-        let raw = unsafe { libc::timerfd_create(libc::CLOCK_REALTIME, libc::TFD_NONBLOCK | libc::TFD_CLOEXEC) };
+        let raw = unsafe { libc::timerfd_create(clock.id(), libc::TFD_NONBLOCK | libc::TFD_CLOEXEC) };
         if raw < 0 {
             return Err(io::Error::last_os_error());
         }
@@ -113,6 +146,18 @@ mod tests {
         late.sort_by(f64::total_cmp);
         // Printed, not asserted (a shared machine): `nash_bench timer` compares it with tokio's.
         println!("lateness: median {:.0} µs, max {:.0} µs", late[100] * 1e6, late[199] * 1e6);
+    }
+
+    #[tokio::test]
+    async fn a_monotonic_timer_waits_on_the_monotonic_clock() {
+        let mut t = WallTimer::on(Clock::Monotonic).unwrap();
+        let d = Clock::Monotonic.now() + 2e-3;
+        t.set(d).unwrap();
+        tokio::time::timeout(std::time::Duration::from_secs(1), t.expired()).await.unwrap().unwrap();
+        assert!(Clock::Monotonic.now() >= d);
+        // Far below the epoch's seconds: a deadline on the wrong clock would have fired at once
+        // or never.
+        assert!(Clock::Monotonic.now() < Clock::Realtime.now() - 1e6);
     }
 
     #[tokio::test]

@@ -8,13 +8,13 @@
 
 mod node;
 mod params;
-mod realtime_node;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context as _, Result};
 use clap::Parser;
+use nash_agent::proto;
 
 #[derive(Debug, Parser)]
 #[command(name = "nash_agent", version, about = "One player of a distributed robust Nash equilibrium seeking run (a ROS 2 node)", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
@@ -199,10 +199,47 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
 
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
-    let config = node::Config { hosted, hash, domain, network, rosout };
+    let config = node::Config { hosted, domain, network, rosout };
     let outcome = match cli.mode {
-        Mode::Lockstep => rt.block_on(node::run(config))?,
-        Mode::Realtime => rt.block_on(realtime_node::run(config))?,
+        Mode::Lockstep => rt.block_on(node::run(config, LOCKSTEP, &|h, spec, _, now| {
+            proto::lockstep::Player::new(spec, machine_config(h, &hash), now)
+        }))?,
+        Mode::Realtime => rt.block_on(node::run(config, REALTIME, &|h, spec, me, now| {
+            let settings = proto::realtime::Settings {
+                me,
+                rate: h.table.double("realtime.rate"),
+                staleness: h.table.double("realtime.staleness"),
+                report_interval: REPORT_INTERVAL,
+            };
+            proto::realtime::Player::new(spec, machine_config(h, &hash), settings, now)
+        }))?,
     };
     Ok(outcome)
+}
+
+/// A lockstep node: its machines on the monotonic clock, no reports, no lingering.
+const LOCKSTEP: node::Clocking =
+    node::Clocking { clock: nash_ros::timer::Clock::Monotonic, reports: false, linger: std::time::Duration::ZERO };
+/// A real-time node: its machines on the stamps' clock, reports, and 100 ms for the last ones
+/// to reach the coordinator before the participant closes.
+const REALTIME: node::Clocking = node::Clocking {
+    clock: nash_ros::timer::Clock::Realtime,
+    reports: true,
+    linger: std::time::Duration::from_millis(100),
+};
+/// How often a real-time player reports its counters to the coordinator [s].
+const REPORT_INTERVAL: f64 = 0.25;
+/// How often a player repeats its Join until admitted [s].
+const JOIN_INTERVAL: f64 = 0.2;
+
+/// A hosted player's machine configuration, whatever the clock.
+fn machine_config(h: &node::Hosted, hash: &str) -> proto::Config {
+    proto::Config {
+        scenario_hash: hash.to_string(),
+        node_name: h.args.fqn(),
+        run_id: h.run_id.clone(),
+        timeout: h.timeout.as_secs_f64(),
+        startup_timeout: h.startup_timeout.as_secs_f64(),
+        join_interval: JOIN_INTERVAL,
+    }
 }

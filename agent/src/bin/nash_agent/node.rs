@@ -1,22 +1,26 @@
-//! The players' ROS 2 nodes: a thin shell that moves messages between DDS and one
-//! [`PlayerProtocol`] per hosted player, which makes every decision (joining, answering rounds,
-//! retransmissions, refusals, timeouts). Each player is its own node (`<ns>/player_<i>`, its own
-//! topics); players hosted by one process share its DDS participant, as ROS 2 composition does.
-//! The shell publishes what each machine hands it, passes on what arrives with the participant
-//! it came from, and ticks each machine at the instant it asks for.
+//! The players' ROS 2 nodes: one thin shell for both clocks, around one
+//! [`Machine`](nash_agent::proto::Machine) per hosted player (lockstep or real time), which makes
+//! every decision (joining, answering, retransmissions, refusals, timeouts). Each player is its
+//! own node (`<ns>/player_<i>`, its own topics and parameters); players hosted by one process
+//! share its DDS participant, as ROS 2 composition does. The shell publishes what each machine
+//! hands it, passes on what arrives with the participant it came from, and ticks each machine
+//! when it asks, on a timerfd of the machines' clock ([`nash_ros::timer::Clock`]: monotonic in
+//! lockstep, the stamps' CLOCK_REALTIME in real time).
 
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{anyhow, Result};
 use futures::stream::{select_all, StreamExt};
 use tracing::{error, info, warn};
 
-use nash_agent::protocol::{PlayerConfig, PlayerOutcome, PlayerProtocol, PlayerTransmit};
+use nash_agent::proto::{Machine, Outcome, Transmit};
 use nash_agent::scenario::PlayerSpec;
 use nash_msgs::ros2_client::{self, Name};
-use nash_msgs::{Control, Estimates, Join, Measurement, Names, Network, Peer, RunStatus, Traffic};
-use nash_ros::{NodeArgs, ParameterServices, ParameterTable};
+use nash_msgs::{Control, Estimates, Join, Measurement, Names, Network, Peer, Report, RunStatus, Traffic};
+use nash_ros::services::Request;
+use nash_ros::timer::Clock;
+use nash_ros::{NodeArgs, ParameterServices, ParameterTable, WallTimer};
 
 /// One hosted player: its spec (gains and θ as its parameters say), its node's ROS arguments,
 /// its topic names, its parameters, and how it waits.
@@ -30,266 +34,339 @@ pub struct Hosted {
     pub run_id: Option<String>,
 }
 
+/// What the shell needs: the hosted players and the process's DDS settings.
 pub struct Config {
     pub hosted: Vec<Hosted>,
-    pub hash: String,
     pub domain: u16,
     pub network: Network,
     pub rosout: nash_ros::Rosout,
 }
 
-pub(crate) fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
+/// What differs between the clocks, for the shell: the clock the machines run on, whether the
+/// players publish reports, and how long the participant lingers after the run so that the
+/// last reports reach the coordinator.
+#[derive(Debug, Clone, Copy)]
+pub struct Clocking {
+    pub clock: Clock,
+    pub reports: bool,
+    pub linger: Duration,
+}
+
+/// Makes a hosted player's machine: its spec and settings, this process's participant, the time.
+pub type MakeMachine<'a, M> = &'a dyn Fn(&Hosted, PlayerSpec, Peer, f64) -> M;
+
+fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
     r.map_err(|e| anyhow!("topic name: {e}"))
 }
 
 /// One hosted player's endpoints.
 struct Endpoints {
-    est_topic: Name,
-    ctl_topic: Name,
-    join_topic: Name,
+    topics: [String; 4],
     pub_est: ros2_client::Publisher<Estimates>,
     pub_ctl: ros2_client::Publisher<Control>,
     pub_join: ros2_client::Publisher<Join>,
+    pub_report: Option<ros2_client::Publisher<Report>>,
     sub_meas: ros2_client::Subscription<Measurement>,
     /// (zero-based neighbour, its estimates).
     sub_neigh: Vec<(usize, ros2_client::Subscription<Estimates>)>,
     params: ParameterServices,
 }
 
-pub async fn run(cfg: Config) -> Result<ExitCode> {
+/// Runs the hosted players until every machine has ended (or Ctrl-C): exit 0 when every one
+/// ended well, 130 when interrupted, an error naming each player that failed.
+pub async fn run<M: Machine>(cfg: Config, clocking: Clocking, make: MakeMachine<'_, M>) -> Result<ExitCode> {
     let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
-    let hosted_numbers: Vec<usize> = cfg.hosted.iter().map(|h| h.spec.index + 1).collect();
     let mut nodes = Vec::with_capacity(cfg.hosted.len());
     let mut ends = Vec::with_capacity(cfg.hosted.len());
-    let mut machines = Vec::with_capacity(cfg.hosted.len());
-    let mut tables = Vec::with_capacity(cfg.hosted.len());
+    let mut shell = Shell::<M>::new(clocking.clock);
     let mut sub_status = None;
     for h in cfg.hosted {
-        let spec = h.spec;
-        let i = spec.index;
-        let a = &h.args;
-        let fq_name = a.fqn();
-        let mut node = nash_msgs::new_node(&ctx, &a.namespace, &a.name).map_err(|e| anyhow!(e))?;
-        let RoundEndpoints { est_topic, ctl_topic, join_topic, pub_est, pub_ctl, pub_join, sub_meas, sub_neigh } =
-            round_endpoints(&mut node, a, &h.names, i, &spec.neighbours, &mut sub_status)?;
-        let neighbours: Vec<usize> = spec.neighbours.iter().map(|&(k, _)| k).collect();
-        let params = ParameterServices::serve(&ctx, &mut node, a, &h.table, &cfg.rosout, Some(i as u32 + 1))
-            .map_err(|e| anyhow!(e))?;
-        info!(node = %fq_name, domain = cfg.domain, neighbours = ?neighbours.iter().map(|k| k + 1).collect::<Vec<_>>(), "player {} up; joining", i + 1);
-        let pcfg = PlayerConfig {
-            scenario_hash: cfg.hash.clone(),
-            node_name: fq_name,
-            run_id: h.run_id.clone(),
-            timeout: h.timeout,
-            startup_timeout: h.startup_timeout,
-            join_interval: Duration::from_millis(200),
-        };
-        machines.push(PlayerProtocol::new(spec, pcfg, Instant::now()));
-        ends.push(Endpoints {
-            est_topic,
-            ctl_topic,
-            join_topic,
-            pub_est,
-            pub_ctl,
-            pub_join,
-            sub_meas,
-            sub_neigh,
-            params,
-        });
-        tables.push(h.table);
+        let mut node = nash_msgs::new_node(&ctx, &h.args.namespace, &h.args.name).map_err(|e| anyhow!(e))?;
+        let e = endpoints(&ctx, &mut node, &h, clocking.reports, &cfg.rosout, &mut sub_status)?;
+        // Our participant, as the coordinator will list it: the GUID prefix of our writers.
+        let mut me = [0u8; 12];
+        me.copy_from_slice(&e.pub_ctl.guid().to_bytes()[..12]);
+        let neighbours: Vec<usize> = h.spec.neighbours.iter().map(|&(k, _)| k + 1).collect();
+        info!(node = %h.args.fqn(), domain = cfg.domain, ?neighbours, "player {} up; joining", h.spec.index + 1);
+        shell.machines.push(make(&h, h.spec.clone(), Peer(me), clocking.clock.now()));
+        shell.tables.push(h.table);
+        ends.push(e);
         nodes.push(node);
     }
     // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
     let sub_status = sub_status.expect("at least one player");
+    shell.find_local_readers(&ends);
+    let interrupted = shell.drive(&ends, &sub_status).await?;
+    // The last messages (a real-time player's final report) go out before the participant closes.
+    shell.flush(&ends);
+    tokio::time::sleep(clocking.linger).await;
+    drop(nodes);
+    shell.finish(interrupted)
+}
 
-    let mut meas_stream =
-        select_all(ends.iter().enumerate().map(|(h, e)| e.sub_meas.async_stream().map(move |r| (h, r)).boxed()));
-    let mut status_stream = sub_status.async_stream().boxed();
-    let mut neigh_stream =
-        select_all(ends.iter().enumerate().flat_map(|(h, e)| {
+/// Creates player `h`'s endpoints on its node, under its remapped topic names, its parameter
+/// services, and the process's reader of the run status if there is none yet: one reader for
+/// the whole process, every hosted player gets each status.
+fn endpoints(
+    ctx: &ros2_client::Context,
+    node: &mut ros2_client::Node,
+    h: &Hosted,
+    reports: bool,
+    rosout: &nash_ros::Rosout,
+    sub_status: &mut Option<ros2_client::Subscription<RunStatus>>,
+) -> Result<Endpoints> {
+    let (a, names, i) = (&h.args, &h.names, h.spec.index);
+    let topic = |n| a.topic(&name(n)?).map_err(|e| anyhow!(e));
+    let (est, ctl, join, report) = (
+        topic(names.estimates(i + 1))?,
+        topic(names.control(i + 1))?,
+        topic(names.join())?,
+        topic(names.report(i + 1))?,
+    );
+    let pub_est = nash_msgs::publisher(node, &est, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+    let pub_ctl = nash_msgs::publisher(node, &ctl, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+    let pub_join = nash_msgs::publisher(node, &join, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
+    let pub_report = match reports {
+        true => {
+            Some(nash_msgs::publisher(node, &report, Report::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?)
+        }
+        false => None,
+    };
+    let meas = topic(names.measured_action(i + 1))?;
+    let sub_meas =
+        nash_msgs::subscription(node, &meas, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+    if sub_status.is_none() {
+        let status = topic(names.status())?;
+        *sub_status = Some(
+            nash_msgs::subscription(node, &status, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?,
+        );
+    }
+    let mut sub_neigh = Vec::with_capacity(h.spec.neighbours.len());
+    for &(k, _) in &h.spec.neighbours {
+        let t = topic(names.estimates(k + 1))?;
+        let sub = nash_msgs::subscription(node, &t, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        sub_neigh.push((k, sub));
+    }
+    let params =
+        ParameterServices::serve(ctx, node, a, &h.table, rosout, Some(i as u32 + 1)).map_err(|e| anyhow!(e))?;
+    let topics = [est, ctl, join, report].map(|t| t.to_string());
+    Ok(Endpoints { topics, pub_est, pub_ctl, pub_join, pub_report, sub_meas, sub_neigh, params })
+}
+
+/// The hosted players' machines and parameters, and what the shell needs to move their messages.
+struct Shell<M> {
+    clock: Clock,
+    machines: Vec<M>,
+    tables: Vec<ParameterTable>,
+    /// Zero-based player of each hosted machine.
+    hosted: Vec<usize>,
+    /// Which hosted machines read each hosted player's estimates. RustDDS 0.15.1 does not
+    /// deliver a sample from a writer to a reader of the same participant (co-hosted neighbours
+    /// never received each other's estimates), so the shell hands them over itself, and still
+    /// publishes them on DDS for everybody else.
+    local_readers: Vec<Vec<usize>>,
+    pub_errors: nash_msgs::PublishErrors,
+}
+
+impl<M: Machine> Shell<M> {
+    fn new(clock: Clock) -> Shell<M> {
+        let pub_errors = nash_msgs::PublishErrors::default();
+        Shell {
+            clock,
+            machines: Vec::new(),
+            tables: Vec::new(),
+            hosted: Vec::new(),
+            local_readers: Vec::new(),
+            pub_errors,
+        }
+    }
+
+    fn find_local_readers(&mut self, ends: &[Endpoints]) {
+        self.hosted = self.machines.iter().map(|m| m.player_number() as usize - 1).collect();
+        self.local_readers = self
+            .hosted
+            .iter()
+            .map(|&i| (0..ends.len()).filter(|&h| ends[h].sub_neigh.iter().any(|(k, _)| *k == i)).collect())
+            .collect();
+    }
+
+    /// The event loop: until every machine has ended (false) or Ctrl-C (true).
+    async fn drive(&mut self, ends: &[Endpoints], sub_status: &ros2_client::Subscription<RunStatus>) -> Result<bool> {
+        let mut meas_stream =
+            select_all(ends.iter().enumerate().map(|(h, e)| e.sub_meas.async_stream().map(move |r| (h, r)).boxed()));
+        let mut status_stream = sub_status.async_stream().boxed();
+        let mut neigh_stream = select_all(ends.iter().enumerate().flat_map(|(h, e)| {
             e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())
         }));
-    let mut param_stream =
-        select_all(ends.iter().enumerate().map(|(h, e)| e.params.requests().map(move |r| (h, r)).boxed()));
-    let mut pub_errors = nash_msgs::PublishErrors::default();
-    let ctrl_c = tokio::signal::ctrl_c();
-    tokio::pin!(ctrl_c);
-    let sleep = tokio::time::sleep_until(Instant::now().into());
-    tokio::pin!(sleep);
+        let mut param_stream =
+            select_all(ends.iter().enumerate().map(|(h, e)| e.params.requests().map(move |r| (h, r)).boxed()));
+        let ctrl_c = tokio::signal::ctrl_c();
+        tokio::pin!(ctrl_c);
+        let timer_error = |e| anyhow!("the machines' timer (timerfd): {e}");
+        let mut timer = WallTimer::on(self.clock).map_err(timer_error)?;
+        loop {
+            self.flush(ends);
+            let Some(deadline) = self.machines.iter().filter_map(|m| m.poll_timeout()).min_by(f64::total_cmp) else {
+                return Ok(false);
+            };
+            timer.set(deadline).map_err(timer_error)?;
+            let waiting = self.machines.iter().any(|m| m.waiting_for_neighbours());
+            tokio::select! {
+                biased;
+                Some((h, r)) = meas_stream.next() => self.on_measurement(ends, h, r),
+                Some((h, k, r)) = neigh_stream.next(), if waiting => self.on_estimates(h, k, r),
+                Some(r) = status_stream.next() => self.on_status(r),
+                Some((h, req)) = param_stream.next() => self.on_parameters(ends, h, req),
+                _ = &mut ctrl_c => return Ok(true),
+                r = timer.expired() => {
+                    r.map_err(timer_error)?;
+                    self.on_timer();
+                }
+            }
+        }
+    }
 
-    // Which hosted players read which player's estimates. RustDDS 0.15.1 does not deliver a
-    // sample from a writer to a reader of the same participant (co-hosted neighbours never
-    // received each other's estimates), so the shell hands them over itself, and still publishes
-    // them on DDS for everybody else.
-    let hosted: Vec<usize> = machines.iter().map(|m| m.player_number() as usize - 1).collect();
-    let local_readers: Vec<Vec<usize>> = hosted
-        .iter()
-        .map(|&i| (0..ends.len()).filter(|&h| ends[h].sub_neigh.iter().any(|(k, _)| *k == i)).collect())
-        .collect();
-    let interrupted = loop {
+    /// Publishes what every machine hands over, and hands co-hosted neighbours their estimates,
+    /// until no machine has anything more to send.
+    fn flush(&mut self, ends: &[Endpoints]) {
         loop {
             let mut local: Vec<(usize, Estimates)> = Vec::new();
-            for (h, (m, e)) in machines.iter_mut().zip(&ends).enumerate() {
+            for (h, (m, e)) in self.machines.iter_mut().zip(ends).enumerate() {
                 while let Some(t) = m.poll_transmit() {
                     let (topic, r) = match t {
-                        PlayerTransmit::Estimates(x) => {
-                            if !local_readers[h].is_empty() {
+                        Transmit::Estimates(x) => {
+                            if !self.local_readers[h].is_empty() {
                                 local.push((h, x.clone()));
                             }
-                            (&e.est_topic, e.pub_est.publish(x).map_err(|e| e.to_string()))
+                            (0, e.pub_est.publish(x).map_err(|e| e.to_string()))
                         }
-                        PlayerTransmit::Control(x) => (&e.ctl_topic, e.pub_ctl.publish(x).map_err(|e| e.to_string())),
-                        PlayerTransmit::Join(x) => (&e.join_topic, e.pub_join.publish(x).map_err(|e| e.to_string())),
+                        Transmit::Control(x) => (1, e.pub_ctl.publish(x).map_err(|e| e.to_string())),
+                        Transmit::Join(x) => (2, e.pub_join.publish(x).map_err(|e| e.to_string())),
+                        Transmit::Report(x) => match &e.pub_report {
+                            Some(p) => (3, p.publish(x).map_err(|e| e.to_string())),
+                            None => (3, Err("a report without a report publisher".to_string())),
+                        },
                     };
-                    if let Some(w) = pub_errors.check(&topic.to_string(), r) {
+                    if let Some(w) = self.pub_errors.check(&e.topics[topic], r) {
                         warn!("{w}");
                     }
                 }
             }
             if local.is_empty() {
-                break;
+                return;
             }
-            let now = Instant::now();
+            let now = self.clock.now();
             for (h, x) in local {
-                for &r in &local_readers[h] {
-                    machines[r].handle_estimates(now, None, hosted[h], x.clone());
+                for &r in &self.local_readers[h] {
+                    self.machines[r].handle_estimates(now, None, self.hosted[h], x.clone());
                 }
             }
         }
-        let Some(deadline) = machines.iter().filter_map(|m| m.poll_timeout()).min() else { break false };
-        if sleep.deadline() != deadline.into() {
-            sleep.as_mut().reset(deadline.into());
-        }
-        // A player waits for its neighbours' estimates only once it holds the round's
-        // measurement; until then they are read when the measurement arrives (they travel one
-        // hop against its two), so the process need not wake for each of them.
-        let waiting = machines.iter().any(|m| m.waiting_for_neighbours());
-        tokio::select! {
-            biased;
-            Some((h, r)) = meas_stream.next() => match r {
-                Ok((msg, info)) => {
-                    let now = Instant::now();
-                    for (k, sub) in &ends[h].sub_neigh {
-                        // Bounded: at most two rounds of a neighbour can be pending.
-                        for _ in 0..2 * nash_msgs::ROUND_DEPTH {
-                            match sub.take() {
-                                Ok(Some((e, info))) => machines[h].handle_estimates(now, Some(Peer::of(&info)), *k, e),
-                                Ok(None) => break,
-                                Err(e) => machines[h].handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
-                            }
+    }
+
+    /// A measurement for hosted player `h`. The neighbours' estimates already here are read
+    /// first (a lockstep player reads them when the measurement arrives rather than wake for
+    /// each: they travel one hop against its two); bounded: at most two rounds of a neighbour
+    /// can be pending.
+    fn on_measurement<E: std::fmt::Debug>(
+        &mut self,
+        ends: &[Endpoints],
+        h: usize,
+        r: Result<(Measurement, ros2_client::MessageInfo), E>,
+    ) {
+        match r {
+            Ok((msg, info)) => {
+                let now = self.clock.now();
+                for (k, sub) in &ends[h].sub_neigh {
+                    for _ in 0..2 * nash_msgs::ROUND_DEPTH {
+                        match sub.take() {
+                            Ok(Some((e, info))) => self.machines[h].handle_estimates(now, Some(Peer::of(&info)), *k, e),
+                            Ok(None) => break,
+                            Err(e) => self.machines[h]
+                                .handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
                         }
                     }
-                    machines[h].handle_measurement(now, Peer::of(&info), msg);
                 }
-                Err(e) => machines[h].handle_malformed("measured_action", &format!("{e:?}")),
-            },
-            Some((h, k, r)) = neigh_stream.next(), if waiting => match r {
-                Ok((msg, info)) => machines[h].handle_estimates(Instant::now(), Some(Peer::of(&info)), k, msg),
-                Err(e) => machines[h].handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
-            },
-            Some(r) = status_stream.next() => match r {
-                Ok((msg, info)) => {
-                    let now = Instant::now();
-                    for m in &mut machines {
-                        m.handle_status(now, Peer::of(&info), msg.clone());
-                    }
-                }
-                Err(e) => machines.iter_mut().for_each(|m| m.handle_malformed("status", &format!("{e:?}"))),
-            },
-            Some((h, req)) = param_stream.next() => {
-                for c in ends[h].params.answer_logged(&mut tables[h], req, &format!("player {}: ", hosted[h] + 1)) {
-                    if c.name == "timeout" {
-                        machines[h].set_timeout(Duration::from_secs_f64(tables[h].double("timeout")));
-                    }
+                self.machines[h].handle_measurement(now, Peer::of(&info), msg);
+            }
+            Err(e) => self.machines[h].handle_malformed("measured_action", &format!("{e:?}")),
+        }
+    }
+
+    /// Neighbour `k`'s estimates, for hosted player `h`.
+    fn on_estimates<E: std::fmt::Debug>(
+        &mut self,
+        h: usize,
+        k: usize,
+        r: Result<(Estimates, ros2_client::MessageInfo), E>,
+    ) {
+        match r {
+            Ok((msg, info)) => self.machines[h].handle_estimates(self.clock.now(), Some(Peer::of(&info)), k, msg),
+            Err(e) => self.machines[h].handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
+        }
+    }
+
+    /// A status, for every hosted player.
+    fn on_status<E: std::fmt::Debug>(&mut self, r: Result<(RunStatus, ros2_client::MessageInfo), E>) {
+        match r {
+            Ok((msg, info)) => {
+                let now = self.clock.now();
+                for m in &mut self.machines {
+                    m.handle_status(now, Peer::of(&info), msg.clone());
                 }
             }
-            _ = &mut ctrl_c => break true,
-            _ = &mut sleep => {
-                let now = Instant::now();
-                for m in &mut machines {
-                    if m.poll_timeout().is_some_and(|t| t <= now) {
-                        m.handle_timeout(now);
-                    }
+            Err(e) => self.machines.iter_mut().for_each(|m| m.handle_malformed("status", &format!("{e:?}"))),
+        }
+    }
+
+    /// A parameter request to hosted player `h`'s node: the table answers it (checking types and
+    /// ranges); a double it changed goes to the machine, which takes it from its next tick.
+    fn on_parameters(&mut self, ends: &[Endpoints], h: usize, req: Request) {
+        let who = format!("player {}: ", self.hosted[h] + 1);
+        let (m, t) = (&mut self.machines[h], &mut self.tables[h]);
+        for c in ends[h].params.answer_logged(t, req, &who) {
+            if let nash_ros::Value::Double(v) = c.value {
+                if let Err(e) = m.set_parameter(self.clock.now(), &c.name, v) {
+                    error!("{who}parameter {}: {e}", c.name);
                 }
             }
         }
-    };
-    drop(nodes);
-    if interrupted {
-        warn!("players {hosted_numbers:?}: interrupted");
-        return Ok(ExitCode::from(130));
     }
-    let mut failures = Vec::new();
-    for m in &machines {
-        let me = m.player_number();
-        match m.outcome() {
-            Some(o @ PlayerOutcome::Done { .. }) => info!("player {me}: {o}; {} messages refused", m.counts.refused),
-            Some(o) => {
-                error!("player {me}: {o}");
-                failures.push(format!("player {me}: {o}"));
+
+    fn on_timer(&mut self) {
+        let now = self.clock.now();
+        for m in &mut self.machines {
+            if m.poll_timeout().is_some_and(|t| t <= now) {
+                m.handle_timeout(now);
             }
-            None => failures.push(format!("player {me}: ended without an outcome")),
         }
     }
-    if failures.is_empty() {
-        Ok(ExitCode::SUCCESS)
-    } else {
-        Err(anyhow!(failures.join("; ")))
-    }
-}
 
-/// The endpoints of one hosted player's rounds, the same in lockstep and in real time.
-pub(crate) struct RoundEndpoints {
-    pub est_topic: Name,
-    pub ctl_topic: Name,
-    pub join_topic: Name,
-    pub pub_est: ros2_client::Publisher<Estimates>,
-    pub pub_ctl: ros2_client::Publisher<Control>,
-    pub pub_join: ros2_client::Publisher<Join>,
-    pub sub_meas: ros2_client::Subscription<Measurement>,
-    /// (zero-based neighbour, its estimates).
-    pub sub_neigh: Vec<(usize, ros2_client::Subscription<Estimates>)>,
-}
-
-/// Creates player `i`'s round endpoints on its node, under its remapped topic names (`args`),
-/// and the process's reader of the run status if there is none yet: one reader for the whole
-/// process, every hosted player gets each status.
-pub(crate) fn round_endpoints(
-    node: &mut ros2_client::Node,
-    args: &NodeArgs,
-    names: &Names,
-    i: usize,
-    neighbours: &[(usize, f64)],
-    sub_status: &mut Option<ros2_client::Subscription<RunStatus>>,
-) -> Result<RoundEndpoints> {
-    let topic = |n| args.topic(&name(n)?).map_err(|e| anyhow!(e));
-    let (est_topic, ctl_topic, join_topic) =
-        (topic(names.estimates(i + 1))?, topic(names.control(i + 1))?, topic(names.join())?);
-    let pub_est = nash_msgs::publisher::<Estimates>(node, &est_topic, Estimates::type_name(), Traffic::Round)
-        .map_err(|e| anyhow!(e))?;
-    let pub_ctl = nash_msgs::publisher::<Control>(node, &ctl_topic, Control::type_name(), Traffic::Round)
-        .map_err(|e| anyhow!(e))?;
-    let pub_join =
-        nash_msgs::publisher::<Join>(node, &join_topic, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
-    let meas_topic = topic(names.measured_action(i + 1))?;
-    let sub_meas = nash_msgs::subscription::<Measurement>(node, &meas_topic, Measurement::type_name(), Traffic::Round)
-        .map_err(|e| anyhow!(e))?;
-    if sub_status.is_none() {
-        let status_topic = topic(names.status())?;
-        *sub_status = Some(
-            nash_msgs::subscription::<RunStatus>(node, &status_topic, RunStatus::type_name(), Traffic::Status)
-                .map_err(|e| anyhow!(e))?,
-        );
+    /// The exit code: 130 when interrupted, 0 when every player ended well, else an error naming
+    /// each player that failed (and how).
+    fn finish(self, interrupted: bool) -> Result<ExitCode> {
+        if interrupted {
+            let numbers: Vec<usize> = self.hosted.iter().map(|i| i + 1).collect();
+            warn!("players {numbers:?}: interrupted");
+            return Ok(ExitCode::from(130));
+        }
+        let mut failures = Vec::new();
+        for m in &self.machines {
+            let me = m.player_number();
+            match m.outcome() {
+                Some(o @ Outcome::Done { .. }) => info!("player {me}: {o}; {}", m.done_note()),
+                Some(o) => {
+                    error!("player {me}: {o}");
+                    failures.push(format!("player {me}: {o}"));
+                }
+                None => failures.push(format!("player {me}: ended without an outcome")),
+            }
+        }
+        if failures.is_empty() {
+            Ok(ExitCode::SUCCESS)
+        } else {
+            Err(anyhow!(failures.join("; ")))
+        }
     }
-    let mut sub_neigh = Vec::with_capacity(neighbours.len());
-    for &(k, _) in neighbours {
-        let t = topic(names.estimates(k + 1))?;
-        sub_neigh.push((
-            k,
-            nash_msgs::subscription::<Estimates>(node, &t, Estimates::type_name(), Traffic::Round)
-                .map_err(|e| anyhow!(e))?,
-        ));
-    }
-    Ok(RoundEndpoints { est_topic, ctl_topic, join_topic, pub_est, pub_ctl, pub_join, sub_meas, sub_neigh })
 }
