@@ -6,7 +6,7 @@
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
 use nash_coordinator::allocations::{allocations, CountingAllocator};
-use nash_coordinator::in_process;
+use nash_coordinator::sim::in_process;
 
 /// Counts per thread (the tests run in parallel threads).
 #[global_allocator]
@@ -62,7 +62,7 @@ fn the_step_loop_of_every_shipped_case_allocates_nothing() {
 #[test]
 fn the_step_loop_of_generated_games_allocates_nothing() {
     for n in [3, 12] {
-        let s = Scenario::from_yaml(&nash_coordinator::generated::ring_game(n, 3.0), &format!("ring{n}")).unwrap();
+        let s = Scenario::from_yaml(&nash_coordinator::sim::generated::ring_game(n, 3.0), &format!("ring{n}")).unwrap();
         let (allocations, _) = allocations_in_loop(&s);
         assert_eq!(allocations, 0, "{}: {allocations} allocations in the step loop", s.name);
     }

@@ -5,7 +5,7 @@
 use std::process::Command;
 
 use nash_agent::scenario::Scenario;
-use nash_coordinator::generated::{CostFamily, GameSpec, ObserverKind, Topology};
+use nash_coordinator::sim::generated::{CostFamily, GameSpec, ObserverKind, Topology};
 use nash_tests::{binary, run, temp_dir};
 
 fn generate(args: &[&str]) -> std::process::Output {
@@ -71,7 +71,7 @@ fn each_graph_kind_loads_runs_and_reaches_its_equilibrium() {
     // Without --out the YAML goes to stdout, the same text.
     let out = generate(&["--players", "5"]);
     assert!(out.status.success());
-    assert_eq!(String::from_utf8(out.stdout).unwrap(), nash_coordinator::generated::ring_game(5, 10.0));
+    assert_eq!(String::from_utf8(out.stdout).unwrap(), nash_coordinator::sim::generated::ring_game(5, 10.0));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use nash_agent::protocol::{PlayerConfig, PlayerOutcome, PlayerProtocol, PlayerTransmit};
 use nash_agent::scenario::Scenario;
-use nash_coordinator::protocol::{
+use nash_coordinator::proto::lockstep::{
     CoordinatorConfig, CoordinatorEvent, CoordinatorProtocol, CoordinatorRun, CoordinatorTransmit,
 };
 use nash_coordinator::Recorder;
@@ -359,7 +359,7 @@ fn x_star(s: &Scenario) -> Vec<f64> {
 }
 
 fn reference(s: &Scenario) -> Recorder {
-    let done = nash_coordinator::in_process::run(s, x_star(s), |_, _| {});
+    let done = nash_coordinator::sim::in_process::run(s, x_star(s), |_, _| {});
     assert!(done.failure.is_none(), "{}: the in-process reference failed: {:?}", s.name, done.failure);
     done.lockstep.recorder
 }

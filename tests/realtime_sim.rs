@@ -23,8 +23,8 @@ use std::collections::BinaryHeap;
 use nash_agent::realtime::{RealtimeOutcome, RealtimePlayer, RealtimePlayerConfig, RealtimeTransmit};
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
-use nash_coordinator::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
-use nash_coordinator::realtime_plot::{write_error_curves, Curve};
+use nash_coordinator::output::realtime_plot::{write_error_curves, Curve};
+use nash_coordinator::proto::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
 use nash_tests::{scenario_text, with_field, Rng};
 
@@ -395,7 +395,7 @@ fn rate_sweep() {
         let base = scenario(name, 20.0, 500.0);
         let nash =
             Game { players: base.players, dim: base.dim, costs: &base.costs }.solve_nash(&base.initial_action).unwrap();
-        let lockstep = nash_coordinator::in_process::run(&base, nash.x.clone(), |_, _| {}).lockstep.recorder;
+        let lockstep = nash_coordinator::sim::in_process::run(&base, nash.x.clone(), |_, _| {}).lockstep.recorder;
         let ls = lockstep.summary(&base, "in_process", 0.0, &nash);
         println!(
             "{name:14} lockstep: final {:.2e}  max last period {:.2e}  to 0.05 {:?}",

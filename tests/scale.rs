@@ -22,7 +22,7 @@ fn twenty_players(tag: &str, processes: &[String]) {
     let n = 20;
     let dir = temp_dir(tag);
     let scenario = dir.join("ring20.yaml");
-    std::fs::write(&scenario, nash_coordinator::generated::ring_game(n, 0.05)).unwrap();
+    std::fs::write(&scenario, nash_coordinator::sim::generated::ring_game(n, 0.05)).unwrap();
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
     in_process_reference(&scenario, &local);
     let start = std::time::Instant::now();
@@ -58,7 +58,7 @@ fn twenty_players(tag: &str, processes: &[String]) {
 fn idle_participants_are_quiet_once_discovered() {
     let dir = temp_dir("idle10");
     let scenario = dir.join("ring10.yaml");
-    std::fs::write(&scenario, nash_coordinator::generated::ring_game(10, 0.05)).unwrap();
+    std::fs::write(&scenario, nash_coordinator::sim::generated::ring_game(10, 0.05)).unwrap();
     let script = format!(
         r#"ip link set lo up
 udp() {{ awk '/^Udp:/ {{ getline; print $5; exit }}' /proc/net/snmp; }}

@@ -4,7 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use nash_agent::scenario::Scenario;
-use nash_coordinator::{in_process, Summary};
+use nash_coordinator::sim::in_process;
+use nash_coordinator::Summary;
 
 /// A small deterministic generator (xorshift64*), for the simulated networks of the tests and
 /// the delays of `nash_netem`: the same seed gives the same faults on every machine.

@@ -1,23 +1,30 @@
-//! The coordinator's side of distributed robust Nash equilibrium seeking: the plant (eq15, with
-//! the unmodeled terms and disturbances the players never see), the lockstep round machine, the
-//! protocol machine of a distributed run (no I/O), the in-process simulator, the run's bookkeeping
-//! (summary, trajectory), the lockstep reference of a real-time run, and the figures. The
-//! `nash_coordinator` binary wraps this in a ROS 2 node, or runs everything in process.
+//! The coordinator's side of distributed robust Nash equilibrium seeking, in layers, each using
+//! only those above it in this list:
+//!
+//! - [`record`]: the run's records as it goes (samples, the error at every step, `trajectory.csv`).
+//! - [`sim`]: the simulation without messages: the plant (eq15, with the unmodeled terms and
+//!   disturbances the players never see), the lockstep rounds, the in-process run, generated games.
+//! - [`proto`]: the coordinator's two protocol machines of a distributed run (lockstep, real time),
+//!   with no I/O and no clock.
+//! - [`run`]: what needs the whole run below it: the lockstep reference of a real-time run.
+//! - [`output`]: figures, parameter sweeps and the paper report.
+//!
+//! The `nash_coordinator` binary (`src/bin/nash_coordinator/`) wraps this in a ROS 2 node, or runs
+//! everything in process.
 
 pub mod allocations;
-pub mod generated;
-pub mod in_process;
-pub mod lockstep;
-pub mod plant;
-pub mod plot;
-pub mod protocol;
-pub mod realtime;
-pub mod realtime_plot;
+pub mod output;
+pub mod proto;
 pub mod record;
-pub mod reference;
-pub mod report;
-pub mod sweep;
+pub mod run;
+pub mod sim;
 
-pub use lockstep::{Lockstep, Round, RunError};
-pub use plant::Plant;
 pub use record::{Recorder, Summary};
+pub use sim::plant::Plant;
+pub use sim::rounds::{Lockstep, Round, RunError};
+
+// The paths these modules had before the folders, for `nash_bench`, which uses them and moves
+// out of this crate next.
+pub use output::realtime_plot;
+pub use run::reference;
+pub use sim::{generated, in_process};

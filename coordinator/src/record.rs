@@ -313,13 +313,13 @@ pub struct Summary {
     /// Simulated seconds per wall second (distributed runs).
     pub real_time_factor_achieved: Option<f64>,
     /// `--real-time-factor`: what was asked, how many steps began late, the largest lag.
-    pub pacing: Option<crate::protocol::Pacing>,
+    pub pacing: Option<crate::proto::lockstep::Pacing>,
     /// A real-time run (`--mode realtime`): message ages, stale ticks, timer overruns, silences.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub realtime: Option<crate::realtime::RealtimeSummary>,
+    pub realtime: Option<crate::proto::realtime::RealtimeSummary>,
     /// A real-time run: its lockstep reference and how the run compares (`reference.rs`).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub reference: Option<crate::reference::Comparison>,
+    pub reference: Option<crate::run::reference::Comparison>,
     /// Why a run ended early.
     pub failure: Option<String>,
 }
@@ -422,14 +422,14 @@ mod tests {
         let s = scenario(4.0);
         let p = s.integration.period.expect("example 1 has a period");
         assert!(p > 4.0);
-        let (summary, _) = crate::in_process::run_scenario(&s).unwrap();
+        let (summary, _) = crate::sim::in_process::run_scenario(&s).unwrap();
         assert_eq!(summary.ne_error_max_last_period, None);
         let json = serde_json::to_value(&summary).unwrap();
         assert!(json["ne_error_max_last_period"].is_null());
         assert!(summary.human().contains("no full period"), "{}", summary.human());
         // A run of one period and a bit has one.
         let s = scenario(7.0);
-        let (summary, done) = crate::in_process::run_scenario(&s).unwrap();
+        let (summary, done) = crate::sim::in_process::run_scenario(&s).unwrap();
         let m = summary.ne_error_max_last_period.unwrap();
         let rec = &done.lockstep.recorder;
         let first = (7.0 - p) / s.integration.dt;
@@ -442,7 +442,7 @@ mod tests {
     #[test]
     fn the_summary_and_the_trajectory_have_no_float_noise_in_times() {
         let s = scenario(3.0);
-        let (summary, done) = crate::in_process::run_scenario(&s).unwrap();
+        let (summary, done) = crate::sim::in_process::run_scenario(&s).unwrap();
         let json = serde_json::to_string(&summary).unwrap();
         for key in ["time_to_0_05", "time_to_0_01"] {
             let v = serde_json::to_value(&summary).unwrap()[key]

@@ -1,4 +1,4 @@
-//! `nash_generate`: writes a scenario of the generated game family (`nash_coordinator::generated`):
+//! `nash_generate`: writes a scenario of the generated game family (`nash_coordinator::sim::generated`):
 //! N players on a ring, a seeded random connected graph or a grid, with a chosen action dimension,
 //! cost family and observer. The file is loaded back through the scenario loader before it is put
 //! in place, so what it writes is a valid scenario; without `--out` the YAML goes to stdout.
@@ -13,7 +13,7 @@ use anyhow::{Context, Result};
 use clap::{CommandFactory, Parser, ValueEnum};
 
 use nash_agent::scenario::Scenario;
-use nash_coordinator::generated::{CostFamily, GameSpec, ObserverKind, Topology};
+use nash_coordinator::sim::generated::{CostFamily, GameSpec, ObserverKind, Topology};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum Graph {

@@ -23,7 +23,7 @@ struct Cli {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let threads = cli.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    match nash_coordinator::report::write(&cli.scenarios, &cli.out, threads) {
+    match nash_coordinator::output::report::write(&cli.scenarios, &cli.out, threads) {
         Ok((path, cases)) => {
             for c in &cases {
                 let s = &c.summary;

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use nash_coordinator::sweep::{self, Param, SweepError};
+use nash_coordinator::output::sweep::{self, Param, SweepError};
 
 #[derive(Debug, Parser)]
 #[command(name = "nash_sweep", about = "Sweeps scenario parameters in process, in parallel")]
@@ -71,10 +71,10 @@ fn run(cli: Cli) -> Result<()> {
     let title = format!(
         "{}: {} against {}",
         base.name,
-        nash_coordinator::plot::metric_label(&cli.metric),
-        nash_coordinator::plot::parameter_label(&params[0].path)
+        nash_coordinator::output::plot::metric_label(&cli.metric),
+        nash_coordinator::output::plot::parameter_label(&params[0].path)
     );
-    let figs = nash_coordinator::plot::write_sweep_figure(&params, &rows, &cli.metric, &title, &cli.out)?;
+    let figs = nash_coordinator::output::plot::write_sweep_figure(&params, &rows, &cli.metric, &title, &cli.out)?;
     for r in &rows {
         let pt: Vec<String> = params.iter().zip(&r.point).map(|(p, v)| format!("{} = {v}", p.path)).collect();
         match &r.summary.failure {

@@ -7,7 +7,7 @@ use std::time::Instant;
 use nash_agent::player::{ControlInput, Estimates, Player};
 use nash_agent::scenario::Scenario;
 
-use crate::lockstep::{Lockstep, RunError};
+use crate::sim::rounds::{Lockstep, RunError};
 
 /// A finished run: to its horizon, or to the round where it failed.
 pub struct Finished {

@@ -8,7 +8,7 @@ use serde_yaml::Value;
 
 use nash_agent::scenario::Scenario;
 
-use crate::in_process;
+use crate::sim::in_process;
 use crate::Summary;
 
 /// Why a sweep cannot run.

@@ -17,8 +17,10 @@ use clap::Parser;
 
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
-use nash_coordinator::reference::Reference;
-use nash_coordinator::{in_process, plot, record::Summary, Recorder};
+use nash_coordinator::output::plot;
+use nash_coordinator::run::reference::Reference;
+use nash_coordinator::sim::in_process;
+use nash_coordinator::{Recorder, Summary};
 
 #[derive(Debug, Parser)]
 #[command(name = "nash_coordinator", version, about = "Simulates the plant and drives a distributed robust Nash equilibrium seeking run", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
@@ -195,7 +197,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         Err(e) => return usage(e.to_string()),
         Ok(unused) => nash_ros::warn_unused(&fqn, &unused, elsewhere),
     }
-    let mut protocol = nash_coordinator::protocol::CoordinatorConfig::new(table.string("run_id").to_string());
+    let mut protocol = nash_coordinator::proto::lockstep::CoordinatorConfig::new(table.string("run_id").to_string());
     protocol.timeout = Duration::from_secs_f64(table.double("timeout"));
     protocol.startup_timeout = Duration::from_secs_f64(table.double("startup_timeout"));
     protocol.retransmit = Duration::from_millis(table.integer("retransmit_ms") as u64);

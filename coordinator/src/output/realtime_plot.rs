@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use crate::plot::{log_label, palette, register_font, PlotError, REFERENCE};
+use crate::output::plot::{log_label, palette, register_font, PlotError, REFERENCE};
 
 /// One curve: its label and ||x - x*|| at every step of `dt`.
 pub struct Curve<'a> {

@@ -21,13 +21,13 @@ use nash_msgs::{phase, Clock, Control, Join, Measurement, Peer, Report, RunStatu
 use serde::Serialize;
 use tracing::{info, warn};
 
-use crate::lockstep::DIVERGENCE_BOUND;
+use crate::sim::rounds::DIVERGENCE_BOUND;
 
 /// An event this much later than the last one means this process did not run in between (the
 /// same threshold as the lockstep machines').
 const SUSPENSION: f64 = nash_agent::protocol::SUSPENSION.as_secs_f64();
-use crate::plant::Plant;
 use crate::record::{distance, MessageCounts, Recorder};
+use crate::sim::plant::Plant;
 
 /// What the machine needs besides the scenario. Times in seconds.
 #[derive(Debug, Clone)]

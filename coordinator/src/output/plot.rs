@@ -20,7 +20,7 @@ use nash_agent::scenario::Scenario;
 
 use crate::record::{Recorder, Sample};
 
-static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
 /// Registers the embedded font as `sans-serif` (once).
@@ -670,8 +670,8 @@ pub fn metric_label(metric: &str) -> String {
 /// A sweep's figure: `metric` against the first parameter (one line per value of the second),
 /// on log axes when the values are positive and span more than a decade.
 pub fn write_sweep_figure(
-    params: &[crate::sweep::Param],
-    rows: &[crate::sweep::Row],
+    params: &[crate::output::sweep::Param],
+    rows: &[crate::output::sweep::Row],
     metric: &str,
     title: &str,
     dir: &Path,
@@ -683,7 +683,7 @@ pub fn write_sweep_figure(
     let series: Vec<(String, Vec<(f64, f64)>)> = match params.get(1) {
         None => vec![(
             metric_label(metric),
-            rows.iter().map(|r| (r.point[0], crate::sweep::row_metric(r, metric))).collect(),
+            rows.iter().map(|r| (r.point[0], crate::output::sweep::row_metric(r, metric))).collect(),
         )],
         Some(p2) => {
             let name = parameter_label(&p2.path);
@@ -697,7 +697,7 @@ pub fn write_sweep_figure(
                         label,
                         rows.iter()
                             .filter(|r| r.point[1] == v2)
-                            .map(|r| (r.point[0], crate::sweep::row_metric(r, metric)))
+                            .map(|r| (r.point[0], crate::output::sweep::row_metric(r, metric)))
                             .collect(),
                     )
                 })

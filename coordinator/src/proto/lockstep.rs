@@ -23,8 +23,8 @@ use nash_agent::scenario::Scenario;
 use nash_msgs::{phase, Clock, Control, Estimates, Join, Measurement, Peer, RunStatus};
 use tracing::{debug, info, warn};
 
-use crate::lockstep::Lockstep;
 use crate::record::{distance, MessageCounts};
+use crate::sim::rounds::Lockstep;
 
 /// What the machine needs besides the scenario.
 #[derive(Debug, Clone)]

@@ -54,7 +54,7 @@ pub struct ReferenceError {
 impl Reference {
     /// Runs the scenario in lockstep, in process (x* as the real-time run has it).
     pub fn in_process(s: &Scenario, nash: &NashEquilibrium) -> Reference {
-        let done = crate::in_process::run(s, nash.x.clone(), |_, _| {});
+        let done = crate::sim::in_process::run(s, nash.x.clone(), |_, _| {});
         let summary = done.lockstep.recorder.summary(s, "in_process", done.wall_seconds, nash);
         Reference {
             source: IN_PROCESS.to_string(),
@@ -143,7 +143,7 @@ mod tests {
     use super::*;
 
     fn scenario(horizon: f64) -> Scenario {
-        let text = include_str!("../../launch_scripts/scenarios/example1_rise.yaml")
+        let text = include_str!("../../../launch_scripts/scenarios/example1_rise.yaml")
             .replace("  horizon: 20", &format!("  horizon: {horizon}"));
         Scenario::from_yaml(&text, "example1_rise (test)").unwrap()
     }
@@ -153,7 +153,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("nash-reference-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let (summary, done) = crate::in_process::run_scenario(s).unwrap();
+        let (summary, done) = crate::sim::in_process::run_scenario(s).unwrap();
         done.lockstep.recorder.write_csv(s, &dir.join("trajectory.csv")).unwrap();
         std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary).unwrap()).unwrap();
         dir
@@ -162,7 +162,7 @@ mod tests {
     #[test]
     fn a_reference_read_back_is_the_one_run_in_process() {
         let s = scenario(2.0);
-        let (summary, done) = crate::in_process::run_scenario(&s).unwrap();
+        let (summary, done) = crate::sim::in_process::run_scenario(&s).unwrap();
         let nash =
             nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs }.solve_nash(&s.initial_action).unwrap();
         let r = Reference::in_process(&s, &nash);
@@ -224,7 +224,7 @@ mod tests {
     #[test]
     fn the_figures_of_a_run_with_a_reference_draw_and_label_it() {
         let s = scenario(2.0);
-        let (_, done) = crate::in_process::run_scenario(&s).unwrap();
+        let (_, done) = crate::sim::in_process::run_scenario(&s).unwrap();
         let reference = done.lockstep.recorder.samples.clone();
         // A synthetic real-time run: the lockstep one with a band around x* after 1 s.
         let mut rec = done.lockstep.recorder;
@@ -236,14 +236,19 @@ mod tests {
         }
         let dir = std::env::temp_dir().join(format!("nash-reference-figures-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let grey =
-            format!("#{:02X}{:02X}{:02X}", crate::plot::LOCKSTEP.0, crate::plot::LOCKSTEP.1, crate::plot::LOCKSTEP.2);
+        let grey = format!(
+            "#{:02X}{:02X}{:02X}",
+            crate::output::plot::LOCKSTEP.0,
+            crate::output::plot::LOCKSTEP.1,
+            crate::output::plot::LOCKSTEP.2
+        );
         for with in [true, false] {
-            let files = crate::plot::write_figures(&s, &rec, with.then_some(reference.as_slice()), &dir).unwrap();
+            let files =
+                crate::output::plot::write_figures(&s, &rec, with.then_some(reference.as_slice()), &dir).unwrap();
             assert_eq!(files.len(), 8, "actions, ne_error, observer_error, paths: {files:?}");
             for f in files.iter().filter(|f| f.extension().is_some_and(|e| e == "svg")) {
                 let svg = std::fs::read_to_string(f).unwrap();
-                let (label, dots) = (svg.contains(crate::plot::LOCKSTEP_LABEL), svg.matches(&grey).count());
+                let (label, dots) = (svg.contains(crate::output::plot::LOCKSTEP_LABEL), svg.matches(&grey).count());
                 // Not beside z − ẑ (plot.rs says why).
                 if with && !f.ends_with("observer_error.svg") {
                     // The legend's mark and the curves' dots.

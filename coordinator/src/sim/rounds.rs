@@ -9,8 +9,8 @@ use nash_agent::integrator::Stepper;
 use nash_agent::player::ControlInput;
 use nash_agent::scenario::{Method, Scenario};
 
-use crate::plant::Plant;
 use crate::record::Recorder;
+use crate::sim::plant::Plant;
 
 /// Which round comes next.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use nash_agent::scenario::Scenario;
 
-use crate::{in_process, plot, sweep};
+use crate::output::{plot, sweep};
+use crate::sim::in_process;
 
 /// x* as the paper prints it (Section VI), to 4 digits.
 pub const PAPER_EXAMPLE1: [f64; 10] = [-0.5; 10];

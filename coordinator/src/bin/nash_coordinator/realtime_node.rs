@@ -16,8 +16,8 @@ use futures::stream::{select_all, StreamExt};
 use tracing::warn;
 
 use nash_agent::{NashEquilibrium, Scenario};
-use nash_coordinator::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
-use nash_coordinator::reference::Reference;
+use nash_coordinator::proto::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
+use nash_coordinator::run::reference::Reference;
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Clock, Control, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
 
@@ -193,7 +193,7 @@ pub fn run(
     crate::write_outputs(cli, s, &run.recorder, reference.as_ref(), &summary)?;
     if !cli.quiet {
         let r = &run.summary;
-        let age = |a: &nash_coordinator::realtime::AgeStats| {
+        let age = |a: &nash_coordinator::proto::realtime::AgeStats| {
             format!(
                 "p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
                 a.p50.unwrap_or(0.0) * 1e3,

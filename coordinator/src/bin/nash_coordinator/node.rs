@@ -11,7 +11,7 @@ use futures::stream::{select_all, StreamExt};
 use tracing::warn;
 
 use nash_agent::Scenario;
-use nash_coordinator::protocol::{
+use nash_coordinator::proto::lockstep::{
     CoordinatorConfig, CoordinatorEvent, CoordinatorProtocol, CoordinatorRun, CoordinatorTransmit,
 };
 use nash_coordinator::record::distance;
