@@ -2,6 +2,8 @@
 //! only those above it in this list:
 //!
 //! - [`record`]: the run's records as it goes (samples, the error at every step, `trajectory.csv`).
+//! - [`summary`]: `summary.json`, typed: what the records sum up to, and the parts each kind of run
+//!   adds.
 //! - [`sim`]: the simulation without messages: the plant (eq15, with the unmodeled terms and
 //!   disturbances the players never see), the lockstep rounds, the in-process run, generated games.
 //! - [`proto`]: the coordinator's two protocol machines of a distributed run (lockstep, real time),
@@ -18,10 +20,12 @@ pub mod proto;
 pub mod record;
 pub mod run;
 pub mod sim;
+pub mod summary;
 
-pub use record::{Recorder, Summary};
+pub use record::Recorder;
 pub use sim::plant::Plant;
 pub use sim::rounds::{Lockstep, Round, RunError};
+pub use summary::Summary;
 
 // The paths these modules had before the folders, for `nash_bench`, which uses them and moves
 // out of this crate next.

@@ -890,4 +890,44 @@ mod tests {
         assert_eq!(format!("{}", round_up(0.0021)), "0.0025");
         assert_eq!(format!("{}", round_up(0.07)), "0.08");
     }
+
+    fn scenario(horizon: f64) -> Scenario {
+        let text = include_str!("../../../launch_scripts/scenarios/example1_rise.yaml")
+            .replace("  horizon: 20", &format!("  horizon: {horizon}"));
+        Scenario::from_yaml(&text, "example1_rise (test)").unwrap()
+    }
+
+    #[test]
+    fn the_figures_of_a_run_with_a_reference_draw_and_label_it() {
+        let s = scenario(2.0);
+        let (_, done) = crate::sim::in_process::run_scenario(&s).unwrap();
+        let reference = done.lockstep.recorder.samples.clone();
+        // A synthetic real-time run: the lockstep one with a band around x* after 1 s.
+        let mut rec = done.lockstep.recorder;
+        for (k, p) in rec.samples.iter_mut().enumerate().filter(|(_, p)| p.t > 1.0) {
+            for (c, x) in p.x.iter_mut().enumerate() {
+                *x += 0.01 * ((k + 3 * c) as f64).sin();
+            }
+            p.ne_error = crate::record::distance(&p.x, &rec.x_star);
+        }
+        let dir = std::env::temp_dir().join(format!("nash-reference-figures-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let grey = format!("#{:02X}{:02X}{:02X}", LOCKSTEP.0, LOCKSTEP.1, LOCKSTEP.2);
+        for with in [true, false] {
+            let files = write_figures(&s, &rec, with.then_some(reference.as_slice()), &dir).unwrap();
+            assert_eq!(files.len(), 8, "actions, ne_error, observer_error, paths: {files:?}");
+            for f in files.iter().filter(|f| f.extension().is_some_and(|e| e == "svg")) {
+                let svg = std::fs::read_to_string(f).unwrap();
+                let (label, dots) = (svg.contains(LOCKSTEP_LABEL), svg.matches(&grey).count());
+                // Not beside z − ẑ (plot.rs says why).
+                if with && !f.ends_with("observer_error.svg") {
+                    // The legend's mark and the curves' dots.
+                    assert!(label && dots > 100, "{}: label {label}, {dots} grey dots", f.display());
+                } else {
+                    assert!(!label && dots == 0, "{}: label {label}, {dots} grey dots", f.display());
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -30,7 +30,7 @@ pub enum ReportError {
 
 /// One case of the report.
 pub struct Case {
-    pub summary: crate::Summary,
+    pub summary: crate::summary::Summary,
     pub figures: Vec<PathBuf>,
 }
 

@@ -9,7 +9,7 @@ use serde_yaml::Value;
 use nash_agent::scenario::Scenario;
 
 use crate::sim::in_process;
-use crate::Summary;
+use crate::summary::Summary;
 
 /// Why a sweep cannot run.
 #[derive(Debug, thiserror::Error)]

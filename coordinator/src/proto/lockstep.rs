@@ -23,8 +23,9 @@ use nash_agent::scenario::Scenario;
 use nash_msgs::{phase, Clock, Control, Estimates, Join, Measurement, Peer, RunStatus};
 use tracing::{debug, info, warn};
 
-use crate::record::{distance, MessageCounts};
+use crate::record::distance;
 use crate::sim::rounds::Lockstep;
+use crate::summary::{MessageCounts, Pacing};
 
 /// What the machine needs besides the scenario.
 #[derive(Debug, Clone)]
@@ -81,18 +82,6 @@ pub enum CoordinatorEvent {
     WatchEstimates,
     /// Every player joined; the rounds begin.
     Started,
-}
-
-/// Pacing against the wall clock (`--real-time-factor`).
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
-pub struct Pacing {
-    pub requested: f64,
-    /// Steps that began later than one step's wall time after their due time.
-    pub overruns: u64,
-    /// The largest delay of a step behind its due time [s].
-    pub max_lag_seconds: f64,
-    #[serde(skip)]
-    warned: bool,
 }
 
 /// How a run ended.

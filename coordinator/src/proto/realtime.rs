@@ -18,7 +18,6 @@ use nash_agent::integrator::Stepper;
 use nash_agent::realtime::{AgeHistogram, InvalidSetting};
 use nash_agent::scenario::{Method, Scenario};
 use nash_msgs::{phase, Clock, Control, Join, Measurement, Peer, Report, RunStatus};
-use serde::Serialize;
 use tracing::{info, warn};
 
 use crate::sim::rounds::DIVERGENCE_BOUND;
@@ -26,8 +25,9 @@ use crate::sim::rounds::DIVERGENCE_BOUND;
 /// An event this much later than the last one means this process did not run in between (the
 /// same threshold as the lockstep machines').
 const SUSPENSION: f64 = nash_agent::protocol::SUSPENSION.as_secs_f64();
-use crate::record::{distance, MessageCounts, Recorder};
+use crate::record::{distance, Recorder};
 use crate::sim::plant::Plant;
+use crate::summary::{AgeStats, MessageCounts, PlayerStats, RealtimeSummary, Silence, Suspension};
 
 /// What the machine needs besides the scenario. Times in seconds.
 #[derive(Debug, Clone)]
@@ -63,76 +63,6 @@ pub enum PlantTransmit {
     Measurement(usize, Measurement),
     Status(RunStatus),
     Clock(Clock),
-}
-
-/// A player's silence longer than the hold time.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Silence {
-    pub player: usize,
-    /// Plant time when its control input was set to zero [s].
-    pub zeroed_at: f64,
-    /// Plant time when it was heard again [s] (None: not before the end).
-    pub back_at: Option<f64>,
-}
-
-/// A stretch in which this (the plant's) process did not run: stopped (SIGSTOP, a debugger) or
-/// starved. Nobody is blamed for it; the plant ran on with the inputs held, as an actuator does.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Suspension {
-    /// Plant time when the process stopped running [s].
-    pub at: f64,
-    pub seconds: f64,
-}
-
-/// p50, p99 and max of the ages of one topic class [s].
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct AgeStats {
-    pub count: u64,
-    pub p50: Option<f64>,
-    pub p99: Option<f64>,
-    pub max: f64,
-}
-
-impl AgeStats {
-    pub fn of(h: &AgeHistogram) -> AgeStats {
-        AgeStats { count: h.count(), p50: h.quantile(0.5), p99: h.quantile(0.99), max: h.max }
-    }
-}
-
-/// One player's counters, summed over its processes (a restarted player is two).
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
-pub struct PlayerStats {
-    pub player: usize,
-    /// The timer rate [Hz] and staleness limit [s] of its latest report (they can be set while
-    /// it runs; the scenario's before any report).
-    pub rate: f64,
-    pub staleness: f64,
-    pub ticks: u64,
-    pub timer_overruns: u64,
-    pub stale_neighbour_ticks: u64,
-    pub processes: usize,
-}
-
-/// The `realtime` part of `summary.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct RealtimeSummary {
-    pub measurement_rate: f64,
-    /// The scenario's staleness limit [s] (each player's own, which it may override, is in `players`).
-    pub staleness: f64,
-    /// The hold time at the end [s] (it can be set while the run goes).
-    pub hold: f64,
-    /// Message ages (receiver's clock minus sender's stamp) per topic class: measurements and
-    /// neighbours' estimates as the players used them at their ticks, control inputs as the
-    /// plant received them.
-    pub age_measurement: AgeStats,
-    pub age_estimates: AgeStats,
-    pub age_control: AgeStats,
-    pub players: Vec<PlayerStats>,
-    pub silences: Vec<Silence>,
-    /// Stretches in which the plant's own process did not run (longer than 1 s).
-    pub suspensions: Vec<Suspension>,
-    pub measurements_sent: u64,
-    pub controls_applied: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -5,12 +5,11 @@
 
 use std::path::Path;
 
-use serde::Serialize;
-
 use nash_agent::scenario::Scenario;
 use nash_agent::NashEquilibrium;
 
-use crate::record::{read_csv, Sample, Summary};
+use crate::record::{read_csv, Sample};
+use crate::summary::{Comparison, Summary};
 
 /// The source of a reference computed in process.
 pub const IN_PROCESS: &str = "in-process lockstep";
@@ -27,19 +26,6 @@ pub struct Reference {
     pub ne_error_max_last_10pct: f64,
     pub time_to_0_05: Option<f64>,
     /// Why the reference run ended early.
-    pub failure: Option<String>,
-}
-
-/// `summary.json`'s `reference`: the reference's metrics beside the run's.
-#[derive(Debug, Clone, Serialize)]
-pub struct Comparison {
-    pub source: String,
-    pub ne_error_final: f64,
-    pub ne_error_max_last_10pct: f64,
-    pub time_to_0_05: Option<f64>,
-    /// The real-time band over the reference band: the run's `ne_error_max_last_10pct` over the
-    /// reference's.
-    pub band_ratio: f64,
     pub failure: Option<String>,
 }
 
@@ -126,18 +112,6 @@ impl Reference {
     }
 }
 
-impl Comparison {
-    /// One line of the console summary.
-    pub fn human(&self) -> String {
-        let t = self.time_to_0_05.map_or("never".to_string(), |t| format!("{t:.3} s"));
-        let failed = self.failure.as_ref().map_or(String::new(), |f| format!(" (FAILED: {f})"));
-        format!(
-            "lockstep reference ({}): ||x(T) - x*|| {:.3e}, max over last 10% {:.3e}, below 0.05 at {t}; real-time band {:.2} times the reference's{failed}",
-            self.source, self.ne_error_final, self.ne_error_max_last_10pct, self.band_ratio
-        )
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -218,46 +192,6 @@ mod tests {
         std::fs::remove_file(&tp).unwrap();
         let e = Reference::load(&s, &dir).unwrap_err().to_string();
         assert!(e.contains(&tp.display().to_string()) && e.contains("cannot read"), "{e}");
-        let _ = std::fs::remove_dir_all(&dir);
-    }
-
-    #[test]
-    fn the_figures_of_a_run_with_a_reference_draw_and_label_it() {
-        let s = scenario(2.0);
-        let (_, done) = crate::sim::in_process::run_scenario(&s).unwrap();
-        let reference = done.lockstep.recorder.samples.clone();
-        // A synthetic real-time run: the lockstep one with a band around x* after 1 s.
-        let mut rec = done.lockstep.recorder;
-        for (k, p) in rec.samples.iter_mut().enumerate().filter(|(_, p)| p.t > 1.0) {
-            for (c, x) in p.x.iter_mut().enumerate() {
-                *x += 0.01 * ((k + 3 * c) as f64).sin();
-            }
-            p.ne_error = crate::record::distance(&p.x, &rec.x_star);
-        }
-        let dir = std::env::temp_dir().join(format!("nash-reference-figures-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let grey = format!(
-            "#{:02X}{:02X}{:02X}",
-            crate::output::plot::LOCKSTEP.0,
-            crate::output::plot::LOCKSTEP.1,
-            crate::output::plot::LOCKSTEP.2
-        );
-        for with in [true, false] {
-            let files =
-                crate::output::plot::write_figures(&s, &rec, with.then_some(reference.as_slice()), &dir).unwrap();
-            assert_eq!(files.len(), 8, "actions, ne_error, observer_error, paths: {files:?}");
-            for f in files.iter().filter(|f| f.extension().is_some_and(|e| e == "svg")) {
-                let svg = std::fs::read_to_string(f).unwrap();
-                let (label, dots) = (svg.contains(crate::output::plot::LOCKSTEP_LABEL), svg.matches(&grey).count());
-                // Not beside z − ẑ (plot.rs says why).
-                if with && !f.ends_with("observer_error.svg") {
-                    // The legend's mark and the curves' dots.
-                    assert!(label && dots > 100, "{}: label {label}, {dots} grey dots", f.display());
-                } else {
-                    assert!(!label && dots == 0, "{}: label {label}, {dots} grey dots", f.display());
-                }
-            }
-        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -74,11 +74,76 @@ pub enum InProcessError {
 
 /// Solves for x*, runs the scenario in process and summarises it; a run that failed has its
 /// `failure` in the summary.
-pub fn run_scenario(s: &Scenario) -> Result<(crate::Summary, Finished), InProcessError> {
+pub fn run_scenario(s: &Scenario) -> Result<(crate::summary::Summary, Finished), InProcessError> {
     let game = nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs };
     let nash = game.solve_nash(&s.initial_action)?;
     let done = run(s, nash.x.clone(), |_, _| {});
     let mut summary = done.lockstep.recorder.summary(s, "in_process", done.wall_seconds, &nash);
     summary.failure = done.failure.as_ref().map(|e| e.to_string());
     Ok((summary, done))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::grid_time;
+
+    fn scenario(horizon: f64) -> Scenario {
+        let text = include_str!("../../../launch_scripts/scenarios/example1_rise.yaml")
+            .replace("  horizon: 20", &format!("  horizon: {horizon}"));
+        Scenario::from_yaml(&text, "example1_rise (test)").unwrap()
+    }
+
+    #[test]
+    fn a_run_shorter_than_one_period_has_no_last_period_maximum() {
+        let s = scenario(4.0);
+        let p = s.integration.period.expect("example 1 has a period");
+        assert!(p > 4.0);
+        let (summary, _) = run_scenario(&s).unwrap();
+        assert_eq!(summary.ne_error_max_last_period, None);
+        let json = serde_json::to_value(&summary).unwrap();
+        assert!(json["ne_error_max_last_period"].is_null());
+        assert!(summary.human().contains("no full period"), "{}", summary.human());
+        // A run of one period and a bit has one.
+        let s = scenario(7.0);
+        let (summary, done) = run_scenario(&s).unwrap();
+        let m = summary.ne_error_max_last_period.unwrap();
+        let rec = &done.lockstep.recorder;
+        let first = (7.0 - p) / s.integration.dt;
+        let want =
+            rec.ne_errors.iter().enumerate().filter(|(k, _)| *k as f64 >= first).map(|(_, &e)| e).fold(0.0, f64::max);
+        assert_eq!(m, want);
+        assert!(m < rec.ne_errors[0], "the start-up error is not in the last period");
+    }
+
+    #[test]
+    fn the_summary_and_the_trajectory_have_no_float_noise_in_times() {
+        let s = scenario(3.0);
+        let (summary, done) = run_scenario(&s).unwrap();
+        let json = serde_json::to_string(&summary).unwrap();
+        for key in ["time_to_0_05", "time_to_0_01"] {
+            let v = serde_json::to_value(&summary).unwrap()[key]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{key} is reached in 3 s"));
+            let text = format!("{v}");
+            let decimals = text.split_once('.').map_or(0, |(_, d)| d.len());
+            assert!(decimals <= 3, "{key} = {text} in {json}");
+            let k = (v / s.integration.dt).round();
+            assert_eq!(v, grid_time(k as u64, s.integration.dt), "{key} is on the grid");
+        }
+        let dir = std::env::temp_dir().join(format!("nash-record-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let csv = dir.join("trajectory.csv");
+        done.lockstep.recorder.write_csv(&s, &csv).unwrap();
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let ts: Vec<&str> = text.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+        assert_eq!(ts.len(), 301);
+        for (n, t) in ts.iter().enumerate() {
+            let decimals = t.split_once('.').map_or(0, |(_, d)| d.len());
+            assert!(decimals <= 2, "row {n}: t = {t}");
+            assert_eq!(t.parse::<f64>().unwrap(), grid_time(n as u64 * 10, 0.001));
+        }
+        assert_eq!(ts[35], "0.35");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

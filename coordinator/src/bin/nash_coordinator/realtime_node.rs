@@ -193,7 +193,7 @@ pub fn run(
     crate::write_outputs(cli, s, &run.recorder, reference.as_ref(), &summary)?;
     if !cli.quiet {
         let r = &run.summary;
-        let age = |a: &nash_coordinator::proto::realtime::AgeStats| {
+        let age = |a: &nash_coordinator::summary::AgeStats| {
             format!(
                 "p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
                 a.p50.unwrap_or(0.0) * 1e3,

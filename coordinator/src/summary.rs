@@ -1,0 +1,333 @@
+//! `summary.json`, typed: [`Summary`], the metrics of a run's records ([`Recorder::summary`]),
+//! and the parts that the run that made them adds: message counts, the pacing of a lockstep run
+//! ([`Pacing`]), the real-time part ([`RealtimeSummary`]) and the comparison with the lockstep
+//! reference ([`Comparison`]). Also what a person reads of it ([`Summary::human`]).
+//!
+//! Above [`crate::record`] only: the machines and the reference fill these types in; this module
+//! knows none of them.
+
+use serde::Serialize;
+
+use nash_agent::realtime::AgeHistogram;
+use nash_agent::scenario::Scenario;
+
+use crate::record::{grid_time, Recorder};
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub scenario_file: Option<String>,
+    pub scenario_hash: String,
+    pub mode: String,
+    pub strategy: String,
+    pub gains: String,
+    pub players: usize,
+    pub dim: usize,
+    pub integrator: String,
+    pub dt: f64,
+    pub horizon: f64,
+    pub steps: u64,
+    pub steps_completed: u64,
+    pub self_estimate: String,
+    pub nash_equilibrium: Vec<f64>,
+    pub nash_residual: f64,
+    pub monotonicity: f64,
+    pub strongly_monotone: bool,
+    pub final_action: Vec<f64>,
+    pub ne_error_final: f64,
+    pub ne_error_max_last_10pct: f64,
+    /// The largest ||x - x*|| over the last period of the disturbances (`integration.period`);
+    /// null without a period, or for a run shorter than one period.
+    pub ne_error_max_last_period: Option<f64>,
+    pub period: Option<f64>,
+    /// The first time after which ||x - x*|| stays below 0.05 until T, on the step grid (a
+    /// multiple of dt, written with dt's decimals); null if it ends above.
+    pub time_to_0_05: Option<f64>,
+    pub time_to_0_01: Option<f64>,
+    pub observer_error_final: f64,
+    pub observer_error_max_last_10pct: f64,
+    pub consensus_error_final: f64,
+    pub wall_seconds: f64,
+    pub steps_per_second: f64,
+    pub messages: Option<MessageCounts>,
+    /// Lockstep rounds (distributed runs).
+    pub rounds: Option<u64>,
+    pub rounds_per_second: Option<f64>,
+    /// Rounds sent again because an answer was late (distributed runs).
+    pub retransmissions: Option<u64>,
+    /// Simulated seconds per wall second (distributed runs).
+    pub real_time_factor_achieved: Option<f64>,
+    /// `--real-time-factor`: what was asked, how many steps began late, the largest lag.
+    pub pacing: Option<Pacing>,
+    /// A real-time run (`--mode realtime`): message ages, stale ticks, timer overruns, silences.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<RealtimeSummary>,
+    /// A real-time run: its lockstep reference and how the run compares (`run/reference.rs`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference: Option<Comparison>,
+    /// Why a run ended early.
+    pub failure: Option<String>,
+}
+
+impl Summary {
+    /// A few lines a person can read.
+    pub fn human(&self) -> String {
+        let fmt_t = |t: Option<f64>| t.map_or("never".to_string(), |t| format!("{t:.3} s"));
+        let fmt_v = |v: &[f64]| v.iter().map(|x| format!("{x:.4}")).collect::<Vec<_>>().join(", ");
+        let mut s = String::new();
+        s += &format!(
+            "scenario {} ({}, {} players, n = {}, {} dt = {} s, T = {} s, {})\n",
+            self.scenario, self.strategy, self.players, self.dim, self.integrator, self.dt, self.horizon, self.mode
+        );
+        s += &format!("  gains         {}\n", self.gains);
+        s += &format!(
+            "  x*            [{}]{}\n",
+            fmt_v(&self.nash_equilibrium),
+            if self.strongly_monotone { "" } else { "  (WARNING: not strongly monotone here)" }
+        );
+        s += &format!("  x(T)          [{}]\n", fmt_v(&self.final_action));
+        s += &format!(
+            "  ||x(T) - x*|| {:.3e}   max over last 10%: {:.3e}",
+            self.ne_error_final, self.ne_error_max_last_10pct
+        );
+        match (self.ne_error_max_last_period, self.period) {
+            (Some(m), _) => s += &format!("   max over last period: {m:.3e}"),
+            (None, Some(p)) => s += &format!("   (no full period of {p:.3} s: the run is shorter)"),
+            (None, None) => {}
+        }
+        s += "\n";
+        s += &format!(
+            "  settles below 0.05 at {}, below 0.01 at {}\n",
+            fmt_t(self.time_to_0_05),
+            fmt_t(self.time_to_0_01)
+        );
+        s += &format!(
+            "  ||z - ẑ|| at T {:.3e} (max over last 10%: {:.3e})\n",
+            self.observer_error_final, self.observer_error_max_last_10pct
+        );
+        s += &format!(
+            "  {} of {} steps in {:.3} s wall ({:.0} steps/s)",
+            self.steps_completed, self.steps, self.wall_seconds, self.steps_per_second
+        );
+        if let (Some(r), Some(rps)) = (self.rounds, self.rounds_per_second) {
+            s += &format!(
+                "\n  {r} lockstep rounds ({rps:.0} rounds/s, {} retransmitted)",
+                self.retransmissions.unwrap_or(0)
+            );
+        }
+        if let Some(f) = self.real_time_factor_achieved {
+            s += &format!("\n  real-time factor achieved {f:.3}");
+            if let Some(p) = &self.pacing {
+                s += &format!(
+                    " (asked {}; {} steps late, at most {:.3} s behind)",
+                    p.requested, p.overruns, p.max_lag_seconds
+                );
+            }
+        }
+        if let Some(m) = &self.messages {
+            s += &format!("\n  messages: {} sent, {} received, {} refused", m.sent, m.received, m.refused);
+        }
+        if let Some(r) = &self.reference {
+            s += &format!("\n  {}", r.human());
+        }
+        if let Some(f) = &self.failure {
+            s += &format!("\n  FAILED: {f}");
+        }
+        s
+    }
+}
+
+/// Message counts of a distributed run.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct MessageCounts {
+    pub sent: u64,
+    pub received: u64,
+    pub refused: u64,
+}
+
+/// Pacing against the wall clock (`--real-time-factor`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Pacing {
+    pub requested: f64,
+    /// Steps that began later than one step's wall time after their due time.
+    pub overruns: u64,
+    /// The largest delay of a step behind its due time [s].
+    pub max_lag_seconds: f64,
+    /// The machine's own: has it warned that it cannot keep the pace (not in `summary.json`).
+    #[serde(skip)]
+    pub(crate) warned: bool,
+}
+
+/// A player's silence longer than the hold time.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Silence {
+    pub player: usize,
+    /// Plant time when its control input was set to zero [s].
+    pub zeroed_at: f64,
+    /// Plant time when it was heard again [s] (None: not before the end).
+    pub back_at: Option<f64>,
+}
+
+/// A stretch in which this (the plant's) process did not run: stopped (SIGSTOP, a debugger) or
+/// starved. Nobody is blamed for it; the plant ran on with the inputs held, as an actuator does.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Suspension {
+    /// Plant time when the process stopped running [s].
+    pub at: f64,
+    pub seconds: f64,
+}
+
+/// p50, p99 and max of the ages of one topic class [s].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AgeStats {
+    pub count: u64,
+    pub p50: Option<f64>,
+    pub p99: Option<f64>,
+    pub max: f64,
+}
+
+impl AgeStats {
+    pub fn of(h: &AgeHistogram) -> AgeStats {
+        AgeStats { count: h.count(), p50: h.quantile(0.5), p99: h.quantile(0.99), max: h.max }
+    }
+}
+
+/// One player's counters, summed over its processes (a restarted player is two).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct PlayerStats {
+    pub player: usize,
+    /// The timer rate [Hz] and staleness limit [s] of its latest report (they can be set while
+    /// it runs; the scenario's before any report).
+    pub rate: f64,
+    pub staleness: f64,
+    pub ticks: u64,
+    pub timer_overruns: u64,
+    pub stale_neighbour_ticks: u64,
+    pub processes: usize,
+}
+
+/// The `realtime` part of `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RealtimeSummary {
+    pub measurement_rate: f64,
+    /// The scenario's staleness limit [s] (each player's own, which it may override, is in `players`).
+    pub staleness: f64,
+    /// The hold time at the end [s] (it can be set while the run goes).
+    pub hold: f64,
+    /// Message ages (receiver's clock minus sender's stamp) per topic class: measurements and
+    /// neighbours' estimates as the players used them at their ticks, control inputs as the
+    /// plant received them.
+    pub age_measurement: AgeStats,
+    pub age_estimates: AgeStats,
+    pub age_control: AgeStats,
+    pub players: Vec<PlayerStats>,
+    pub silences: Vec<Silence>,
+    /// Stretches in which the plant's own process did not run (longer than 1 s).
+    pub suspensions: Vec<Suspension>,
+    pub measurements_sent: u64,
+    pub controls_applied: u64,
+}
+
+/// `summary.json`'s `reference`: the reference's metrics beside the run's.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    pub source: String,
+    pub ne_error_final: f64,
+    pub ne_error_max_last_10pct: f64,
+    pub time_to_0_05: Option<f64>,
+    /// The real-time band over the reference band: the run's `ne_error_max_last_10pct` over the
+    /// reference's.
+    pub band_ratio: f64,
+    pub failure: Option<String>,
+}
+
+impl Comparison {
+    /// One line of the console summary.
+    pub fn human(&self) -> String {
+        let t = self.time_to_0_05.map_or("never".to_string(), |t| format!("{t:.3} s"));
+        let failed = self.failure.as_ref().map_or(String::new(), |f| format!(" (FAILED: {f})"));
+        format!(
+            "lockstep reference ({}): ||x(T) - x*|| {:.3e}, max over last 10% {:.3e}, below 0.05 at {t}; real-time band {:.2} times the reference's{failed}",
+            self.source, self.ne_error_final, self.ne_error_max_last_10pct, self.band_ratio
+        )
+    }
+}
+
+/// The metrics of a run's records.
+impl Recorder {
+    /// The first time after which `series` stays below `v` until the end; None if it ends at or
+    /// above v.
+    fn settle_time(&self, series: &[f64], v: f64) -> Option<f64> {
+        match series.iter().rposition(|&e| e >= v) {
+            None => Some(0.0),
+            Some(k) if k + 1 == series.len() => None,
+            Some(k) => Some(grid_time(k as u64 + 1, self.dt)),
+        }
+    }
+
+    /// The largest value of `series` (one per step) from step `first` on.
+    fn max_from(series: &[f64], first: u64) -> f64 {
+        series.iter().skip(first as usize).copied().fold(0.0, f64::max)
+    }
+
+    /// The first step at or after time t0 (on the grid: t0 = 18 s with dt = 1 ms is step 18000).
+    fn first_step_at(&self, t0: f64) -> u64 {
+        (t0 / self.dt - 1e-9).ceil().max(0.0) as u64
+    }
+
+    /// The largest ||x - x*|| over the last period of the disturbances, from T - period to T;
+    /// None for a run shorter than one period (its "last period" would be the start-up).
+    fn max_last_period(&self, horizon: f64, period: f64) -> Option<f64> {
+        (horizon >= period).then(|| Self::max_from(&self.ne_errors, self.first_step_at(horizon - period)))
+    }
+
+    /// The run's summary.
+    pub fn summary(&self, s: &Scenario, mode: &str, wall_seconds: f64, nash: &nash_agent::NashEquilibrium) -> Summary {
+        let horizon = s.integration.horizon;
+        let steps = s.integration.steps;
+        // Steps actually integrated (fewer than `steps` when a run ended early).
+        let steps_completed = (self.ne_errors.len() as u64).saturating_sub(1).min(steps);
+        Summary {
+            scenario: s.name.clone(),
+            scenario_file: s.file.as_ref().map(|p| p.display().to_string()),
+            scenario_hash: s.hash.clone(),
+            mode: mode.to_string(),
+            strategy: s.observer.name().to_string(),
+            gains: s.gains_label(),
+            players: s.players,
+            dim: s.dim,
+            integrator: s.integration.method.name().to_string(),
+            dt: s.integration.dt,
+            horizon,
+            steps,
+            steps_completed,
+            self_estimate: format!("{:?}", s.self_estimate).to_lowercase(),
+            nash_equilibrium: self.x_star.clone(),
+            nash_residual: nash.residual,
+            monotonicity: nash.monotonicity,
+            strongly_monotone: nash.strongly_monotone,
+            final_action: self.final_action.clone(),
+            ne_error_final: *self.ne_errors.last().unwrap_or(&f64::NAN),
+            ne_error_max_last_10pct: Self::max_from(&self.ne_errors, self.first_step_at(0.9 * horizon)),
+            ne_error_max_last_period: s.integration.period.and_then(|p| self.max_last_period(horizon, p)),
+            period: s.integration.period,
+            time_to_0_05: self.settle_time(&self.ne_errors, 0.05),
+            time_to_0_01: self.settle_time(&self.ne_errors, 0.01),
+            observer_error_final: *self.observer_errors.last().unwrap_or(&f64::NAN),
+            observer_error_max_last_10pct: Self::max_from(&self.observer_errors, self.first_step_at(0.9 * horizon)),
+            consensus_error_final: self.samples.last().map_or(f64::NAN, |s| s.consensus_error),
+            wall_seconds,
+            steps_per_second: steps_completed as f64 / wall_seconds.max(1e-9),
+            messages: None,
+            rounds: None,
+            rounds_per_second: None,
+            retransmissions: None,
+            real_time_factor_achieved: None,
+            pacing: None,
+            realtime: None,
+            reference: None,
+            failure: None,
+        }
+    }
+}
