@@ -8,7 +8,8 @@
 //!   disturbances the players never see), the lockstep rounds, the in-process run, generated games.
 //! - [`proto`]: the coordinator's two protocol machines of a distributed run (lockstep, real time),
 //!   with no I/O and no clock.
-//! - [`run`]: what needs the whole run below it: the lockstep reference of a real-time run.
+//! - [`run`]: what needs the whole run below it: a distributed run's summary, assembled from what
+//!   its machine hands back, and the lockstep reference of a real-time run.
 //! - [`output`]: figures, parameter sweeps and the paper report.
 //!
 //! The `nash_coordinator` binary (`src/bin/nash_coordinator/`) wraps this in a ROS 2 node, or runs

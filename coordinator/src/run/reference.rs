@@ -41,7 +41,7 @@ impl Reference {
     /// Runs the scenario in lockstep, in process (x* as the real-time run has it).
     pub fn in_process(s: &Scenario, nash: &NashEquilibrium) -> Reference {
         let done = crate::sim::in_process::run(s, nash.x.clone(), |_, _| {});
-        let summary = done.lockstep.recorder.summary(s, "in_process", done.wall_seconds, nash);
+        let summary = done.summary(s, nash);
         Reference {
             source: IN_PROCESS.to_string(),
             samples: done.lockstep.recorder.samples,

@@ -8,6 +8,7 @@ use nash_agent::player::{ControlInput, Estimates, Player};
 use nash_agent::scenario::Scenario;
 
 use crate::sim::rounds::{Lockstep, RunError};
+use crate::summary::Summary;
 
 /// A finished run: to its horizon, or to the round where it failed.
 pub struct Finished {
@@ -15,6 +16,15 @@ pub struct Finished {
     pub wall_seconds: f64,
     /// Why the run stopped early (its records end there).
     pub failure: Option<RunError>,
+}
+
+impl Finished {
+    /// The run's summary (`mode` `in_process`), with why it failed if it did.
+    pub fn summary(&self, s: &Scenario, nash: &nash_agent::NashEquilibrium) -> Summary {
+        let mut summary = self.lockstep.recorder.summary(s, "in_process", self.wall_seconds, nash);
+        summary.failure = self.failure.as_ref().map(|e| e.to_string());
+        summary
+    }
 }
 
 /// Runs the scenario to its horizon, or until it fails. `progress` is called once per simulated
@@ -74,13 +84,11 @@ pub enum InProcessError {
 
 /// Solves for x*, runs the scenario in process and summarises it; a run that failed has its
 /// `failure` in the summary.
-pub fn run_scenario(s: &Scenario) -> Result<(crate::summary::Summary, Finished), InProcessError> {
+pub fn run_scenario(s: &Scenario) -> Result<(Summary, Finished), InProcessError> {
     let game = nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs };
     let nash = game.solve_nash(&s.initial_action)?;
     let done = run(s, nash.x.clone(), |_, _| {});
-    let mut summary = done.lockstep.recorder.summary(s, "in_process", done.wall_seconds, &nash);
-    summary.failure = done.failure.as_ref().map(|e| e.to_string());
-    Ok((summary, done))
+    Ok((done.summary(s, &nash), done))
 }
 
 #[cfg(test)]

@@ -19,6 +19,7 @@ use nash_agent::scenario::Scenario;
 use nash_agent::Game;
 use nash_coordinator::output::plot;
 use nash_coordinator::run::reference::Reference;
+use nash_coordinator::run::summarise;
 use nash_coordinator::sim::in_process;
 use nash_coordinator::{Recorder, Summary};
 
@@ -151,8 +152,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
             );
         });
         progress.finish();
-        let mut summary = finished.lockstep.recorder.summary(&scenario, "in_process", finished.wall_seconds, &nash);
-        summary.failure = finished.failure.as_ref().map(|e| e.to_string());
+        let summary = finished.summary(&scenario, &nash);
         write_outputs(cli, &scenario, &finished.lockstep.recorder, None, &summary)?;
         if let Some(f) = &finished.failure {
             eprintln!("nash_coordinator: error: {f}; wrote what the run had");
@@ -226,14 +226,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let outcome = rt.block_on(node::run(&scenario, nash.x.clone(), cfg))?;
     let run = &outcome.run;
-    let mut summary = run.lockstep.recorder.summary(&scenario, "distributed", run.wall_seconds, &nash);
-    summary.messages = Some(run.messages.clone());
-    summary.rounds = Some(run.rounds);
-    summary.rounds_per_second = Some(run.rounds as f64 / run.wall_seconds.max(1e-9));
-    summary.retransmissions = Some(run.retransmissions);
-    summary.real_time_factor_achieved = Some(run.real_time_factor_achieved);
-    summary.pacing = run.pacing.clone();
-    summary.failure = run.failure.clone();
+    let summary = summarise::distributed(&scenario, &nash, run);
     write_outputs(cli, &scenario, &run.lockstep.recorder, None, &summary)?;
     if let Some((path, n)) = &outcome.recording {
         println!("  recorded {n} messages to {}", path.display());

@@ -18,6 +18,7 @@ use tracing::warn;
 use nash_agent::{NashEquilibrium, Scenario};
 use nash_coordinator::proto::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
 use nash_coordinator::run::reference::Reference;
+use nash_coordinator::run::summarise;
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Clock, Control, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
 
@@ -182,14 +183,8 @@ pub fn run(
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let run = rt.block_on(drive(s, nash.x.clone(), &cfg, pcfg))?;
-    let mut summary = run.recorder.summary(s, "realtime", run.wall_seconds, nash);
-    summary.messages = Some(run.messages.clone());
-    summary.real_time_factor_achieved =
-        Some(summary.steps_completed as f64 * s.integration.dt / run.wall_seconds.max(1e-9));
-    summary.failure = run.failure.clone();
-    summary.realtime = Some(run.summary.clone());
     let reference = (!cli.no_reference).then(|| reference.unwrap_or_else(|| Reference::in_process(s, nash)));
-    summary.reference = reference.as_ref().map(|r| r.compare(&summary));
+    let summary = summarise::realtime(s, nash, &run, reference.as_ref());
     crate::write_outputs(cli, s, &run.recorder, reference.as_ref(), &summary)?;
     if !cli.quiet {
         let r = &run.summary;

@@ -1,0 +1,212 @@
+//! The summary of a distributed run (`summary.json`), from what the machine that ran it hands
+//! back: the metrics of its records ([`Recorder::summary`](crate::record::Recorder)) and what that
+//! kind of run adds. A lockstep run ([`distributed`]): its rounds, retransmissions, messages and
+//! pacing; a real-time run ([`realtime`]): its messages, its real-time part and the comparison
+//! with its lockstep reference. (An in-process run's is
+//! [`Finished::summary`](crate::sim::in_process::Finished::summary), in the layer below.)
+
+use nash_agent::{NashEquilibrium, Scenario};
+
+use crate::proto::lockstep::CoordinatorRun;
+use crate::proto::realtime::RealtimeRun;
+use crate::run::reference::Reference;
+use crate::summary::Summary;
+
+/// The summary of a distributed lockstep run (`mode` `distributed`).
+pub fn distributed(s: &Scenario, nash: &NashEquilibrium, run: &CoordinatorRun) -> Summary {
+    let mut summary = run.lockstep.recorder.summary(s, "distributed", run.wall_seconds, nash);
+    summary.messages = Some(run.messages.clone());
+    summary.rounds = Some(run.rounds);
+    summary.rounds_per_second = Some(run.rounds as f64 / run.wall_seconds.max(1e-9));
+    summary.retransmissions = Some(run.retransmissions);
+    summary.real_time_factor_achieved = Some(run.real_time_factor_achieved);
+    summary.pacing = run.pacing.clone();
+    summary.failure = run.failure.clone();
+    summary
+}
+
+/// The summary of a real-time run (`mode` `realtime`), compared with its lockstep `reference`
+/// if it has one. Its real-time factor is the plant's time over the wall time.
+pub fn realtime(s: &Scenario, nash: &NashEquilibrium, run: &RealtimeRun, reference: Option<&Reference>) -> Summary {
+    let mut summary = run.recorder.summary(s, "realtime", run.wall_seconds, nash);
+    summary.messages = Some(run.messages.clone());
+    summary.real_time_factor_achieved =
+        Some(summary.steps_completed as f64 * s.integration.dt / run.wall_seconds.max(1e-9));
+    summary.failure = run.failure.clone();
+    summary.realtime = Some(run.summary.clone());
+    summary.reference = reference.map(|r| r.compare(&summary));
+    summary
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use std::time::{Duration, Instant};
+
+    use nash_msgs::{Control, Join, Peer};
+
+    use super::*;
+    use crate::proto::lockstep::{CoordinatorConfig, CoordinatorProtocol};
+    use crate::proto::realtime::{RealtimePlant, RealtimePlantConfig};
+    use crate::sim::in_process;
+    use crate::summary::{MessageCounts, Pacing};
+
+    /// Example 1 (RISE) to `horizon`, with x*.
+    pub(crate) fn scenario(horizon: f64) -> (Scenario, NashEquilibrium) {
+        let text = include_str!("../../../launch_scripts/scenarios/example1_rise.yaml")
+            .replace("  horizon: 20", &format!("  horizon: {horizon}"));
+        let s = Scenario::from_yaml(&text, "example1_rise (test)").unwrap();
+        let nash =
+            nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs }.solve_nash(&s.initial_action).unwrap();
+        (s, nash)
+    }
+
+    /// A lockstep run as the machine hands it back at the end: the in-process run's records
+    /// (bit-equal to a distributed run's), with a distributed run's counters and pacing.
+    pub(crate) fn distributed_run(s: &Scenario, nash: &NashEquilibrium) -> CoordinatorRun {
+        let done = in_process::run(s, nash.x.clone(), |_, _| {});
+        CoordinatorRun {
+            lockstep: done.lockstep,
+            wall_seconds: 2.5,
+            rounds: 4 * s.integration.steps + 1,
+            retransmissions: 7,
+            messages: MessageCounts { sent: 40_012, received: 40_010, refused: 2 },
+            failure: None,
+            interrupted: false,
+            real_time_factor_achieved: 0.8,
+            pacing: Some(Pacing { requested: 1.0, overruns: 3, max_lag_seconds: 0.25, warned: true }),
+        }
+    }
+
+    /// A distributed run whose players never joined: the machine's own account of it, with no
+    /// records at all.
+    pub(crate) fn unjoined_run(s: &Scenario, nash: &NashEquilibrium) -> CoordinatorRun {
+        let t0 = Instant::now();
+        let mut m = CoordinatorProtocol::new(s, nash.x.clone(), CoordinatorConfig::new("r".into()), t0);
+        // Every tick it asks for, to its start-up timeout (60 s) and the end.
+        let mut now = t0;
+        while let Some(t) = m.poll_timeout() {
+            now = t;
+            m.handle_timeout(now);
+            while m.poll_transmit().is_some() {}
+        }
+        assert!(now - t0 >= Duration::from_secs(60));
+        m.finish(now)
+    }
+
+    /// A real-time run in virtual time to its horizon `s` (short of example 1's divergence at
+    /// 1.726 s without control), every player joined at 0 and sending u = 0 every 10 ms until
+    /// `silent_from` [s].
+    pub(crate) fn realtime_run(s: &Scenario, nash: &NashEquilibrium, silent_from: f64) -> RealtimeRun {
+        let mut m = RealtimePlant::new(s, nash.x.clone(), RealtimePlantConfig::new("r".into()), 0.0);
+        let (np, n) = (s.players, s.dim);
+        for p in 1..=np {
+            let j = Join {
+                run_id: "r".into(),
+                player: p as u32,
+                scenario_hash: s.hash.clone(),
+                node_name: format!("/nash/player_{p}"),
+            };
+            m.handle_join(0.0, Peer([p as u8; 12]), j);
+        }
+        let mut k = 1;
+        while let Some(t) = m.poll_timeout() {
+            while m.poll_transmit().is_some() {}
+            let next_control = k as f64 * 0.01;
+            if next_control < t.min(silent_from) {
+                for p in 1..=np {
+                    let c = Control {
+                        run_id: "r".into(),
+                        player: p as u32,
+                        step: 0,
+                        stage: 0,
+                        u: vec![0.0; n],
+                        z_hat: vec![0.0; n],
+                        estimates: s.initial_action.clone(),
+                        stamp: next_control,
+                    };
+                    m.handle_control(next_control, p - 1, Peer([p as u8; 12]), c);
+                }
+                k += 1;
+            } else {
+                m.handle_timeout(t);
+            }
+        }
+        let end = m.horizon() + 1.0;
+        m.finish(end)
+    }
+
+    #[test]
+    fn a_distributed_runs_summary_has_its_records_counters_and_pacing() {
+        let (s, nash) = scenario(0.5);
+        let run = distributed_run(&s, &nash);
+        let summary = distributed(&s, &nash, &run);
+        let (in_process, _) = in_process::run_scenario(&s).unwrap();
+        assert_eq!(summary.mode, "distributed");
+        // The records' metrics, as the in-process run has them.
+        assert_eq!(summary.final_action, in_process.final_action);
+        assert_eq!(summary.ne_error_max_last_10pct, in_process.ne_error_max_last_10pct);
+        assert_eq!((summary.steps, summary.steps_completed), (500, 500));
+        assert_eq!(summary.wall_seconds, 2.5);
+        assert_eq!(summary.rounds, Some(2001));
+        assert_eq!(summary.rounds_per_second, Some(2001.0 / 2.5));
+        assert_eq!(summary.retransmissions, Some(7));
+        assert_eq!(summary.real_time_factor_achieved, Some(0.8));
+        let m = summary.messages.as_ref().unwrap();
+        assert_eq!((m.sent, m.received, m.refused), (40_012, 40_010, 2));
+        assert_eq!(summary.pacing, run.pacing);
+        assert!(summary.realtime.is_none() && summary.reference.is_none() && summary.failure.is_none());
+        let human = summary.human();
+        assert!(human.contains("2001 lockstep rounds (800 rounds/s, 7 retransmitted)"), "{human}");
+        assert!(human.contains("(asked 1; 3 steps late, at most 0.250 s behind)"), "{human}");
+    }
+
+    #[test]
+    fn a_distributed_run_nobody_joined_is_summarised_with_its_failure_and_no_records() {
+        let (s, nash) = scenario(0.5);
+        let summary = distributed(&s, &nash, &unjoined_run(&s, &nash));
+        let failure = summary.failure.as_deref().unwrap();
+        assert!(failure.contains("did not join"), "{failure}");
+        assert_eq!((summary.steps_completed, summary.wall_seconds, summary.rounds), (0, 0.0, Some(0)));
+        assert!(summary.ne_error_final.is_nan() && summary.consensus_error_final.is_nan());
+        assert!(summary.human().contains("FAILED: players [1, 2, 3, 4, 5] did not join"), "{}", summary.human());
+    }
+
+    #[test]
+    fn a_realtime_runs_summary_has_its_real_time_part_and_its_reference() {
+        let (s, nash) = scenario(0.5);
+        let run = realtime_run(&s, &nash, f64::INFINITY);
+        assert!(run.failure.is_none(), "{:?}", run.failure);
+        let reference = Reference::in_process(&s, &nash);
+        let summary = realtime(&s, &nash, &run, Some(&reference));
+        assert_eq!(summary.mode, "realtime");
+        assert_eq!(summary.steps_completed, 500);
+        assert_eq!(summary.wall_seconds, run.wall_seconds);
+        assert_eq!(summary.real_time_factor_achieved, Some(500.0 * 0.001 / run.wall_seconds));
+        assert!((summary.real_time_factor_achieved.unwrap() - 1.0).abs() < 1e-9, "{summary:?}");
+        assert_eq!(summary.realtime.as_ref(), Some(&run.summary));
+        assert!(run.summary.controls_applied >= 5 * 49, "{:?}", run.summary);
+        let m = summary.messages.as_ref().unwrap();
+        assert_eq!((m.sent, m.received, m.refused), (run.messages.sent, run.messages.received, 0));
+        assert!(summary.rounds.is_none() && summary.pacing.is_none());
+        let c = summary.reference.as_ref().unwrap();
+        assert_eq!(c.source, crate::run::reference::IN_PROCESS);
+        assert_eq!(c.ne_error_max_last_10pct, reference.ne_error_max_last_10pct);
+        assert_eq!(c.band_ratio, summary.ne_error_max_last_10pct / reference.ne_error_max_last_10pct);
+        assert!(summary.human().contains("lockstep reference (in-process lockstep)"), "{}", summary.human());
+        // Without a reference (`--no-reference`), none.
+        assert!(realtime(&s, &nash, &run, None).reference.is_none());
+    }
+
+    #[test]
+    fn a_realtime_run_with_players_silent_at_the_end_is_summarised_with_its_failure() {
+        // Silent from 0.1 s, longer than the hold (0.5 s) before the end at 1 s.
+        let (s, nash) = scenario(1.0);
+        let run = realtime_run(&s, &nash, 0.1);
+        let summary = realtime(&s, &nash, &run, None);
+        let failure = summary.failure.as_deref().unwrap_or_default();
+        assert!(failure.contains("silent at the end of the run"), "{failure}");
+        assert_eq!(summary.realtime.as_ref().unwrap().silences.len(), 5, "{:?}", summary.realtime);
+        assert_eq!(summary.steps_completed, 1000);
+        assert!(summary.human().contains("FAILED: player 1, player 2"), "{}", summary.human());
+    }
+}
