@@ -17,8 +17,11 @@ use clap::Parser;
 
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
-use nash_coordinator::reference::Reference;
-use nash_coordinator::{in_process, plot, record::Summary, Recorder};
+use nash_coordinator::output::plot;
+use nash_coordinator::run::reference::Reference;
+use nash_coordinator::run::summarise;
+use nash_coordinator::sim::in_process;
+use nash_coordinator::{Recorder, Summary};
 
 #[derive(Debug, Parser)]
 #[command(name = "nash_coordinator", version, about = "Simulates the plant and drives a distributed robust Nash equilibrium seeking run", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
@@ -149,8 +152,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
             );
         });
         progress.finish();
-        let mut summary = finished.lockstep.recorder.summary(&scenario, "in_process", finished.wall_seconds, &nash);
-        summary.failure = finished.failure.as_ref().map(|e| e.to_string());
+        let summary = finished.summary(&scenario, &nash);
         write_outputs(cli, &scenario, &finished.lockstep.recorder, None, &summary)?;
         if let Some(f) = &finished.failure {
             eprintln!("nash_coordinator: error: {f}; wrote what the run had");
@@ -195,7 +197,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         Err(e) => return usage(e.to_string()),
         Ok(unused) => nash_ros::warn_unused(&fqn, &unused, elsewhere),
     }
-    let mut protocol = nash_coordinator::protocol::CoordinatorConfig::new(table.string("run_id").to_string());
+    let mut protocol = nash_coordinator::proto::lockstep::CoordinatorConfig::new(table.string("run_id").to_string());
     protocol.timeout = Duration::from_secs_f64(table.double("timeout"));
     protocol.startup_timeout = Duration::from_secs_f64(table.double("startup_timeout"));
     protocol.retransmit = Duration::from_millis(table.integer("retransmit_ms") as u64);
@@ -224,14 +226,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let outcome = rt.block_on(node::run(&scenario, nash.x.clone(), cfg))?;
     let run = &outcome.run;
-    let mut summary = run.lockstep.recorder.summary(&scenario, "distributed", run.wall_seconds, &nash);
-    summary.messages = Some(run.messages.clone());
-    summary.rounds = Some(run.rounds);
-    summary.rounds_per_second = Some(run.rounds as f64 / run.wall_seconds.max(1e-9));
-    summary.retransmissions = Some(run.retransmissions);
-    summary.real_time_factor_achieved = Some(run.real_time_factor_achieved);
-    summary.pacing = run.pacing.clone();
-    summary.failure = run.failure.clone();
+    let summary = summarise::distributed(&scenario, &nash, run);
     write_outputs(cli, &scenario, &run.lockstep.recorder, None, &summary)?;
     if let Some((path, n)) = &outcome.recording {
         println!("  recorded {n} messages to {}", path.display());
