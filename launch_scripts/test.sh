@@ -8,8 +8,8 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 command -v cargo >/dev/null || { echo "test.sh: cargo not found; install Rust with rustup (https://rustup.rs)" >&2; exit 1; }
 # The packet-loss test drops packets with iptables inside a network namespace of its own.
 if ! command -v iptables >/dev/null; then
-  echo "== installing iptables (for tests/loss.rs)"
-  (apt-get update -qq && apt-get install -y -qq iptables) >/dev/null 2>&1 || echo "test.sh: could not install iptables; tests/loss.rs will fail" >&2
+  echo "== installing iptables (for tests/it/loss.rs)"
+  (apt-get update -qq && apt-get install -y -qq iptables) >/dev/null 2>&1 || echo "test.sh: could not install iptables; tests/it/loss.rs will fail" >&2
 fi
 # Habits first, before the long build: formatting (rustfmt.toml) and lints, warnings as errors.
 if ! cargo fmt --version >/dev/null 2>&1 || ! cargo clippy --version >/dev/null 2>&1; then

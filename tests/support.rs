@@ -2,6 +2,7 @@
 //! and a one-call in-process run.
 
 use std::path::{Path, PathBuf};
+use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
 
 use nash_agent::scenario::Scenario;
 use nash_coordinator::{in_process, Summary};
@@ -31,6 +32,28 @@ impl Rng {
     pub fn below(&mut self, n: u64) -> u64 {
         self.next_u64() % n.max(1)
     }
+}
+
+/// The machine (two cores on CI) as the tests of the one test binary share it: they run on
+/// parallel threads. A test whose outcome depends on how promptly its processes run on the wall
+/// clock (the real-time runs of `it/realtime.rs`, whose error band grows with every delay) holds
+/// it [`machine_alone`]; every other test that starts processes holds it [`machine_shared`], so
+/// that these wait while a real-time run goes and run beside each other otherwise. Without
+/// this, in one of three runs of the binary on a loaded builder, two real-time runs that went
+/// beside other runs of real processes diverged (band 4e4, tolerance 0.05). Tests that only
+/// compute in this process take nothing: with two busy loops beside it a real-time run stayed
+/// at 1.1e-2 (`it/realtime.rs`).
+static MACHINE: RwLock<()> = RwLock::new(());
+
+/// Holds the machine for this test alone (see [`MACHINE`]) until the guard is dropped.
+pub fn machine_alone() -> RwLockWriteGuard<'static, ()> {
+    MACHINE.write().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Holds the machine beside other process-starting tests (see [`MACHINE`]) until the guard is
+/// dropped.
+pub fn machine_shared() -> RwLockReadGuard<'static, ()> {
+    MACHINE.read().unwrap_or_else(PoisonError::into_inner)
 }
 
 /// The repository root.

@@ -6,7 +6,7 @@ use std::process::Command;
 
 use nash_agent::scenario::Scenario;
 use nash_coordinator::generated::{CostFamily, GameSpec, ObserverKind, Topology};
-use nash_tests::{binary, run, temp_dir};
+use nash_tests::{binary, machine_shared, run, temp_dir};
 
 fn generate(args: &[&str]) -> std::process::Output {
     Command::new(binary("nash_generate")).args(args).output().unwrap()
@@ -14,6 +14,7 @@ fn generate(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn each_graph_kind_loads_runs_and_reaches_its_equilibrium() {
+    let _machine = machine_shared();
     let dir = temp_dir("generated");
     let ring = GameSpec::ring(8, 3.0);
     let cases: [(&[&str], GameSpec, f64); 3] = [
@@ -77,6 +78,7 @@ fn each_graph_kind_loads_runs_and_reaches_its_equilibrium() {
 
 #[test]
 fn bad_arguments_are_refused_with_exit_code_2_and_write_nothing() {
+    let _machine = machine_shared();
     let dir = temp_dir("generated-bad");
     let file = dir.join("g.yaml");
     let f = file.to_str().unwrap();

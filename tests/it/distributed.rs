@@ -8,7 +8,7 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use nash_tests::{in_process_reference, interrupt, shortened, temp_dir, wait_child, DistributedRun};
+use nash_tests::{in_process_reference, interrupt, machine_shared, shortened, temp_dir, wait_child, DistributedRun};
 
 const HORIZON: f64 = 2.5;
 
@@ -60,44 +60,54 @@ fn bit_equal_with(name: &str, domain: u16, horizon: f64, method: Option<&str>) {
 
 #[test]
 fn euler_is_bit_equal_too() {
+    let _machine = machine_shared();
     bit_equal_with("example2_pi_loss", 19, 2.5, Some("euler"));
 }
 
 #[test]
 fn example1_pi_is_bit_equal() {
+    let _machine = machine_shared();
     bit_equal("example1_pi", 11);
 }
 #[test]
 fn example1_pi_loss_is_bit_equal() {
+    let _machine = machine_shared();
     bit_equal("example1_pi_loss", 12);
 }
 #[test]
 fn example1_rise_is_bit_equal() {
+    let _machine = machine_shared();
     bit_equal("example1_rise", 13);
 }
 #[test]
 fn example1_rise_loss_is_bit_equal() {
+    let _machine = machine_shared();
     bit_equal("example1_rise_loss", 14);
 }
 #[test]
 fn example2_pi_is_bit_equal() {
+    let _machine = machine_shared();
     bit_equal("example2_pi", 15);
 }
 #[test]
 fn example2_pi_loss_is_bit_equal() {
+    let _machine = machine_shared();
     bit_equal("example2_pi_loss", 16);
 }
 #[test]
 fn example2_rise_is_bit_equal() {
+    let _machine = machine_shared();
     bit_equal("example2_rise", 17);
 }
 #[test]
 fn example2_rise_loss_is_bit_equal() {
+    let _machine = machine_shared();
     bit_equal("example2_rise_loss", 18);
 }
 
 #[test]
 fn a_killed_player_ends_the_run_within_the_timeout_naming_it() {
+    let _machine = machine_shared();
     let dir = temp_dir("killed");
     let scenario = shortened("example1_rise", 20.0, &dir);
     let out = dir.join("run");
@@ -131,6 +141,7 @@ fn a_killed_player_ends_the_run_within_the_timeout_naming_it() {
 
 #[test]
 fn an_agent_with_another_scenario_is_refused() {
+    let _machine = machine_shared();
     let dir = temp_dir("other-scenario");
     let scenario = shortened("example1_rise", HORIZON, &dir);
     let other = dir.join("other.yaml");
@@ -164,6 +175,7 @@ fn an_agent_with_another_scenario_is_refused() {
 
 #[test]
 fn two_runs_in_parallel_on_one_domain_do_not_disturb_each_other() {
+    let _machine = machine_shared();
     // Same domain, same namespace, same scenario: only the run id tells them apart.
     let dir = temp_dir("parallel");
     let scenario = shortened("example2_rise_loss", 1.0, &dir);
@@ -206,6 +218,7 @@ fn two_runs_in_parallel_on_one_domain_do_not_disturb_each_other() {
 
 #[test]
 fn ctrl_c_on_the_coordinator_ends_every_process_cleanly() {
+    let _machine = machine_shared();
     let dir = temp_dir("ctrl-c");
     let scenario = shortened("example1_pi", 20.0, &dir);
     let out = dir.join("run");
@@ -228,6 +241,7 @@ fn ctrl_c_on_the_coordinator_ends_every_process_cleanly() {
 
 #[test]
 fn ctrl_c_on_a_player_ends_the_run() {
+    let _machine = machine_shared();
     let dir = temp_dir("ctrl-c-player");
     let scenario = shortened("example1_pi", 20.0, &dir);
     let out = dir.join("run");
@@ -245,6 +259,7 @@ fn ctrl_c_on_a_player_ends_the_run() {
 
 #[test]
 fn players_end_when_the_coordinator_is_killed() {
+    let _machine = machine_shared();
     let dir = temp_dir("coordinator-killed");
     let scenario = shortened("example1_rise", 20.0, &dir);
     let out = dir.join("run");
@@ -365,6 +380,7 @@ fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
 
 #[test]
 fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
+    let _machine = machine_shared();
     let dir = temp_dir("rogue");
     let scenario = shortened("example1_rise_loss", 1.0, &dir);
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
@@ -397,6 +413,7 @@ fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
 
 #[test]
 fn namespace_remapping_is_honoured() {
+    let _machine = machine_shared();
     let dir = temp_dir("namespace");
     let scenario = shortened("example1_pi", 0.3, &dir);
     let out = dir.join("run");
@@ -438,6 +455,7 @@ fn peak_rss_kb(pid: u32) -> u64 {
 /// run (issue 8, §3): the run must finish bit-equal, and the players' memory stay bounded.
 #[test]
 fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
+    let _machine = machine_shared();
     use nash_msgs::{Estimates, Names};
     let dir = temp_dir("flood");
     let scenario = shortened("example2_rise", 1.5, &dir);

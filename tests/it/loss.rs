@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use nash_tests::{run_in_namespace, shortened, temp_dir};
+use nash_tests::{machine_shared, run_in_namespace, shortened, temp_dir};
 
 /// Runs the five players and the coordinator in a fresh namespace whose loopback drops `loss`
 /// of all packets; returns rounds per second.
@@ -32,6 +32,7 @@ fn lossy_run(scenario: &Path, out: &Path, loss: f64) -> f64 {
 
 #[test]
 fn lossy_loopback_keeps_the_lockstep_bit_equal() {
+    let _machine = machine_shared();
     assert!(
         Command::new("iptables").arg("--version").output().is_ok_and(|o| o.status.success()),
         "iptables is needed (apt-get install iptables; .ci/run does)"

@@ -8,7 +8,7 @@
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use nash_tests::{binary, in_process_reference, shortened, temp_dir, wait_child};
+use nash_tests::{binary, in_process_reference, machine_shared, shortened, temp_dir, wait_child};
 
 /// `count` hosts on one bridge; removed (namespaces, and with them every link) when dropped.
 struct Hosts {
@@ -135,6 +135,7 @@ fn bit_equal_across(hosts: &Hosts, tag: &str, domain: &str, agents: &[(usize, &s
 
 #[test]
 fn a_run_across_two_hosts_equals_the_in_process_run() {
+    let _machine = machine_shared();
     let hosts = Hosts::new(std::process::id() % 1000, 2);
     bit_equal_across(&hosts, "multihost2", "5", &[(1, "1"), (1, "2"), (1, "3"), (1, "4"), (1, "5")]);
 }
@@ -143,6 +144,7 @@ fn a_run_across_two_hosts_equals_the_in_process_run() {
 /// second, 4 and 5 one process each on the third.
 #[test]
 fn a_run_across_three_hosts_equals_the_in_process_run() {
+    let _machine = machine_shared();
     let hosts = Hosts::new(std::process::id() % 1000 + 1000, 3);
     bit_equal_across(&hosts, "multihost3", "7", &[(0, "1"), (1, "2,3"), (2, "4"), (2, "5")]);
 }
@@ -153,6 +155,7 @@ fn a_run_across_three_hosts_equals_the_in_process_run() {
 /// start-up timeout ends, naming the players that did not join; every player exits 1.
 #[test]
 fn by_default_dds_does_not_leave_loopback() {
+    let _machine = machine_shared();
     let hosts = Hosts::new(std::process::id() % 1000 + 2000, 3);
     let dir = temp_dir("multihost-default");
     let scenario = shortened("example1_rise", 0.5, &dir);

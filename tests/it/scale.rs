@@ -4,16 +4,18 @@
 //! the run must equal the in-process run bit for bit; and once discovered, idle participants are
 //! quiet. Needs root and util-linux `unshare`.
 
-use nash_tests::{in_process_reference, run_in_namespace, temp_dir};
+use nash_tests::{in_process_reference, machine_shared, run_in_namespace, temp_dir};
 
 #[test]
 fn twenty_players_on_a_loopback_without_multicast_are_bit_equal() {
+    let _machine = machine_shared();
     twenty_players("scale20", &(1..=20).map(|p| p.to_string()).collect::<Vec<_>>());
 }
 
 /// The same twenty players hosted ten per process, each still its own node (`--player 1-10`).
 #[test]
 fn twenty_players_hosted_ten_per_process_are_bit_equal() {
+    let _machine = machine_shared();
     twenty_players("scale20x10", &["1-10".to_string(), "11-20".to_string()]);
 }
 
@@ -56,6 +58,7 @@ fn twenty_players(tag: &str, processes: &[String]) {
 /// 5,300 datagrams/s for ten participants, 168,000 for fifty, most of two cores.
 #[test]
 fn idle_participants_are_quiet_once_discovered() {
+    let _machine = machine_shared();
     let dir = temp_dir("idle10");
     let scenario = dir.join("ring10.yaml");
     std::fs::write(&scenario, nash_coordinator::generated::ring_game(10, 0.05)).unwrap();

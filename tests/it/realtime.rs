@@ -17,7 +17,7 @@
 //! last 10 % with the machine otherwise idle and ≤ 1.1e-2 with two busy loops taking both cores
 //! (lockstep: 2.5e-4 at t = 3 s); with 5 % loss 6.6e-3 and 7.7e-3; after a kill and a restart
 //! 3.5e-3 and 1.0e-2 (measurement ages p99 1-6 ms). The RISE term switches on inputs a tick old,
-//! and the band grows with the delay (tests/realtime_sim.rs, about 7e-3 per ms), so 0.05 leaves a
+//! and the band grows with the delay (tests/it/realtime_sim.rs, about 7e-3 per ms), so 0.05 leaves a
 //! factor of about five over the loaded runs and is 460 times below the initial error (≈ 23): a
 //! run that does not converge, or converges elsewhere, fails. (Before the shells' timers were
 //! precise, `nash_ros::WallTimer`, tokio's millisecond timer made the plant send 270 instead of
@@ -25,11 +25,11 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::Mutex;
 use std::time::Duration;
 
 use nash_tests::{
-    binary, in_process_reference, run_in_namespace, scenario_text, temp_dir, wait_child, with_field, DistributedRun,
+    binary, in_process_reference, machine_alone, machine_shared, run_in_namespace, scenario_text, temp_dir, wait_child,
+    with_field, DistributedRun,
 };
 
 const TOLERANCE: f64 = 0.05;
@@ -37,8 +37,8 @@ const TOLERANCE: f64 = 0.05;
 /// cores busy alike (the delay sets it, not the load): 0.1 leaves a factor of about three.
 const TOLERANCE_DELAYED: f64 = 0.1;
 
-/// One real-time run at a time: they share the builder's two cores with each other.
-static SERIAL: Mutex<()> = Mutex::new(());
+// Each real-time run holds the machine alone (`nash_tests::machine_alone`): no other run of
+// real processes goes beside it on the builder's two cores.
 
 fn scenario(dir: &Path, horizon: f64) -> PathBuf {
     let text = with_field(&scenario_text("example1_rise"), "horizon", &horizon.to_string());
@@ -101,7 +101,7 @@ fn within_tolerance(s: &serde_json::Value, what: &str, tolerance: f64) {
 
 #[test]
 fn example1_rise_converges_in_real_time() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _machine = machine_alone();
     let dir = temp_dir("realtime");
     let sc = scenario(&dir, 4.0);
     let out = dir.join("run");
@@ -135,6 +135,7 @@ fn example1_rise_converges_in_real_time() {
 
 #[test]
 fn a_reference_of_another_scenario_is_refused_naming_the_file() {
+    let _machine = machine_shared();
     let dir = temp_dir("realtime-reference");
     let other = scenario(&dir, 2.0);
     let lockstep = dir.join("lockstep");
@@ -159,7 +160,7 @@ fn a_reference_of_another_scenario_is_refused_naming_the_file() {
 
 #[test]
 fn example1_rise_converges_in_real_time_with_5_percent_loss() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _machine = machine_alone();
     assert!(
         Command::new("iptables").arg("--version").output().is_ok_and(|o| o.status.success()),
         "iptables is needed (apt-get install iptables; .ci/run does)"
@@ -185,7 +186,7 @@ fn example1_rise_converges_in_real_time_with_5_percent_loss() {
 /// 0.45-1.1 ms even with both cores busy), and the run still converges.
 #[test]
 fn example1_rise_converges_in_real_time_with_2_ms_delay_and_jitter() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _machine = machine_alone();
     let dir = temp_dir("realtime-delay");
     let sc = scenario(&dir, 4.0);
     let out = dir.join("run");
@@ -213,7 +214,7 @@ fn example1_rise_converges_in_real_time_with_2_ms_delay_and_jitter() {
 
 #[test]
 fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _machine = machine_alone();
     let dir = temp_dir("realtime-kill");
     // Killed and not restarted: named in the log, the summary and the exit code.
     let sc = scenario(&dir, 3.0);
@@ -260,7 +261,7 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
 /// `--timeout` (2 s here), exit code 1, saying the coordinator fell silent; none waits forever.
 #[test]
 fn players_end_when_the_coordinator_is_killed_in_real_time() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _machine = machine_alone();
     let dir = temp_dir("realtime-coordinator-killed");
     let sc = scenario(&dir, 20.0);
     let out = dir.join("run");
@@ -287,7 +288,7 @@ fn players_end_when_the_coordinator_is_killed_in_real_time() {
 
 #[test]
 fn realtime_parameter_overrides_are_what_the_run_does() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _machine = machine_alone();
     let dir = temp_dir("realtime-params");
     let sc = scenario(&dir, 1.5);
     let out = dir.join("run");
@@ -324,7 +325,7 @@ fn realtime_parameter_overrides_are_what_the_run_does() {
 /// with the inputs held, 1.5 s open loop near x*).
 #[test]
 fn a_suspended_coordinator_blames_no_player_in_real_time() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _machine = machine_alone();
     let dir = temp_dir("realtime-coordinator-stopped");
     let sc = scenario(&dir, 8.0);
     let out = dir.join("run");

@@ -4,7 +4,7 @@
 use std::process::Command;
 
 use nash_agent::scenario::{Scenario, ScenarioError};
-use nash_tests::{binary, scenario_text, with_field};
+use nash_tests::{binary, machine_shared, scenario_text, with_field};
 
 fn base() -> String {
     scenario_text("example1_rise")
@@ -140,6 +140,7 @@ fn unknown_field_and_bad_yaml_name_the_place() {
 
 #[test]
 fn binary_refuses_a_bad_file_with_its_name_and_no_panic() {
+    let _machine = machine_shared();
     let dir = std::env::temp_dir().join(format!("nash-bad-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("disconnected.yaml");
@@ -280,6 +281,7 @@ fn a_cost_whose_derivatives_explode_is_refused() {
 
 #[test]
 fn a_diverging_run_fails_and_says_where_in_process() {
+    let _machine = machine_shared();
     let dir = std::env::temp_dir().join(format!("nash-diverge-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -319,6 +321,7 @@ fn a_diverging_run_fails_and_says_where_in_process() {
 
 #[test]
 fn bad_output_directory_and_player_number_fail_before_the_run() {
+    let _machine = machine_shared();
     let dir = std::env::temp_dir().join(format!("nash-badout-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("a_file");

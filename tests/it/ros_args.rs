@@ -5,12 +5,14 @@
 //! in-process run of the scenario with that β. The real-time parameters (`realtime.*`): a bad
 //! value, or `--rate` contradicting `-p realtime.rate`, is exit code 2 naming it; in lockstep
 //! they do not exist, and an override of one is ignored with a warning that says so. (That
-//! overrides change what a real-time run does: `tests/realtime.rs`.)
+//! overrides change what a real-time run does: `tests/it/realtime.rs`.)
 
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use nash_tests::{binary, in_process_reference, shortened, temp_dir, wait_child, with_field, DistributedRun};
+use nash_tests::{
+    binary, in_process_reference, machine_shared, shortened, temp_dir, wait_child, with_field, DistributedRun,
+};
 
 fn run(bin: &str, args: &[&str]) -> (Option<i32>, String) {
     let out =
@@ -20,6 +22,7 @@ fn run(bin: &str, args: &[&str]) -> (Option<i32>, String) {
 
 #[test]
 fn bad_ros_arguments_are_exit_2_naming_them() {
+    let _machine = machine_shared();
     let dir = temp_dir("ros-args-bad");
     let bad_yaml = dir.join("bad.yaml");
     std::fs::write(&bad_yaml, "/**:\n  ros__parameters:\n    timeout: [1, x]\n").unwrap();
@@ -61,6 +64,7 @@ fn bad_ros_arguments_are_exit_2_naming_them() {
 
 #[test]
 fn bad_realtime_parameters_are_exit_2_naming_them() {
+    let _machine = machine_shared();
     let dir = temp_dir("ros-args-realtime-bad");
     let file = dir.join("rate.yaml");
     std::fs::write(&file, "/nash/player_1:\n  ros__parameters:\n    realtime:\n      rate: 200000.0\n").unwrap();
@@ -129,6 +133,7 @@ fn bad_realtime_parameters_are_exit_2_naming_them() {
 
 #[test]
 fn realtime_parameters_do_not_exist_in_lockstep_and_an_override_says_so() {
+    let _machine = machine_shared();
     // Nobody to join: each process ends at its 0.5 s startup timeout (exit 1), having started
     // with the override ignored and a warning naming it.
     let dir = temp_dir("ros-args-realtime-lockstep");
@@ -156,6 +161,7 @@ fn realtime_parameters_do_not_exist_in_lockstep_and_an_override_says_so() {
 
 #[test]
 fn a_params_file_override_changes_what_the_coordinator_does() {
+    let _machine = machine_shared();
     // No players: the coordinator waits for its startup_timeout, 60 s by default; the file says 1 s.
     let dir = temp_dir("ros-args-startup");
     let params = dir.join("coordinator.yaml");
@@ -186,6 +192,7 @@ fn a_params_file_override_changes_what_the_coordinator_does() {
 
 #[test]
 fn ros_args_blocks_remaps_and_a_gain_override_reproduce_the_overridden_scenario() {
+    let _machine = machine_shared();
     let dir = temp_dir("ros-args-run");
     let scenario = shortened("example1_rise", 1.0, &dir);
     // The reference: the same scenario with β = 20 in the file.

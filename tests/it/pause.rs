@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use nash_tests::{in_process_reference, shortened, temp_dir, wait_child, DistributedRun};
+use nash_tests::{in_process_reference, machine_shared, shortened, temp_dir, wait_child, DistributedRun};
 
 fn signal(pid: u32, sig: &str) {
     let _ = std::process::Command::new("kill").args([sig, &pid.to_string()]).status();
@@ -77,18 +77,21 @@ fn paused_run(tag: &str, domain: u16, horizon: f64, pause: Duration, gap: Durati
 
 #[test]
 fn short_pauses_of_every_process_keep_the_run_bit_equal() {
+    let _machine = machine_shared();
     let n = paused_run("pause-short", 36, 2.5, Duration::from_millis(300), Duration::from_millis(150));
     assert!(n >= 20, "only {n} pauses happened during the run");
 }
 
 #[test]
 fn two_second_pauses_of_every_process_keep_the_run_bit_equal() {
+    let _machine = machine_shared();
     let n = paused_run("pause-long", 37, 1.0, Duration::from_secs(2), Duration::from_millis(150));
     assert!(n >= 6, "only {n} pauses happened during the run");
 }
 
 #[test]
 fn a_pause_longer_than_the_timeout_blames_the_paused_process() {
+    let _machine = machine_shared();
     let dir = temp_dir("pause-over");
     let scenario = shortened("example1_rise", 20.0, &dir);
     // A player paused 4 s against a 2 s timeout: the coordinator names it.

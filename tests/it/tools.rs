@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-use nash_tests::{binary, root, shortened, temp_dir, DistributedRun};
+use nash_tests::{binary, machine_shared, root, shortened, temp_dir, DistributedRun};
 
 fn assert_figures(dir: &Path) {
     for stem in ["actions", "ne_error", "observer_error", "paths"] {
@@ -36,6 +36,7 @@ fn assert_figures(dir: &Path) {
 
 #[test]
 fn the_start_up_of_a_whole_run_has_its_own_panel() {
+    let _machine = machine_shared();
     let dir = temp_dir("fig-startup");
     let out = dir.join("out");
     let st = Command::new(binary("nash_coordinator"))
@@ -58,6 +59,7 @@ fn the_start_up_of_a_whole_run_has_its_own_panel() {
 
 #[test]
 fn an_in_process_run_writes_figures() {
+    let _machine = machine_shared();
     let dir = temp_dir("fig-inproc");
     let scenario = shortened("example2_pi_loss", 3.0, &dir);
     let out = dir.join("out");
@@ -74,6 +76,7 @@ fn an_in_process_run_writes_figures() {
 
 #[test]
 fn a_distributed_run_writes_figures() {
+    let _machine = machine_shared();
     let dir = temp_dir("fig-dist");
     let scenario = shortened("example1_rise", 0.5, &dir);
     let out = dir.join("out");
@@ -85,6 +88,7 @@ fn a_distributed_run_writes_figures() {
 
 #[test]
 fn the_report_lists_the_eight_cases_with_numbers_from_the_runs() {
+    let _machine = machine_shared();
     let dir = temp_dir("report");
     let out = dir.join("report");
     let st = Command::new(binary("nash_report"))
@@ -128,6 +132,7 @@ fn the_report_lists_the_eight_cases_with_numbers_from_the_runs() {
 
 #[test]
 fn a_two_point_sweep_writes_its_table_and_figure() {
+    let _machine = machine_shared();
     let dir = temp_dir("sweep");
     let scenario = shortened("example1_pi", 10.0, &dir);
     let out = dir.join("sweep");
@@ -158,6 +163,7 @@ fn a_two_point_sweep_writes_its_table_and_figure() {
 
 #[test]
 fn a_sweep_keeps_a_diverging_point_as_a_failed_row_and_goes_on() {
+    let _machine = machine_shared();
     let dir = temp_dir("sweep-diverge");
     let text = nash_tests::with_field(
         &nash_tests::with_field(&nash_tests::scenario_text("example1_pi"), "method", "euler"),
@@ -203,6 +209,7 @@ fn a_sweep_keeps_a_diverging_point_as_a_failed_row_and_goes_on() {
 
 #[test]
 fn sweep_refuses_bad_arguments_clearly() {
+    let _machine = machine_shared();
     let s = root().join("launch_scripts/scenarios/example1_pi.yaml");
     let cases: [(&[&str], &str); 5] = [
         (&["--param", "strategy.sigmaa=1,2"], "unknown field `sigmaa`"),
@@ -226,6 +233,7 @@ fn sweep_refuses_bad_arguments_clearly() {
 
 #[test]
 fn the_paper_cases_run_by_name_from_any_directory() {
+    let _machine = machine_shared();
     let dir = temp_dir("by-name");
     let out = Command::new(binary("nash_coordinator"))
         .current_dir(&dir)
@@ -248,6 +256,7 @@ fn the_paper_cases_run_by_name_from_any_directory() {
 
 #[test]
 fn nash_netem_refuses_bad_arguments_naming_them() {
+    let _machine = machine_shared();
     for (args, names) in [
         (vec!["--jitter-ms", "1"], "--delay-ms is required"),
         (vec!["--delay-ms", "five"], "--delay-ms: `five`"),
