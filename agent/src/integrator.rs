@@ -7,7 +7,25 @@
 //! operations wherever it runs, a lockstep distributed run reproduces the in-process run bit for
 //! bit.
 
-use crate::scenario::Method;
+use serde::{Deserialize, Serialize};
+
+/// The integrator of the closed loop (fixed step): explicit Euler or classical RK4. A scenario
+/// names it in `integration.method` (`euler`, `rk4`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    Euler,
+    Rk4,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Euler => "euler",
+            Method::Rk4 => "rk4",
+        }
+    }
+}
 
 /// Advances one block of the state through the stages of explicit Euler or classical RK4.
 #[derive(Debug, Clone)]

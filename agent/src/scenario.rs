@@ -20,6 +20,10 @@ use crate::game::Cost;
 use crate::graph::Graph;
 use crate::program::Program;
 
+/// The integrator's method, as `integration.method` names it; defined with the integrator
+/// (others still import it from here).
+pub use crate::integrator::Method;
+
 /// What is wrong with a scenario file.
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
@@ -206,23 +210,6 @@ impl ObserverKind {
             ObserverKind::Pi => "pi",
             ObserverKind::Rise => "rise",
             ObserverKind::Gradient => "gradient",
-        }
-    }
-}
-
-/// The integrator of the closed loop (fixed step).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Method {
-    Euler,
-    Rk4,
-}
-
-impl Method {
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Euler => "euler",
-            Method::Rk4 => "rk4",
         }
     }
 }
