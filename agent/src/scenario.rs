@@ -580,10 +580,12 @@ struct Validator<'a> {
 }
 
 impl Validator<'_> {
+    /// The error for `field` of this file.
     fn err(&self, field: impl Into<String>, message: impl Into<String>) -> ScenarioError {
         ScenarioError::Invalid { file: self.file.to_string(), field: field.into(), message: message.into() }
     }
 
+    /// A 1-based player number, zero-based, if it is one of the N players.
     fn player(&self, field: &str, p: i64, n: usize) -> Result<usize, ScenarioError> {
         if p < 1 || p as usize > n {
             return Err(self.err(field, format!("player {p} is out of range (players are 1..={n})")));
@@ -591,6 +593,7 @@ impl Validator<'_> {
         Ok(p as usize - 1)
     }
 
+    /// `v`, if it is a finite number.
     fn finite(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
         if !v.is_finite() {
             return Err(self.err(field, format!("{v} is not a finite number")));
@@ -598,6 +601,7 @@ impl Validator<'_> {
         Ok(v)
     }
 
+    /// `v`, if it is a positive finite number.
     fn positive(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
         if !(v > 0.0 && v.is_finite()) {
             return Err(self.err(field, format!("must be a positive number, got {v}")));
@@ -605,6 +609,7 @@ impl Validator<'_> {
         Ok(v)
     }
 
+    /// A gain the observer needs: present and positive.
     fn required(&self, field: &str, v: Option<f64>) -> Result<f64, ScenarioError> {
         match v {
             None => {
@@ -614,6 +619,7 @@ impl Validator<'_> {
         }
     }
 
+    /// A value per player (`field`): one for all, or a list of N; each positive.
     fn per_player(&self, field: &str, v: Option<&PerPlayer>, n: usize) -> Result<Vec<f64>, ScenarioError> {
         let values = match v {
             None => return Err(self.err(field, format!("missing; the observer needs it, as one value or one per player (documented defaults: {DEFAULT_GAINS})"))),
@@ -632,19 +638,66 @@ impl Validator<'_> {
         Ok(values)
     }
 
+    /// A formula over the actions (and t when `with_time`).
     fn formula(&self, field: &str, src: &str, n: usize, dim: usize, with_time: bool) -> Result<Expr, ScenarioError> {
         expr::parse(src, &|name| resolve_variable(n, dim, with_time, name))
             .map_err(|e| self.err(field, format!("formula `{src}`: {e}")))
     }
 
+    /// The whole scenario, part by part in the order of the file's fields, so that of several
+    /// problems the first in that order is the one reported.
     fn scenario(&self, raw: RawScenario, hash: String) -> Result<Scenario, ScenarioError> {
-        if raw.players < 2 {
-            return Err(self.err("players", format!("must be at least 2, got {}", raw.players)));
+        let (n, dim) = self.size(raw.players, raw.dim)?;
+        self.initial_action(&raw.initial_action, n, dim)?;
+        let initial_estimates =
+            self.initial_estimates(raw.initial_estimates.as_deref(), &raw.initial_action, n, dim)?;
+        let costs = self.costs(&raw.costs, n, dim)?;
+        let graph = self.graph(&raw.graph, n)?;
+        let plant = self.plant(&raw.plant, n, dim)?;
+        let st = &raw.strategy;
+        let theta = self.required("strategy.theta", st.theta)?;
+        let theta_bar = self.theta_bar(st.theta_bar.as_deref(), n)?;
+        let gains = self.gains(st, n)?;
+        let schedule = self.schedule(&raw.communication, &graph, n)?;
+        let integration = self.integration(&raw.integration, n, dim)?;
+        let realtime = self.realtime(&raw.realtime, n)?;
+        Ok(Scenario {
+            name: raw.name.clone().unwrap_or_else(|| {
+                Path::new(self.file)
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "scenario".into())
+            }),
+            file: None,
+            hash,
+            players: n,
+            dim,
+            initial_action: raw.initial_action.clone(),
+            initial_estimates,
+            costs,
+            graph,
+            plant,
+            observer: st.observer,
+            theta,
+            theta_bar,
+            gains,
+            schedule,
+            integration,
+            self_estimate: raw.self_estimate,
+            realtime,
+        })
+    }
+
+    /// N and n (`players`, `dim`), and whether a run of that size fits: every player estimates
+    /// every action (N·N·n numbers), and the equilibrium solver's Jacobian is dense ((N·n)²).
+    fn size(&self, players: i64, dim: i64) -> Result<(usize, usize), ScenarioError> {
+        if players < 2 {
+            return Err(self.err("players", format!("must be at least 2, got {players}")));
         }
-        if raw.dim < 1 {
-            return Err(self.err("dim", format!("must be at least 1, got {}", raw.dim)));
+        if dim < 1 {
+            return Err(self.err("dim", format!("must be at least 1, got {dim}")));
         }
-        let (n, dim) = (raw.players as usize, raw.dim as usize);
+        let (n, dim) = (players as usize, dim as usize);
         // Every player estimates every action: the state is N·N·n numbers.
         if n > 1000 || dim > 100 || n * n * dim > 20_000_000 {
             return Err(self.err("players", format!("{n} players of dimension {dim} is too large (at most 1000 players, and N·N·n ≤ 2e7: each player estimates all N·n actions)")));
@@ -657,71 +710,95 @@ impl Validator<'_> {
                 format!("{n} players of dimension {dim} need a {} equilibrium Jacobian ((N·n)² numbers), more than the {} a run may use", bytes(jacobian), bytes(MEMORY_LIMIT)),
             ));
         }
-        let nd = n * dim;
+        Ok((n, dim))
+    }
 
-        if raw.initial_action.len() != nd {
+    /// x(0) (`initial_action`): N·n finite numbers.
+    fn initial_action(&self, x0: &[f64], n: usize, dim: usize) -> Result<(), ScenarioError> {
+        let nd = n * dim;
+        if x0.len() != nd {
             return Err(self.err(
                 "initial_action",
-                format!("has {} values, expected players × dim = {n} × {dim} = {nd}", raw.initial_action.len()),
+                format!("has {} values, expected players × dim = {n} × {dim} = {nd}", x0.len()),
             ));
         }
-        for (c, &v) in raw.initial_action.iter().enumerate() {
+        for (c, &v) in x0.iter().enumerate() {
             self.finite(&format!("initial_action[{c}]"), v)?;
         }
-        let initial_estimates = match &raw.initial_estimates {
-            None => (0..n)
+        Ok(())
+    }
+
+    /// y_ij(0) (`initial_estimates`): a row of N·n finite numbers per player; absent, 0 for
+    /// j != i and x_i(0) for j = i.
+    fn initial_estimates(
+        &self,
+        rows: Option<&[Vec<f64>]>,
+        x0: &[f64],
+        n: usize,
+        dim: usize,
+    ) -> Result<Vec<Vec<f64>>, ScenarioError> {
+        let nd = n * dim;
+        let Some(rows) = rows else {
+            return Ok((0..n)
                 .map(|i| {
                     let mut y = vec![0.0; nd];
-                    y[i * dim..(i + 1) * dim].copy_from_slice(&raw.initial_action[i * dim..(i + 1) * dim]);
+                    y[i * dim..(i + 1) * dim].copy_from_slice(&x0[i * dim..(i + 1) * dim]);
                     y
                 })
-                .collect(),
-            Some(rows) => {
-                if rows.len() != n {
-                    return Err(self
-                        .err("initial_estimates", format!("has {} rows, expected one per player ({n})", rows.len())));
-                }
-                for (i, r) in rows.iter().enumerate() {
-                    if r.len() != nd {
-                        return Err(self
-                            .err(format!("initial_estimates[{i}]"), format!("has {} values, expected {nd}", r.len())));
-                    }
-                    for (c, &v) in r.iter().enumerate() {
-                        self.finite(&format!("initial_estimates[{i}][{c}]"), v)?;
-                    }
-                }
-                rows.clone()
+                .collect());
+        };
+        if rows.len() != n {
+            return Err(
+                self.err("initial_estimates", format!("has {} rows, expected one per player ({n})", rows.len()))
+            );
+        }
+        for (i, r) in rows.iter().enumerate() {
+            if r.len() != nd {
+                return Err(
+                    self.err(format!("initial_estimates[{i}]"), format!("has {} values, expected {nd}", r.len()))
+                );
+            }
+            for (c, &v) in r.iter().enumerate() {
+                self.finite(&format!("initial_estimates[{i}][{c}]"), v)?;
+            }
+        }
+        Ok(rows.to_vec())
+    }
+
+    /// The players' costs f_i (`costs`): one per player.
+    fn costs(&self, raw: &[RawCost], n: usize, dim: usize) -> Result<Vec<Cost>, ScenarioError> {
+        if raw.len() != n {
+            return Err(self.err("costs", format!("has {} entries, expected one per player ({n})", raw.len())));
+        }
+        raw.iter().enumerate().map(|(i, rc)| self.cost(i, rc, n, dim)).collect()
+    }
+
+    /// Player i's cost (`costs[i]`): exactly one of a formula over the actions and the
+    /// connectivity game of eq16.
+    fn cost(&self, i: usize, rc: &RawCost, n: usize, dim: usize) -> Result<Cost, ScenarioError> {
+        let (field, e, src) = match (&rc.formula, &rc.connectivity) {
+            (Some(_), Some(_)) | (None, None) => {
+                return Err(self.err(format!("costs[{i}]"), "give exactly one of `formula` and `connectivity`"));
+            }
+            (Some(src), None) => {
+                let field = format!("costs[{i}].formula");
+                let e = self.formula(&field, src, n, dim, false)?;
+                (field, e, src.clone())
+            }
+            (None, Some(c)) => {
+                let field = format!("costs[{i}].connectivity");
+                let e = self.connectivity(&field, c, i, n, dim)?;
+                (field, e, format!("connectivity game (eq16) of player {}", i + 1))
             }
         };
+        Cost::new(i, dim, n, src, e).map_err(|m| self.err(&field, m))
+    }
 
-        // Costs.
-        if raw.costs.len() != n {
-            return Err(self.err("costs", format!("has {} entries, expected one per player ({n})", raw.costs.len())));
-        }
-        let mut costs = Vec::with_capacity(n);
-        for (i, rc) in raw.costs.iter().enumerate() {
-            let (field, e, src) = match (&rc.formula, &rc.connectivity) {
-                (Some(_), Some(_)) | (None, None) => {
-                    return Err(self.err(format!("costs[{i}]"), "give exactly one of `formula` and `connectivity`"));
-                }
-                (Some(src), None) => {
-                    let field = format!("costs[{i}].formula");
-                    let e = self.formula(&field, src, n, dim, false)?;
-                    (field, e, src.clone())
-                }
-                (None, Some(c)) => {
-                    let field = format!("costs[{i}].connectivity");
-                    let e = self.connectivity(&field, c, i, n, dim)?;
-                    (field, e, format!("connectivity game (eq16) of player {}", i + 1))
-                }
-            };
-            let cost = Cost::new(i, dim, n, src, e).map_err(|m| self.err(&field, m))?;
-            costs.push(cost);
-        }
-
-        // Graph (Assumption 3).
+    /// The communication graph (`graph.edges`, Assumption 3): edges between two different
+    /// players, with positive weights a_ij, that connect every player.
+    fn graph(&self, raw: &RawGraph, n: usize) -> Result<Graph, ScenarioError> {
         let mut edges = Vec::new();
-        for (e, re) in raw.graph.edges.iter().enumerate() {
+        for (e, re) in raw.edges.iter().enumerate() {
             let field = format!("graph.edges[{e}]");
             let (pair, a) = match re {
                 RawEdge::Pair(p) => (*p, 1.0),
@@ -739,76 +816,79 @@ impl Validator<'_> {
         if let Some(missing) = graph.unreachable_from_first() {
             return Err(self.err("graph.edges", format!("the communication graph is not connected (Assumption 3): player {} cannot be reached from player 1", missing + 1)));
         }
+        Ok(graph)
+    }
 
-        // Plant.
-        let plant_formulas =
-            |field: &str, v: &Option<Vec<String>>| -> Result<(Vec<Expr>, Vec<String>), ScenarioError> {
-                let Some(v) = v else { return Ok((vec![Expr::c(0.0); nd], vec!["0".into(); nd])) };
-                if v.len() != nd {
-                    return Err(self.err(
-                        field,
-                        format!(
-                            "has {} formulas, expected one per coordinate ({nd}: x11, x12, ..., player-major)",
-                            v.len()
-                        ),
-                    ));
-                }
-                let mut exprs = Vec::with_capacity(nd);
-                for (c, src) in v.iter().enumerate() {
-                    exprs.push(self.formula(&format!("{field}[{c}]"), src, n, dim, true)?);
-                }
-                Ok((exprs, v.clone()))
-            };
-        let (unmodeled, unmodeled_src) = plant_formulas("plant.unmodeled", &raw.plant.unmodeled)?;
-        let (disturbance, disturbance_src) = plant_formulas("plant.disturbance", &raw.plant.disturbance)?;
+    /// The plant's unmodeled terms g_i(x) and disturbances d_i(t) (`plant`), compiled together.
+    fn plant(&self, raw: &RawPlant, n: usize, dim: usize) -> Result<PlantSpec, ScenarioError> {
+        let (unmodeled, unmodeled_src) = self.plant_formulas("plant.unmodeled", raw.unmodeled.as_deref(), n, dim)?;
+        let (disturbance, disturbance_src) =
+            self.plant_formulas("plant.disturbance", raw.disturbance.as_deref(), n, dim)?;
         // Variables: x (N·n), then t.
-        let terms = Program::compile(&unmodeled.iter().chain(&disturbance).collect::<Vec<_>>(), Some(nd));
-        let plant = PlantSpec { terms, unmodeled_src, disturbance_src };
+        let terms = Program::compile(&unmodeled.iter().chain(&disturbance).collect::<Vec<_>>(), Some(n * dim));
+        Ok(PlantSpec { terms, unmodeled_src, disturbance_src })
+    }
 
-        // Strategy.
-        let st = &raw.strategy;
-        let theta = self.required("strategy.theta", st.theta)?;
-        let theta_bar = match &st.theta_bar {
-            None => vec![vec![1.0; n]; n],
-            Some(rows) => {
-                if rows.len() != n || rows.iter().any(|r| r.len() != n) {
-                    return Err(
-                        self.err("strategy.theta_bar", format!("must be an N×N matrix ({n}×{n}), one row per player"))
-                    );
-                }
-                for (i, r) in rows.iter().enumerate() {
-                    for (j, &v) in r.iter().enumerate() {
-                        self.positive(&format!("strategy.theta_bar[{i}][{j}]"), v)?;
-                    }
-                }
-                rows.clone()
+    /// One of the plant's lists (`field`): a formula over x and t per coordinate; absent, zero.
+    fn plant_formulas(
+        &self,
+        field: &str,
+        v: Option<&[String]>,
+        n: usize,
+        dim: usize,
+    ) -> Result<(Vec<Expr>, Vec<String>), ScenarioError> {
+        let nd = n * dim;
+        let Some(v) = v else { return Ok((vec![Expr::c(0.0); nd], vec!["0".into(); nd])) };
+        if v.len() != nd {
+            return Err(self.err(
+                field,
+                format!("has {} formulas, expected one per coordinate ({nd}: x11, x12, ..., player-major)", v.len()),
+            ));
+        }
+        let mut exprs = Vec::with_capacity(nd);
+        for (c, src) in v.iter().enumerate() {
+            exprs.push(self.formula(&format!("{field}[{c}]"), src, n, dim, true)?);
+        }
+        Ok((exprs, v.to_vec()))
+    }
+
+    /// θ̄_ij (`strategy.theta_bar`): an N×N matrix of positive numbers; absent, all 1.
+    fn theta_bar(&self, rows: Option<&[Vec<f64>]>, n: usize) -> Result<Vec<Vec<f64>>, ScenarioError> {
+        let Some(rows) = rows else { return Ok(vec![vec![1.0; n]; n]) };
+        if rows.len() != n || rows.iter().any(|r| r.len() != n) {
+            return Err(self.err("strategy.theta_bar", format!("must be an N×N matrix ({n}×{n}), one row per player")));
+        }
+        for (i, r) in rows.iter().enumerate() {
+            for (j, &v) in r.iter().enumerate() {
+                self.positive(&format!("strategy.theta_bar[{i}][{j}]"), v)?;
             }
-        };
-        let refuse = |names: &[(&str, bool)], kind: &str| -> Result<(), ScenarioError> {
-            for (name, present) in names {
-                if *present {
-                    return Err(self.err(format!("strategy.{name}"), format!("is not a gain of the `{kind}` observer")));
-                }
-            }
-            Ok(())
-        };
-        let gains: Vec<ObserverGains> = match st.observer {
+        }
+        Ok(rows.to_vec())
+    }
+
+    /// Each player's observer gains (`strategy`): every gain of the chosen observer, positive,
+    /// and none of another's.
+    fn gains(&self, st: &RawStrategy, n: usize) -> Result<Vec<ObserverGains>, ScenarioError> {
+        Ok(match st.observer {
             ObserverKind::Pi => {
-                refuse(&[("ks", st.ks.is_some()), ("c", st.c.is_some()), ("beta", st.beta.is_some())], "pi")?;
+                self.refuse(&[("ks", st.ks.is_some()), ("c", st.c.is_some()), ("beta", st.beta.is_some())], "pi")?;
                 let sigma = self.required("strategy.sigma", st.sigma)?;
                 let k1 = self.per_player("strategy.k1", st.k1.as_ref(), n)?;
                 let k2 = self.per_player("strategy.k2", st.k2.as_ref(), n)?;
                 (0..n).map(|i| ObserverGains::Pi { sigma, k1: k1[i], k2: k2[i] }).collect()
             }
             ObserverKind::Rise => {
-                refuse(&[("sigma", st.sigma.is_some()), ("k1", st.k1.is_some()), ("k2", st.k2.is_some())], "rise")?;
+                self.refuse(
+                    &[("sigma", st.sigma.is_some()), ("k1", st.k1.is_some()), ("k2", st.k2.is_some())],
+                    "rise",
+                )?;
                 let ks = self.per_player("strategy.ks", st.ks.as_ref(), n)?;
                 let c = self.per_player("strategy.c", st.c.as_ref(), n)?;
                 let beta = self.per_player("strategy.beta", st.beta.as_ref(), n)?;
                 (0..n).map(|i| ObserverGains::Rise { ks: ks[i], c: c[i], beta: beta[i] }).collect()
             }
             ObserverKind::Gradient => {
-                refuse(
+                self.refuse(
                     &[
                         ("sigma", st.sigma.is_some()),
                         ("k1", st.k1.is_some()),
@@ -821,11 +901,25 @@ impl Validator<'_> {
                 )?;
                 vec![ObserverGains::Gradient; n]
             }
-        };
+        })
+    }
 
-        // Communication schedule.
+    /// Refuses the first of `names` (a gain, and whether the file gives it) that is given: it is
+    /// not a gain of the `kind` observer.
+    fn refuse(&self, names: &[(&str, bool)], kind: &str) -> Result<(), ScenarioError> {
+        for (name, present) in names {
+            if *present {
+                return Err(self.err(format!("strategy.{name}"), format!("is not a gain of the `{kind}` observer")));
+            }
+        }
+        Ok(())
+    }
+
+    /// The outage schedule (`communication.outages`): windows from < t < to of finite times,
+    /// each for every link or for links of the graph.
+    fn schedule(&self, raw: &RawCommunication, graph: &Graph, n: usize) -> Result<Schedule, ScenarioError> {
         let mut outages = Vec::new();
-        for (k, o) in raw.communication.outages.iter().enumerate() {
+        for (k, o) in raw.outages.iter().enumerate() {
             let field = format!("communication.outages[{k}]");
             self.finite(&format!("{field}.from"), o.from)?;
             self.finite(&format!("{field}.to"), o.to)?;
@@ -834,27 +928,37 @@ impl Validator<'_> {
             }
             let links = match &o.links {
                 None => None,
-                Some(ls) => {
-                    let mut v = Vec::new();
-                    for (l, p) in ls.iter().enumerate() {
-                        let f = format!("{field}.links[{l}]");
-                        let i = self.player(&f, p[0], n)?;
-                        let j = self.player(&f, p[1], n)?;
-                        if graph.weight(i, j) == 0.0 {
-                            return Err(
-                                self.err(&f, format!("players {} and {} are not linked in the graph", i + 1, j + 1))
-                            );
-                        }
-                        v.push((i, j));
-                    }
-                    Some(v)
-                }
+                Some(ls) => Some(self.outage_links(&field, ls, graph, n)?),
             };
             outages.push(Outage { from: o.from, to: o.to, links });
         }
+        Ok(Schedule { outages })
+    }
 
-        // Integration.
-        let it = &raw.integration;
+    /// The links an outage (`field`) takes down: pairs of players linked in the graph.
+    fn outage_links(
+        &self,
+        field: &str,
+        links: &[[i64; 2]],
+        graph: &Graph,
+        n: usize,
+    ) -> Result<Vec<(usize, usize)>, ScenarioError> {
+        let mut v = Vec::new();
+        for (l, p) in links.iter().enumerate() {
+            let f = format!("{field}.links[{l}]");
+            let i = self.player(&f, p[0], n)?;
+            let j = self.player(&f, p[1], n)?;
+            if graph.weight(i, j) == 0.0 {
+                return Err(self.err(&f, format!("players {} and {} are not linked in the graph", i + 1, j + 1)));
+            }
+            v.push((i, j));
+        }
+        Ok(v)
+    }
+
+    /// The integrator (`integration`): a horizon and an output interval that are whole numbers
+    /// of steps dt, and a record of the run that fits in [`MEMORY_LIMIT`].
+    fn integration(&self, it: &RawIntegration, n: usize, dim: usize) -> Result<Integration, ScenarioError> {
         let dt = self.positive("integration.dt", it.dt)?;
         let horizon = self.positive("integration.horizon", it.horizon)?;
         let steps_f = (horizon / dt).round();
@@ -892,8 +996,12 @@ impl Validator<'_> {
                 ),
             ));
         }
+        Ok(Integration { method: it.method, dt, horizon, steps, output_stride: stride_f as u64, period })
+    }
 
-        let rt = &raw.realtime;
+    /// The settings of a real-time run (`realtime`): timer and measurement rates within
+    /// [`RATES`], a positive staleness limit and hold time; absent, the defaults.
+    fn realtime(&self, rt: &RawRealtime, n: usize) -> Result<Realtime, ScenarioError> {
         let rate = match &rt.rate {
             None => vec![DEFAULT_RATE; n],
             Some(_) => self.per_player("realtime.rate", rt.rate.as_ref(), n)?,
@@ -915,33 +1023,7 @@ impl Validator<'_> {
         }
         let staleness = self.positive("realtime.staleness", rt.staleness.unwrap_or(DEFAULT_STALENESS))?;
         let hold = self.positive("realtime.hold", rt.hold.unwrap_or(DEFAULT_HOLD))?;
-        let realtime = Realtime { rate, measurement_rate, staleness, hold };
-
-        Ok(Scenario {
-            name: raw.name.clone().unwrap_or_else(|| {
-                Path::new(self.file)
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| "scenario".into())
-            }),
-            file: None,
-            hash,
-            players: n,
-            dim,
-            initial_action: raw.initial_action.clone(),
-            initial_estimates,
-            costs,
-            graph,
-            plant,
-            observer: st.observer,
-            theta,
-            theta_bar,
-            gains,
-            schedule: Schedule { outages },
-            integration: Integration { method: it.method, dt, horizon, steps, output_stride: stride_f as u64, period },
-            self_estimate: raw.self_estimate,
-            realtime,
-        })
+        Ok(Realtime { rate, measurement_rate, staleness, hold })
     }
 
     /// Builds the eq16 cost x_iᵀ r_ii x_i + x_iᵀ r_i + b_i + Σ_j c_ij ||x_i - x_j||² as a formula.
