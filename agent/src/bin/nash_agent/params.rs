@@ -45,7 +45,8 @@ pub fn declare_realtime(t: &mut ParameterTable, rate: f64, staleness: f64) {
     );
 }
 
-/// The parameters of player `spec` before overrides.
+/// The parameters of player `spec` before overrides: who it is, its observer and gains, its
+/// consensus, its integrator, how it waits, and `use_sim_time`, in that order.
 pub fn declare(
     spec: &PlayerSpec,
     scenario: &str,
@@ -55,13 +56,28 @@ pub fn declare(
     run_id: Option<&str>,
 ) -> ParameterTable {
     let mut t = ParameterTable::default();
-    let d = |t: &mut ParameterTable, x: Declaration| t.declare(x);
-    d(
-        &mut t,
+    declare_identity(&mut t, spec, scenario, hash);
+    declare_observer(&mut t, spec.gains);
+    declare_consensus(&mut t, spec);
+    declare_integration(&mut t, spec);
+    declare_waits(&mut t, timeout, startup_timeout, run_id);
+    t.declare(
+        Declaration::new(
+            "use_sim_time",
+            Value::Bool(false),
+            "accepted as by every ROS 2 node; a player keeps no ROS clock (simulated time arrives in each measurement), so it changes nothing",
+        )
+        .settable(),
+    );
+    t
+}
+
+/// Who the player is: `player`, `scenario` and `scenario_hash`, fixed.
+fn declare_identity(t: &mut ParameterTable, spec: &PlayerSpec, scenario: &str, hash: &str) {
+    t.declare(
         Declaration::new("player", Value::Integer(spec.index as i64 + 1), "this node's player i (1-based)").fixed(),
     );
-    d(
-        &mut t,
+    t.declare(
         Declaration::new(
             "scenario",
             Value::String(scenario.into()),
@@ -69,8 +85,7 @@ pub fn declare(
         )
         .fixed(),
     );
-    d(
-        &mut t,
+    t.declare(
         Declaration::new(
             "scenario_hash",
             Value::String(hash.into()),
@@ -78,7 +93,11 @@ pub fn declare(
         )
         .fixed(),
     );
-    let (observer, gains): (&str, Vec<(&str, f64, &str)>) = match spec.gains {
+}
+
+/// The observer's name and its gains: (name, value, description) each.
+fn observer_gains(gains: ObserverGains) -> (&'static str, Vec<(&'static str, f64, &'static str)>) {
+    match gains {
         ObserverGains::Pi { sigma, k1, k2 } => (
             "pi",
             vec![
@@ -92,9 +111,13 @@ pub fn declare(
             vec![("ks", ks, "k_i^s of the RISE observer (eq12)"), ("c", c, "c_i (eq12)"), ("beta", beta, "β_i (eq12)")],
         ),
         ObserverGains::Gradient => ("gradient", vec![]),
-    };
-    d(
-        &mut t,
+    }
+}
+
+/// The observer (`observer`, fixed) and its gains (`gains.*`, overridable at start).
+fn declare_observer(t: &mut ParameterTable, gains: ObserverGains) {
+    let (observer, gains) = observer_gains(gains);
+    t.declare(
         Declaration::new(
             "observer",
             Value::String(observer.into()),
@@ -103,15 +126,17 @@ pub fn declare(
         .fixed(),
     );
     for (name, v, what) in gains {
-        d(
-            &mut t,
+        t.declare(
             Declaration::new(&format!("gains.{name}"), Value::Double(v), what)
                 .range(Range::Double { from: 0.0, to: 1e12 })
                 .constraints("overridable at start only"),
         );
     }
-    d(
-        &mut t,
+}
+
+/// The consensus estimator's θ_ij (`theta`, overridable at start) and the graph (`neighbours`).
+fn declare_consensus(t: &mut ParameterTable, spec: &PlayerSpec) {
+    t.declare(
         Declaration::new(
             "theta",
             Value::DoubleArray(spec.theta.clone()),
@@ -119,8 +144,7 @@ pub fn declare(
         )
         .constraints("N positive values; overridable at start only"),
     );
-    d(
-        &mut t,
+    t.declare(
         Declaration::new(
             "neighbours",
             Value::IntegerArray(spec.neighbours.iter().map(|&(k, _)| k as i64 + 1).collect()),
@@ -128,8 +152,11 @@ pub fn declare(
         )
         .fixed(),
     );
-    d(
-        &mut t,
+}
+
+/// The integrator: `integration.dt` and `integration.method`, fixed.
+fn declare_integration(t: &mut ParameterTable, spec: &PlayerSpec) {
+    t.declare(
         Declaration::new(
             "integration.dt",
             Value::Double(spec.dt),
@@ -137,8 +164,7 @@ pub fn declare(
         )
         .fixed(),
     );
-    d(
-        &mut t,
+    t.declare(
         Declaration::new(
             "integration.method",
             Value::String(spec.method.name().into()),
@@ -146,8 +172,11 @@ pub fn declare(
         )
         .fixed(),
     );
-    d(
-        &mut t,
+}
+
+/// How the player waits: `timeout` (settable), `startup_timeout` and `run_id`.
+fn declare_waits(t: &mut ParameterTable, timeout: f64, startup_timeout: f64, run_id: Option<&str>) {
+    t.declare(
         Declaration::new(
             "timeout",
             Value::Double(timeout),
@@ -156,8 +185,7 @@ pub fn declare(
         .settable()
         .range(SECONDS),
     );
-    d(
-        &mut t,
+    t.declare(
         Declaration::new(
             "startup_timeout",
             Value::Double(startup_timeout),
@@ -165,24 +193,11 @@ pub fn declare(
         )
         .range(SECONDS),
     );
-    d(
-        &mut t,
-        Declaration::new(
-            "run_id",
-            Value::String(run_id.unwrap_or("").into()),
-            "join only the run with this id (empty: the coordinator's run of this scenario)",
-        ),
-    );
-    d(
-        &mut t,
-        Declaration::new(
-            "use_sim_time",
-            Value::Bool(false),
-            "accepted as by every ROS 2 node; a player keeps no ROS clock (simulated time arrives in each measurement), so it changes nothing",
-        )
-        .settable(),
-    );
-    t
+    t.declare(Declaration::new(
+        "run_id",
+        Value::String(run_id.unwrap_or("").into()),
+        "join only the run with this id (empty: the coordinator's run of this scenario)",
+    ));
 }
 
 /// Puts the (overridden) gains and θ back into the spec.
