@@ -13,8 +13,10 @@ mod realtime_node;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context as _, Result};
+use anyhow::{bail, Context as _, Result};
 use clap::Parser;
+
+use nash_agent::Scenario;
 
 #[derive(Debug, Parser)]
 #[command(name = "nash_agent", version, about = "One player of a distributed robust Nash equilibrium seeking run (a ROS 2 node)", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
@@ -96,23 +98,26 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("nash_agent: error: {e:#}");
-            ExitCode::FAILURE
+            if e.is::<Usage>() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }
 
 /// A bad command line (options, ROS arguments, parameter overrides): exit code 2.
-fn usage(message: String) -> Result<ExitCode> {
-    eprintln!("nash_agent: error: {message}");
-    Ok(ExitCode::from(2))
-}
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct Usage(String);
 
 fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
     if cli.player.0.len() > 1 && ros.renames_every_node() {
-        return usage(format!(
+        bail!(Usage(format!(
             "--ros-args -r __node:= names one node, but --player hosts {} players (each is its own node player_<i>; use -r player_<i>:__node:=NAME)",
             cli.player.0.len()
-        ));
+        )));
     }
     // The nodes' names follow from the command line alone; logging needs them (their logger names).
     let node_args: Vec<nash_ros::NodeArgs> = cli
@@ -124,30 +129,8 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
     let loggers: Vec<String> = node_args.iter().map(|n| nash_ros::rosout::logger_name(&n.fqn())).collect();
     let rosout = nash_ros::init_logging(&ros, &loggers);
 
-    let scenario = nash_agent::Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
-    if let Some(&p) = cli.player.0.iter().find(|&&p| p < 1 || p > scenario.players) {
-        return usage(format!(
-            "--player {p}: out of range (the scenario {} has players 1..={})",
-            cli.scenario.display(),
-            scenario.players
-        ));
-    }
-    for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {
-        // At most a year: beyond, instants overflow.
-        if !(v > 0.0 && v <= 3.2e7) {
-            anyhow::bail!("{name}: must be a positive number of seconds, at most 3.2e7 (a year), got {v}");
-        }
-    }
-    if let Some(r) = cli.rate {
-        let rates = nash_agent::scenario::RATES;
-        if !rates.contains(&r) || cli.mode != Mode::Realtime {
-            return usage(format!(
-                "--rate {r}: a timer rate of {} to {} Hz, with --mode realtime",
-                rates.start(),
-                rates.end()
-            ));
-        }
-    }
+    let scenario = Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
+    check_options(&cli, &scenario)?;
     let domain = nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?;
     let network = nash_msgs::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?;
     // The real-time parameters exist in real-time runs only; an override of one in lockstep says so.
@@ -155,44 +138,13 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
         Mode::Lockstep => &[nash_agent::scenario::REALTIME_PARAMETERS],
         Mode::Realtime => &[],
     };
-
-    let mut hosted = Vec::with_capacity(node_args.len());
-    for (&p, args) in cli.player.0.iter().zip(node_args) {
-        let fqn = args.fqn();
-        let names = nash_msgs::Names::new(&args.namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?;
-        let mut spec = scenario.player_spec(p - 1);
-        let mut table = params::declare(
-            &spec,
-            &cli.scenario.display().to_string(),
-            &scenario.hash,
-            cli.timeout,
-            cli.startup_timeout,
-            cli.run_id.as_deref(),
-        );
-        if cli.mode == Mode::Realtime {
-            let rate = cli.rate.unwrap_or(scenario.realtime.rate[p - 1]);
-            params::declare_realtime(&mut table, rate, scenario.realtime.staleness);
-        }
-        match table.apply_overrides(&fqn, &ros.overrides) {
-            Err(e) => return usage(e.to_string()),
-            Ok(unused) => nash_ros::warn_unused(&fqn, &unused, elsewhere),
-        }
-        // `-p realtime.rate` is the ROS way, `--rate` a shorthand for its starting value: two
-        // different values would leave one silently unused, so they are an error naming both.
-        if let Some(r) = cli.rate.filter(|&r| table.double("realtime.rate") != r) {
-            let key = ros.overrides.for_node(&fqn).into_iter().find(|(n, _, _)| n == "realtime.rate").map(|x| x.2);
-            return usage(format!(
-                "node {fqn}: --rate {r} and the override realtime.rate:={:?} (from `{}`) disagree; give one of them",
-                table.double("realtime.rate"),
-                key.unwrap_or_default()
-            ));
-        }
-        if let Err(e) = params::apply_to_spec(&table, &mut spec) {
-            return usage(format!("node {fqn}: {e}"));
-        }
-        let (timeout, startup_timeout, run_id) = params::waits(&table);
-        hosted.push(node::Hosted { spec, args, names, table, timeout, startup_timeout, run_id });
-    }
+    let hosted = cli
+        .player
+        .0
+        .iter()
+        .zip(node_args)
+        .map(|(&p, args)| host(&cli, &ros, &scenario, p, args, elsewhere))
+        .collect::<Result<Vec<_>>>()?;
     let hash = scenario.hash.clone();
     // From here on each player uses only its own spec (and, in real time, its parameters).
     drop(scenario);
@@ -205,4 +157,80 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
         Mode::Realtime => rt.block_on(realtime_node::run(config))?,
     };
     Ok(outcome)
+}
+
+/// Checks the options against the scenario before any node is made: the hosted players are
+/// its players, the timeouts are in range, and `--rate` is a timer rate for a real-time run.
+fn check_options(cli: &Cli, scenario: &Scenario) -> Result<()> {
+    if let Some(&p) = cli.player.0.iter().find(|&&p| p < 1 || p > scenario.players) {
+        bail!(Usage(format!(
+            "--player {p}: out of range (the scenario {} has players 1..={})",
+            cli.scenario.display(),
+            scenario.players
+        )));
+    }
+    for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {
+        // At most a year: beyond, instants overflow.
+        if !(v > 0.0 && v <= 3.2e7) {
+            bail!("{name}: must be a positive number of seconds, at most 3.2e7 (a year), got {v}");
+        }
+    }
+    if let Some(r) = cli.rate {
+        let rates = nash_agent::scenario::RATES;
+        if !rates.contains(&r) || cli.mode != Mode::Realtime {
+            bail!(Usage(format!(
+                "--rate {r}: a timer rate of {} to {} Hz, with --mode realtime",
+                rates.start(),
+                rates.end()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Player `p` as its node will run it: its parameters, declared from the scenario and the
+/// options, with the overrides that reach node `args` applied (an unused one is warned about,
+/// unless it is one of `elsewhere`), and its spec with the gains and θ they set.
+fn host(
+    cli: &Cli,
+    ros: &nash_ros::RosArgs,
+    scenario: &Scenario,
+    p: usize,
+    args: nash_ros::NodeArgs,
+    elsewhere: &[(&str, &str)],
+) -> Result<node::Hosted> {
+    let fqn = args.fqn();
+    let names = nash_msgs::Names::new(&args.namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?;
+    let mut spec = scenario.player_spec(p - 1);
+    let mut table = params::declare(
+        &spec,
+        &cli.scenario.display().to_string(),
+        &scenario.hash,
+        cli.timeout,
+        cli.startup_timeout,
+        cli.run_id.as_deref(),
+    );
+    if cli.mode == Mode::Realtime {
+        let rate = cli.rate.unwrap_or(scenario.realtime.rate[p - 1]);
+        params::declare_realtime(&mut table, rate, scenario.realtime.staleness);
+    }
+    match table.apply_overrides(&fqn, &ros.overrides) {
+        Err(e) => bail!(Usage(e.to_string())),
+        Ok(unused) => nash_ros::warn_unused(&fqn, &unused, elsewhere),
+    }
+    // `-p realtime.rate` is the ROS way, `--rate` a shorthand for its starting value: two
+    // different values would leave one silently unused, so they are an error naming both.
+    if let Some(r) = cli.rate.filter(|&r| table.double("realtime.rate") != r) {
+        let key = ros.overrides.for_node(&fqn).into_iter().find(|(n, _, _)| n == "realtime.rate").map(|x| x.2);
+        bail!(Usage(format!(
+            "node {fqn}: --rate {r} and the override realtime.rate:={:?} (from `{}`) disagree; give one of them",
+            table.double("realtime.rate"),
+            key.unwrap_or_default()
+        )));
+    }
+    if let Err(e) = params::apply_to_spec(&table, &mut spec) {
+        bail!(Usage(format!("node {fqn}: {e}")));
+    }
+    let (timeout, startup_timeout, run_id) = params::waits(&table);
+    Ok(node::Hosted { spec, args, names, table, timeout, startup_timeout, run_id })
 }
