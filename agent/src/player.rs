@@ -181,14 +181,23 @@ pub struct PiObserver {
     pub k2_bar: f64,
 }
 
+/// An extended state observer of player i: the derivatives of its two states x̂_i and ẑ_i, per
+/// coordinate, given u_i and the measured x_i.
+pub trait ExtendedStateObserver {
+    /// (dx̂_i/dt, dẑ_i/dt) at u_i = `u`, x_i = `x`, x̂_i = `x_hat`, ẑ_i = `z_hat`.
+    fn derivative(&self, u: f64, x: f64, x_hat: f64, z_hat: f64) -> (f64, f64);
+}
+
 impl PiObserver {
     pub fn new(sigma: f64, k1: f64, k2: f64) -> PiObserver {
         PiObserver { k1_bar: sigma * k1, k2_bar: sigma * sigma * k2 }
     }
+}
 
+impl ExtendedStateObserver for PiObserver {
     /// eq9, lines 2-3: dx̂_i/dt = u_i + ẑ_i + k̄_i1 (x_i - x̂_i), dẑ_i/dt = k̄_i2 (x_i - x̂_i).
     #[inline]
-    pub fn derivative(&self, u: f64, x: f64, x_hat: f64, z_hat: f64) -> (f64, f64) {
+    fn derivative(&self, u: f64, x: f64, x_hat: f64, z_hat: f64) -> (f64, f64) {
         let e = x - x_hat;
         (u + z_hat + self.k1_bar * e, self.k2_bar * e)
     }
@@ -202,11 +211,11 @@ pub struct RiseObserver {
     pub beta: f64,
 }
 
-impl RiseObserver {
+impl ExtendedStateObserver for RiseObserver {
     /// eq12, lines 2-3: dx̂_i/dt = u_i + ẑ_i + (k_i^s + c_i)(x_i - x̂_i),
     /// dẑ_i/dt = k_i^s c_i (x_i - x̂_i) + β_i sgn(x_i - x̂_i), with sgn(0) = 0.
     #[inline]
-    pub fn derivative(&self, u: f64, x: f64, x_hat: f64, z_hat: f64) -> (f64, f64) {
+    fn derivative(&self, u: f64, x: f64, x_hat: f64, z_hat: f64) -> (f64, f64) {
         let e = x - x_hat;
         (u + z_hat + (self.ks + self.c) * e, self.ks * self.c * e + self.beta * sgn(e))
     }
@@ -223,7 +232,7 @@ enum Observer {
 /// the n coordinates: `observer` = (x̂_i, ẑ_i) followed by their derivatives' slots in `rates`.
 #[inline]
 fn observe(
-    derivative: impl Fn(f64, f64, f64, f64) -> (f64, f64),
+    eso: &impl ExtendedStateObserver,
     x_i: &[f64],
     gradient: &[f64],
     observer: &[f64],
@@ -237,7 +246,7 @@ fn observe(
         let (xh, zh) = (x_hat[a], z_hat[a]);
         let u = control_law(gradient[a], zh);
         (control.u[a], control.z_hat[a]) = (u, zh);
-        (dx_hat[a], dz_hat[a]) = derivative(u, x_i[a], xh, zh);
+        (dx_hat[a], dz_hat[a]) = eso.derivative(u, x_i[a], xh, zh);
     }
 }
 
@@ -407,22 +416,8 @@ impl Player {
                     (*u, *zh) = (control_law(g, 0.0), 0.0);
                 }
             }
-            Observer::Pi(o) => observe(
-                |u, x, xh, zh| o.derivative(u, x, xh, zh),
-                x_i,
-                gradient,
-                &state[nd..],
-                &mut derivative[nd..],
-                control,
-            ),
-            Observer::Rise(o) => observe(
-                |u, x, xh, zh| o.derivative(u, x, xh, zh),
-                x_i,
-                gradient,
-                &state[nd..],
-                &mut derivative[nd..],
-                control,
-            ),
+            Observer::Pi(o) => observe(&o, x_i, gradient, &state[nd..], &mut derivative[nd..], control),
+            Observer::Rise(o) => observe(&o, x_i, gradient, &state[nd..], &mut derivative[nd..], control),
         }
         Ok(())
     }
