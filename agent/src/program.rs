@@ -124,17 +124,13 @@ pub struct Registers {
     slow_for: Option<u64>,
 }
 
+/// A [`Program`] being compiled: the program so far (without its outputs, set at the end), and
+/// what compiling it needs besides.
 struct Builder {
-    init: Vec<f64>,
-    slow: Vec<Instr>,
-    fast: Vec<Instr>,
-    slow_loads: Vec<(u32, u32)>,
-    fast_loads: Vec<(u32, u32)>,
+    program: Program,
     /// Whether each register depends on a fast input.
     is_fast: Vec<bool>,
     seen: HashMap<Key, u32>,
-    slow_input: Option<usize>,
-    vars_needed: usize,
 }
 
 impl Builder {
@@ -142,14 +138,14 @@ impl Builder {
         if let Some(&r) = self.seen.get(&key) {
             return r;
         }
-        let r = self.init.len() as u32;
-        self.init.push(value);
+        let r = self.program.init.len() as u32;
+        self.program.init.push(value);
         self.is_fast.push(fast);
         if let Some(instr) = make(r) {
             if fast {
-                self.fast.push(instr);
+                self.program.fast.push(instr);
             } else {
-                self.slow.push(instr);
+                self.program.slow.push(instr);
             }
         }
         self.seen.insert(key, r);
@@ -160,13 +156,13 @@ impl Builder {
         match e {
             Expr::Const(c) => self.register(Key::Const(c.to_bits()), false, |_| None, *c),
             Expr::Var(v) => {
-                self.vars_needed = self.vars_needed.max(v + 1);
-                let fast = self.slow_input != Some(*v);
+                self.program.vars_needed = self.program.vars_needed.max(v + 1);
+                let fast = self.program.slow_input != Some(*v);
                 if let Some(&r) = self.seen.get(&Key::Var(*v)) {
                     return r;
                 }
                 let r = self.register(Key::Var(*v), fast, |_| None, 0.0);
-                if fast { &mut self.fast_loads } else { &mut self.slow_loads }.push((r, *v as u32));
+                if fast { &mut self.program.fast_loads } else { &mut self.program.slow_loads }.push((r, *v as u32));
                 r
             }
             Expr::Neg(a) => {
@@ -213,28 +209,19 @@ impl Program {
     /// Compiles `formulas` together. `slow_input`, if given, is the variable whose value changes
     /// least often (t for the plant): what depends only on it is recomputed only when it changes.
     pub fn compile(formulas: &[&Expr], slow_input: Option<usize>) -> Program {
-        let mut b = Builder {
+        let program = Program {
             init: Vec::new(),
             slow: Vec::new(),
             fast: Vec::new(),
             slow_loads: Vec::new(),
             fast_loads: Vec::new(),
-            is_fast: Vec::new(),
-            seen: HashMap::new(),
+            outputs: Vec::new(),
             slow_input,
             vars_needed: 0,
         };
+        let mut b = Builder { program, is_fast: Vec::new(), seen: HashMap::new() };
         let outputs = formulas.iter().map(|f| b.node(f)).collect();
-        let p = Program {
-            init: b.init,
-            slow: b.slow,
-            fast: b.fast,
-            slow_loads: b.slow_loads,
-            fast_loads: b.fast_loads,
-            outputs,
-            slow_input,
-            vars_needed: b.vars_needed,
-        };
+        let p = Program { outputs, ..b.program };
         // What `run`'s unchecked indexing relies on, checked once.
         assert!(p.valid(), "program refers to a register it did not allocate");
         p
