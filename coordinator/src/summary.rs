@@ -1,12 +1,16 @@
 //! `summary.json`, typed: [`Summary`], the metrics of a run's records ([`Recorder::summary`]),
 //! and the parts that the run that made them adds: message counts, the pacing of a lockstep run
 //! ([`Pacing`]), the real-time part ([`RealtimeSummary`]) and the comparison with the lockstep
-//! reference ([`Comparison`]). Also what a person reads of it ([`Summary::human`]).
+//! reference ([`Comparison`]). Also what a person reads of it ([`Summary::human`]), and the file
+//! read back ([`Summary::read`]): every number as written (JSON has no NaN or infinity: those
+//! are written as null, and read back as NaN).
 //!
 //! Above [`crate::record`] only: the machines and the reference fill these types in; this module
 //! knows none of them.
 
-use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Deserializer, Serialize};
 
 use nash_agent::realtime::AgeHistogram;
 use nash_agent::scenario::Scenario;
@@ -14,7 +18,7 @@ use nash_agent::scenario::Scenario;
 use crate::record::{grid_time, Recorder};
 
 /// `summary.json`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Summary {
     pub scenario: String,
     pub scenario_file: Option<String>,
@@ -25,17 +29,25 @@ pub struct Summary {
     pub players: usize,
     pub dim: usize,
     pub integrator: String,
+    #[serde(deserialize_with = "number")]
     pub dt: f64,
+    #[serde(deserialize_with = "number")]
     pub horizon: f64,
     pub steps: u64,
     pub steps_completed: u64,
     pub self_estimate: String,
+    #[serde(deserialize_with = "numbers")]
     pub nash_equilibrium: Vec<f64>,
+    #[serde(deserialize_with = "number")]
     pub nash_residual: f64,
+    #[serde(deserialize_with = "number")]
     pub monotonicity: f64,
     pub strongly_monotone: bool,
+    #[serde(deserialize_with = "numbers")]
     pub final_action: Vec<f64>,
+    #[serde(deserialize_with = "number")]
     pub ne_error_final: f64,
+    #[serde(deserialize_with = "number")]
     pub ne_error_max_last_10pct: f64,
     /// The largest ||x - x*|| over the last period of the disturbances (`integration.period`);
     /// null without a period, or for a run shorter than one period.
@@ -45,10 +57,15 @@ pub struct Summary {
     /// multiple of dt, written with dt's decimals); null if it ends above.
     pub time_to_0_05: Option<f64>,
     pub time_to_0_01: Option<f64>,
+    #[serde(deserialize_with = "number")]
     pub observer_error_final: f64,
+    #[serde(deserialize_with = "number")]
     pub observer_error_max_last_10pct: f64,
+    #[serde(deserialize_with = "number")]
     pub consensus_error_final: f64,
+    #[serde(deserialize_with = "number")]
     pub wall_seconds: f64,
+    #[serde(deserialize_with = "number")]
     pub steps_per_second: f64,
     pub messages: Option<MessageCounts>,
     /// Lockstep rounds (distributed runs).
@@ -70,7 +87,41 @@ pub struct Summary {
     pub failure: Option<String>,
 }
 
+/// Why a `summary.json` could not be read: the file, and what is wrong with it.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {problem}", path.display())]
+pub struct SummaryError {
+    pub path: PathBuf,
+    pub problem: SummaryProblem,
+}
+
+/// What is wrong with a `summary.json`.
+#[derive(Debug, thiserror::Error)]
+pub enum SummaryProblem {
+    #[error("cannot read it: {0}")]
+    Read(std::io::Error),
+    #[error("not a run's summary (JSON): {0}")]
+    Json(serde_json::Error),
+}
+
+/// A number that may have been written as null (NaN or an infinity), as NaN.
+fn number<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// Numbers, each of which may have been written as null, with NaN for those.
+fn numbers<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    Ok(Vec::<Option<f64>>::deserialize(d)?.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+}
+
 impl Summary {
+    /// Reads a `summary.json` that a run wrote (any kind: in process, distributed, real time, failed).
+    pub fn read(path: &Path) -> Result<Summary, SummaryError> {
+        let err = |problem| SummaryError { path: path.to_path_buf(), problem };
+        let text = std::fs::read_to_string(path).map_err(|e| err(SummaryProblem::Read(e)))?;
+        serde_json::from_str(&text).map_err(|e| err(SummaryProblem::Json(e)))
+    }
+
     /// A few lines a person can read.
     pub fn human(&self) -> String {
         let fmt_t = |t: Option<f64>| t.map_or("never".to_string(), |t| format!("{t:.3} s"));
@@ -139,7 +190,7 @@ impl Summary {
 }
 
 /// Message counts of a distributed run.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct MessageCounts {
     pub sent: u64,
     pub received: u64,
@@ -147,12 +198,14 @@ pub struct MessageCounts {
 }
 
 /// Pacing against the wall clock (`--real-time-factor`).
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Pacing {
+    #[serde(deserialize_with = "number")]
     pub requested: f64,
     /// Steps that began later than one step's wall time after their due time.
     pub overruns: u64,
     /// The largest delay of a step behind its due time [s].
+    #[serde(deserialize_with = "number")]
     pub max_lag_seconds: f64,
     /// The machine's own: has it warned that it cannot keep the pace (not in `summary.json`).
     #[serde(skip)]
@@ -160,10 +213,11 @@ pub struct Pacing {
 }
 
 /// A player's silence longer than the hold time.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Silence {
     pub player: usize,
     /// Plant time when its control input was set to zero [s].
+    #[serde(deserialize_with = "number")]
     pub zeroed_at: f64,
     /// Plant time when it was heard again [s] (None: not before the end).
     pub back_at: Option<f64>,
@@ -171,19 +225,22 @@ pub struct Silence {
 
 /// A stretch in which this (the plant's) process did not run: stopped (SIGSTOP, a debugger) or
 /// starved. Nobody is blamed for it; the plant ran on with the inputs held, as an actuator does.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Suspension {
     /// Plant time when the process stopped running [s].
+    #[serde(deserialize_with = "number")]
     pub at: f64,
+    #[serde(deserialize_with = "number")]
     pub seconds: f64,
 }
 
 /// p50, p99 and max of the ages of one topic class [s].
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AgeStats {
     pub count: u64,
     pub p50: Option<f64>,
     pub p99: Option<f64>,
+    #[serde(deserialize_with = "number")]
     pub max: f64,
 }
 
@@ -194,12 +251,14 @@ impl AgeStats {
 }
 
 /// One player's counters, summed over its processes (a restarted player is two).
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct PlayerStats {
     pub player: usize,
     /// The timer rate [Hz] and staleness limit [s] of its latest report (they can be set while
     /// it runs; the scenario's before any report).
+    #[serde(deserialize_with = "number")]
     pub rate: f64,
+    #[serde(deserialize_with = "number")]
     pub staleness: f64,
     pub ticks: u64,
     pub timer_overruns: u64,
@@ -208,12 +267,15 @@ pub struct PlayerStats {
 }
 
 /// The `realtime` part of `summary.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RealtimeSummary {
+    #[serde(deserialize_with = "number")]
     pub measurement_rate: f64,
     /// The scenario's staleness limit [s] (each player's own, which it may override, is in `players`).
+    #[serde(deserialize_with = "number")]
     pub staleness: f64,
     /// The hold time at the end [s] (it can be set while the run goes).
+    #[serde(deserialize_with = "number")]
     pub hold: f64,
     /// Message ages (receiver's clock minus sender's stamp) per topic class: measurements and
     /// neighbours' estimates as the players used them at their ticks, control inputs as the
@@ -230,14 +292,17 @@ pub struct RealtimeSummary {
 }
 
 /// `summary.json`'s `reference`: the reference's metrics beside the run's.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Comparison {
     pub source: String,
+    #[serde(deserialize_with = "number")]
     pub ne_error_final: f64,
+    #[serde(deserialize_with = "number")]
     pub ne_error_max_last_10pct: f64,
     pub time_to_0_05: Option<f64>,
     /// The real-time band over the reference band: the run's `ne_error_max_last_10pct` over the
     /// reference's.
+    #[serde(deserialize_with = "number")]
     pub band_ratio: f64,
     pub failure: Option<String>,
 }
@@ -329,5 +394,32 @@ impl Recorder {
             reference: None,
             failure: None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_summary_that_cannot_be_read_is_refused_naming_the_file() {
+        let dir = std::env::temp_dir().join(format!("nash-summary-read-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let sp = dir.join("summary.json");
+        let e = Summary::read(&sp).unwrap_err();
+        assert_eq!(e.path, sp);
+        assert!(matches!(e.problem, SummaryProblem::Read(_)));
+        assert!(e.to_string().starts_with(&format!("{}: cannot read it: ", sp.display())), "{e}");
+        for (text, says) in [("{\"scenario\": ", "EOF"), ("{\"scenario\": \"x\"}", "missing field")] {
+            std::fs::write(&sp, text).unwrap();
+            let e = Summary::read(&sp).unwrap_err();
+            assert!(matches!(e.problem, SummaryProblem::Json(_)));
+            let m = e.to_string();
+            assert!(
+                m.starts_with(&format!("{}: not a run's summary (JSON): ", sp.display())) && m.contains(says),
+                "{m}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -56,46 +56,32 @@ impl Reference {
     pub fn load(s: &Scenario, dir: &Path) -> Result<Reference, ReferenceError> {
         let sp = dir.join("summary.json");
         let err = |p: &Path, message: String| ReferenceError { file: p.display().to_string(), message };
-        let text = std::fs::read_to_string(&sp).map_err(|e| err(&sp, format!("cannot read it: {e}")))?;
-        let j: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| err(&sp, format!("not a run's summary (JSON): {e}")))?;
-        let hash = j["scenario_hash"].as_str().ok_or_else(|| err(&sp, "no `scenario_hash`".into()))?;
-        if hash != s.hash {
+        let summary = Summary::read(&sp).map_err(|e| err(&e.path, e.problem.to_string()))?;
+        if summary.scenario_hash != s.hash {
             return Err(err(
                 &sp,
                 format!(
-                    "a run of another scenario (`{}`, scenario_hash {hash}); this one is `{}` ({})",
-                    j["scenario"].as_str().unwrap_or("?"),
-                    s.name,
-                    s.hash
+                    "a run of another scenario (`{}`, scenario_hash {}); this one is `{}` ({})",
+                    summary.scenario, summary.scenario_hash, s.name, s.hash
                 ),
             ));
         }
-        let mode = j["mode"].as_str().unwrap_or("?");
-        if !matches!(mode, "in_process" | "distributed") {
-            return Err(err(&sp, format!("mode `{mode}`: a reference is a lockstep run (in_process or distributed)")));
+        if !matches!(summary.mode.as_str(), "in_process" | "distributed") {
+            return Err(err(
+                &sp,
+                format!("mode `{}`: a reference is a lockstep run (in_process or distributed)", summary.mode),
+            ));
         }
-        // Non-finite values are written as null.
-        let number = |key: &str| match j.get(key) {
-            None => Err(err(&sp, format!("no `{key}`"))),
-            Some(serde_json::Value::Null) => Ok(f64::NAN),
-            Some(v) => v.as_f64().ok_or_else(|| err(&sp, format!("`{key}` is not a number: {v}"))),
-        };
-        let (ne_error_final, ne_error_max_last_10pct) = (number("ne_error_final")?, number("ne_error_max_last_10pct")?);
-        let time_to_0_05 = match number("time_to_0_05")? {
-            t if t.is_nan() => None,
-            t => Some(t),
-        };
         let tp = dir.join("trajectory.csv");
         let csv = std::fs::read_to_string(&tp).map_err(|e| err(&tp, format!("cannot read it: {e}")))?;
         let samples = read_csv(s, &csv).map_err(|e| err(&tp, e))?;
         Ok(Reference {
             source: dir.display().to_string(),
             samples,
-            ne_error_final,
-            ne_error_max_last_10pct,
-            time_to_0_05,
-            failure: j["failure"].as_str().map(str::to_string),
+            ne_error_final: summary.ne_error_final,
+            ne_error_max_last_10pct: summary.ne_error_max_last_10pct,
+            time_to_0_05: summary.time_to_0_05,
+            failure: summary.failure,
         })
     }
 

@@ -209,4 +209,76 @@ pub(crate) mod tests {
         assert_eq!(summary.steps_completed, 1000);
         assert!(summary.human().contains("FAILED: player 1, player 2"), "{}", summary.human());
     }
+
+    /// A diverging lockstep run: example 1 (PI) with Euler steps of 0.1 s and σ = 1000.
+    fn diverging() -> (Scenario, NashEquilibrium) {
+        let text = include_str!("../../../launch_scripts/scenarios/example1_pi.yaml")
+            .replace("  method: rk4", "  method: euler")
+            .replace("  dt: 0.001", "  dt: 0.1")
+            .replace("  sigma: 200", "  sigma: 1000")
+            .replace("  output_every: 0.01", "  output_every: 0.1");
+        let s = Scenario::from_yaml(&text, "example1_pi diverging (test)").unwrap();
+        let nash =
+            nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs }.solve_nash(&s.initial_action).unwrap();
+        (s, nash)
+    }
+
+    #[test]
+    fn every_kind_of_summary_json_reads_back_as_written() {
+        let (s, nash) = scenario(0.5);
+        let (s1, nash1) = scenario(1.0);
+        let (s2, nash2) = scenario(2.0);
+        let (sd, nashd) = diverging();
+        let reference = Reference::in_process(&s, &nash);
+        let diverged = in_process::run(&sd, nashd.x.clone(), |_, _| {});
+        // What JSON cannot write (null), where a run can have it: a diverged state, a metric of no
+        // records, a band ratio of 0/0.
+        let mut unwritable = realtime(&s, &nash, &realtime_run(&s, &nash, f64::INFINITY), Some(&reference));
+        unwritable.final_action[3] = f64::INFINITY;
+        unwritable.nash_equilibrium[0] = f64::NAN;
+        unwritable.ne_error_final = f64::NEG_INFINITY;
+        unwritable.reference.as_mut().unwrap().band_ratio = f64::NAN;
+        unwritable.realtime.as_mut().unwrap().age_control.max = f64::INFINITY;
+        let kinds = [
+            ("in process", in_process::run_scenario(&s).unwrap().0),
+            ("in process, diverged", diverged.summary(&sd, &nashd)),
+            ("distributed, paced", distributed(&s, &nash, &distributed_run(&s, &nash))),
+            ("distributed, nobody joined", distributed(&s, &nash, &unjoined_run(&s, &nash))),
+            (
+                "real time, with its reference",
+                realtime(&s, &nash, &realtime_run(&s, &nash, f64::INFINITY), Some(&reference)),
+            ),
+            ("real time, players silent", realtime(&s1, &nash1, &realtime_run(&s1, &nash1, 0.1), None)),
+            ("real time, diverged", realtime(&s2, &nash2, &realtime_run(&s2, &nash2, 0.0), None)),
+            ("numbers JSON cannot write", unwritable),
+        ];
+        let dir = std::env::temp_dir().join(format!("nash-summaries-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (k, (kind, summary)) in kinds.iter().enumerate() {
+            // As the binary writes it.
+            let text = serde_json::to_string_pretty(summary).unwrap() + "\n";
+            let sp = dir.join(format!("summary{k}.json"));
+            std::fs::write(&sp, &text).unwrap();
+            let read = Summary::read(&sp).unwrap_or_else(|e| panic!("{kind}: {e}"));
+            assert_eq!(serde_json::to_string_pretty(&read).unwrap() + "\n", text, "{kind}");
+            assert_eq!(
+                (&read.mode, &read.failure, read.steps_completed),
+                (&summary.mode, &summary.failure, summary.steps_completed),
+                "{kind}"
+            );
+            assert_eq!(read.final_action.len(), summary.final_action.len(), "{kind}");
+            for (a, b) in read.final_action.iter().zip(&summary.final_action) {
+                assert!(a == b || (a.is_nan() && !b.is_finite()), "{kind}: {a} read for {b}");
+            }
+        }
+        // The failed kinds are what they say, and have what JSON cannot write.
+        assert!(kinds[1].1.failure.as_deref().unwrap().contains("diverged"), "{:?}", kinds[1].1.failure);
+        assert!(kinds[3].1.ne_error_final.is_nan() && kinds[3].1.consensus_error_final.is_nan());
+        let rt = &kinds[6].1;
+        assert!(rt.failure.as_deref().unwrap().contains("diverged"), "{:?}", rt.failure);
+        let read = Summary::read(&dir.join("summary7.json")).unwrap();
+        assert!(read.final_action[3].is_nan() && read.nash_equilibrium[0].is_nan() && read.ne_error_final.is_nan());
+        assert!(read.reference.unwrap().band_ratio.is_nan() && read.realtime.unwrap().age_control.max.is_nan());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
