@@ -146,7 +146,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
             progress.update(
                 t,
                 scenario.integration.horizon,
-                rounds / start.elapsed().as_secs_f64().max(1e-9),
+                progress::Rate::RoundsPerSecond(rounds / start.elapsed().as_secs_f64().max(1e-9)),
                 e,
                 scenario.players,
             );

@@ -188,7 +188,7 @@ pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outc
             cfg.progress.update(
                 ls.round().t,
                 m.horizon(),
-                m.rounds_per_second(last_progress),
+                crate::progress::Rate::RoundsPerSecond(m.rounds_per_second(last_progress)),
                 distance(ls.measured(), &ls.recorder.x_star),
                 np,
             );

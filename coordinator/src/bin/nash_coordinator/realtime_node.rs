@@ -22,6 +22,8 @@ use nash_coordinator::run::summarise;
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Clock, Control, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
 
+use crate::progress::Rate;
+
 /// The shared clock: seconds since the UNIX epoch.
 fn wall() -> f64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
@@ -103,6 +105,8 @@ async fn drive(
     let mut m = RealtimePlant::new(s, x_star, pcfg, wall());
     let mut timer = nash_ros::WallTimer::new().map_err(|e| anyhow!("the plant's timer (timerfd): {e}"))?;
     let (mut last_progress, mut interrupted) = (Instant::now(), false);
+    // When the machine was first seen running: the start of the plant's time.
+    let mut running_since: Option<Instant> = None;
     loop {
         while let Some(t) = m.poll_transmit() {
             let (topic, r) = match t {
@@ -119,10 +123,13 @@ async fn drive(
         if m.is_finished() {
             break;
         }
-        if m.is_running() && last_progress.elapsed() >= Duration::from_millis(200) {
-            last_progress = Instant::now();
-            let (t, e) = m.progress();
-            cfg.progress.update(t, m.horizon(), t / s.integration.dt, e, np);
+        if m.is_running() {
+            let since = *running_since.get_or_insert_with(Instant::now);
+            if last_progress.elapsed() >= Duration::from_millis(200) {
+                last_progress = Instant::now();
+                let (t, e) = m.progress();
+                cfg.progress.update(t, m.horizon(), Rate::real_time(t, since.elapsed()), e, np);
+            }
         }
         let deadline = m.poll_timeout().unwrap_or_else(|| wall() + 0.1);
         timer.set(deadline).map_err(|e| anyhow!("the plant's timer (timerfd): {e}"))?;
