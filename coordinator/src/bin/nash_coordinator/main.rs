@@ -4,11 +4,12 @@
 
 mod bag;
 mod node;
+mod outputs;
 mod params;
 mod progress;
 mod realtime_node;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -16,12 +17,14 @@ use anyhow::{Context, Result};
 use clap::Parser;
 
 use nash_agent::scenario::Scenario;
-use nash_agent::Game;
-use nash_coordinator::output::plot;
+use nash_agent::{Game, NashEquilibrium};
+use nash_coordinator::proto::lockstep::CoordinatorConfig;
 use nash_coordinator::run::reference::Reference;
 use nash_coordinator::run::summarise;
 use nash_coordinator::sim::in_process;
-use nash_coordinator::{Recorder, Summary};
+
+use outputs::Outputs;
+use realtime_node::ReferenceRun;
 
 #[derive(Debug, Parser)]
 #[command(name = "nash_coordinator", version, about = "Simulates the plant and drives a distributed robust Nash equilibrium seeking run", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
@@ -100,21 +103,54 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("nash_coordinator: error: {e:#}");
-            ExitCode::FAILURE
+            // A bad command line (options, ROS arguments, parameter overrides): exit code 2.
+            if e.is::<Usage>() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }
 
 /// A bad command line (options, ROS arguments, parameter overrides): exit code 2.
-fn usage(message: String) -> Result<ExitCode> {
-    eprintln!("nash_coordinator: error: {message}");
-    Ok(ExitCode::from(2))
-}
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct Usage(String);
 
 fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
     let node_args = ros.for_node(nash_msgs::DEFAULT_NAMESPACE, nash_msgs::Names::COORDINATOR_NODE);
     let rosout = nash_ros::init_logging(ros, &[nash_ros::rosout::logger_name(&node_args.fqn())]);
     let scenario = Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
+    let nash = solve(cli, &scenario)?;
+    if (cli.reference.is_some() || cli.no_reference) && (cli.mode != Mode::Realtime || cli.in_process) {
+        anyhow::bail!("--reference and --no-reference are for --mode realtime (a lockstep run is its own reference)");
+    }
+    // Read before the run: a reference that cannot be used ends it before it starts.
+    let reference = cli.reference.as_ref().map(|dir| Reference::load(&scenario, dir)).transpose()?;
+    let out = Outputs { dir: cli.out.clone(), plots: !cli.no_plots, quiet: cli.quiet };
+    out.check_dir()?;
+    if cli.in_process {
+        return run_in_process(cli, &scenario, &nash, &out);
+    }
+    check_distributed_options(cli)?;
+    let cfg = node_config(cli, ros, &scenario, node_args, rosout)?;
+    if cli.mode == Mode::Realtime {
+        if cli.real_time_factor.is_some() || cli.record.is_some() {
+            anyhow::bail!("--mode realtime runs on the wall clock and records no MCAP file: --real-time-factor and --record are for lockstep runs");
+        }
+        let reference = match reference {
+            Some(r) => ReferenceRun::Read(r),
+            None if cli.no_reference => ReferenceRun::None,
+            None => ReferenceRun::InProcessAfter,
+        };
+        return realtime_node::run(&out, &scenario, &nash, cfg, reference);
+    }
+    run_lockstep(&out, &scenario, &nash, cfg)
+}
+
+/// x* of the scenario's game, with a warning when Assumption 2 does not hold.
+fn solve(cli: &Cli, scenario: &Scenario) -> Result<NashEquilibrium> {
     let game = Game { players: scenario.players, dim: scenario.dim, costs: &scenario.costs };
     let nash = game
         .solve_nash(&scenario.initial_action)
@@ -126,40 +162,37 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
             nash.monotonicity
         );
     }
-    if (cli.reference.is_some() || cli.no_reference) && (cli.mode != Mode::Realtime || cli.in_process) {
-        anyhow::bail!("--reference and --no-reference are for --mode realtime (a lockstep run is its own reference)");
+    Ok(nash)
+}
+
+/// `--in-process`: every player in this process, in lockstep.
+fn run_in_process(cli: &Cli, scenario: &Scenario, nash: &NashEquilibrium, out: &Outputs) -> Result<ExitCode> {
+    if cli.mode == Mode::Realtime {
+        anyhow::bail!("--mode realtime is a distributed run; --in-process runs in lockstep");
     }
-    // Read before the run: a reference that cannot be used ends it before it starts.
-    let reference = cli.reference.as_ref().map(|dir| Reference::load(&scenario, dir)).transpose()?;
-    check_out_dir(&cli.out)?;
-    if cli.in_process {
-        if cli.mode == Mode::Realtime {
-            anyhow::bail!("--mode realtime is a distributed run; --in-process runs in lockstep");
-        }
-        if cli.record.is_some() {
-            anyhow::bail!("--record records the topics of a distributed run; an --in-process run has none");
-        }
-        let progress = progress::Progress::new(cli.quiet, cli.progress);
-        let start = std::time::Instant::now();
-        let finished = in_process::run(&scenario, nash.x.clone(), |t, e| {
-            let rounds = t / scenario.integration.dt * nash_agent::Stepper::stages(scenario.integration.method) as f64;
-            progress.update(
-                t,
-                scenario.integration.horizon,
-                progress::Rate::RoundsPerSecond(rounds / start.elapsed().as_secs_f64().max(1e-9)),
-                e,
-                scenario.players,
-            );
-        });
-        progress.finish();
-        let summary = finished.summary(&scenario, &nash);
-        write_outputs(cli, &scenario, &finished.lockstep.recorder, None, &summary)?;
-        if let Some(f) = &finished.failure {
-            eprintln!("nash_coordinator: error: {f}; wrote what the run had");
-            return Ok(ExitCode::FAILURE);
-        }
-        return Ok(ExitCode::SUCCESS);
+    if cli.record.is_some() {
+        anyhow::bail!("--record records the topics of a distributed run; an --in-process run has none");
     }
+    let progress = progress::Progress::new(cli.quiet, cli.progress);
+    let start = std::time::Instant::now();
+    let finished = in_process::run(scenario, nash.x.clone(), |t, e| {
+        let rounds = t / scenario.integration.dt * nash_agent::Stepper::stages(scenario.integration.method) as f64;
+        progress.update(
+            t,
+            scenario.integration.horizon,
+            progress::Rate::RoundsPerSecond(rounds / start.elapsed().as_secs_f64().max(1e-9)),
+            e,
+            scenario.players,
+        );
+    });
+    progress.finish();
+    let summary = finished.summary(scenario, nash);
+    out.write(scenario, &finished.lockstep.recorder, None, &summary)?;
+    Ok(outputs::exit_code(finished.failure.map(|f| f.to_string()).as_deref(), false))
+}
+
+/// The options of a distributed run, within their ranges.
+fn check_distributed_options(cli: &Cli) -> Result<()> {
     for (name, v) in [("--timeout", cli.timeout), ("--startup-timeout", cli.startup_timeout)] {
         // At most a year: beyond, instants overflow.
         if !(v > 0.0 && v <= 3.2e7) {
@@ -174,6 +207,18 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
     if cli.retransmit_ms > 3_600_000 {
         anyhow::bail!("--retransmit-ms: at most 3600000 (an hour), got {}", cli.retransmit_ms);
     }
+    Ok(())
+}
+
+/// The node's configuration: its parameters (declared from the command line, with the ROS
+/// arguments' overrides), the machine's settings read from them, and DDS's.
+fn node_config(
+    cli: &Cli,
+    ros: &nash_ros::RosArgs,
+    scenario: &Scenario,
+    node_args: nash_ros::NodeArgs,
+    rosout: nash_ros::Rosout,
+) -> Result<node::Config> {
     let fqn = node_args.fqn();
     let run_id = cli.run_id.clone().unwrap_or_else(fresh_run_id);
     let start = params::Start {
@@ -184,7 +229,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         retransmit_ms: cli.retransmit_ms.max(1),
         real_time_factor: cli.real_time_factor,
     };
-    let mut table = params::declare(&scenario, &start);
+    let mut table = params::declare(scenario, &start);
     // The real-time parameters exist in real-time runs only; an override of one in lockstep says so.
     let elsewhere: &[(&str, &str)] = match cli.mode {
         Mode::Realtime => {
@@ -193,19 +238,14 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         }
         Mode::Lockstep => &[nash_agent::scenario::REALTIME_PARAMETERS],
     };
-    match table.apply_overrides(&fqn, &ros.overrides) {
-        Err(e) => return usage(e.to_string()),
-        Ok(unused) => nash_ros::warn_unused(&fqn, &unused, elsewhere),
-    }
-    let mut protocol = nash_coordinator::proto::lockstep::CoordinatorConfig::new(table.string("run_id").to_string());
+    let unused = table.apply_overrides(&fqn, &ros.overrides).map_err(|e| Usage(e.to_string()))?;
+    nash_ros::warn_unused(&fqn, &unused, elsewhere);
+    let mut protocol = CoordinatorConfig::new(table.string("run_id").to_string());
     protocol.timeout = Duration::from_secs_f64(table.double("timeout"));
     protocol.startup_timeout = Duration::from_secs_f64(table.double("startup_timeout"));
     protocol.retransmit = Duration::from_millis(table.integer("retransmit_ms") as u64);
-    protocol.real_time_factor = match params::real_time_factor(&table) {
-        Ok(r) => r,
-        Err(e) => return usage(format!("node {fqn}: {e}")),
-    };
-    let cfg = node::Config {
+    protocol.real_time_factor = params::real_time_factor(&table).map_err(|e| Usage(format!("node {fqn}: {e}")))?;
+    Ok(node::Config {
         domain: nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?,
         network: nash_msgs::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?,
         names: nash_msgs::Names::new(&node_args.namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?,
@@ -215,103 +255,25 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
         protocol,
         progress: progress::Progress::new(cli.quiet, cli.progress),
         record: cli.record.clone(),
-    };
-    if cli.mode == Mode::Realtime {
-        if cli.real_time_factor.is_some() || cli.record.is_some() {
-            anyhow::bail!("--mode realtime runs on the wall clock and records no MCAP file: --real-time-factor and --record are for lockstep runs");
-        }
-        return realtime_node::run(cli, &scenario, &nash, cfg, reference);
-    }
+    })
+}
+
+/// A distributed lockstep run: the node, its outputs and its exit code.
+fn run_lockstep(out: &Outputs, scenario: &Scenario, nash: &NashEquilibrium, cfg: node::Config) -> Result<ExitCode> {
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
-    let outcome = rt.block_on(node::run(&scenario, nash.x.clone(), cfg))?;
+    let outcome = rt.block_on(node::run(scenario, nash.x.clone(), cfg))?;
     let run = &outcome.run;
-    let summary = summarise::distributed(&scenario, &nash, run);
-    write_outputs(cli, &scenario, &run.lockstep.recorder, None, &summary)?;
+    let summary = summarise::distributed(scenario, nash, run);
+    out.write(scenario, &run.lockstep.recorder, None, &summary)?;
     if let Some((path, n)) = &outcome.recording {
         println!("  recorded {n} messages to {}", path.display());
     }
-    match (&run.failure, run.interrupted) {
-        (None, _) => Ok(ExitCode::SUCCESS),
-        (Some(f), true) => {
-            eprintln!("nash_coordinator: {f}; wrote what the run had");
-            Ok(ExitCode::from(130))
-        }
-        (Some(f), false) => {
-            eprintln!("nash_coordinator: error: {f}; wrote what the run had");
-            Ok(ExitCode::FAILURE)
-        }
-    }
+    Ok(outputs::exit_code(run.failure.as_deref(), run.interrupted))
 }
 
 /// A run id that differs between runs: the time and the process id.
 fn fresh_run_id() -> String {
     let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros()).unwrap_or(0);
     format!("run-{:x}-{:x}", t, std::process::id())
-}
-
-/// Checks, before a run, that `--out` is (or can be made) a directory we can write in, so that a
-/// run is never lost at its end for want of a place to put it.
-fn check_out_dir(out: &Path) -> Result<()> {
-    if out.exists() && !out.is_dir() {
-        anyhow::bail!("--out {}: exists and is not a directory", out.display());
-    }
-    std::fs::create_dir_all(out)
-        .with_context(|| format!("--out {}: cannot create the output directory", out.display()))?;
-    let probe = out.join(format!(".nash-write-test-{}", std::process::id()));
-    std::fs::write(&probe, b"")
-        .with_context(|| format!("--out {}: cannot write in the output directory", out.display()))?;
-    let _ = std::fs::remove_file(&probe);
-    Ok(())
-}
-
-/// Writes `path` under a temporary name and renames it when complete: a reader sees the whole
-/// file or none (a full disk fails here, naming the file, and leaves no partial file behind).
-fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> std::io::Result<()>) -> Result<()> {
-    let tmp = path.with_extension(format!("partial.{}", path.extension().and_then(|e| e.to_str()).unwrap_or("tmp")));
-    let r = write(&tmp).and_then(|_| std::fs::File::open(&tmp)?.sync_all()).and_then(|_| std::fs::rename(&tmp, path));
-    if let Err(e) = r {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(anyhow::anyhow!("writing {}: {e}", path.display()));
-    }
-    Ok(())
-}
-
-/// Writes `trajectory.csv`, the figures (with a real-time run's lockstep `reference` beside it)
-/// and `summary.json`, last; prints the summary.
-fn write_outputs(
-    cli: &Cli,
-    scenario: &Scenario,
-    rec: &Recorder,
-    reference: Option<&Reference>,
-    summary: &Summary,
-) -> Result<()> {
-    let out: &Path = &cli.out;
-    std::fs::create_dir_all(out).with_context(|| format!("creating the output directory {}", out.display()))?;
-    let sp = out.join("summary.json");
-    // The summary is written last: until it is there, the outputs are not complete. A stale one
-    // from an earlier run goes first.
-    if sp.exists() {
-        std::fs::remove_file(&sp).with_context(|| format!("removing the earlier {}", sp.display()))?;
-    }
-    let tp = out.join("trajectory.csv");
-    write_atomically(&tp, |p| rec.write_csv(scenario, p))?;
-    let figures = if cli.no_plots {
-        Vec::new()
-    } else {
-        plot::write_figures(scenario, rec, reference.map(|r| r.samples.as_slice()), out)?
-    };
-    write_atomically(&sp, |p| {
-        std::fs::write(p, serde_json::to_string_pretty(summary).map_err(std::io::Error::other)? + "\n")
-    })?;
-    if cli.quiet {
-        println!("{}: ||x(T) - x*|| = {:.3e}", summary.scenario, summary.ne_error_final);
-    } else {
-        println!("{}", summary.human());
-        println!("  wrote {} and {}", sp.display(), tp.display());
-        for f in figures.iter().filter(|f| f.extension().is_some_and(|e| e == "png")) {
-            println!("  figure {}", f.display());
-        }
-    }
-    Ok(())
 }

@@ -22,6 +22,7 @@ use nash_coordinator::run::summarise;
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Clock, Control, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
 
+use crate::outputs::Outputs;
 use crate::progress::Rate;
 
 /// The shared clock: seconds since the UNIX epoch.
@@ -174,15 +175,23 @@ async fn drive(
     Ok(m.finish(wall()))
 }
 
-/// `nash_coordinator --mode realtime`: the run, its outputs and its exit code. `reference` is
-/// `--reference DIR`'s, already read; without it the reference is run in process after the run,
-/// unless `--no-reference`.
+/// A real-time run's lockstep reference.
+pub enum ReferenceRun {
+    /// `--no-reference`.
+    None,
+    /// `--reference DIR`'s, read before the run.
+    Read(Reference),
+    /// The scenario run in lockstep, in process, after the real-time run (the default).
+    InProcessAfter,
+}
+
+/// `nash_coordinator --mode realtime`: the run, its outputs and its exit code.
 pub fn run(
-    cli: &crate::Cli,
+    out: &Outputs,
     s: &Scenario,
     nash: &NashEquilibrium,
     cfg: crate::node::Config,
-    reference: Option<Reference>,
+    reference: ReferenceRun,
 ) -> Result<ExitCode> {
     let mut pcfg = RealtimePlantConfig::new(cfg.protocol.run_id.clone());
     pcfg.timeout = cfg.protocol.timeout.as_secs_f64();
@@ -190,10 +199,14 @@ pub fn run(
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let run = rt.block_on(drive(s, nash.x.clone(), &cfg, pcfg))?;
-    let reference = (!cli.no_reference).then(|| reference.unwrap_or_else(|| Reference::in_process(s, nash)));
+    let reference = match reference {
+        ReferenceRun::None => None,
+        ReferenceRun::Read(r) => Some(r),
+        ReferenceRun::InProcessAfter => Some(Reference::in_process(s, nash)),
+    };
     let summary = summarise::realtime(s, nash, &run, reference.as_ref());
-    crate::write_outputs(cli, s, &run.recorder, reference.as_ref(), &summary)?;
-    if !cli.quiet {
+    out.write(s, &run.recorder, reference.as_ref(), &summary)?;
+    if !out.quiet {
         let r = &run.summary;
         let age = |a: &nash_coordinator::summary::AgeStats| {
             format!(
@@ -227,15 +240,5 @@ pub fn run(
             );
         }
     }
-    match (&run.failure, run.interrupted) {
-        (None, _) => Ok(ExitCode::SUCCESS),
-        (Some(f), true) => {
-            eprintln!("nash_coordinator: {f}; wrote what the run had");
-            Ok(ExitCode::from(130))
-        }
-        (Some(f), false) => {
-            eprintln!("nash_coordinator: error: {f}; wrote what the run had");
-            Ok(ExitCode::FAILURE)
-        }
-    }
+    Ok(crate::outputs::exit_code(run.failure.as_deref(), run.interrupted))
 }
