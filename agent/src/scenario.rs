@@ -20,9 +20,7 @@ use crate::game::Cost;
 use crate::graph::Graph;
 use crate::program::Program;
 
-/// The integrator's method, as `integration.method` names it; defined with the integrator
-/// (others still import it from here).
-pub use crate::integrator::Method;
+use crate::integrator::Method;
 
 /// What is wrong with a scenario file.
 #[derive(Debug, thiserror::Error)]

@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Deserializer, Serialize};
 
-use nash_msgs::AgeHistogram;
 use nash_agent::scenario::Scenario;
+use nash_msgs::AgeHistogram;
 
 use crate::record::{grid_time, Recorder};
 

@@ -11,6 +11,7 @@ mod distributed;
 mod generated;
 mod loss;
 mod multihost;
+mod net;
 mod paper_cases;
 mod pause;
 mod protocol_sim;

@@ -1,39 +1,34 @@
-//! The protocol machines through a simulated network (the way `quinn-proto` tests itself): one
-//! [`CoordinatorProtocol`] and N [`PlayerProtocol`]s, no DDS, no threads, virtual time. Every
-//! round message can be lost, duplicated, delayed and reordered at random (seeded; the seed is
-//! printed on failure); status and join messages, which ride on reliable QoS, are delayed,
-//! duplicated and reordered but not lost. Properties, each over many seeds:
+//! The lockstep machines through the simulated network ([`crate::net`]): one
+//! [`lockstep::Coordinator`] and N [`lockstep::Player`](PlayerProtocol)s, no DDS, no threads,
+//! virtual time. Every round message can be lost, duplicated, delayed and reordered at random
+//! (seeded; the seed is printed on failure); status and join messages, which ride on reliable
+//! QoS, are delayed, duplicated and reordered but not lost. Properties, each over many seeds:
 //! - with any schedule that eventually delivers, the run equals the in-process run bit for bit;
 //! - a crashed player or coordinator makes every survivor end with a named failure within its
 //!   timeout;
 //! - no schedule makes a machine panic or wait forever (every run ends within a bound of
 //!   virtual time and of steps).
 
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-use std::time::{Duration, Instant};
-
 use nash_agent::proto::lockstep::Player as PlayerProtocol;
 use nash_agent::proto::{Config as PlayerConfig, Machine, Outcome as PlayerOutcome, Transmit as PlayerTransmit};
 use nash_agent::scenario::Scenario;
-use nash_coordinator::proto::lockstep::{
-    CoordinatorConfig, CoordinatorEvent, CoordinatorProtocol, CoordinatorRun, CoordinatorTransmit,
-};
+use nash_coordinator::proto::lockstep::{self, Run as CoordinatorRun};
+use nash_coordinator::proto::{Machine as _, Transmit as CoordinatorTransmit};
 use nash_coordinator::Recorder;
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, RunStatus};
 use nash_tests::{load, with_field, Rng};
 
-/// What the network does to messages.
-#[derive(Debug, Clone, Copy)]
-struct Faults {
-    loss: f64,
-    duplication: f64,
-    /// Delays are uniform in [min, max] µs; different delays reorder messages.
-    min_delay_us: u64,
-    max_delay_us: u64,
+use crate::net::{Faults, Net};
+
+/// Round traffic lost with probability `loss`, any message duplicated with probability
+/// `duplication`, delays uniform in [min, max] µs (different delays reorder messages).
+fn faults(loss: f64, duplication: f64, min_delay_us: u64, max_delay_us: u64) -> Faults {
+    let (min_delay, max_delay) = (min_delay_us as f64 * 1e-6, max_delay_us as f64 * 1e-6);
+    Faults { loss, duplication, min_delay, max_delay, reliable_in_order: false }
 }
 
-const CLEAN: Faults = Faults { loss: 0.0, duplication: 0.0, min_delay_us: 50, max_delay_us: 50 };
+const CLEAN: Faults =
+    Faults { loss: 0.0, duplication: 0.0, min_delay: 50e-6, max_delay: 50e-6, reliable_in_order: false };
 
 /// Who receives what.
 #[derive(Debug, Clone)]
@@ -49,44 +44,23 @@ enum Delivery {
 }
 
 struct Sim {
-    base: Instant,
-    now_us: u64,
-    rng: Rng,
-    faults: Faults,
-    queue: BinaryHeap<Reverse<(u64, u64, usize)>>,
-    slots: Vec<Option<Delivery>>,
-    seq: u64,
-    coordinator: CoordinatorProtocol,
+    net: Net<Delivery>,
+    coordinator: lockstep::Coordinator,
     coordinator_alive: bool,
-    watching: bool,
     players: Vec<PlayerProtocol>,
     alive: Vec<bool>,
     neighbours: Vec<Vec<usize>>,
-    /// When each machine ended (virtual µs).
-    coordinator_ended_at: Option<u64>,
-    player_ended_at: Vec<Option<u64>>,
-    /// A suspended machine (SIGSTOP) runs nothing until then (virtual µs): index 0 is the
+    /// When each machine ended (virtual s).
+    coordinator_ended_at: Option<f64>,
+    player_ended_at: Vec<Option<f64>>,
+    /// A suspended machine (SIGSTOP) runs nothing until then (virtual s): index 0 is the
     /// coordinator, i + 1 player i. What reaches it meanwhile waits, as in a socket buffer.
-    paused_until: Vec<u64>,
+    paused_until: Vec<f64>,
     /// Simulated times published on /clock, in order.
     clock: Vec<f64>,
 }
 
 const COORDINATOR: Peer = Peer([0xc0; 12]);
-
-/// Virtual µs as the players' seconds.
-fn seconds(us: u64) -> f64 {
-    us as f64 * 1e-6
-}
-
-/// The first virtual µs at which a players' deadline `t` [s] has come.
-fn micros(t: f64) -> u64 {
-    let mut us = (t * 1e6).ceil().max(0.0) as u64;
-    while seconds(us) < t {
-        us += 1;
-    }
-    us
-}
 
 fn player_peer(i: usize) -> Peer {
     Peer([i as u8 + 1; 12])
@@ -94,19 +68,18 @@ fn player_peer(i: usize) -> Peer {
 
 impl Sim {
     fn new(s: &Scenario, x_star: Vec<f64>, seed: u64, faults: Faults) -> Sim {
-        let base = Instant::now();
-        let timeout = Duration::from_secs(5);
-        let mut cc = CoordinatorConfig::new(format!("sim-{seed}"));
-        cc.timeout = timeout;
-        cc.startup_timeout = Duration::from_secs(30);
-        let coordinator = CoordinatorProtocol::new(s, x_star, cc, base);
+        let timeout = 5.0;
+        let mut cc = lockstep::Config::new(format!("sim-{seed}"));
+        cc.common.timeout = timeout;
+        cc.common.startup_timeout = 30.0;
+        let coordinator = lockstep::Coordinator::new(s, x_star, cc, 0.0);
         let players = (0..s.players)
             .map(|i| {
                 let cfg = PlayerConfig {
                     scenario_hash: s.hash.clone(),
                     node_name: format!("/sim/player_{}", i + 1),
                     run_id: None,
-                    timeout: timeout.as_secs_f64(),
+                    timeout,
                     startup_timeout: 30.0,
                     join_interval: 0.2,
                 };
@@ -114,58 +87,27 @@ impl Sim {
             })
             .collect();
         Sim {
-            base,
-            now_us: 0,
-            rng: Rng::new(seed),
-            faults,
-            queue: BinaryHeap::new(),
-            slots: Vec::new(),
-            seq: 0,
+            net: Net::new(0.0, seed, faults),
             coordinator,
             coordinator_alive: true,
-            watching: false,
             players,
             alive: vec![true; s.players],
             neighbours: (0..s.players).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| k).collect()).collect(),
             coordinator_ended_at: None,
             player_ended_at: vec![None; s.players],
-            paused_until: vec![0; s.players + 1],
+            paused_until: vec![0.0; s.players + 1],
             clock: Vec::new(),
         }
     }
 
-    fn now(&self) -> Instant {
-        self.base + Duration::from_micros(self.now_us)
-    }
-
-    /// The players' clock: seconds of virtual time.
-    fn now_s(&self) -> f64 {
-        seconds(self.now_us)
-    }
-
-    /// Puts a delivery on the wire, with the network's faults (`lossy`: round traffic).
-    fn send(&mut self, d: Delivery, lossy: bool) {
-        if lossy && self.rng.chance(self.faults.loss) {
-            return;
-        }
-        let copies = if self.rng.chance(self.faults.duplication) { 2 } else { 1 };
-        for _ in 0..copies {
-            let span = self.faults.max_delay_us - self.faults.min_delay_us;
-            let at = self.now_us + self.faults.min_delay_us + self.rng.below(span + 1);
-            self.seq += 1;
-            self.slots.push(Some(d.clone()));
-            self.queue.push(Reverse((at, self.seq, self.slots.len() - 1)));
-        }
+    /// Puts a delivery on the wire, with the network's faults (`round`: round traffic).
+    fn send(&mut self, d: Delivery, round: bool) {
+        self.net.send(d, round);
     }
 
     /// Moves everything the machines want to publish onto the wire.
     fn flush(&mut self) {
         if self.coordinator_alive {
-            while let Some(ev) = self.coordinator.poll_event() {
-                if ev == CoordinatorEvent::WatchEstimates {
-                    self.watching = true;
-                }
-            }
             while let Some(t) = self.coordinator.poll_transmit() {
                 match t {
                     CoordinatorTransmit::Measurement(i, m) => self.send(Delivery::Measurement(i, COORDINATOR, m), true),
@@ -192,7 +134,7 @@ impl Sim {
                         for k in self.neighbours[i].clone() {
                             self.send(Delivery::Estimates(k, i, e.clone()), true);
                         }
-                        if self.watching {
+                        if self.coordinator.watching_estimates() {
                             self.send(Delivery::EstimatesToCoordinator(i, player_peer(i), e), true);
                         }
                     }
@@ -207,24 +149,21 @@ impl Sim {
             Delivery::Join(..) | Delivery::Control(..) | Delivery::EstimatesToCoordinator(..) => 0,
             Delivery::Status(i, ..) | Delivery::Measurement(i, ..) | Delivery::Estimates(i, ..) => i + 1,
         };
-        if self.paused_until[target] > self.now_us {
+        if self.paused_until[target] > self.net.now {
             // Held until the process runs again.
-            self.seq += 1;
-            self.slots.push(Some(d));
-            self.queue.push(Reverse((self.paused_until[target], self.seq, self.slots.len() - 1)));
-            return;
+            return self.net.deliver_at(self.paused_until[target], d);
         }
-        let (now, now_s) = (self.now(), self.now_s());
+        let now = self.net.now;
         match d {
             Delivery::Join(p, j) if self.coordinator_alive => self.coordinator.handle_join(now, p, j),
             Delivery::Control(i, p, c) if self.coordinator_alive => self.coordinator.handle_control(now, i, p, c),
             Delivery::EstimatesToCoordinator(i, p, e) if self.coordinator_alive => {
                 self.coordinator.handle_estimates(now, i, p, e)
             }
-            Delivery::Status(i, p, st) if self.alive[i] => self.players[i].handle_status(now_s, p, st),
-            Delivery::Measurement(i, p, m) if self.alive[i] => self.players[i].handle_measurement(now_s, p, m),
+            Delivery::Status(i, p, st) if self.alive[i] => self.players[i].handle_status(now, p, st),
+            Delivery::Measurement(i, p, m) if self.alive[i] => self.players[i].handle_measurement(now, p, m),
             Delivery::Estimates(i, k, e) if self.alive[i] => {
-                self.players[i].handle_estimates(now_s, Some(player_peer(k)), k, e)
+                self.players[i].handle_estimates(now, Some(player_peer(k)), k, e)
             }
             _ => {}
         }
@@ -232,11 +171,11 @@ impl Sim {
 
     fn record_ends(&mut self) {
         if self.coordinator_alive && self.coordinator_ended_at.is_none() && self.coordinator.is_finished() {
-            self.coordinator_ended_at = Some(self.now_us);
+            self.coordinator_ended_at = Some(self.net.now);
         }
         for i in 0..self.players.len() {
             if self.alive[i] && self.player_ended_at[i].is_none() && self.players[i].outcome().is_some() {
-                self.player_ended_at[i] = Some(self.now_us);
+                self.player_ended_at[i] = Some(self.net.now);
             }
         }
     }
@@ -246,23 +185,22 @@ impl Sim {
             && (0..self.players.len()).all(|i| !self.alive[i] || self.player_ended_at[i].is_some())
     }
 
-    /// The earliest timer of a live machine (virtual µs).
-    fn next_timer(&self) -> Option<u64> {
-        let us = |t: Instant| (t.saturating_duration_since(self.base).as_nanos().div_ceil(1000)) as u64;
+    /// The earliest timer of a live machine (virtual s).
+    fn next_timer(&self) -> Option<f64> {
         let c = if self.coordinator_alive {
-            self.coordinator.poll_timeout().map(|t| us(t).max(self.paused_until[0]))
+            self.coordinator.poll_timeout().map(|t| t.max(self.paused_until[0]))
         } else {
             None
         };
         let p = (0..self.players.len())
             .filter(|&i| self.alive[i])
-            .filter_map(|i| self.players[i].poll_timeout().map(|t| micros(t).max(self.paused_until[i + 1])));
-        c.into_iter().chain(p).min()
+            .filter_map(|i| self.players[i].poll_timeout().map(|t| t.max(self.paused_until[i + 1])));
+        c.into_iter().chain(p).min_by(f64::total_cmp)
     }
 
-    /// Runs until every live machine has ended; `crash` = (virtual µs, None: coordinator, Some(i): player i).
-    /// Panics (with the seed in the message of the caller) if it takes more than `limit_us`.
-    fn run(&mut self, limit_us: u64, crash: Option<(u64, Option<usize>)>) {
+    /// Runs until every live machine has ended; `crash` = (virtual s, None: coordinator, Some(i): player i).
+    /// Panics (with the seed in the message of the caller) if it takes more than `limit` s.
+    fn run(&mut self, limit: f64, crash: Option<(f64, Option<usize>)>) {
         let mut crashed = false;
         let mut iterations: u64 = 0;
         loop {
@@ -273,14 +211,14 @@ impl Sim {
             }
             iterations += 1;
             assert!(iterations < 50_000_000, "no progress: the machines loop without ending");
-            let next_msg = self.queue.peek().map(|Reverse((at, _, _))| *at);
+            let next_msg = self.net.next_at();
             let next_timer = self.next_timer();
             let next_crash = crash.filter(|_| !crashed).map(|(at, _)| at);
-            let Some(at) = [next_msg, next_timer, next_crash].into_iter().flatten().min() else {
+            let Some(at) = [next_msg, next_timer, next_crash].into_iter().flatten().min_by(f64::total_cmp) else {
                 panic!("deadlock: nothing in flight, no timer, and not every machine has ended");
             };
-            assert!(at <= limit_us, "the run did not end within {} s of virtual time", limit_us as f64 / 1e6);
-            self.now_us = self.now_us.max(at);
+            assert!(at <= limit, "the run did not end within {limit} s of virtual time");
+            self.net.now = self.net.now.max(at);
             if next_crash == Some(at) {
                 crashed = true;
                 match crash.unwrap().1 {
@@ -290,8 +228,7 @@ impl Sim {
                 continue;
             }
             if next_msg == Some(at) {
-                let Reverse((_, _, slot)) = self.queue.pop().unwrap();
-                let d = self.slots[slot].take().unwrap();
+                let d = self.net.due().expect("due");
                 self.deliver(d);
                 continue;
             }
@@ -300,19 +237,19 @@ impl Sim {
     }
 
     fn fire_timers(&mut self) {
-        let (now, now_s) = (self.now(), self.now_s());
+        let now = self.net.now;
         if self.coordinator_alive
-            && self.paused_until[0] <= self.now_us
+            && self.paused_until[0] <= self.net.now
             && self.coordinator.poll_timeout().is_some_and(|t| t <= now)
         {
             self.coordinator.handle_timeout(now);
         }
         for i in 0..self.players.len() {
             if self.alive[i]
-                && self.paused_until[i + 1] <= self.now_us
-                && self.players[i].poll_timeout().is_some_and(|t| t <= now_s)
+                && self.paused_until[i + 1] <= self.net.now
+                && self.players[i].poll_timeout().is_some_and(|t| t <= now)
             {
-                self.players[i].handle_timeout(now_s);
+                self.players[i].handle_timeout(now);
             }
         }
     }
@@ -403,7 +340,7 @@ fn assert_bit_equal(a: &Recorder, b: &Recorder, what: &str) {
 fn delivered_run(s: &Scenario, reference: &Recorder, seed: u64, faults: Faults) -> CoordinatorRun {
     let mut sim = Sim::new(s, reference.x_star.clone(), seed, faults);
     let what = format!("{} seed {seed} ({faults:?})", s.name);
-    let limit = 600_000_000; // 600 s of virtual time
+    let limit = 600.0; // s of virtual time
     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| sim.run(limit, None)));
     if let Err(e) = r {
         panic!(
@@ -422,7 +359,7 @@ fn delivered_run(s: &Scenario, reference: &Recorder, seed: u64, faults: Faults) 
             p.outcome()
         );
     }
-    let now = sim.now();
+    let now = sim.net.now;
     let run = sim.coordinator.finish(now);
     assert_eq!(run.failure, None, "{what}");
     assert_eq!(run.messages.refused, 0, "{what}: nothing is refused in a run of honest machines");
@@ -454,12 +391,8 @@ fn clean_network_is_bit_equal_for_the_paper_cases() {
 #[test]
 fn lossy_duplicating_reordering_networks_are_bit_equal() {
     let cases = ["example1_rise_loss", "example2_pi", "example2_rise_loss", "example1_pi_loss"];
-    let faults = [
-        Faults { loss: 0.05, duplication: 0.05, min_delay_us: 20, max_delay_us: 400 },
-        Faults { loss: 0.2, duplication: 0.0, min_delay_us: 50, max_delay_us: 80 },
-        Faults { loss: 0.0, duplication: 0.3, min_delay_us: 1, max_delay_us: 2000 },
-        Faults { loss: 0.4, duplication: 0.2, min_delay_us: 10, max_delay_us: 5000 },
-    ];
+    let faults =
+        [faults(0.05, 0.05, 20, 400), faults(0.2, 0.0, 50, 80), faults(0.0, 0.3, 1, 2000), faults(0.4, 0.2, 10, 5000)];
     let mut retransmitted = 0;
     for seed in 0..200u64 {
         let name = cases[seed as usize % cases.len()];
@@ -475,12 +408,7 @@ fn generated_games_are_bit_equal_under_faults() {
     for seed in 0..60u64 {
         let s = generated(seed);
         let r = reference(&s);
-        let faults = Faults {
-            loss: 0.1 * (seed % 3) as f64,
-            duplication: 0.1,
-            min_delay_us: 10,
-            max_delay_us: 300 + 100 * seed,
-        };
+        let faults = faults(0.1 * (seed % 3) as f64, 0.1, 10, 300 + 100 * seed);
         delivered_run(&s, &r, seed, faults);
     }
 }
@@ -490,31 +418,22 @@ fn a_crashed_player_is_named_and_every_survivor_ends_within_the_timeout() {
     for seed in 0..40u64 {
         let s = shortened(["example1_rise", "example2_pi_loss", "example1_pi"][seed as usize % 3], 0.05);
         let r = reference(&s);
-        let mut sim = Sim::new(
-            &s,
-            r.x_star.clone(),
-            seed,
-            Faults { loss: 0.05, duplication: 0.05, min_delay_us: 20, max_delay_us: 300 },
-        );
+        let mut sim = Sim::new(&s, r.x_star.clone(), seed, faults(0.05, 0.05, 20, 300));
         let victim = (seed as usize) % s.players;
         // Somewhere in the run.
         sim.run_until(|sim| sim.coordinator.is_running());
-        let at = sim.now_us + sim.rng.below(20_000);
-        sim.run(60_000_000, Some((at, Some(victim))));
-        let what = format!("seed {seed}: player {} crashed at {at} µs", victim + 1);
+        let at = sim.net.now + sim.net.rng.below(20_000) as f64 * 1e-6;
+        sim.run(60.0, Some((at, Some(victim))));
+        let what = format!("seed {seed}: player {} crashed at {at} s", victim + 1);
         let end = sim.coordinator_ended_at.expect("the coordinator ended");
-        let now = sim.now();
+        let now = sim.net.now;
         let run = sim.coordinator.finish(now);
         let failure = run.failure.clone().unwrap_or_else(|| panic!("{what}: the run did not fail"));
         assert!(
             failure.starts_with(&format!("player {} stopped answering", victim + 1)),
             "{what}: the failure names the victim, and only it: {failure}"
         );
-        assert!(
-            end <= at + 5_500_000 + 1_000_000,
-            "{what}: the coordinator ended {} s after the crash",
-            (end - at) as f64 / 1e6
-        );
+        assert!(end <= at + 5.5 + 1.0, "{what}: the coordinator ended {} s after the crash", end - at);
         for i in (0..s.players).filter(|&i| i != victim) {
             let o = sim.players[i].outcome().unwrap_or_else(|| panic!("{what}: player {} never ended", i + 1));
             assert!(
@@ -522,7 +441,7 @@ fn a_crashed_player_is_named_and_every_survivor_ends_within_the_timeout() {
                 "{what}: player {} ended with {o:?}",
                 i + 1
             );
-            assert!(sim.player_ended_at[i].unwrap() <= end + 1_000_000, "{what}: player {} ended late", i + 1);
+            assert!(sim.player_ended_at[i].unwrap() <= end + 1.0, "{what}: player {} ended late", i + 1);
         }
     }
 }
@@ -532,25 +451,20 @@ fn a_crashed_coordinator_ends_every_player_within_the_timeout() {
     for seed in 0..30u64 {
         let s = shortened(["example2_rise", "example1_pi_loss"][seed as usize % 2], 0.05);
         let r = reference(&s);
-        let mut sim = Sim::new(
-            &s,
-            r.x_star.clone(),
-            seed,
-            Faults { loss: 0.02, duplication: 0.02, min_delay_us: 20, max_delay_us: 200 },
-        );
+        let mut sim = Sim::new(&s, r.x_star.clone(), seed, faults(0.02, 0.02, 20, 200));
         // Before the run (seed 0) or in it.
         if seed > 0 {
             sim.run_until(|sim| sim.coordinator.is_running());
         }
-        let at = sim.now_us + sim.rng.below(20_000);
-        sim.run(60_000_000, Some((at, None)));
+        let at = sim.net.now + sim.net.rng.below(20_000) as f64 * 1e-6;
+        sim.run(60.0, Some((at, None)));
         for i in 0..s.players {
-            let what = format!("seed {seed}: coordinator crashed at {at} µs; player {}", i + 1);
+            let what = format!("seed {seed}: coordinator crashed at {at} s; player {}", i + 1);
             let o = sim.players[i].outcome().unwrap_or_else(|| panic!("{what} never ended"));
             let ended = sim.player_ended_at[i].unwrap();
             match o {
                 PlayerOutcome::CoordinatorSilent { .. } => {
-                    assert!(ended <= at + 5_000_000 + 1_000, "{what}: ended {} s after", (ended - at) as f64 / 1e6)
+                    assert!(ended <= at + 5.0 + 1e-3, "{what}: ended {} s after", ended - at)
                 }
                 // Crashed before the run began: the start-up timeout.
                 PlayerOutcome::NotAdmitted(_) => {}
@@ -572,7 +486,7 @@ fn impostor_controls_and_measurements_are_refused() {
     sim.run_until(|sim| sim.coordinator.is_running());
     while !sim.all_ended() {
         let round = sim.coordinator.lockstep().round();
-        let (now, now_s) = (sim.now(), sim.now_s());
+        let now = sim.net.now;
         let c = Control {
             run_id: "sim-7".into(),
             player: 2,
@@ -596,13 +510,13 @@ fn impostor_controls_and_measurements_are_refused() {
             neighbour_actions: vec![7.0; 4],
             stamp: 0.0,
         };
-        sim.players[2].handle_measurement(now_s, rogue, m);
+        sim.players[2].handle_measurement(now, rogue, m);
         forged += 2;
         sim.step_once();
-        assert!(forged < 20_000_000, "the run does not end at {} µs", sim.now_us);
+        assert!(forged < 20_000_000, "the run does not end at {} s", sim.net.now);
     }
     let refused = sim.coordinator.counts().refused + sim.players[2].counts().refused;
-    let now = sim.now();
+    let now = sim.net.now;
     let run = sim.coordinator.finish(now);
     assert_eq!(run.failure, None);
     assert_bit_equal(&run.lockstep.recorder, &r, "impostor");
@@ -618,12 +532,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
         let s = shortened(["example1_rise_loss", "example2_pi"][seed as usize % 2], 0.01);
         let r = reference(&s);
         let run_id = format!("sim-{seed}");
-        let mut sim = Sim::new(
-            &s,
-            r.x_star.clone(),
-            seed,
-            Faults { loss: 0.05, duplication: 0.05, min_delay_us: 10, max_delay_us: 200 },
-        );
+        let mut sim = Sim::new(&s, r.x_star.clone(), seed, faults(0.05, 0.05, 10, 200));
         let mut g = Rng::new(seed + 1000);
         let mut n = 0u64;
         // Joins are refused before the start too, but a second participant joining as a player
@@ -635,7 +544,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
             assert!(n < 5_000_000, "seed {seed}: the run does not end");
             if g.chance(0.3) {
                 let rogue = Peer([0x80 | g.below(8) as u8; 12]);
-                let (now, now_s) = (sim.now(), sim.now_s());
+                let now = sim.net.now;
                 let id = if g.chance(0.7) { run_id.clone() } else { "other".into() };
                 let len = |g: &mut Rng| g.below(12) as usize;
                 let val = |g: &mut Rng| [f64::NAN, f64::INFINITY, -1e308, 0.0, 1.5][g.below(5) as usize];
@@ -675,7 +584,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                         },
                     ),
                     2 => sim.players[target].handle_measurement(
-                        now_s,
+                        now,
                         rogue,
                         Measurement {
                             run_id: id,
@@ -693,7 +602,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                     3 => {
                         let phase = ["waiting", "running", "done", "failed", "bogus"][g.below(5) as usize].to_string();
                         sim.players[target].handle_status(
-                            now_s,
+                            now,
                             rogue,
                             RunStatus {
                                 run_id: id,
@@ -734,13 +643,13 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                                 stamp: 0.0,
                             }
                         };
-                        sim.players[target].handle_estimates(now_s, Some(rogue), k, e);
+                        sim.players[target].handle_estimates(now, Some(rogue), k, e);
                     }
                 }
             }
             sim.step_once();
         }
-        let now = sim.now();
+        let now = sim.net.now;
         for (i, p) in sim.players.iter().enumerate() {
             assert!(
                 matches!(p.outcome(), Some(PlayerOutcome::Done { .. })),
@@ -762,7 +671,7 @@ impl Sim {
         while !stop(self) && !self.all_ended() {
             self.step_once();
             n += 1;
-            assert!(n < 10_000_000, "no progress at {} µs", self.now_us);
+            assert!(n < 10_000_000, "no progress at {} s", self.net.now);
         }
     }
 
@@ -773,12 +682,13 @@ impl Sim {
         if self.all_ended() {
             return;
         }
-        let next_msg = self.queue.peek().map(|Reverse((at, _, _))| *at);
-        let Some(at) = [next_msg, self.next_timer()].into_iter().flatten().min() else { panic!("deadlock") };
-        self.now_us = self.now_us.max(at);
+        let next_msg = self.net.next_at();
+        let Some(at) = [next_msg, self.next_timer()].into_iter().flatten().min_by(f64::total_cmp) else {
+            panic!("deadlock")
+        };
+        self.net.now = self.net.now.max(at);
         if next_msg == Some(at) {
-            let Reverse((_, _, slot)) = self.queue.pop().unwrap();
-            let d = self.slots[slot].take().unwrap();
+            let d = self.net.due().expect("due");
             self.deliver(d);
             return;
         }
@@ -802,23 +712,18 @@ fn suspensions_below_the_timeout_keep_the_run_bit_equal_and_longer_ones_blame_th
     let r = reference(&s);
     for seed in 0..24u64 {
         let who = (seed % (s.players as u64 + 1)) as usize; // 0: the coordinator
-        let pause_us = [300_000, 2_000_000, 4_000_000][seed as usize % 3];
-        let mut sim = Sim::new(
-            &s,
-            r.x_star.clone(),
-            seed,
-            Faults { loss: 0.02, duplication: 0.02, min_delay_us: 20, max_delay_us: 200 },
-        );
+        let pause = [0.3, 2.0, 4.0][seed as usize % 3];
+        let mut sim = Sim::new(&s, r.x_star.clone(), seed, faults(0.02, 0.02, 20, 200));
         sim.run_until(|sim| sim.coordinator.is_running());
-        let at = sim.now_us + sim.rng.below(10_000);
-        sim.run_until(|sim| sim.now_us >= at);
-        sim.paused_until[who] = sim.now_us + pause_us;
+        let at = sim.net.now + sim.net.rng.below(10_000) as f64 * 1e-6;
+        sim.run_until(|sim| sim.net.now >= at);
+        sim.paused_until[who] = sim.net.now + pause;
         let what = format!(
             "seed {seed}: {} suspended {} s",
             if who == 0 { "coordinator".to_string() } else { format!("player {who}") },
-            pause_us as f64 / 1e6
+            pause
         );
-        sim.run(600_000_000, None);
+        sim.run(600.0, None);
         for (i, p) in sim.players.iter().enumerate() {
             assert!(
                 matches!(p.outcome(), Some(PlayerOutcome::Done { .. })),
@@ -827,7 +732,7 @@ fn suspensions_below_the_timeout_keep_the_run_bit_equal_and_longer_ones_blame_th
                 p.outcome()
             );
         }
-        let now = sim.now();
+        let now = sim.net.now;
         let run = sim.coordinator.finish(now);
         assert_eq!(run.failure, None, "{what}");
         assert_bit_equal(&run.lockstep.recorder, &r, &what);
@@ -835,9 +740,9 @@ fn suspensions_below_the_timeout_keep_the_run_bit_equal_and_longer_ones_blame_th
     for (seed, who) in [(1u64, 0usize), (2, 3)] {
         let mut sim = Sim::new(&s, r.x_star.clone(), seed, CLEAN);
         sim.run_until(|sim| sim.coordinator.is_running());
-        sim.paused_until[who] = sim.now_us + 7_000_000;
-        sim.run(600_000_000, None);
-        let now = sim.now();
+        sim.paused_until[who] = sim.net.now + 7.0;
+        sim.run(600.0, None);
+        let now = sim.net.now;
         let outcomes: Vec<_> = sim.players.iter().map(|p| p.outcome().cloned()).collect();
         let run = sim.coordinator.finish(now);
         let failure =

@@ -17,31 +17,30 @@
 //! (0.1) is 200 times below the initial error (≈ 23): a run that does not converge, or converges
 //! elsewhere, fails.
 
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
-
 use nash_agent::proto::realtime::{Player as RealtimePlayer, Settings};
 use nash_agent::proto::{Config, Machine, Outcome as RealtimeOutcome, Transmit as RealtimeTransmit};
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
 use nash_coordinator::output::realtime_plot::{write_error_curves, Curve};
-use nash_coordinator::proto::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
+use nash_coordinator::proto::realtime::{self, Run as RealtimeRun};
+use nash_coordinator::proto::{Machine as _, Transmit as PlantTransmit};
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
-use nash_tests::{scenario_text, with_field, Rng};
+use nash_tests::{scenario_text, with_field};
+
+use crate::net::{Faults, Net};
 
 /// Example 1 RISE in real time on a clean loopback stays within this of x* over its last
 /// second (see the module's documentation).
 const TOLERANCE: f64 = 0.01;
 
-/// What the network does to round traffic: loss, and a delay uniform in [min, max] s.
-#[derive(Debug, Clone, Copy)]
-pub struct Faults {
-    pub loss: f64,
-    pub min_delay: f64,
-    pub max_delay: f64,
+/// Round traffic lost with probability `loss` and delayed uniformly in [min, max] s; reliable
+/// traffic (status, join, reports) in order after `max`.
+pub fn faults(loss: f64, min_delay: f64, max_delay: f64) -> Faults {
+    Faults { loss, duplication: 0.0, min_delay, max_delay, reliable_in_order: true }
 }
 
-const LOOPBACK: Faults = Faults { loss: 0.0, min_delay: 100e-6, max_delay: 300e-6 };
+const LOOPBACK: Faults =
+    Faults { loss: 0.0, duplication: 0.0, min_delay: 100e-6, max_delay: 300e-6, reliable_in_order: true };
 
 #[derive(Debug, Clone)]
 enum Delivery {
@@ -52,25 +51,6 @@ enum Delivery {
     Measurement(usize, Peer, Measurement),
     /// Estimates of player `.1` (sent by participant `.2`) to player `.0`.
     Estimates(usize, usize, Peer, Estimates),
-}
-
-struct Event(f64, u64, Delivery);
-impl PartialEq for Event {
-    fn eq(&self, o: &Self) -> bool {
-        self.cmp(o) == Ordering::Equal
-    }
-}
-impl Eq for Event {}
-impl PartialOrd for Event {
-    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
-        Some(self.cmp(o))
-    }
-}
-impl Ord for Event {
-    fn cmp(&self, o: &Self) -> Ordering {
-        // A min-heap on (time, sequence).
-        o.0.total_cmp(&self.0).then(o.1.cmp(&self.1))
-    }
 }
 
 const COORDINATOR: Peer = Peer([0xc0; 12]);
@@ -86,13 +66,9 @@ pub enum Action {
 }
 
 struct Sim {
-    now: f64,
-    rng: Rng,
-    faults: Faults,
-    queue: BinaryHeap<Event>,
-    seq: u64,
+    net: Net<Delivery>,
     scenario: Scenario,
-    plant: RealtimePlant,
+    plant: realtime::Coordinator,
     players: Vec<Option<RealtimePlayer>>,
     peers: Vec<Peer>,
     incarnation: Vec<u8>,
@@ -113,13 +89,9 @@ impl Sim {
         let game = Game { players: s.players, dim: s.dim, costs: &s.costs };
         let x_star = game.solve_nash(&s.initial_action).expect("Nash equilibrium").x;
         let now = EPOCH;
-        let plant = RealtimePlant::new(&s, x_star, RealtimePlantConfig::new(format!("rt-{seed}")), now);
+        let plant = realtime::Coordinator::new(&s, x_star, realtime::Config::new(format!("rt-{seed}")), now);
         let mut sim = Sim {
-            now,
-            rng: Rng::new(seed),
-            faults,
-            queue: BinaryHeap::new(),
-            seq: 0,
+            net: Net::new(now, seed, faults),
             plant,
             players: (0..s.players).map(|_| None).collect(),
             peers: (0..s.players).map(|i| player_peer(i, 0)).collect(),
@@ -151,17 +123,11 @@ impl Sim {
             staleness: s.realtime.staleness,
             report_interval: 0.25,
         };
-        self.players[i] = Some(RealtimePlayer::new(s.player_spec(i), cfg, settings, self.now));
+        self.players[i] = Some(RealtimePlayer::new(s.player_spec(i), cfg, settings, self.net.now));
     }
 
-    fn send(&mut self, d: Delivery, lossy: bool) {
-        let f = self.faults;
-        if lossy && self.rng.unit() < f.loss {
-            return;
-        }
-        let delay = if lossy { f.min_delay + (f.max_delay - f.min_delay) * self.rng.unit() } else { f.max_delay };
-        self.seq += 1;
-        self.queue.push(Event(self.now + delay, self.seq, d));
+    fn send(&mut self, d: Delivery, round: bool) {
+        self.net.send(d, round);
     }
 
     fn flush(&mut self) {
@@ -201,7 +167,7 @@ impl Sim {
     }
 
     fn deliver(&mut self, d: Delivery) {
-        let now = self.now;
+        let now = self.net.now;
         match d {
             Delivery::Join(from, j) => self.plant.handle_join(now, from, j),
             Delivery::Control(i, from, c) => self.plant.handle_control(now, i, from, c),
@@ -236,7 +202,7 @@ impl Sim {
             {
                 break;
             }
-            let mut next = self.queue.peek().map_or(f64::INFINITY, |e| e.0);
+            let mut next = self.net.next_at().unwrap_or(f64::INFINITY);
             next = next.min(self.plant.poll_timeout().unwrap_or(f64::INFINITY));
             for p in self.players.iter().flatten() {
                 next = next.min(p.poll_timeout().unwrap_or(f64::INFINITY));
@@ -244,11 +210,11 @@ impl Sim {
             assert!(
                 next.is_finite() && next < limit,
                 "the simulation does not end (virtual time {} s)",
-                self.now - EPOCH
+                self.net.now - EPOCH
             );
-            self.now = self.now.max(next);
+            self.net.now = self.net.now.max(next);
             while let Some(&(at, a)) = actions.first() {
-                if !self.plant.is_running() || self.plant.progress().0 < at {
+                if !self.plant.is_running() || self.plant.t_and_error().0 < at {
                     break;
                 }
                 actions.remove(0);
@@ -261,11 +227,10 @@ impl Sim {
                     }
                 }
             }
-            while self.queue.peek().is_some_and(|e| e.0 <= self.now) {
-                let Event(_, _, d) = self.queue.pop().expect("peeked");
+            while let Some(d) = self.net.due() {
                 self.deliver(d);
             }
-            let now = self.now;
+            let now = self.net.now;
             if self.plant.poll_timeout().is_some_and(|t| t <= now) {
                 self.plant.handle_timeout(now);
             }
@@ -280,7 +245,7 @@ impl Sim {
                 }
             }
         }
-        let run = self.plant.finish(self.now);
+        let run = self.plant.finish(self.net.now);
         dump(&self.scenario, &self.label, &run);
         (run, self.ended)
     }
@@ -314,11 +279,9 @@ fn max_last(run: &RealtimeRun, seconds: f64) -> f64 {
 
 #[test]
 fn example1_rise_converges_in_real_time_with_loss_delay_and_jitter() {
-    for (seed, faults, tolerance) in [
-        (1, LOOPBACK, TOLERANCE),
-        (2, Faults { loss: 0.05, min_delay: 0.2e-3, max_delay: 2e-3 }, 0.04),
-        (3, Faults { loss: 0.2, min_delay: 0.5e-3, max_delay: 5e-3 }, 0.1),
-    ] {
+    for (seed, faults, tolerance) in
+        [(1, LOOPBACK, TOLERANCE), (2, faults(0.05, 0.2e-3, 2e-3), 0.04), (3, faults(0.2, 0.5e-3, 5e-3), 0.1)]
+    {
         let (run, ended) = Sim::new(scenario("example1_rise", 4.0, 500.0), seed, faults).run(vec![]);
         let band = max_last(&run, 1.0);
         let e = *run.recorder.ne_errors.last().unwrap();
@@ -358,7 +321,7 @@ fn a_stale_neighbour_is_a_lost_link() {
     // estimates of the others stay at the initial ones).
     let text = with_field(&scenario_text("example1_rise"), "horizon", "2") + "realtime:\n  staleness: 0.0005\n";
     let s = Scenario::from_yaml(&text, "stale").unwrap();
-    let (run, _) = Sim::new(s, 4, Faults { loss: 0.0, min_delay: 1e-3, max_delay: 1e-3 }).run(vec![]);
+    let (run, _) = Sim::new(s, 4, faults(0.0, 1e-3, 1e-3)).run(vec![]);
     let p = &run.summary.players;
     assert!(p.iter().all(|p| p.stale_neighbour_ticks >= 2 * p.ticks - 2), "every (tick, neighbour) stale: {p:?}");
     let e = *run.recorder.ne_errors.last().unwrap();
@@ -490,12 +453,9 @@ fn fault_map() {
         for delay in [0.3e-3, 1e-3, 2e-3, 5e-3] {
             let worst = (1..=4)
                 .map(|seed| {
-                    let (run, _) = Sim::new(
-                        scenario("example1_rise", 6.0, 500.0),
-                        seed,
-                        Faults { loss, min_delay: delay / 10.0, max_delay: delay },
-                    )
-                    .run(vec![]);
+                    let (run, _) =
+                        Sim::new(scenario("example1_rise", 6.0, 500.0), seed, faults(loss, delay / 10.0, delay))
+                            .run(vec![]);
                     max_last(&run, 1.0)
                 })
                 .fold(0.0, f64::max);

@@ -17,9 +17,9 @@ use tracing::{debug, info, warn};
 
 use super::session::{EstimatesRefusal, Session};
 use super::{next_round, Config, Counts, InvalidSetting, Machine, Outcome, Round, StageAt, Time, Transmit, SUSPENSION};
-use crate::integrator::Stepper;
+use crate::integrator::{Method, Stepper};
 use crate::player::{Estimates, Player as Equations};
-use crate::scenario::{Method, PlayerSpec, SelfEstimate};
+use crate::scenario::{PlayerSpec, SelfEstimate};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {

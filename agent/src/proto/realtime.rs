@@ -15,9 +15,9 @@ use tracing::{info, warn};
 
 use super::session::{EstimatesRefusal, Session};
 use super::{Config, Counts, InvalidSetting, Machine, Outcome, StageAt, Time, Transmit, SUSPENSION};
-use crate::integrator::Stepper;
+use crate::integrator::{Method, Stepper};
 use crate::player::{ControlInput, Estimates, Player as Equations};
-use crate::scenario::{Method, PlayerSpec, SelfEstimate};
+use crate::scenario::{PlayerSpec, SelfEstimate};
 
 /// What a real-time player needs besides its [`Config`]. Times in seconds.
 #[derive(Debug, Clone)]

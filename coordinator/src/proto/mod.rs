@@ -1,10 +1,257 @@
-//! The coordinator's protocol machines of a distributed run, in the manner of `quinn-proto`:
-//! messages and ticks in, each with the time it happens at; messages to publish, the next
-//! deadline and, at the end, the run out. [`lockstep`]: every integrator stage a round that waits
-//! for every player; [`realtime`]: the plant on the wall clock, waiting for nobody.
+//! The coordinator's protocol machines of a distributed run, one family with two clocks, in the
+//! manner of `quinn-proto`: messages and ticks in, each with the [`Time`] it happens at
+//! (the players' time type); messages to publish ([`Transmit`]), the next deadline and, at the
+//! end, the run out. [`lockstep::Coordinator`]: every integrator stage a round that waits for
+//! every player; [`realtime::Coordinator`]: the plant on the wall clock, waiting for nobody.
 //!
-//! Architecture invariant: no I/O, no clock and no async runtime here; the ROS 2 node shells of
-//! the `nash_coordinator` binary only move messages between DDS and these machines.
+//! What both do is here, once: the start-up barrier and the identity of each player
+//! ([`Roster`]: a join is checked, and pins the player to the DDS participant it joined from),
+//! the status they publish, and the end of a run told to the players a few times
+//! ([`Ending`]).
+//!
+//! Architecture invariant: no I/O, no clock and no async runtime here; the ROS 2 node shell of
+//! the `nash_coordinator` binary only moves messages between DDS and these machines.
 
 pub mod lockstep;
 pub mod realtime;
+
+use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
+use tracing::{info, warn};
+
+pub use nash_agent::proto::{InvalidSetting, Time, SUSPENSION};
+
+use crate::summary::MessageCounts;
+
+/// Something to publish.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Transmit {
+    /// To player `.0` (zero-based) on its `measured_action` topic.
+    Measurement(usize, Measurement),
+    Status(RunStatus),
+    Clock(Clock),
+}
+
+/// What a coordinator's machine needs besides the scenario, whatever its clock.
+#[derive(Debug, Clone)]
+pub struct Config {
+    pub run_id: String,
+    /// Lockstep: a round unanswered this long ends the run; real time: every player silent
+    /// this long ends it [s].
+    pub timeout: Time,
+    /// Players not all joined within this time ends the run [s].
+    pub startup_timeout: Time,
+    /// Status period while waiting and while running [s].
+    pub status_interval: Time,
+}
+
+impl Config {
+    /// The defaults of `nash_coordinator` (docs/scenarios.md, "Defaults, and why").
+    pub fn new(run_id: String) -> Config {
+        Config { run_id, timeout: 5.0, startup_timeout: 60.0, status_interval: 0.2 }
+    }
+}
+
+/// Where a run is, for the node's progress line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Simulated time [s] and the horizon T.
+    pub t: f64,
+    pub horizon: f64,
+    /// ||x - x*||.
+    pub ne_error: f64,
+    pub rate: Rate,
+}
+
+/// How fast a run goes, as its progress line says it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rate {
+    /// A lockstep run (in process or distributed): rounds per wall second.
+    RoundsPerSecond(f64),
+    /// A real-time run, which has no rounds: plant seconds per wall second since the run began
+    /// (about 1 while the plant keeps to the wall clock; the summary's `real_time_factor_achieved`).
+    RealTimeFactor(f64),
+}
+
+impl Rate {
+    /// A real-time run's, at plant time `t` [s], `running_for` seconds after the run began.
+    pub fn real_time(t: f64, running_for: Time) -> Rate {
+        Rate::RealTimeFactor(t / running_for.max(1e-9))
+    }
+}
+
+/// A coordinator's machine, as its node shell drives it: the same calls in lockstep and in
+/// real time. A message kind one clock does not use is refused by default.
+pub trait Machine {
+    fn poll_transmit(&mut self) -> Option<Transmit>;
+    /// When [`Machine::handle_timeout`] must be called next (None: finished).
+    fn poll_timeout(&self) -> Option<Time>;
+    fn is_finished(&self) -> bool;
+    fn progress(&self, now: Time) -> Option<Progress>;
+    /// Must the node read every player's estimates topic (and pass what arrives to
+    /// [`Machine::handle_estimates`])? A lockstep round that is overdue asks, to tell the silent
+    /// player from those waiting for it.
+    fn watching_estimates(&self) -> bool {
+        false
+    }
+    fn handle_timeout(&mut self, now: Time);
+    /// Ctrl-C.
+    fn handle_interrupt(&mut self, now: Time);
+    /// A message on one of our topics that could not be decoded.
+    fn handle_malformed(&mut self, topic: &str, error: &str);
+    /// A message on `<ns>/join` from participant `from`.
+    fn handle_join(&mut self, now: Time, from: Peer, j: Join);
+    /// A message on player `topic_player`'s (zero-based) `control` topic.
+    fn handle_control(&mut self, now: Time, topic_player: usize, from: Peer, c: Control);
+    /// A message on player `topic_player`'s (zero-based) `estimates` topic.
+    fn handle_estimates(&mut self, _now: Time, _topic_player: usize, _from: Peer, _e: Estimates) {}
+    /// A message on player `topic_player`'s (zero-based) `report` topic (real time).
+    fn handle_report(&mut self, _now: Time, _topic_player: usize, _from: Peer, _r: Report) {}
+    /// A parameter set while the node runs (`timeout`; in real time `realtime.hold` too).
+    fn set_parameter(&mut self, name: &str, value: f64) -> Result<(), InvalidSetting>;
+}
+
+/// The players of a run as the coordinator knows them: each one's DDS participant, pinned at its
+/// first join, and its node's name.
+#[derive(Debug, Clone)]
+pub struct Roster {
+    run_id: String,
+    hash: String,
+    pub pins: Vec<Option<Peer>>,
+    pub node_names: Vec<String>,
+}
+
+/// What a join that passed [`Roster::check_join`] is to the roster.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Claim {
+    /// The participant already pinned as this player (a repeated join).
+    Same,
+    /// Another participant than the one pinned: two claim to be the player.
+    Other(Peer),
+    /// Nobody is pinned as this player yet.
+    Free,
+}
+
+impl Roster {
+    pub fn new(run_id: &str, hash: &str, players: usize) -> Roster {
+        Roster {
+            run_id: run_id.to_string(),
+            hash: hash.to_string(),
+            pins: vec![None; players],
+            node_names: vec![String::new(); players],
+        }
+    }
+
+    pub fn players(&self) -> usize {
+        self.pins.len()
+    }
+
+    /// Checks a join: a player of this run (1..=N), this run's id, this scenario's hash. The
+    /// zero-based player, or why it is refused.
+    pub fn check_join(&self, j: &Join) -> Result<usize, String> {
+        let p = j.player as usize;
+        if p < 1 || p > self.players() {
+            return Err(format!(
+                "join from `{}` refused: player {} is out of range 1..={}",
+                j.node_name,
+                j.player,
+                self.players()
+            ));
+        }
+        if j.run_id != self.run_id {
+            return Err(format!(
+                "join of player {p} (`{}`) refused: run id `{}` is not this run's `{}`",
+                j.node_name, j.run_id, self.run_id
+            ));
+        }
+        if j.scenario_hash != self.hash {
+            return Err(format!(
+                "join of player {p} (`{}`) refused: its scenario has hash {}, this run's is {} — it was started with another scenario file",
+                j.node_name, j.scenario_hash, self.hash
+            ));
+        }
+        Ok(p - 1)
+    }
+
+    /// What participant `from` joining as player `i` (zero-based) is to the roster.
+    pub fn claim(&self, i: usize, from: Peer) -> Claim {
+        match self.pins[i] {
+            Some(q) if q == from => Claim::Same,
+            Some(q) => Claim::Other(q),
+            None => Claim::Free,
+        }
+    }
+
+    /// Pins player `i` (zero-based) to `from`.
+    pub fn pin(&mut self, i: usize, from: Peer, node_name: String) {
+        self.pins[i] = Some(from);
+        self.node_names[i] = node_name;
+    }
+
+    pub fn all_pinned(&self) -> bool {
+        self.pins.iter().all(Option::is_some)
+    }
+
+    /// The failure of a start-up that two participants claim one player at: it ends the run.
+    pub fn two_claims(&self, i: usize, first: Peer, from: Peer, node_name: &str) -> String {
+        format!(
+            "two participants claim to be player {}: `{}` (participant {first}) joined first, then `{node_name}` (participant {from}); refusing to start",
+            i + 1,
+            self.node_names[i]
+        )
+    }
+
+    /// The participants as a status lists them (empty for a player not pinned).
+    pub fn participants(&self) -> Vec<String> {
+        self.pins.iter().map(|p| p.map(|p| p.to_string()).unwrap_or_default()).collect()
+    }
+}
+
+/// Counts and logs a refused message.
+pub(crate) fn refuse(counts: &mut MessageCounts, why: String) {
+    counts.refused += 1;
+    warn!("{why}");
+}
+
+/// Logs a player's first join.
+pub(crate) fn joined(i: usize, node_name: &str, from: Peer) {
+    info!("player {} joined (`{node_name}`, participant {from})", i + 1);
+}
+
+/// After the run, the final status is sent again this many times, this far apart: the status
+/// topic is the only way the players learn it, and its reliable writer repairs losses only
+/// while this process lives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ending {
+    left: u8,
+    next: Time,
+}
+
+impl Ending {
+    const REPEATS: u8 = 5;
+    const INTERVAL: Time = 0.1;
+
+    /// The run ended at `now` (its final status just sent).
+    pub fn new(now: Time) -> Ending {
+        Ending { left: Ending::REPEATS, next: now + Ending::INTERVAL }
+    }
+
+    pub fn deadline(&self) -> Time {
+        self.next
+    }
+
+    /// At a tick: is the final status to be sent again now, and is it the last time?
+    pub fn tick(&mut self, now: Time) -> Option<bool> {
+        if now < self.next {
+            return None;
+        }
+        self.left = self.left.saturating_sub(1);
+        self.next = now + Ending::INTERVAL;
+        Some(self.left == 0)
+    }
+}
+
+/// Formats seconds as `Duration`'s `Debug` does (`5s`, `50ms`, `2.5s`), as the lockstep
+/// machine's messages always have.
+pub(crate) fn secs(s: Time) -> String {
+    format!("{:?}", std::time::Duration::from_secs_f64(s.max(0.0)))
+}

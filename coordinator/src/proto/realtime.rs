@@ -1,75 +1,50 @@
-//! The plant's side of a real-time run (`--mode realtime`), as a deterministic state machine
-//! with no I/O and no clock of its own: it takes received messages and ticks, each with the time
-//! it happens at on the clock every node shares (seconds; CLOCK_REALTIME in the shell, virtual
-//! time in the tests), and hands back what to publish ([`RealtimePlant::poll_transmit`]) and
-//! when it next needs a tick ([`RealtimePlant::poll_timeout`]).
-//!
-//! After the start-up barrier (every player joined, as in a lockstep run) the plant (eq15) runs
-//! on the wall clock: it integrates in steps of the scenario's dt up to the present at every
-//! tick and before every control input it applies, with each player's latest control input held
-//! in between (zero-order hold), and publishes each player's measurement at the measurement
-//! rate, and /clock. It waits for nobody: a player silent longer than the hold time gets u = 0,
-//! and is named in the log and the summary; one that comes back (the same process, or a new one
-//! started with the same command, which joins again) is admitted again and the run goes on.
+//! The coordinator's side of a real-time run (`--mode realtime`). After the start-up barrier
+//! (every player joined, as in a lockstep run) the plant (eq15) runs on the wall clock: it
+//! integrates in steps of the scenario's dt up to the present at every tick and before every
+//! control input it applies, with each player's latest control input held in between
+//! (zero-order hold), and publishes each player's measurement at the measurement rate, and
+//! /clock. It waits for nobody: a player silent longer than the hold time gets u = 0, and is
+//! named in the log and the summary; one that comes back (the same process, or a new one started
+//! with the same command, which joins again) is admitted again and the run goes on.
 
 use std::collections::{BTreeMap, VecDeque};
 
+use nash_agent::integrator::Method;
 use nash_agent::integrator::Stepper;
-use nash_agent::proto::{AgeHistogram, InvalidSetting};
-use nash_agent::scenario::{Method, Scenario};
-use nash_msgs::{phase, Clock, Control, Join, Measurement, Peer, Report, RunStatus};
+use nash_agent::scenario::Scenario;
+use nash_msgs::{phase, AgeHistogram, Clock, Control, Join, Measurement, Peer, Report, RunStatus};
 use tracing::{info, warn};
 
-use crate::sim::rounds::DIVERGENCE_BOUND;
-
-/// An event this much later than the last one means this process did not run in between (the
-/// same threshold as the lockstep machines').
-const SUSPENSION: f64 = nash_agent::proto::SUSPENSION;
-use crate::record::{distance, Recorder};
+use super::{
+    joined, refuse, Claim, Ending, InvalidSetting, Machine, Progress, Rate, Roster, Time, Transmit, SUSPENSION,
+};
+use crate::record::{distance, grid_time, Recorder};
 use crate::sim::plant::Plant;
+use crate::sim::rounds::diverged_state;
 use crate::summary::{AgeStats, MessageCounts, PlayerStats, RealtimeSummary, Silence, Suspension};
 
-/// What the machine needs besides the scenario. Times in seconds.
+/// What the real-time machine needs besides the scenario and the common [`super::Config`].
 #[derive(Debug, Clone)]
-pub struct RealtimePlantConfig {
-    pub run_id: String,
-    /// Every player silent this long ends the run.
-    pub timeout: f64,
-    pub startup_timeout: f64,
-    pub status_interval: f64,
+pub struct Config {
+    /// `timeout` here: every player silent this long ends the run.
+    pub common: super::Config,
     /// The measurement rate [Hz] (parameter `realtime.measurement_rate`; None: the scenario's).
     pub measurement_rate: Option<f64>,
     /// The hold time [s] (parameter `realtime.hold`; None: the scenario's).
     pub hold: Option<f64>,
 }
 
-impl RealtimePlantConfig {
-    pub fn new(run_id: String) -> RealtimePlantConfig {
-        RealtimePlantConfig {
-            run_id,
-            timeout: 5.0,
-            startup_timeout: 60.0,
-            status_interval: 0.2,
-            measurement_rate: None,
-            hold: None,
-        }
+impl Config {
+    pub fn new(run_id: String) -> Config {
+        Config { common: super::Config::new(run_id), measurement_rate: None, hold: None }
     }
-}
-
-/// Something to publish.
-#[derive(Debug, Clone, PartialEq)]
-pub enum PlantTransmit {
-    /// To player `.0` (zero-based).
-    Measurement(usize, Measurement),
-    Status(RunStatus),
-    Clock(Clock),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     Waiting,
     Running,
-    Ending { left: u8, next: f64 },
+    Ending(Ending),
     Finished,
 }
 
@@ -81,11 +56,9 @@ enum Presence {
     Silent,
 }
 
-/// One player as the plant sees it.
+/// One player as the plant sees it (its participant and name are the roster's).
 #[derive(Debug, Clone)]
 struct Slot {
-    pin: Option<Peer>,
-    node_name: String,
     presence: Presence,
     last_heard: f64,
     /// The stamp of the control input held.
@@ -96,7 +69,7 @@ struct Slot {
 }
 
 /// How a real-time run ended.
-pub struct RealtimeRun {
+pub struct Run {
     pub recorder: Recorder,
     pub wall_seconds: f64,
     pub messages: MessageCounts,
@@ -105,12 +78,9 @@ pub struct RealtimeRun {
     pub summary: RealtimeSummary,
 }
 
-const ENDING_REPEATS: u8 = 5;
-const ENDING_INTERVAL: f64 = 0.1;
-
-/// The plant's real-time machine.
-pub struct RealtimePlant {
-    cfg: RealtimePlantConfig,
+/// The coordinator's real-time machine.
+pub struct Coordinator {
+    cfg: Config,
     hash: String,
     players: usize,
     dim: usize,
@@ -125,6 +95,7 @@ pub struct RealtimePlant {
     neighbours: Vec<Vec<u32>>,
     plant: Plant,
     pub recorder: Recorder,
+    roster: Roster,
     phase: Phase,
     began: f64,
     /// Our clock when the plant's t = 0.
@@ -147,15 +118,15 @@ pub struct RealtimePlant {
     counts: MessageCounts,
     measurements_sent: u64,
     controls_applied: u64,
-    out: VecDeque<PlantTransmit>,
+    out: VecDeque<Transmit>,
     /// Scratch: u, ẑ, z (N·n values).
     u: Vec<f64>,
     z_hat: Vec<f64>,
     z: Vec<f64>,
 }
 
-impl RealtimePlant {
-    pub fn new(s: &Scenario, x_star: Vec<f64>, cfg: RealtimePlantConfig, now: f64) -> RealtimePlant {
+impl Coordinator {
+    pub fn new(s: &Scenario, x_star: Vec<f64>, cfg: Config, now: Time) -> Coordinator {
         let (np, n) = (s.players, s.dim);
         let slots = (0..np)
             .map(|i| {
@@ -165,8 +136,6 @@ impl RealtimePlant {
                     y[i * n..(i + 1) * n].copy_from_slice(&s.initial_action[i * n..(i + 1) * n]);
                 }
                 Slot {
-                    pin: None,
-                    node_name: String::new(),
                     presence: Presence::Absent,
                     last_heard: now,
                     stamp: f64::NEG_INFINITY,
@@ -176,8 +145,8 @@ impl RealtimePlant {
                 }
             })
             .collect();
-        info!(run_id = %cfg.run_id, "real time: waiting for {np} players");
-        RealtimePlant {
+        info!(run_id = %cfg.common.run_id, "real time: waiting for {np} players");
+        Coordinator {
             hash: s.hash.clone(),
             players: np,
             dim: n,
@@ -192,6 +161,7 @@ impl RealtimePlant {
             neighbours: (0..np).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| (k + 1) as u32).collect()).collect(),
             plant: Plant::new(s),
             recorder: Recorder::new(s, x_star),
+            roster: Roster::new(&cfg.common.run_id, &s.hash, np),
             phase: Phase::Waiting,
             began: now,
             start: now,
@@ -220,25 +190,13 @@ impl RealtimePlant {
         }
     }
 
-    pub fn poll_transmit(&mut self) -> Option<PlantTransmit> {
-        let t = self.out.pop_front();
-        if t.is_some() {
-            self.counts.sent += 1;
-        }
-        t
-    }
-
-    pub fn is_finished(&self) -> bool {
-        self.phase == Phase::Finished
-    }
-
     pub fn is_running(&self) -> bool {
         self.phase == Phase::Running
     }
 
     /// The plant's time [s] and ||x - x*||.
-    pub fn progress(&self) -> (f64, f64) {
-        (crate::record::grid_time(self.step, self.dt), distance(self.plant.state(), &self.recorder.x_star))
+    pub fn t_and_error(&self) -> (f64, f64) {
+        (grid_time(self.step, self.dt), distance(self.plant.state(), &self.recorder.x_star))
     }
 
     pub fn horizon(&self) -> f64 {
@@ -255,26 +213,8 @@ impl RealtimePlant {
 
     /// Changes how long every player may be silent before the run ends (parameter `timeout`).
     pub fn set_timeout(&mut self, timeout: f64) -> Result<(), InvalidSetting> {
-        self.cfg.timeout = InvalidSetting::check("the timeout [s]", timeout)?;
+        self.cfg.common.timeout = InvalidSetting::check("the timeout [s]", timeout)?;
         Ok(())
-    }
-
-    pub fn poll_timeout(&self) -> Option<f64> {
-        match self.phase {
-            Phase::Finished => None,
-            Phase::Ending { next, .. } => Some(next),
-            Phase::Waiting => Some(self.next_status.min(self.began + self.cfg.startup_timeout)),
-            Phase::Running => {
-                let silence = self
-                    .slots
-                    .iter()
-                    .filter(|s| s.presence == Presence::Live)
-                    .map(|s| s.last_heard + self.hold)
-                    .fold(f64::INFINITY, f64::min);
-                let end = self.start + self.horizon();
-                Some(self.next_measurement.min(self.next_status).min(silence).min(end))
-            }
-        }
     }
 
     fn missing(&self) -> Vec<u32> {
@@ -282,9 +222,9 @@ impl RealtimePlant {
     }
 
     fn status(&self, ph: &str, message: String) -> RunStatus {
-        let (t, ne_error) = self.progress();
+        let (t, ne_error) = self.t_and_error();
         RunStatus {
-            run_id: self.cfg.run_id.clone(),
+            run_id: self.cfg.common.run_id.clone(),
             scenario_hash: self.hash.clone(),
             phase: ph.to_string(),
             step: self.step,
@@ -292,15 +232,11 @@ impl RealtimePlant {
             ne_error,
             missing: self.missing(),
             message,
-            participants: if self.phase == Phase::Waiting {
-                Vec::new()
-            } else {
-                self.slots.iter().map(|s| s.pin.map(|p| p.to_string()).unwrap_or_default()).collect()
-            },
+            participants: if self.phase == Phase::Waiting { Vec::new() } else { self.roster.participants() },
         }
     }
 
-    fn push_status(&mut self, now: f64) {
+    fn push_status(&mut self, now: Time) {
         let st = match self.phase {
             Phase::Waiting => {
                 let m = self.missing();
@@ -308,11 +244,11 @@ impl RealtimePlant {
             }
             _ => self.status(phase::RUNNING, String::new()),
         };
-        self.out.push_back(PlantTransmit::Status(st));
-        self.next_status = now + self.cfg.status_interval;
+        self.out.push_back(Transmit::Status(st));
+        self.next_status = now + self.cfg.common.status_interval;
     }
 
-    fn end(&mut self, now: f64, failure: Option<String>) {
+    fn end(&mut self, now: Time, failure: Option<String>) {
         if !matches!(self.phase, Phase::Waiting | Phase::Running) {
             return;
         }
@@ -325,21 +261,21 @@ impl RealtimePlant {
             }
         };
         self.failure = failure;
-        self.out.push_back(PlantTransmit::Status(st));
-        self.phase = Phase::Ending { left: ENDING_REPEATS, next: now + ENDING_INTERVAL };
+        self.out.push_back(Transmit::Status(st));
+        self.phase = Phase::Ending(Ending::new(now));
     }
 
     /// Called first by every handler. While waiting or running the machine asks to be called at
     /// least every status interval (0.2 s), so an event more than [`SUSPENSION`] after the last
     /// one means that this process did not run meanwhile: the players are not to blame for the
     /// silence (each gets a fresh hold from now) and the start-up clock does not count it.
-    fn notice(&mut self, now: f64) {
+    fn notice(&mut self, now: Time) {
         let gap = now - self.last_event;
         self.last_event = self.last_event.max(now);
         if gap <= SUSPENSION || !matches!(self.phase, Phase::Waiting | Phase::Running) {
             return;
         }
-        let t = self.progress().0;
+        let t = self.t_and_error().0;
         warn!(
             "this process (the plant) was suspended for {gap:.3} s (from t = {t:.3} s): the players are not blamed for its silence; the plant runs on with the inputs held"
         );
@@ -353,75 +289,9 @@ impl RealtimePlant {
         self.suspensions.push(Suspension { at: t, seconds: gap });
     }
 
-    pub fn handle_interrupt(&mut self, now: f64) {
-        if matches!(self.phase, Phase::Waiting | Phase::Running) {
-            self.interrupted = true;
-        }
-        let t = self.progress().0;
-        self.end(now, Some(format!("interrupted (Ctrl-C) at t = {t:.3} s")));
-    }
-
-    pub fn handle_malformed(&mut self, topic: &str, error: &str) {
-        self.counts.refused += 1;
-        warn!("malformed message on {topic} refused: {error}");
-    }
-
-    pub fn handle_timeout(&mut self, now: f64) {
-        self.notice(now);
-        match self.phase {
-            Phase::Finished => {}
-            Phase::Ending { left, next } => {
-                if now >= next {
-                    let st = match &self.failure {
-                        None => self.status(phase::DONE, "done".into()),
-                        Some(f) => self.status(phase::FAILED, f.clone()),
-                    };
-                    self.out.push_back(PlantTransmit::Status(st));
-                    self.phase = if left <= 1 {
-                        Phase::Finished
-                    } else {
-                        Phase::Ending { left: left - 1, next: now + ENDING_INTERVAL }
-                    };
-                }
-            }
-            Phase::Waiting => {
-                if now >= self.began + self.cfg.startup_timeout {
-                    let m = self.missing();
-                    return self
-                        .end(now, Some(format!("players {m:?} did not join within {} s", self.cfg.startup_timeout)));
-                }
-                if now >= self.next_status {
-                    self.push_status(now);
-                }
-            }
-            Phase::Running => {
-                if !self.advance_to(now) {
-                    return;
-                }
-                self.check_silence(now);
-                if self.phase != Phase::Running {
-                    return;
-                }
-                if now >= self.next_measurement {
-                    self.push_measurements(now);
-                    self.measurement_index += 1;
-                    let next = self.start + self.measurement_index as f64 * self.measurement_period;
-                    // Behind by more than a period: skip ahead rather than send a burst.
-                    if next <= now {
-                        self.measurement_index = ((now - self.start) / self.measurement_period).floor() as u64 + 1;
-                    }
-                    self.next_measurement = self.start + self.measurement_index as f64 * self.measurement_period;
-                }
-                if now >= self.next_status {
-                    self.push_status(now);
-                }
-            }
-        }
-    }
-
     /// Players silent longer than the hold time get u = 0 and are named.
-    fn check_silence(&mut self, now: f64) {
-        let t = self.progress().0;
+    fn check_silence(&mut self, now: Time) {
+        let t = self.t_and_error().0;
         for i in 0..self.players {
             let s = &mut self.slots[i];
             if s.presence == Presence::Live && now >= s.last_heard + self.hold {
@@ -430,20 +300,20 @@ impl RealtimePlant {
                 warn!(
                     "player {} (`{}`) silent for {:.3} s at t = {t:.3} s: its control input is now zero; it is admitted again when it comes back",
                     i + 1,
-                    s.node_name,
+                    self.roster.node_names[i],
                     now - s.last_heard
                 );
                 self.silences.push(Silence { player: i + 1, zeroed_at: t, back_at: None });
                 let st = self.status(phase::RUNNING, format!("player {} silent", i + 1));
-                self.out.push_back(PlantTransmit::Status(st));
+                self.out.push_back(Transmit::Status(st));
             }
         }
         if self.slots.iter().all(|s| s.presence != Presence::Live) {
             let since = *self.all_silent_since.get_or_insert(now);
-            if now >= since + self.cfg.timeout {
+            if now >= since + self.cfg.common.timeout {
                 let m = format!(
                     "every player silent for {} s (players {:?}) at t = {t:.3} s",
-                    self.cfg.timeout,
+                    self.cfg.common.timeout,
                     self.missing()
                 );
                 self.end(now, Some(m));
@@ -453,13 +323,13 @@ impl RealtimePlant {
         }
     }
 
-    fn push_measurements(&mut self, now: f64) {
-        let (t, n) = (self.progress().0, self.dim);
+    fn push_measurements(&mut self, now: Time) {
+        let (t, n) = (self.t_and_error().0, self.dim);
         let x = self.plant.state();
         for i in 0..self.players {
             let nb = &self.neighbours[i];
             let m = Measurement {
-                run_id: self.cfg.run_id.clone(),
+                run_id: self.cfg.common.run_id.clone(),
                 player: (i + 1) as u32,
                 step: self.step,
                 stage: 0,
@@ -473,7 +343,7 @@ impl RealtimePlant {
                     .collect(),
                 stamp: now,
             };
-            self.out.push_back(PlantTransmit::Measurement(i, m));
+            self.out.push_back(Transmit::Measurement(i, m));
             self.measurements_sent += 1;
         }
     }
@@ -491,7 +361,7 @@ impl RealtimePlant {
 
     /// Integrates the plant up to `now` (whole steps of dt) with the inputs held. Returns false
     /// when the run ended (horizon reached, or diverged).
-    fn advance_to(&mut self, now: f64) -> bool {
+    fn advance_to(&mut self, now: Time) -> bool {
         if self.phase != Phase::Running {
             return false;
         }
@@ -503,20 +373,8 @@ impl RealtimePlant {
         let stages = Stepper::stages(self.method);
         while self.step < target {
             self.record(false);
-            if let Some((c, v)) = self
-                .plant
-                .state()
-                .iter()
-                .copied()
-                .enumerate()
-                .find(|&(_, v)| !v.is_finite() || v.abs() > DIVERGENCE_BOUND)
-            {
-                let m = format!(
-                    "the run diverged at step {} (t = {} s): x[{c}] = {v:e}",
-                    self.step,
-                    crate::record::grid_time(self.step, self.dt)
-                );
-                self.end(now, Some(m));
+            if let Some(e) = diverged_state(self.step, grid_time(self.step, self.dt), self.plant.state()) {
+                self.end(now, Some(e.to_string()));
                 return false;
             }
             for st in 0..stages {
@@ -525,7 +383,7 @@ impl RealtimePlant {
             }
             self.step += 1;
             if self.step.is_multiple_of(self.output_stride) {
-                self.out.push_back(PlantTransmit::Clock(Clock::from_seconds(self.step as f64 * self.dt)));
+                self.out.push_back(Transmit::Clock(Clock::from_seconds(self.step as f64 * self.dt)));
             }
         }
         if self.step == self.steps {
@@ -560,61 +418,7 @@ impl RealtimePlant {
             .join(", ")
     }
 
-    /// A message on `<ns>/join`: before the run, the barrier; during it, a player that was
-    /// silent longer than the hold time (a restarted process is a new participant) is admitted
-    /// again.
-    pub fn handle_join(&mut self, now: f64, from: Peer, j: Join) {
-        self.notice(now);
-        let p = j.player as usize;
-        if p < 1 || p > self.players || j.run_id != self.cfg.run_id || j.scenario_hash != self.hash {
-            self.counts.refused += 1;
-            warn!("join of player {} (`{}`) refused: wrong player, run id or scenario", j.player, j.node_name);
-            return;
-        }
-        let t = self.progress().0;
-        let s = &mut self.slots[p - 1];
-        match (self.phase, s.presence, s.pin) {
-            (Phase::Waiting, _, Some(q)) if q == from => self.counts.received += 1,
-            (Phase::Waiting, _, Some(q)) => {
-                self.counts.refused += 1;
-                let m = format!(
-                    "two participants claim to be player {p}: `{}` (participant {q}) joined first, then `{}` (participant {from}); refusing to start",
-                    s.node_name, j.node_name
-                );
-                self.end(now, Some(m));
-            }
-            (Phase::Waiting, _, None) => {
-                self.counts.received += 1;
-                info!("player {p} joined (`{}`, participant {from})", j.node_name);
-                s.pin = Some(from);
-                s.node_name = j.node_name;
-                s.presence = Presence::Live;
-                if self.slots.iter().all(|s| s.pin.is_some()) {
-                    self.start(now);
-                }
-            }
-            (Phase::Running, Presence::Silent, _) => {
-                self.counts.received += 1;
-                info!("player {p} rejoined at t = {t:.3} s (`{}`, participant {from})", j.node_name);
-                s.pin = Some(from);
-                s.node_name = j.node_name;
-                s.presence = Presence::Live;
-                s.last_heard = now;
-                s.stamp = f64::NEG_INFINITY;
-                if let Some(x) = self.silences.iter_mut().rev().find(|x| x.player == p) {
-                    x.back_at = Some(t);
-                }
-                self.push_status(now);
-            }
-            (Phase::Running, _, Some(q)) if q == from => self.counts.received += 1,
-            _ => {
-                self.counts.refused += 1;
-                warn!("join of player {p} from participant {from} (`{}`) refused: player {p} is live", j.node_name);
-            }
-        }
-    }
-
-    fn start(&mut self, now: f64) {
+    fn start(&mut self, now: Time) {
         info!("all {} players present; running in real time for {} s", self.players, self.horizon());
         self.phase = Phase::Running;
         self.start = now;
@@ -626,77 +430,6 @@ impl RealtimePlant {
         self.push_measurements(now);
         self.measurement_index = 1;
         self.next_measurement = now + self.measurement_period;
-    }
-
-    /// A message on player `topic_player`'s (zero-based) control topic: applied from now on.
-    pub fn handle_control(&mut self, now: f64, topic_player: usize, from: Peer, c: Control) {
-        self.notice(now);
-        if self.phase != Phase::Running {
-            return;
-        }
-        let (p, n, nd) = (topic_player + 1, self.dim, self.players * self.dim);
-        let s = &self.slots[topic_player];
-        if c.run_id != self.cfg.run_id || c.player as usize != p || s.pin != Some(from) {
-            self.counts.refused += 1;
-            return;
-        }
-        if c.u.len() != n
-            || c.z_hat.len() != n
-            || c.estimates.len() != nd
-            || c.u.iter().chain(&c.z_hat).chain(&c.estimates).any(|v| !v.is_finite())
-        {
-            self.counts.refused += 1;
-            let m = format!(
-                "player {p} (`{}`) sent a bad control input ({} u, {} ẑ, {} estimates values, or a non-finite one)",
-                s.node_name,
-                c.u.len(),
-                c.z_hat.len(),
-                c.estimates.len()
-            );
-            return self.end(now, Some(m));
-        }
-        self.counts.received += 1;
-        if c.stamp <= s.stamp {
-            return; // older than the one held (reordered, or duplicated)
-        }
-        // The held input acts until now.
-        if !self.advance_to(now) {
-            return;
-        }
-        self.control_ages.add((now - c.stamp).max(0.0));
-        self.controls_applied += 1;
-        let t = self.progress().0;
-        let s = &mut self.slots[topic_player];
-        if s.presence == Presence::Silent {
-            info!("player {p} heard again at t = {t:.3} s");
-            if let Some(x) = self.silences.iter_mut().rev().find(|x| x.player == p) {
-                x.back_at = Some(t);
-            }
-        }
-        s.presence = Presence::Live;
-        s.last_heard = now;
-        s.stamp = c.stamp;
-        s.u = c.u;
-        s.z_hat = c.z_hat;
-        s.estimates = c.estimates;
-    }
-
-    /// A message on player `topic_player`'s (zero-based) report topic: its latest counters.
-    pub fn handle_report(&mut self, now: f64, topic_player: usize, from: Peer, r: Report) {
-        self.notice(now);
-        if r.run_id != self.cfg.run_id
-            || r.player as usize != topic_player + 1
-            || r.measurement_ages.len() > AgeHistogram::BINS
-            || r.estimates_ages.len() > AgeHistogram::BINS
-        {
-            self.counts.refused += 1;
-            return;
-        }
-        self.counts.received += 1;
-        let key = (topic_player, from);
-        if self.reports.get(&key).is_none_or(|h| r.stamp >= h.stamp) {
-            self.reports.insert(key, r);
-        }
     }
 
     /// The summary's `realtime` part so far.
@@ -742,11 +475,11 @@ impl RealtimePlant {
         }
     }
 
-    pub fn finish(self, now: f64) -> RealtimeRun {
+    pub fn finish(self, now: Time) -> Run {
         let summary = self.summary();
         let end = self.wall_end.unwrap_or(now);
         let wall_seconds = if self.phase == Phase::Waiting { 0.0 } else { (end - self.start).max(0.0) };
-        RealtimeRun {
+        Run {
             recorder: self.recorder,
             wall_seconds,
             messages: self.counts,
@@ -757,16 +490,247 @@ impl RealtimePlant {
     }
 }
 
+impl Machine for Coordinator {
+    fn progress(&self, now: Time) -> Option<Progress> {
+        let (t, ne_error) = self.t_and_error();
+        let rate = Rate::real_time(t, self.wall_end.unwrap_or(now) - self.start);
+        self.is_running().then_some(Progress { t, horizon: self.horizon(), ne_error, rate })
+    }
+
+    fn set_parameter(&mut self, name: &str, value: f64) -> Result<(), InvalidSetting> {
+        match name {
+            "realtime.hold" => self.set_hold(value),
+            "timeout" => self.set_timeout(value),
+            _ => Ok(()),
+        }
+    }
+
+    fn poll_transmit(&mut self) -> Option<Transmit> {
+        let t = self.out.pop_front();
+        if t.is_some() {
+            self.counts.sent += 1;
+        }
+        t
+    }
+
+    fn is_finished(&self) -> bool {
+        self.phase == Phase::Finished
+    }
+
+    fn poll_timeout(&self) -> Option<f64> {
+        match self.phase {
+            Phase::Finished => None,
+            Phase::Ending(e) => Some(e.deadline()),
+            Phase::Waiting => Some(self.next_status.min(self.began + self.cfg.common.startup_timeout)),
+            Phase::Running => {
+                let silence = self
+                    .slots
+                    .iter()
+                    .filter(|s| s.presence == Presence::Live)
+                    .map(|s| s.last_heard + self.hold)
+                    .fold(f64::INFINITY, f64::min);
+                let end = self.start + self.horizon();
+                Some(self.next_measurement.min(self.next_status).min(silence).min(end))
+            }
+        }
+    }
+
+    fn handle_interrupt(&mut self, now: Time) {
+        if matches!(self.phase, Phase::Waiting | Phase::Running) {
+            self.interrupted = true;
+        }
+        let t = self.t_and_error().0;
+        self.end(now, Some(format!("interrupted (Ctrl-C) at t = {t:.3} s")));
+    }
+
+    fn handle_malformed(&mut self, topic: &str, error: &str) {
+        refuse(&mut self.counts, format!("malformed message on {topic} refused: {error}"));
+    }
+
+    fn handle_timeout(&mut self, now: Time) {
+        self.notice(now);
+        match self.phase {
+            Phase::Finished => {}
+            Phase::Ending(mut e) => {
+                if let Some(last) = e.tick(now) {
+                    let st = match &self.failure {
+                        None => self.status(phase::DONE, "done".into()),
+                        Some(f) => self.status(phase::FAILED, f.clone()),
+                    };
+                    self.out.push_back(Transmit::Status(st));
+                    self.phase = if last { Phase::Finished } else { Phase::Ending(e) };
+                }
+            }
+            Phase::Waiting => {
+                if now >= self.began + self.cfg.common.startup_timeout {
+                    let m = self.missing();
+                    return self.end(
+                        now,
+                        Some(format!("players {m:?} did not join within {} s", self.cfg.common.startup_timeout)),
+                    );
+                }
+                if now >= self.next_status {
+                    self.push_status(now);
+                }
+            }
+            Phase::Running => {
+                if !self.advance_to(now) {
+                    return;
+                }
+                self.check_silence(now);
+                if self.phase != Phase::Running {
+                    return;
+                }
+                if now >= self.next_measurement {
+                    self.push_measurements(now);
+                    self.measurement_index += 1;
+                    let next = self.start + self.measurement_index as f64 * self.measurement_period;
+                    // Behind by more than a period: skip ahead rather than send a burst.
+                    if next <= now {
+                        self.measurement_index = ((now - self.start) / self.measurement_period).floor() as u64 + 1;
+                    }
+                    self.next_measurement = self.start + self.measurement_index as f64 * self.measurement_period;
+                }
+                if now >= self.next_status {
+                    self.push_status(now);
+                }
+            }
+        }
+    }
+
+    /// A message on `<ns>/join`: before the run, the barrier; during it, a player that was
+    /// silent longer than the hold time (a restarted process is a new participant) is admitted
+    /// again.
+    fn handle_join(&mut self, now: Time, from: Peer, j: Join) {
+        self.notice(now);
+        let i = match self.roster.check_join(&j) {
+            Ok(i) => i,
+            Err(why) => return refuse(&mut self.counts, why),
+        };
+        let p = i + 1;
+        let t = self.t_and_error().0;
+        match (self.phase, self.slots[i].presence, self.roster.claim(i, from)) {
+            (Phase::Waiting, _, Claim::Same) => self.counts.received += 1,
+            (Phase::Waiting, _, Claim::Other(q)) => {
+                self.counts.refused += 1;
+                let m = self.roster.two_claims(i, q, from, &j.node_name);
+                self.end(now, Some(m));
+            }
+            (Phase::Waiting, _, Claim::Free) => {
+                self.counts.received += 1;
+                joined(i, &j.node_name, from);
+                self.roster.pin(i, from, j.node_name);
+                self.slots[i].presence = Presence::Live;
+                if self.roster.all_pinned() {
+                    self.start(now);
+                }
+            }
+            (Phase::Running, Presence::Silent, _) => {
+                self.counts.received += 1;
+                info!("player {p} rejoined at t = {t:.3} s (`{}`, participant {from})", j.node_name);
+                self.roster.pin(i, from, j.node_name);
+                let s = &mut self.slots[i];
+                s.presence = Presence::Live;
+                s.last_heard = now;
+                s.stamp = f64::NEG_INFINITY;
+                if let Some(x) = self.silences.iter_mut().rev().find(|x| x.player == p) {
+                    x.back_at = Some(t);
+                }
+                self.push_status(now);
+            }
+            (Phase::Running, _, Claim::Same) => self.counts.received += 1,
+            _ => {
+                let why = format!(
+                    "join of player {p} from participant {from} (`{}`) refused: player {p} is live",
+                    j.node_name
+                );
+                refuse(&mut self.counts, why);
+            }
+        }
+    }
+
+    /// A message on player `topic_player`'s (zero-based) control topic: applied from now on.
+    fn handle_control(&mut self, now: Time, topic_player: usize, from: Peer, c: Control) {
+        self.notice(now);
+        if self.phase != Phase::Running {
+            return;
+        }
+        let (p, n, nd) = (topic_player + 1, self.dim, self.players * self.dim);
+        if c.run_id != self.cfg.common.run_id || c.player as usize != p || self.roster.pins[topic_player] != Some(from)
+        {
+            self.counts.refused += 1;
+            return;
+        }
+        if c.u.len() != n
+            || c.z_hat.len() != n
+            || c.estimates.len() != nd
+            || c.u.iter().chain(&c.z_hat).chain(&c.estimates).any(|v| !v.is_finite())
+        {
+            self.counts.refused += 1;
+            let m = format!(
+                "player {p} (`{}`) sent a bad control input ({} u, {} ẑ, {} estimates values, or a non-finite one)",
+                self.roster.node_names[topic_player],
+                c.u.len(),
+                c.z_hat.len(),
+                c.estimates.len()
+            );
+            return self.end(now, Some(m));
+        }
+        self.counts.received += 1;
+        if c.stamp <= self.slots[topic_player].stamp {
+            return; // older than the one held (reordered, or duplicated)
+        }
+        // The held input acts until now.
+        if !self.advance_to(now) {
+            return;
+        }
+        self.control_ages.add((now - c.stamp).max(0.0));
+        self.controls_applied += 1;
+        let t = self.t_and_error().0;
+        let s = &mut self.slots[topic_player];
+        if s.presence == Presence::Silent {
+            info!("player {p} heard again at t = {t:.3} s");
+            if let Some(x) = self.silences.iter_mut().rev().find(|x| x.player == p) {
+                x.back_at = Some(t);
+            }
+        }
+        s.presence = Presence::Live;
+        s.last_heard = now;
+        s.stamp = c.stamp;
+        s.u = c.u;
+        s.z_hat = c.z_hat;
+        s.estimates = c.estimates;
+    }
+
+    /// A message on player `topic_player`'s (zero-based) report topic: its latest counters.
+    fn handle_report(&mut self, now: Time, topic_player: usize, from: Peer, r: Report) {
+        self.notice(now);
+        if r.run_id != self.cfg.common.run_id
+            || r.player as usize != topic_player + 1
+            || r.measurement_ages.len() > AgeHistogram::BINS
+            || r.estimates_ages.len() > AgeHistogram::BINS
+        {
+            self.counts.refused += 1;
+            return;
+        }
+        self.counts.received += 1;
+        let key = (topic_player, from);
+        if self.reports.get(&key).is_none_or(|h| r.stamp >= h.stamp) {
+            self.reports.insert(key, r);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     /// Example 1 (RISE) with every player joined at t = 0 (virtual time), none sending control.
-    fn started() -> RealtimePlant {
+    fn started() -> Coordinator {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios/example1_rise.yaml");
         let s = Scenario::load(&path).unwrap();
-        let mut m = RealtimePlant::new(&s, vec![0.0; s.players * s.dim], RealtimePlantConfig::new("r".into()), 0.0);
+        let mut m = Coordinator::new(&s, vec![0.0; s.players * s.dim], Config::new("r".into()), 0.0);
         for p in 1..=s.players {
             let j = Join {
                 run_id: "r".into(),
@@ -780,7 +744,7 @@ mod tests {
         m
     }
 
-    fn run_until(m: &mut RealtimePlant, until: f64) {
+    fn run_until(m: &mut Coordinator, until: f64) {
         while let Some(t) = m.poll_timeout().filter(|&t| t <= until) {
             m.handle_timeout(t);
         }
@@ -821,7 +785,7 @@ mod tests {
         assert_eq!(s.suspensions.len(), 1, "{:?}", s.suspensions);
         assert!((s.suspensions[0].seconds - 1.1).abs() < 0.01, "{:?}", s.suspensions);
         // The plant ran on to the present with the inputs held.
-        assert!((m.progress().0 - 1.2).abs() < 2e-3, "t = {}", m.progress().0);
+        assert!((m.t_and_error().0 - 1.2).abs() < 2e-3, "t = {}", m.t_and_error().0);
         // Each player got a fresh hold (0.5 s) from 1.2 s: nobody silent at 1.65 s; at 1.7 s
         // every player (none has ever sent a control input) is.
         run_until(&mut m, 1.65);
@@ -837,9 +801,9 @@ mod tests {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios/example1_rise.yaml");
         let s = Scenario::load(&path).unwrap();
-        let mut cfg = RealtimePlantConfig::new("r".into());
+        let mut cfg = Config::new("r".into());
         (cfg.measurement_rate, cfg.hold) = (Some(250.0), Some(0.2));
-        let m = RealtimePlant::new(&s, vec![0.0; s.players * s.dim], cfg, 0.0);
+        let m = Coordinator::new(&s, vec![0.0; s.players * s.dim], cfg, 0.0);
         let r = m.summary();
         assert_eq!((r.measurement_rate, r.hold), (250.0, 0.2));
         assert_eq!(r.players[0].rate, s.realtime.rate[0], "before any report, the scenario's rate");

@@ -7,13 +7,12 @@
 
 use nash_agent::{NashEquilibrium, Scenario};
 
-use crate::proto::lockstep::CoordinatorRun;
-use crate::proto::realtime::RealtimeRun;
+use crate::proto::{lockstep, realtime};
 use crate::run::reference::Reference;
 use crate::summary::Summary;
 
 /// The summary of a distributed lockstep run (`mode` `distributed`).
-pub fn distributed(s: &Scenario, nash: &NashEquilibrium, run: &CoordinatorRun) -> Summary {
+pub fn distributed(s: &Scenario, nash: &NashEquilibrium, run: &lockstep::Run) -> Summary {
     let mut summary = run.lockstep.recorder.summary(s, "distributed", run.wall_seconds, nash);
     summary.messages = Some(run.messages.clone());
     summary.rounds = Some(run.rounds);
@@ -27,7 +26,7 @@ pub fn distributed(s: &Scenario, nash: &NashEquilibrium, run: &CoordinatorRun) -
 
 /// The summary of a real-time run (`mode` `realtime`), compared with its lockstep `reference`
 /// if it has one. Its real-time factor is the plant's time over the wall time.
-pub fn realtime(s: &Scenario, nash: &NashEquilibrium, run: &RealtimeRun, reference: Option<&Reference>) -> Summary {
+pub fn realtime(s: &Scenario, nash: &NashEquilibrium, run: &realtime::Run, reference: Option<&Reference>) -> Summary {
     let mut summary = run.recorder.summary(s, "realtime", run.wall_seconds, nash);
     summary.messages = Some(run.messages.clone());
     summary.real_time_factor_achieved =
@@ -40,13 +39,10 @@ pub fn realtime(s: &Scenario, nash: &NashEquilibrium, run: &RealtimeRun, referen
 
 #[cfg(test)]
 pub(crate) mod tests {
-    use std::time::{Duration, Instant};
-
     use nash_msgs::{Control, Join, Peer};
 
     use super::*;
-    use crate::proto::lockstep::{CoordinatorConfig, CoordinatorProtocol};
-    use crate::proto::realtime::{RealtimePlant, RealtimePlantConfig};
+    use crate::proto::Machine;
     use crate::sim::in_process;
     use crate::summary::{MessageCounts, Pacing};
 
@@ -62,9 +58,9 @@ pub(crate) mod tests {
 
     /// A lockstep run as the machine hands it back at the end: the in-process run's records
     /// (bit-equal to a distributed run's), with a distributed run's counters and pacing.
-    pub(crate) fn distributed_run(s: &Scenario, nash: &NashEquilibrium) -> CoordinatorRun {
+    pub(crate) fn distributed_run(s: &Scenario, nash: &NashEquilibrium) -> lockstep::Run {
         let done = in_process::run(s, nash.x.clone(), |_, _| {});
-        CoordinatorRun {
+        lockstep::Run {
             lockstep: done.lockstep,
             wall_seconds: 2.5,
             rounds: 4 * s.integration.steps + 1,
@@ -79,9 +75,9 @@ pub(crate) mod tests {
 
     /// A distributed run whose players never joined: the machine's own account of it, with no
     /// records at all.
-    pub(crate) fn unjoined_run(s: &Scenario, nash: &NashEquilibrium) -> CoordinatorRun {
-        let t0 = Instant::now();
-        let mut m = CoordinatorProtocol::new(s, nash.x.clone(), CoordinatorConfig::new("r".into()), t0);
+    pub(crate) fn unjoined_run(s: &Scenario, nash: &NashEquilibrium) -> lockstep::Run {
+        let t0 = 0.0;
+        let mut m = lockstep::Coordinator::new(s, nash.x.clone(), lockstep::Config::new("r".into()), t0);
         // Every tick it asks for, to its start-up timeout (60 s) and the end.
         let mut now = t0;
         while let Some(t) = m.poll_timeout() {
@@ -89,15 +85,15 @@ pub(crate) mod tests {
             m.handle_timeout(now);
             while m.poll_transmit().is_some() {}
         }
-        assert!(now - t0 >= Duration::from_secs(60));
+        assert!(now - t0 >= 60.0);
         m.finish(now)
     }
 
     /// A real-time run in virtual time to its horizon `s` (short of example 1's divergence at
     /// 1.726 s without control), every player joined at 0 and sending u = 0 every 10 ms until
     /// `silent_from` [s].
-    pub(crate) fn realtime_run(s: &Scenario, nash: &NashEquilibrium, silent_from: f64) -> RealtimeRun {
-        let mut m = RealtimePlant::new(s, nash.x.clone(), RealtimePlantConfig::new("r".into()), 0.0);
+    pub(crate) fn realtime_run(s: &Scenario, nash: &NashEquilibrium, silent_from: f64) -> realtime::Run {
+        let mut m = realtime::Coordinator::new(s, nash.x.clone(), realtime::Config::new("r".into()), 0.0);
         let (np, n) = (s.players, s.dim);
         for p in 1..=np {
             let j = Join {

@@ -5,9 +5,10 @@
 //! The round after the last step is a final evaluation round (stage 0 at t = T) that records
 //! the end state and does not integrate.
 
+use nash_agent::integrator::Method;
 use nash_agent::integrator::Stepper;
 use nash_agent::player::ControlInput;
-use nash_agent::scenario::{Method, Scenario};
+use nash_agent::scenario::Scenario;
 
 use crate::record::Recorder;
 use crate::sim::plant::Plant;
@@ -45,6 +46,14 @@ fn within_bounds(v: &[f64]) -> bool {
 /// The first value of `v` that is not finite or is beyond the bound.
 fn out_of_bounds(v: &[f64]) -> Option<(usize, f64)> {
     v.iter().copied().enumerate().find(|&(_, x)| !x.is_finite() || x.abs() > DIVERGENCE_BOUND)
+}
+
+/// The divergence of the state `x` at step `step` (time `t`, kept to the nanosecond for a
+/// readable message): its first value that is not finite or is beyond the bound. The one check
+/// of both clocks (a lockstep round, a real-time plant step).
+pub fn diverged_state(step: u64, t: f64, x: &[f64]) -> Option<RunError> {
+    let (c, v) = out_of_bounds(x)?;
+    Some(RunError::Diverged { step, t: (t * 1e9).round() / 1e9, what: format!("x[{c}] = {v:e}") })
 }
 
 /// The plant, the bookkeeping and the round counter.
@@ -133,8 +142,8 @@ impl Lockstep {
         let within = within_bounds(self.plant.state())
             & controls.iter().fold(true, |ok, c| ok & within_bounds(&c.u) & within_bounds(&c.z_hat))
             & estimates.iter().fold(true, |ok, e| ok & within_bounds(e.as_ref()));
-        if let Some((c, v)) = out_of_bounds(self.plant.state()).filter(|_| !within) {
-            return diverged(format!("x[{c}] = {v:e}"));
+        if let Some(e) = diverged_state(r.step, r.t, self.plant.state()).filter(|_| !within) {
+            return Err(e);
         }
         for c in controls.iter().filter(|_| !within) {
             if let Some((a, v)) = out_of_bounds(&c.u) {

@@ -7,24 +7,24 @@ mod node;
 mod outputs;
 mod params;
 mod progress;
-mod realtime_node;
+mod realtime;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
 
 use nash_agent::scenario::Scenario;
 use nash_agent::{Game, NashEquilibrium};
-use nash_coordinator::proto::lockstep::CoordinatorConfig;
+use nash_coordinator::proto::{lockstep, Progress, Rate};
 use nash_coordinator::run::reference::Reference;
 use nash_coordinator::run::summarise;
 use nash_coordinator::sim::in_process;
+use nash_ros::timer::Clock;
 
 use outputs::Outputs;
-use realtime_node::ReferenceRun;
+use realtime::ReferenceRun;
 
 #[derive(Debug, Parser)]
 #[command(name = "nash_coordinator", version, about = "Simulates the plant and drives a distributed robust Nash equilibrium seeking run", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
@@ -144,7 +144,7 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
             None if cli.no_reference => ReferenceRun::None,
             None => ReferenceRun::InProcessAfter,
         };
-        return realtime_node::run(&out, &scenario, &nash, cfg, reference);
+        return realtime::run(&out, &scenario, &nash, cfg, reference);
     }
     run_lockstep(&out, &scenario, &nash, cfg)
 }
@@ -177,13 +177,9 @@ fn run_in_process(cli: &Cli, scenario: &Scenario, nash: &NashEquilibrium, out: &
     let start = std::time::Instant::now();
     let finished = in_process::run(scenario, nash.x.clone(), |t, e| {
         let rounds = t / scenario.integration.dt * nash_agent::Stepper::stages(scenario.integration.method) as f64;
-        progress.update(
-            t,
-            scenario.integration.horizon,
-            progress::Rate::RoundsPerSecond(rounds / start.elapsed().as_secs_f64().max(1e-9)),
-            e,
-            scenario.players,
-        );
+        let rate = Rate::RoundsPerSecond(rounds / start.elapsed().as_secs_f64().max(1e-9));
+        let p = Progress { t, horizon: scenario.integration.horizon, ne_error: e, rate };
+        progress.update(&p, scenario.players);
     });
     progress.finish();
     let summary = finished.summary(scenario, nash);
@@ -240,10 +236,10 @@ fn node_config(
     };
     let unused = table.apply_overrides(&fqn, &ros.overrides).map_err(|e| Usage(e.to_string()))?;
     nash_ros::warn_unused(&fqn, &unused, elsewhere);
-    let mut protocol = CoordinatorConfig::new(table.string("run_id").to_string());
-    protocol.timeout = Duration::from_secs_f64(table.double("timeout"));
-    protocol.startup_timeout = Duration::from_secs_f64(table.double("startup_timeout"));
-    protocol.retransmit = Duration::from_millis(table.integer("retransmit_ms") as u64);
+    let mut protocol = lockstep::Config::new(table.string("run_id").to_string());
+    protocol.common.timeout = table.double("timeout");
+    protocol.common.startup_timeout = table.double("startup_timeout");
+    protocol.retransmit = table.integer("retransmit_ms") as f64 * 1e-3;
     protocol.real_time_factor = params::real_time_factor(&table).map_err(|e| Usage(format!("node {fqn}: {e}")))?;
     Ok(node::Config {
         domain: nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?,
@@ -259,14 +255,16 @@ fn node_config(
 }
 
 /// A distributed lockstep run: the node, its outputs and its exit code.
-fn run_lockstep(out: &Outputs, scenario: &Scenario, nash: &NashEquilibrium, cfg: node::Config) -> Result<ExitCode> {
+fn run_lockstep(out: &Outputs, scenario: &Scenario, nash: &NashEquilibrium, mut cfg: node::Config) -> Result<ExitCode> {
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
-    let outcome = rt.block_on(node::run(scenario, nash.x.clone(), cfg))?;
-    let run = &outcome.run;
+    let pcfg = cfg.protocol.clone();
+    let make = |now| lockstep::Coordinator::new(scenario, nash.x.clone(), pcfg, now);
+    let (m, recording) = rt.block_on(node::run(&mut cfg, Clock::Monotonic, false, make))?;
+    let run = &m.finish(Clock::Monotonic.now());
     let summary = summarise::distributed(scenario, nash, run);
     out.write(scenario, &run.lockstep.recorder, None, &summary)?;
-    if let Some((path, n)) = &outcome.recording {
+    if let Some((path, n)) = &recording {
         println!("  recorded {n} messages to {}", path.display());
     }
     Ok(outputs::exit_code(run.failure.as_deref(), run.interrupted))

@@ -1,23 +1,23 @@
-//! The coordinator's ROS 2 node: a thin shell that moves messages between DDS and a
-//! [`CoordinatorProtocol`], which makes every decision (admission, rounds, retransmission,
-//! refusals, timeouts, pacing). The node publishes what the machine hands it, passes on what
-//! arrives with the participant it came from, ticks the machine at the instant it asks for,
-//! records every topic to MCAP when asked, and draws the progress line.
-
-use std::time::{Duration, Instant};
+//! The coordinator's ROS 2 node: one thin shell for both clocks, around a
+//! [`Machine`](nash_coordinator::proto::Machine) (lockstep or real time), which makes every
+//! decision (admission, rounds, retransmission, refusals, timeouts, pacing, the plant's ticks).
+//! The node publishes what the machine hands it, passes on what arrives with the participant it
+//! came from, ticks the machine when it asks, on a timerfd of the machine's clock (monotonic in
+//! lockstep, the stamps' CLOCK_REALTIME in real time), serves the node's parameters (a set that
+//! reaches the machine goes to it), records every topic to MCAP when asked, and draws the
+//! progress line.
 
 use anyhow::{anyhow, Result};
 use futures::stream::{select_all, StreamExt};
-use tracing::warn;
+use tracing::{error, warn};
 
-use nash_agent::Scenario;
-use nash_coordinator::proto::lockstep::{
-    CoordinatorConfig, CoordinatorEvent, CoordinatorProtocol, CoordinatorRun, CoordinatorTransmit,
-};
-use nash_coordinator::record::distance;
+use nash_coordinator::proto::{Machine, Time, Transmit};
 use nash_msgs::ros2_client::{self, Name};
-use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Names, Network, Peer, RunStatus};
+use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Names, Network, Peer, Report, RunStatus, Traffic};
+use nash_ros::timer::Clock as MachineClock;
+use nash_ros::WallTimer;
 
+/// What the node needs, whatever the clock.
 pub struct Config {
     pub domain: u16,
     pub network: Network,
@@ -27,214 +27,258 @@ pub struct Config {
     /// Its parameters, served to rclpy and `ros2 param`.
     pub table: nash_ros::ParameterTable,
     pub rosout: nash_ros::Rosout,
-    pub protocol: CoordinatorConfig,
+    /// The machine's settings of both clocks, and the lockstep ones.
+    pub protocol: nash_coordinator::proto::lockstep::Config,
     pub progress: crate::progress::Progress,
     /// Record every topic of the run to this MCAP file.
     pub record: Option<std::path::PathBuf>,
 }
 
-/// How a distributed run ended.
-pub struct Outcome {
-    pub run: CoordinatorRun,
-    /// The MCAP file written, and how many messages it holds.
-    pub recording: Option<(std::path::PathBuf, u64)>,
-}
+/// The MCAP file written, and how many messages it holds.
+pub type Recording = Option<(std::path::PathBuf, u64)>;
 
 fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
     r.map_err(|e| anyhow!("topic name: {e}"))
 }
 
+fn dds<T>(r: Result<T, String>) -> Result<T> {
+    r.map_err(|e| anyhow!(e))
+}
+
 /// The MCAP recording, if any: it stops (with a warning) at its first error.
-struct Recording {
+struct Bag {
     bag: Option<crate::bag::Bag>,
 }
 
-impl Recording {
-    fn record<M: serde::Serialize>(&mut self, topic: &Name, type_name: &'static str, msg: &M) {
+impl Bag {
+    fn record<M: serde::Serialize>(&mut self, topic: &str, type_name: &'static str, msg: &M) {
         if let Some(b) = self.bag.as_mut() {
-            if let Err(e) = b.record(&topic.to_string(), type_name, msg) {
+            if let Err(e) = b.record(topic, type_name, msg) {
                 warn!("recording stopped: {e:#}");
                 self.bag = None;
             }
         }
     }
+
+    fn finish(self) -> Result<Recording> {
+        self.bag.map(|b| (b.messages, b.finish())).map(|(n, p)| p.map(|p| (p, n))).transpose()
+    }
 }
 
-pub async fn run(s: &Scenario, x_star: Vec<f64>, mut cfg: Config) -> Result<Outcome> {
-    let np = s.players;
-    let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
-    let mut node = nash_msgs::new_node(&ctx, &cfg.args.namespace, &cfg.args.name).map_err(|e| anyhow!(e))?;
-    let args = &cfg.args;
-    let topic = |n| args.topic(&name(n)?).map_err(|e| anyhow!(e));
-    let meas_topics: Vec<Name> = (1..=np).map(|p| topic(cfg.names.measured_action(p))).collect::<Result<_>>()?;
-    let ctl_topics: Vec<Name> = (1..=np).map(|p| topic(cfg.names.control(p))).collect::<Result<_>>()?;
-    let est_topics: Vec<Name> = (1..=np).map(|p| topic(cfg.names.estimates(p))).collect::<Result<_>>()?;
-    let (status_topic, join_topic, clock_topic) =
-        (topic(cfg.names.status())?, topic(cfg.names.join())?, topic(Names::clock())?);
-    let params = nash_ros::ParameterServices::serve(&ctx, &mut node, &cfg.args, &cfg.table, &cfg.rosout, None)
-        .map_err(|e| anyhow!(e))?;
-    let mut param_stream = params.requests();
-    let mut pub_meas = Vec::with_capacity(np);
-    let mut sub_ctl = Vec::with_capacity(np);
-    for p in 0..np {
-        pub_meas.push(
-            nash_msgs::publisher::<Measurement>(
-                &mut node,
-                &meas_topics[p],
-                Measurement::type_name(),
-                nash_msgs::Traffic::Round,
-            )
-            .map_err(|e| anyhow!(e))?,
+/// The node's endpoints for the whole run (the event loop's streams borrow them).
+struct Endpoints {
+    meas_topics: Vec<String>,
+    ctl_topics: Vec<String>,
+    status_topic: String,
+    join_topic: String,
+    clock_topic: String,
+    pub_meas: Vec<ros2_client::Publisher<Measurement>>,
+    pub_status: ros2_client::Publisher<RunStatus>,
+    pub_clock: ros2_client::Publisher<Clock>,
+    sub_ctl: Vec<ros2_client::Subscription<Control>>,
+    sub_join: ros2_client::Subscription<Join>,
+    /// Real time: every player's reports.
+    sub_rep: Vec<ros2_client::Subscription<Report>>,
+}
+
+/// What changes while the node runs: its node (readers are added to it), the readers of the
+/// players' estimates, read only when the machine asks (a round overdue) or for a recording (a
+/// reader on every estimates topic would cost every player a packet per round), the recording,
+/// and the publish failures, reported once per topic.
+struct Watch {
+    node: ros2_client::Node,
+    est_topics: Vec<Name>,
+    sub_est: Vec<ros2_client::Subscription<Estimates>>,
+    bag: Bag,
+    pub_errors: nash_msgs::PublishErrors,
+}
+
+impl Endpoints {
+    fn create(mut node: ros2_client::Node, cfg: &Config, players: usize, reports: bool) -> Result<(Endpoints, Watch)> {
+        let (args, names) = (&cfg.args, &cfg.names);
+        let topic = |n| args.topic(&name(n)?).map_err(|e| anyhow!(e));
+        let each = |f: &dyn Fn(usize) -> Result<Name, ros2_client::names::NameError>| {
+            (1..=players).map(|p| topic(f(p))).collect::<Result<Vec<Name>>>()
+        };
+        let (meas, ctl, est, rep) = (
+            each(&|p| names.measured_action(p))?,
+            each(&|p| names.control(p))?,
+            each(&|p| names.estimates(p))?,
+            each(&|p| names.report(p))?,
         );
-        sub_ctl.push(
-            nash_msgs::subscription::<Control>(
-                &mut node,
-                &ctl_topics[p],
-                Control::type_name(),
-                nash_msgs::Traffic::Round,
-            )
-            .map_err(|e| anyhow!(e))?,
-        );
+        let (status, join, clock) = (topic(names.status())?, topic(names.join())?, topic(Names::clock())?);
+        let mut pub_meas = Vec::with_capacity(players);
+        let mut sub_ctl = Vec::with_capacity(players);
+        for p in 0..players {
+            pub_meas.push(dds(nash_msgs::publisher(&mut node, &meas[p], Measurement::type_name(), Traffic::Round))?);
+            sub_ctl.push(dds(nash_msgs::subscription(&mut node, &ctl[p], Control::type_name(), Traffic::Round))?);
+        }
+        let mut sub_rep = Vec::new();
+        for t in rep.iter().filter(|_| reports) {
+            sub_rep.push(dds(nash_msgs::subscription(&mut node, t, Report::type_name(), Traffic::Status))?);
+        }
+        let pub_status = dds(nash_msgs::publisher(&mut node, &status, RunStatus::type_name(), Traffic::Status))?;
+        let pub_clock = dds(nash_msgs::publisher(&mut node, &clock, Clock::type_name(), Traffic::Clock))?;
+        let sub_join = dds(nash_msgs::subscription(&mut node, &join, Join::type_name(), Traffic::Join))?;
+        let strings = |v: &[Name]| v.iter().map(|t| t.to_string()).collect::<Vec<_>>();
+        let ends = Endpoints {
+            meas_topics: strings(&meas),
+            ctl_topics: strings(&ctl),
+            status_topic: status.to_string(),
+            join_topic: join.to_string(),
+            clock_topic: clock.to_string(),
+            pub_meas,
+            pub_status,
+            pub_clock,
+            sub_ctl,
+            sub_join,
+            sub_rep,
+        };
+        let bag = Bag { bag: cfg.record.as_deref().map(crate::bag::Bag::create).transpose()? };
+        let pub_errors = nash_msgs::PublishErrors::default();
+        Ok((ends, Watch { node, est_topics: est, sub_est: Vec::new(), bag, pub_errors }))
     }
-    let pub_status =
-        nash_msgs::publisher::<RunStatus>(&mut node, &status_topic, RunStatus::type_name(), nash_msgs::Traffic::Status)
-            .map_err(|e| anyhow!(e))?;
-    let pub_clock =
-        nash_msgs::publisher::<Clock>(&mut node, &clock_topic, Clock::type_name(), nash_msgs::Traffic::Clock)
-            .map_err(|e| anyhow!(e))?;
-    let sub_join = nash_msgs::subscription::<Join>(&mut node, &join_topic, Join::type_name(), nash_msgs::Traffic::Join)
-        .map_err(|e| anyhow!(e))?;
-    // The players' estimates are read only when the machine asks (a round overdue) or for a
-    // recording: a reader on every estimates topic would cost every player a packet per round.
-    let mut sub_est: Vec<ros2_client::Subscription<Estimates>> = Vec::new();
+}
+
+impl Watch {
+    /// Reads every player's estimates topic from now on.
+    fn watch_estimates(&mut self) -> Result<()> {
+        for t in &self.est_topics {
+            let sub = dds(nash_msgs::subscription(&mut self.node, t, Estimates::type_name(), Traffic::Round))?;
+            self.sub_est.push(sub);
+        }
+        Ok(())
+    }
+}
+
+/// Runs the node until the machine `make` builds (at the time it is given) has finished: the
+/// machine, for its account of the run, and the recording. `reports`: the players publish
+/// real-time reports.
+pub async fn run<M: Machine>(
+    cfg: &mut Config,
+    clock: MachineClock,
+    reports: bool,
+    make: impl FnOnce(Time) -> M,
+) -> Result<(M, Recording)> {
+    let players = cfg.table.integer("players") as usize;
+    let ctx = dds(nash_msgs::context(cfg.domain, &cfg.network))?;
+    let mut node = dds(nash_msgs::new_node(&ctx, &cfg.args.namespace, &cfg.args.name))?;
+    let params = dds(nash_ros::ParameterServices::serve(&ctx, &mut node, &cfg.args, &cfg.table, &cfg.rosout, None))?;
     // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
+    let (ends, mut watch) = Endpoints::create(node, cfg, players, reports)?;
+    if watch.bag.bag.is_some() {
+        // A recording holds every topic, the players' estimates included.
+        watch.watch_estimates()?;
+    }
+    tracing::info!(run_id = %cfg.protocol.common.run_id, domain = cfg.domain, namespace = %cfg.names.namespace, "coordinator up");
+    let mut m = make(clock.now());
+    drive(&mut m, &ends, &mut watch, &params, cfg, clock).await?;
+    cfg.progress.finish();
+    Ok((m, watch.bag.finish()?))
+}
 
-    let mut rec = Recording { bag: cfg.record.as_deref().map(crate::bag::Bag::create).transpose()? };
-    let mut join_stream = sub_join.async_stream().boxed();
+/// The event loop, until the machine has finished.
+async fn drive<M: Machine>(
+    m: &mut M,
+    ends: &Endpoints,
+    watch: &mut Watch,
+    params: &nash_ros::ParameterServices,
+    cfg: &mut Config,
+    clock: MachineClock,
+) -> Result<()> {
+    let timer_error = |e| anyhow!("the machine's timer (timerfd): {e}");
+    let mut timer = WallTimer::on(clock).map_err(timer_error)?;
+    let mut param_stream = params.requests();
     let mut ctl_stream =
-        select_all(sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
-    let mut pub_errors = nash_msgs::PublishErrors::default();
+        select_all(ends.sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
+    let mut join_stream = ends.sub_join.async_stream().boxed();
+    let mut rep_stream =
+        select_all(ends.sub_rep.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
-
-    tracing::info!(run_id = %cfg.protocol.run_id, domain = cfg.domain, namespace = %cfg.names.namespace, "coordinator up");
-    let mut m = CoordinatorProtocol::new(s, x_star, cfg.protocol.clone(), Instant::now());
-    if rec.bag.is_some() {
-        // A recording holds every topic, the players' estimates included.
-        for t in &est_topics {
-            sub_est.push(
-                nash_msgs::subscription::<Estimates>(&mut node, t, Estimates::type_name(), nash_msgs::Traffic::Round)
-                    .map_err(|e| anyhow!(e))?,
-            );
-        }
-    }
-    let sleep = tokio::time::sleep_until(Instant::now().into());
-    tokio::pin!(sleep);
-    let mut last_progress = Instant::now();
     let mut interrupted = false;
     loop {
-        while let Some(t) = m.poll_transmit() {
-            let (topic, r) = match t {
-                CoordinatorTransmit::Measurement(i, msg) => {
-                    rec.record(&meas_topics[i], "nash_msgs/msg/Measurement", &msg);
-                    (&meas_topics[i], pub_meas[i].publish(msg).map_err(|e| e.to_string()))
-                }
-                CoordinatorTransmit::Status(msg) => {
-                    rec.record(&status_topic, "nash_msgs/msg/RunStatus", &msg);
-                    (&status_topic, pub_status.publish(msg).map_err(|e| e.to_string()))
-                }
-                CoordinatorTransmit::Clock(msg) => {
-                    rec.record(&clock_topic, "rosgraph_msgs/msg/Clock", &msg);
-                    (&clock_topic, pub_clock.publish(msg).map_err(|e| e.to_string()))
-                }
-            };
-            if let Some(w) = pub_errors.check(&topic.to_string(), r) {
-                warn!("{w}");
-            }
-        }
-        while let Some(ev) = m.poll_event() {
-            match ev {
-                CoordinatorEvent::WatchEstimates if sub_est.is_empty() => {
-                    for t in &est_topics {
-                        sub_est.push(
-                            nash_msgs::subscription::<Estimates>(
-                                &mut node,
-                                t,
-                                Estimates::type_name(),
-                                nash_msgs::Traffic::Round,
-                            )
-                            .map_err(|e| anyhow!(e))?,
-                        );
-                    }
-                }
-                CoordinatorEvent::WatchEstimates | CoordinatorEvent::Started => {}
-            }
-        }
+        flush(m, ends, &mut watch.bag, &mut watch.pub_errors);
         if m.is_finished() {
-            break;
+            return Ok(());
+        }
+        if m.watching_estimates() && watch.sub_est.is_empty() {
+            watch.watch_estimates()?;
         }
         // The estimates topics are drained at every turn (they only inform a diagnosis or the
         // recording, so they need no wake-up of their own).
-        for (i, sub) in sub_est.iter().enumerate() {
+        for (i, sub) in watch.sub_est.iter().enumerate() {
             while let Ok(Some((e, info))) = sub.take() {
-                rec.record(&est_topics[i], "nash_msgs/msg/Estimates", &e);
-                m.handle_estimates(Instant::now(), i, Peer::of(&info), e);
+                watch.bag.record(&watch.est_topics[i].to_string(), "nash_msgs/msg/Estimates", &e);
+                m.handle_estimates(clock.now(), i, Peer::of(&info), e);
             }
         }
-        if m.is_running() && last_progress.elapsed() >= Duration::from_millis(200) {
-            last_progress = Instant::now();
-            let ls = m.lockstep();
-            cfg.progress.update(
-                ls.round().t,
-                m.horizon(),
-                crate::progress::Rate::RoundsPerSecond(m.rounds_per_second(last_progress)),
-                distance(ls.measured(), &ls.recorder.x_star),
-                np,
-            );
+        if let Some(p) = m.progress(clock.now()) {
+            cfg.progress.update(&p, ends.pub_meas.len());
         }
-        let deadline = m.poll_timeout().unwrap_or_else(|| Instant::now() + Duration::from_millis(100));
-        if sleep.deadline() != deadline.into() {
-            sleep.as_mut().reset(deadline.into());
-        }
+        timer.set(m.poll_timeout().unwrap_or_else(|| clock.now() + 0.1)).map_err(timer_error)?;
         tokio::select! {
             biased;
             Some((i, c)) = ctl_stream.next() => match c {
                 Ok((c, info)) => {
-                    rec.record(&ctl_topics[i], "nash_msgs/msg/Control", &c);
-                    m.handle_control(Instant::now(), i, Peer::of(&info), c);
+                    watch.bag.record(&ends.ctl_topics[i], "nash_msgs/msg/Control", &c);
+                    m.handle_control(clock.now(), i, Peer::of(&info), c);
                 }
-                Err(e) => m.handle_malformed(&ctl_topics[i].to_string(), &format!("{e:?}")),
+                Err(e) => m.handle_malformed(&ends.ctl_topics[i], &format!("{e:?}")),
             },
             Some(j) = join_stream.next() => match j {
                 Ok((j, info)) => {
-                    rec.record(&join_topic, "nash_msgs/msg/Join", &j);
-                    m.handle_join(Instant::now(), Peer::of(&info), j);
+                    watch.bag.record(&ends.join_topic, "nash_msgs/msg/Join", &j);
+                    m.handle_join(clock.now(), Peer::of(&info), j);
                 }
-                Err(e) => m.handle_malformed(&join_topic.to_string(), &format!("{e:?}")),
+                Err(e) => m.handle_malformed(&ends.join_topic, &format!("{e:?}")),
+            },
+            Some((i, r)) = rep_stream.next() => match r {
+                Ok((r, info)) => m.handle_report(clock.now(), i, Peer::of(&info), r),
+                Err(e) => m.handle_malformed(&format!("player {}'s report", i + 1), &format!("{e:?}")),
             },
             Some(req) = param_stream.next() => {
                 for c in params.answer_logged(&mut cfg.table, req, "") {
-                    if c.name == "timeout" {
-                        m.set_timeout(Duration::from_secs_f64(cfg.table.double("timeout")));
+                    // The table checked the type and the range.
+                    if let nash_ros::Value::Double(v) = c.value {
+                        if let Err(e) = m.set_parameter(&c.name, v) {
+                            error!("parameter {}: {e}", c.name);
+                        }
                     }
                 }
             }
             _ = &mut ctrl_c, if !interrupted => {
                 interrupted = true;
-                m.handle_interrupt(Instant::now());
+                m.handle_interrupt(clock.now());
             }
-            _ = &mut sleep => m.handle_timeout(Instant::now()),
+            r = timer.expired() => {
+                r.map_err(timer_error)?;
+                m.handle_timeout(clock.now());
+            }
         }
     }
-    cfg.progress.finish();
-    let run = m.finish(Instant::now());
-    let recording = match rec.bag {
-        Some(b) => {
-            let n = b.messages;
-            Some((b.finish()?, n))
+}
+
+/// Publishes (and records) what the machine hands over.
+fn flush<M: Machine>(m: &mut M, ends: &Endpoints, bag: &mut Bag, errors: &mut nash_msgs::PublishErrors) {
+    while let Some(t) = m.poll_transmit() {
+        let (topic, r) = match t {
+            Transmit::Measurement(i, msg) => {
+                bag.record(&ends.meas_topics[i], "nash_msgs/msg/Measurement", &msg);
+                (&ends.meas_topics[i], ends.pub_meas[i].publish(msg).map_err(|e| e.to_string()))
+            }
+            Transmit::Status(msg) => {
+                bag.record(&ends.status_topic, "nash_msgs/msg/RunStatus", &msg);
+                (&ends.status_topic, ends.pub_status.publish(msg).map_err(|e| e.to_string()))
+            }
+            Transmit::Clock(msg) => {
+                bag.record(&ends.clock_topic, "rosgraph_msgs/msg/Clock", &msg);
+                (&ends.clock_topic, ends.pub_clock.publish(msg).map_err(|e| e.to_string()))
+            }
+        };
+        if let Some(w) = errors.check(topic, r) {
+            warn!("{w}");
         }
-        None => None,
-    };
-    Ok(Outcome { run, recording })
+    }
 }

@@ -7,22 +7,7 @@
 use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
 
-/// How fast a run goes, as the progress line says it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Rate {
-    /// A lockstep run (in process or distributed): rounds per wall second.
-    RoundsPerSecond(f64),
-    /// A real-time run, which has no rounds: plant seconds per wall second since the run began
-    /// (about 1 while the plant keeps to the wall clock; the summary's `real_time_factor_achieved`).
-    RealTimeFactor(f64),
-}
-
-impl Rate {
-    /// A real-time run's, at plant time `t` [s], `running_for` after the run began.
-    pub fn real_time(t: f64, running_for: Duration) -> Rate {
-        Rate::RealTimeFactor(t / running_for.as_secs_f64().max(1e-9))
-    }
-}
+use nash_coordinator::proto::{Progress as Point, Rate};
 
 /// The progress line, without the carriage return that rewrites it.
 fn line(t: f64, horizon: f64, rate: Rate, ne_error: f64, players: usize) -> String {
@@ -53,14 +38,15 @@ impl Progress {
         }
     }
 
-    pub fn update(&self, t: f64, horizon: f64, rate: Rate, ne_error: f64, players: usize) {
+    /// Redraws the line with the run at `p` (at most every 200 ms).
+    pub fn update(&self, p: &Point, players: usize) {
         if !self.enabled || self.last.get().is_some_and(|l| l.elapsed() < Duration::from_millis(200)) {
             return;
         }
         self.last.set(Some(Instant::now()));
         self.drawn.set(true);
         let mut w = self.writer();
-        let _ = write!(w, "\r{}", line(t, horizon, rate, ne_error, players));
+        let _ = write!(w, "\r{}", line(p.t, p.horizon, p.rate, p.ne_error, players));
         let _ = w.flush();
     }
 
@@ -95,12 +81,12 @@ mod tests {
     fn a_real_time_runs_line_says_its_real_time_factor_not_a_step_count() {
         // 2.5 s of plant time (2500 steps of 1 ms) 2.5 s after the start: the plant keeps to the
         // wall clock. (The line said "2500 rounds/s": the step count, as rounds per second.)
-        let l = line(2.5, 20.0, Rate::real_time(2.5, Duration::from_millis(2500)), 0.5, 5);
+        let l = line(2.5, 20.0, Rate::real_time(2.5, 2.5), 0.5, 5);
         assert_eq!(l, "  t =    2.500 / 20 s  real-time factor 1.000  ||x - x*|| = 5.000e-1  players 5   ");
         assert!(!l.contains("rounds/s") && !l.contains("2500"), "{l}");
         // Behind the wall clock (the plant's process starved): below 1.
-        assert_eq!(Rate::real_time(1.0, Duration::from_secs(2)), Rate::RealTimeFactor(0.5));
+        assert_eq!(Rate::real_time(1.0, 2.0), Rate::RealTimeFactor(0.5));
         // At the very start, no division by zero.
-        assert!(matches!(Rate::real_time(0.0, Duration::ZERO), Rate::RealTimeFactor(f) if f == 0.0));
+        assert!(matches!(Rate::real_time(0.0, 0.0), Rate::RealTimeFactor(f) if f == 0.0));
     }
 }
