@@ -5,7 +5,7 @@
 #   launch_scripts/run.sh [SCENARIO.yaml | NAME] [--out DIR] [--mode lockstep|realtime] [--rate HZ]
 #                         [-- extra nash_coordinator options [--ros-args ...]]
 #
-# `--mode realtime` runs every node on its own clock (README, "Real time"), `--rate` sets the
+# `--mode realtime` runs every node on its own clock (docs/realtime.md), `--rate` sets the
 # players' timer rate there. A `--ros-args ...` block or a `--mode` among the extra options goes
 # to every node (the players too), so that `run.sh -- --ros-args -r __ns:=/g2` runs the whole game
 # in /g2.

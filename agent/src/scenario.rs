@@ -62,7 +62,7 @@ struct RawScenario {
     realtime: RawRealtime,
 }
 
-/// The `realtime:` section: every field optional (README, "Real time").
+/// The `realtime:` section: every field optional (docs/realtime.md, "The `realtime:` section").
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawRealtime {
@@ -216,7 +216,7 @@ impl ObserverKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SelfEstimate {
-    /// y_ii := x_i, the player's own measured action (default; see README).
+    /// y_ii := x_i, the player's own measured action (default; docs/scenarios.md, "Defaults, and why").
     #[default]
     Measured,
     /// eq9/eq12 read literally: a_ii = 0, y_ii is a consensus state like the others.
@@ -267,7 +267,7 @@ impl Schedule {
     }
 }
 
-/// Settings of a real-time run (README, "Real time"), validated.
+/// Settings of a real-time run (docs/realtime.md, "The `realtime:` section"), validated.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Realtime {
     /// Each player's timer rate [Hz].
@@ -283,7 +283,7 @@ pub struct Realtime {
 /// The default player timer rate [Hz]. The PI observer's default gains place both its poles at
 /// σ k1 / 2 = 200 rad/s (s² + σk1 s + σ²k2 = (s + 200)²); at 500 Hz a tick is 0.4 / 200 rad/s,
 /// well inside the region where a zero-order hold barely moves those poles, while 200 Hz (1.0)
-/// is at its edge (README, "Real time": the measured rates).
+/// is at its edge (docs/realtime.md, "Measured: player rates, in virtual time").
 pub const DEFAULT_RATE: f64 = 500.0;
 /// The default measurement rate [Hz]: one per millisecond, the scenarios' dt.
 pub const DEFAULT_MEASUREMENT_RATE: f64 = 1000.0;
@@ -370,7 +370,7 @@ pub struct PlayerSpec {
     pub dt: f64,
 }
 
-/// The memory a run may use for what it records and solves (README, "Limits"): a scenario that
+/// The memory a run may use for what it records and solves (docs/limits.md): a scenario that
 /// would need more is refused on load, naming the field and the estimate.
 pub const MEMORY_LIMIT: f64 = 2.0 * 1024.0 * 1024.0 * 1024.0;
 
@@ -420,7 +420,7 @@ fn yaml_depth(text: &str) -> usize {
     worst
 }
 
-/// The documented default gains (README, "Defaults"), quoted in the error for a missing gain.
+/// The documented default gains (docs/scenarios.md, "Defaults, and why"), quoted in the error for a missing gain.
 /// A scenario must state its gains; these are what the shipped paper scenarios use.
 pub const DEFAULT_GAINS: &str = "theta: 20; pi: sigma: 200, k1: 2, k2: 1; rise: ks: 50, c: 50, beta: 30";
 

@@ -1,8 +1,8 @@
 //! The wire contract of a distributed run: the message types (the same fields, in the same order,
-//! as the ROS 2 interface package `nash_msgs` beside this crate), the topic names, the QoS, the
-//! DDS participant (loopback only unless asked). The ROS command line is `nash_ros`'s.
-
-use std::net::{IpAddr, Ipv4Addr};
+//! as the ROS 2 interface package `nash_msgs` beside this crate), the topic names, the QoS of each
+//! kind of traffic, the identity of a sender ([`Peer`]) and the wire formats the messages carry
+//! ([`AgeHistogram`], the `ros2msg` schemas). Nothing here creates a participant, a node or an
+//! endpoint: that is `nash_ros::dds`.
 
 use ros2_client::{
     names::NameError,
@@ -253,7 +253,7 @@ pub enum RoundReliability {
 
 /// Best effort unless `NASH_ROUND_QOS=reliable` (a benchmark knob: set it for every process of
 /// a run, or a reliable reader will not match a best-effort writer). Measured in `nash_bench
-/// distributed` (README, "Benchmarks"): best effort is faster, and a subscriber that stops
+/// distributed` (docs/benchmarks.md): best effort is faster, and a subscriber that stops
 /// acknowledging cannot block a best-effort writer.
 pub fn round_reliability() -> RoundReliability {
     use std::sync::atomic::Ordering;
@@ -299,56 +299,25 @@ pub const ROUND_DEPTH: usize = 4;
 pub const STATUS_DEPTH: usize = 16;
 pub const JOIN_DEPTH: usize = 64;
 
-/// Which interfaces DDS may use.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Network {
-    /// 127.0.0.1 only (the default everywhere).
-    Loopback,
-    /// Only these interface addresses (multi-host runs).
-    Only(Vec<IpAddr>),
-}
-
-impl Network {
-    /// Parses `--dds-network`: `loopback`, or a comma-separated list of interface addresses.
-    pub fn parse(s: &str) -> Result<Network, String> {
-        if s == "loopback" || s == "127.0.0.1" {
-            return Ok(Network::Loopback);
-        }
-        let addrs: Result<Vec<IpAddr>, _> = s.split(',').map(|a| a.trim().parse::<IpAddr>()).collect();
-        match addrs {
-            Ok(a) if !a.is_empty() => Ok(Network::Only(a)),
-            _ => Err(format!("`{s}` is not `loopback` or a comma-separated list of IP addresses")),
-        }
-    }
-}
-
-/// The DDS domain id: `--domain-id`, else `ROS_DOMAIN_ID`, else 0. Valid range 0..=232.
-pub fn domain_id(cli: Option<u16>) -> Result<u16, String> {
-    let id = match cli {
-        Some(d) => d,
-        None => match std::env::var("ROS_DOMAIN_ID") {
-            Ok(v) if !v.trim().is_empty() => {
-                v.trim().parse::<u16>().map_err(|_| format!("ROS_DOMAIN_ID=`{v}` is not a domain id (0..=232)"))?
-            }
-            _ => 0,
-        },
-    };
-    if id > 232 {
-        return Err(format!("domain id {id} is out of range (0..=232)"));
-    }
-    Ok(id)
-}
-
-/// Builds the DDS participant, bound to `network` only (never ros2-client's default context, which uses every
-/// interface and domain 0), and wraps it in a ros2-client context.
-pub fn context(domain: u16, network: &Network) -> Result<ros2_client::Context, String> {
-    let b = rustdds::DomainParticipantBuilder::new(domain);
-    let b = match network {
-        Network::Loopback => b.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]),
-        Network::Only(a) => b.with_only_networks(a.clone()),
-    };
-    let dp = b.build().map_err(|e| format!("cannot create the DDS participant on domain {domain}: {e:?}"))?;
-    ros2_client::Context::from_domain_participant(dp).map_err(|e| format!("cannot create the ROS 2 context: {e:?}"))
+/// The `ros2msg` schema text of each type, as rosbag2 stores it in MCAP files (`.msg` text,
+/// with the definitions of nested types appended after a line of `=`).
+pub fn ros2msg_schema(type_name: &str) -> Option<&'static str> {
+    Some(match type_name {
+        "nash_msgs/msg/Join" => include_str!("../nash_msgs/msg/Join.msg"),
+        "nash_msgs/msg/RunStatus" => include_str!("../nash_msgs/msg/RunStatus.msg"),
+        "nash_msgs/msg/Measurement" => include_str!("../nash_msgs/msg/Measurement.msg"),
+        "nash_msgs/msg/Estimates" => include_str!("../nash_msgs/msg/Estimates.msg"),
+        "nash_msgs/msg/Control" => include_str!("../nash_msgs/msg/Control.msg"),
+        "nash_msgs/msg/Report" => include_str!("../nash_msgs/msg/Report.msg"),
+        "rosgraph_msgs/msg/Clock" => concat!(
+            "builtin_interfaces/Time clock\n",
+            "================================================================================\n",
+            "MSG: builtin_interfaces/Time\n",
+            "int32 sec\n",
+            "uint32 nanosec\n"
+        ),
+        _ => return None,
+    })
 }
 
 #[cfg(test)]
@@ -509,88 +478,5 @@ mod tests {
         assert!(Names::new("/1bad").is_err());
         assert_eq!(Names::new("/a/b/").unwrap().namespace, "/a/b");
         assert_eq!(Clock::from_seconds(1.25), Clock { clock: Time { sec: 1, nanosec: 250_000_000 } });
-        assert_eq!(domain_id(Some(7)), Ok(7));
-        assert!(domain_id(Some(300)).is_err());
-        assert_eq!(Network::parse("loopback"), Ok(Network::Loopback));
-        assert!(Network::parse("nope").is_err());
-    }
-}
-
-/// Creates a node `name` in namespace `namespace`, without ros2-client's own rosout writer and
-/// parameter services: `nash_ros` gives every node both (its `Rosout` and `ParameterServices`).
-pub fn new_node(ctx: &ros2_client::Context, namespace: &str, name: &str) -> Result<ros2_client::Node, String> {
-    let node_name =
-        ros2_client::NodeName::new(namespace, name).map_err(|e| format!("node name `{namespace}/{name}`: {e:?}"))?;
-    ctx.new_node(node_name, ros2_client::NodeOptions::new().enable_rosout(false).start_parameter_services(false))
-        .map_err(|e| format!("cannot create node `{namespace}/{name}`: {e:?}"))
-}
-
-/// Creates a publisher on `name` with the QoS of `traffic`.
-pub fn publisher<M: Serialize>(
-    node: &mut ros2_client::Node,
-    name: &Name,
-    type_name: MessageTypeName,
-    traffic: Traffic,
-) -> Result<ros2_client::Publisher<M>, String> {
-    let q = qos(traffic);
-    let topic = node.create_topic(name, type_name, &q).map_err(|e| format!("topic {name}: {e:?}"))?;
-    node.create_publisher(&topic, Some(q)).map_err(|e| format!("publisher on {name}: {e:?}"))
-}
-
-/// Creates a subscription on `name` with the QoS of `traffic`.
-pub fn subscription<M: 'static>(
-    node: &mut ros2_client::Node,
-    name: &Name,
-    type_name: MessageTypeName,
-    traffic: Traffic,
-) -> Result<ros2_client::Subscription<M>, String> {
-    let q = qos(traffic);
-    let topic = node.create_topic(name, type_name, &q).map_err(|e| format!("topic {name}: {e:?}"))?;
-    node.create_subscription(&topic, Some(q)).map_err(|e| format!("subscription to {name}: {e:?}"))
-}
-
-/// The `ros2msg` schema text of each type, as rosbag2 stores it in MCAP files (`.msg` text,
-/// with the definitions of nested types appended after a line of `=`).
-pub fn ros2msg_schema(type_name: &str) -> Option<&'static str> {
-    Some(match type_name {
-        "nash_msgs/msg/Join" => include_str!("../nash_msgs/msg/Join.msg"),
-        "nash_msgs/msg/RunStatus" => include_str!("../nash_msgs/msg/RunStatus.msg"),
-        "nash_msgs/msg/Measurement" => include_str!("../nash_msgs/msg/Measurement.msg"),
-        "nash_msgs/msg/Estimates" => include_str!("../nash_msgs/msg/Estimates.msg"),
-        "nash_msgs/msg/Control" => include_str!("../nash_msgs/msg/Control.msg"),
-        "nash_msgs/msg/Report" => include_str!("../nash_msgs/msg/Report.msg"),
-        "rosgraph_msgs/msg/Clock" => concat!(
-            "builtin_interfaces/Time clock\n",
-            "================================================================================\n",
-            "MSG: builtin_interfaces/Time\n",
-            "int32 sec\n",
-            "uint32 nanosec\n"
-        ),
-        _ => return None,
-    })
-}
-
-/// Publish failures, reported once per topic. A reliable writer refuses (after blocking 100 ms)
-/// when 8192 samples are unacknowledged: a subscriber that matched but does not acknowledge (a
-/// stuck or half-discovered observer) stalls the topic, and the run then times out.
-#[derive(Debug, Default)]
-pub struct PublishErrors {
-    warned: std::collections::BTreeSet<String>,
-    pub count: u64,
-}
-
-impl PublishErrors {
-    /// Counts a failed publish on `topic` and says so once per topic (on stderr via `tracing`
-    /// of the caller: the message is returned when it is new).
-    pub fn check<E: std::fmt::Debug>(&mut self, topic: &str, r: Result<(), E>) -> Option<String> {
-        let e = r.err()?;
-        self.count += 1;
-        if self.warned.insert(topic.to_string()) {
-            let mut m = format!("publishing on {topic} failed: {e:?}");
-            m.truncate(300);
-            m.push_str(" — a reliable subscriber on this topic may have stopped acknowledging (RustDDS blocks a writer with 8192 unacknowledged samples)");
-            return Some(m);
-        }
-        None
     }
 }

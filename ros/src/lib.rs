@@ -5,6 +5,7 @@
 //! ([`rosout`]), and the precise wall-clock timer of real-time nodes ([`timer`]). The message contract stays in `nash_msgs`.
 
 pub mod args;
+pub mod dds;
 pub mod parameters;
 pub mod params;
 pub mod rosout;
@@ -116,7 +117,7 @@ pub const HELP_ROS_AND_ENVIRONMENT: &str = "ROS arguments (rcl's syntax; any num
     --enable-stdout-logs | --disable-stdout-logs   logs on stderr (default on)
     -e, --enclave ENCLAVE              accepted; no effect (no DDS Security in these nodes)
     --log-config-file F, --log-file-name N, --enable/--disable-external-lib-logs   accepted; no effect (no log files)
-  Parameters (list, get, set from rclpy / ros2 param): see README, \"ROS arguments and parameters\"; an override wins over the option (--rate and realtime.rate must agree).
+  Parameters (list, get, set from rclpy / ros2 param): see docs/ros2.md, \"ROS arguments and parameters\"; an override wins over the option (--rate and realtime.rate must agree).
 Environment:
   ROS_DOMAIN_ID                   the DDS domain when --domain-id is not given (default 0)
   RUST_LOG                        log filter for stderr and /rosout (default: info, RustDDS and ros2-client at error); --log-level wins

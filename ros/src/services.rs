@@ -8,7 +8,7 @@
 //! `/clock` as `builtin_interfaces/Time` (0.12.1, `src/node.rs` near line 714), which clashes with
 //! the standard `rosgraph_msgs/Clock` our coordinator publishes, and its parameter store
 //! describes every parameter as settable, without description or range. Here each node answers
-//! from its own table, with descriptions, ranges and read-only flags (README, "Parameters").
+//! from its own table, with descriptions, ranges and read-only flags (docs/ros2.md, "ROS arguments and parameters").
 
 use futures::stream::{select_all, BoxStream, StreamExt};
 use ros2_client::parameters::raw;

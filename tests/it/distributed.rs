@@ -287,31 +287,31 @@ fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
     struct Garbage {
         a: u8,
     }
-    let ctx = nash_msgs::context(domain, &nash_msgs::Network::Loopback).unwrap();
-    let mut node = nash_msgs::new_node(&ctx, "/nash", "rogue").unwrap();
+    let ctx = nash_ros::dds::context(domain, &nash_ros::dds::Network::Loopback).unwrap();
+    let mut node = nash_ros::dds::new_node(&ctx, "/nash", "rogue").unwrap();
     let names = Names::new("/nash").unwrap();
-    let est = nash_msgs::publisher::<Estimates>(
+    let est = nash_ros::dds::publisher::<Estimates>(
         &mut node,
         &names.estimates(1).unwrap(),
         Estimates::type_name(),
         nash_msgs::Traffic::Round,
     )
     .unwrap();
-    let meas = nash_msgs::publisher::<Measurement>(
+    let meas = nash_ros::dds::publisher::<Measurement>(
         &mut node,
         &names.measured_action(2).unwrap(),
         Measurement::type_name(),
         nash_msgs::Traffic::Round,
     )
     .unwrap();
-    let ctl = nash_msgs::publisher::<Control>(
+    let ctl = nash_ros::dds::publisher::<Control>(
         &mut node,
         &names.control(3).unwrap(),
         Control::type_name(),
         nash_msgs::Traffic::Round,
     )
     .unwrap();
-    let junk = nash_msgs::publisher::<Garbage>(
+    let junk = nash_ros::dds::publisher::<Garbage>(
         &mut node,
         &names.estimates(4).unwrap(),
         Estimates::type_name(),
@@ -467,13 +467,13 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let s2 = stop.clone();
     let flood = std::thread::spawn(move || {
-        let ctx = nash_msgs::context(30, &nash_msgs::Network::Loopback).unwrap();
-        let mut node = nash_msgs::new_node(&ctx, "/nash", "flood").unwrap();
+        let ctx = nash_ros::dds::context(30, &nash_ros::dds::Network::Loopback).unwrap();
+        let mut node = nash_ros::dds::new_node(&ctx, "/nash", "flood").unwrap();
         let names = Names::new("/nash").unwrap();
         let pubs: Vec<_> = [1, 4]
             .iter()
             .map(|&p| {
-                nash_msgs::publisher::<Estimates>(
+                nash_ros::dds::publisher::<Estimates>(
                     &mut node,
                     &names.estimates(p).unwrap(),
                     Estimates::type_name(),

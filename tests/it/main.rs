@@ -8,6 +8,7 @@
 
 mod bad_scenarios;
 mod distributed;
+mod equilibrium;
 mod generated;
 mod loss;
 mod multihost;

@@ -367,7 +367,7 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
     assert!(ended.iter().all(|o| matches!(o, Some(RealtimeOutcome::Done { .. }))), "{ended:?}");
 }
 
-/// The rate sweep of the README (`NASH_FIGURE_DIR=docs/realtime cargo test --release -p nash-tests
+/// The rate sweep of docs/realtime.md (`NASH_FIGURE_DIR=docs/realtime cargo test --release -p nash-tests
 /// --test it realtime_sim::rate_sweep -- --ignored --nocapture`): for the four paper cases, the
 /// Nash error at player rates of 1000, 500, 200, 100 and 50 Hz (measurements at 1 kHz,
 /// 0.1-0.3 ms delays), against the lockstep run: the table, and one figure per case.
@@ -441,7 +441,7 @@ fn rate_sweep() {
     println!("  figure {}", files[0].display());
 }
 
-/// The robustness map of the README in virtual time (`cargo test --release -p nash-tests --test it
+/// The robustness map of docs/realtime.md in virtual time (`cargo test --release -p nash-tests --test it
 /// realtime_sim::fault_map -- --ignored --nocapture`): Example 1 RISE at 500 Hz, T = 6 s, the
 /// largest error over the last second for loss × delay (uniform jitter from a tenth of the
 /// delay to the delay), over seeds 1-4 (the worst seed).

@@ -115,7 +115,7 @@ class ParametersOfARun(unittest.TestCase):
              "--params-file", str(params)],
             env=env, stdin=subprocess.DEVNULL, stdout=clog, stderr=subprocess.STDOUT))
         # rclpy joins once the Rust participants are up: a Fast DDS participant that is up
-        # *before* RustDDS ones start sometimes never matches some of them (README, "Limits").
+        # *before* RustDDS ones start sometimes never matches some of them (docs/limits.md).
         time.sleep(STARTUP)
         os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
         rclpy.init()

@@ -50,7 +50,7 @@ SCENARIO = REPO / "launch_scripts" / "scenarios" / "example1_rise.yaml"
 BIN_DIR = Path(os.environ.get("NASH_BIN_DIR", REPO / "target" / "release"))
 PLAYERS = 5
 HORIZON = 4
-# Seconds between starting the Rust processes and starting rclpy (README, "Limits").
+# Seconds between starting the Rust processes and starting rclpy (docs/limits.md).
 STARTUP = 2.0
 NEW_RATE = 50.0
 

@@ -70,7 +70,7 @@ pub struct Player {
 impl Player {
     pub fn new(spec: PlayerSpec, cfg: Config, now: Time) -> Player {
         let stages = Stepper::stages(spec.method) as u8;
-        let session = Session::new(&spec, cfg, now);
+        let session = Session::new(&spec, cfg, true, now);
         let fresh = |round| Held { round, from: vec![None; session.neighbours.len()] };
         Player {
             method: spec.method,
@@ -300,7 +300,8 @@ impl Machine for Player {
                         Phase::Running => self.suspended.filter(|&d| d >= s.cfg.timeout),
                         _ => None,
                     };
-                    let o = Outcome::CoordinatorSilent { silent: s.cfg.timeout, round: Some(self.expected), suspended };
+                    let silent = s.span(s.cfg.timeout);
+                    let o = Outcome::CoordinatorSilent { silent, round: Some(self.expected), suspended };
                     self.end(o);
                 }
             }

@@ -77,17 +77,35 @@ pub enum Outcome {
     Done { run_id: String, t: f64, ne_error: f64 },
     #[error("the coordinator ended the run: {0}")]
     CoordinatorFailed(String),
-    #[error("no coordinator admitted this player within {0} s")]
-    NotAdmitted(Time),
+    #[error("no coordinator admitted this player within {0}")]
+    NotAdmitted(Span),
     /// `round`: the lockstep round waited for; `suspended`: this process itself was suspended
     /// longer than the timeout before (so the coordinator ended the run without it).
-    #[error("the coordinator has been silent for {silent} s{}; it is gone{}",
+    #[error("the coordinator has been silent for {silent}{}; it is gone{}",
         .round.map_or(String::new(), |r| format!(" (waiting for round {}.{})", r.0, r.1)),
         .suspended.map_or(String::new(), |d| format!(" (this process was itself suspended for {d:.1} s before: longer than the timeout, so the coordinator will have ended the run without it)")))]
-    CoordinatorSilent { silent: Time, round: Option<Round>, suspended: Option<Time> },
+    CoordinatorSilent { silent: Span, round: Option<Round>, suspended: Option<Time> },
     /// A stage of the player's equations failed (a cost that is not finite, ...).
     #[error("{at}: {message}")]
     Stage { at: StageAt, message: String },
+}
+
+/// A duration in an outcome, as each clock's machine has always said it: a lockstep machine as
+/// Rust's `Duration` prints (`500ms`, `5s`), a real-time one in seconds (`0.5 s`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Span {
+    pub seconds: Time,
+    pub lockstep: bool,
+}
+
+impl std::fmt::Display for Span {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.lockstep {
+            write!(f, "{:?}", std::time::Duration::from_secs_f64(self.seconds.max(0.0)))
+        } else {
+            write!(f, "{} s", self.seconds)
+        }
+    }
 }
 
 /// Where a stage failed: a lockstep round, or a real-time plant time.
@@ -174,6 +192,10 @@ pub trait Machine {
     /// the measurement arrives); a real-time player always.
     fn waiting_for_neighbours(&self) -> bool {
         true
+    }
+    /// What the node logs after "player i up" (a real-time player: its rate).
+    fn up_note(&self) -> String {
+        String::new()
     }
     /// What the node logs of a run that ended well, after the outcome.
     fn done_note(&self) -> String {

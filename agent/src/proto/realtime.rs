@@ -78,7 +78,7 @@ pub struct Player {
 
 impl Player {
     pub fn new(spec: PlayerSpec, cfg: Config, settings: Settings, now: Time) -> Player {
-        let session = Session::new(&spec, cfg, now);
+        let session = Session::new(&spec, cfg, false, now);
         Player {
             method: spec.method,
             dt: spec.dt,
@@ -379,7 +379,7 @@ impl Machine for Player {
             Phase::Running => {
                 let s = &self.session;
                 if now >= s.last_heard + s.cfg.timeout {
-                    let o = Outcome::CoordinatorSilent { silent: s.cfg.timeout, round: None, suspended: None };
+                    let o = Outcome::CoordinatorSilent { silent: s.span(s.cfg.timeout), round: None, suspended: None };
                     return self.end(now, o);
                 }
                 if now >= self.next_tick {
@@ -449,6 +449,10 @@ impl Machine for Player {
         if self.latest[slot].as_ref().is_none_or(|h| e.stamp > h.stamp) {
             self.latest[slot] = Some(e);
         }
+    }
+
+    fn up_note(&self) -> String {
+        format!(" (real time, {} Hz)", self.settings.rate)
     }
 
     fn done_note(&self) -> String {

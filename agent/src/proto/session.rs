@@ -11,7 +11,7 @@ use std::collections::BTreeSet;
 use nash_msgs::{phase, Estimates as EstimatesMsg, Join, Measurement, Peer, RunStatus};
 use tracing::{debug, info, warn};
 
-use super::{Config, Counts, Outcome, Time};
+use super::{Config, Counts, Outcome, Span, Time};
 use crate::scenario::PlayerSpec;
 
 /// The clock-independent state of one player's membership of a run.
@@ -38,6 +38,8 @@ pub struct Session {
     pub next_join: Time,
     pub outcome: Option<Outcome>,
     pub counts: Counts,
+    /// A lockstep player's (its outcomes' durations print as lockstep ones always have).
+    lockstep: bool,
 }
 
 /// Why an estimates message was not taken.
@@ -55,7 +57,7 @@ pub enum EstimatesRefusal {
 }
 
 impl Session {
-    pub fn new(spec: &PlayerSpec, cfg: Config, now: Time) -> Session {
+    pub fn new(spec: &PlayerSpec, cfg: Config, lockstep: bool, now: Time) -> Session {
         Session {
             me: (spec.index + 1) as u32,
             index: spec.index,
@@ -72,7 +74,13 @@ impl Session {
             next_join: now,
             outcome: None,
             counts: Counts::default(),
+            lockstep,
         }
+    }
+
+    /// A duration as this player's outcomes say it.
+    pub fn span(&self, seconds: Time) -> Span {
+        Span { seconds, lockstep: self.lockstep }
     }
 
     /// Counts and logs a refused message.
@@ -92,7 +100,7 @@ impl Session {
     /// is over.
     pub fn joining_tick(&mut self, now: Time, out: &mut impl FnMut(Join)) -> Option<Outcome> {
         if now >= self.began + self.cfg.startup_timeout {
-            return Some(Outcome::NotAdmitted(self.cfg.startup_timeout));
+            return Some(Outcome::NotAdmitted(self.span(self.cfg.startup_timeout)));
         }
         if now >= self.next_join {
             // Join our run; before we know it, ask every waiting coordinator we have heard of

@@ -33,7 +33,7 @@ pub enum CostFamily {
     Exponential,
 }
 
-/// The observer the players run, with the README's default gains.
+/// The observer the players run, with the default gains of docs/scenarios.md.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ObserverKind {
     /// eq8-9: θ = 20, σ = 200, k1 = 2, k2 = 1.

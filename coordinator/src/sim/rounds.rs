@@ -26,7 +26,7 @@ pub struct Round {
 /// Why a run stopped early.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    #[error("the run diverged at step {step} (t = {t} s): {what} (every value must stay finite and within ±{DIVERGENCE_BOUND:e}; README, \"Defaults\")")]
+    #[error("the run diverged at step {step} (t = {t} s): {what} (every value must stay finite and within ±{DIVERGENCE_BOUND:e}; docs/protocol.md, \"The round protocol\")")]
     Diverged { step: u64, t: f64, what: String },
     #[error("round {step}.{stage}: {message}")]
     Round { step: u64, stage: usize, message: String },

@@ -131,8 +131,8 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
 
     let scenario = Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
     check_options(&cli, &scenario)?;
-    let domain = nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?;
-    let network = nash_msgs::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?;
+    let domain = nash_ros::dds::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?;
+    let network = nash_ros::dds::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?;
     // The real-time parameters exist in real-time runs only; an override of one in lockstep says so.
     let elsewhere: &[(&str, &str)] = match cli.mode {
         Mode::Lockstep => &[nash_agent::scenario::REALTIME_PARAMETERS],

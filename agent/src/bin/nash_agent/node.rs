@@ -17,7 +17,8 @@ use tracing::{error, info, warn};
 use nash_agent::proto::{Machine, Outcome, Transmit};
 use nash_agent::scenario::PlayerSpec;
 use nash_msgs::ros2_client::{self, Name};
-use nash_msgs::{Control, Estimates, Join, Measurement, Names, Network, Peer, Report, RunStatus, Traffic};
+use nash_msgs::{Control, Estimates, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
+use nash_ros::dds::{self, Network};
 use nash_ros::services::Request;
 use nash_ros::timer::Clock;
 use nash_ros::{NodeArgs, ParameterServices, ParameterTable, WallTimer};
@@ -75,20 +76,21 @@ struct Endpoints {
 /// Runs the hosted players until every machine has ended (or Ctrl-C): exit 0 when every one
 /// ended well, 130 when interrupted, an error naming each player that failed.
 pub async fn run<M: Machine>(cfg: Config, clocking: Clocking, make: MakeMachine<'_, M>) -> Result<ExitCode> {
-    let ctx = nash_msgs::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
+    let ctx = dds::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
     let mut nodes = Vec::with_capacity(cfg.hosted.len());
     let mut ends = Vec::with_capacity(cfg.hosted.len());
     let mut shell = Shell::<M>::new(clocking.clock);
     let mut sub_status = None;
     for h in cfg.hosted {
-        let mut node = nash_msgs::new_node(&ctx, &h.args.namespace, &h.args.name).map_err(|e| anyhow!(e))?;
+        let mut node = dds::new_node(&ctx, &h.args.namespace, &h.args.name).map_err(|e| anyhow!(e))?;
         let e = endpoints(&ctx, &mut node, &h, clocking.reports, &cfg.rosout, &mut sub_status)?;
         // Our participant, as the coordinator will list it: the GUID prefix of our writers.
         let mut me = [0u8; 12];
         me.copy_from_slice(&e.pub_ctl.guid().to_bytes()[..12]);
         let neighbours: Vec<usize> = h.spec.neighbours.iter().map(|&(k, _)| k + 1).collect();
-        info!(node = %h.args.fqn(), domain = cfg.domain, ?neighbours, "player {} up; joining", h.spec.index + 1);
-        shell.machines.push(make(&h, h.spec.clone(), Peer(me), clocking.clock.now()));
+        let m = make(&h, h.spec.clone(), Peer(me), clocking.clock.now());
+        info!(node = %h.args.fqn(), domain = cfg.domain, ?neighbours, "player {} up{}; joining", h.spec.index + 1, m.up_note());
+        shell.machines.push(m);
         shell.tables.push(h.table);
         ends.push(e);
         nodes.push(node);
@@ -124,28 +126,24 @@ fn endpoints(
         topic(names.join())?,
         topic(names.report(i + 1))?,
     );
-    let pub_est = nash_msgs::publisher(node, &est, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
-    let pub_ctl = nash_msgs::publisher(node, &ctl, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
-    let pub_join = nash_msgs::publisher(node, &join, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
+    let pub_est = dds::publisher(node, &est, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+    let pub_ctl = dds::publisher(node, &ctl, Control::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+    let pub_join = dds::publisher(node, &join, Join::type_name(), Traffic::Join).map_err(|e| anyhow!(e))?;
     let pub_report = match reports {
-        true => {
-            Some(nash_msgs::publisher(node, &report, Report::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?)
-        }
+        true => Some(dds::publisher(node, &report, Report::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?),
         false => None,
     };
     let meas = topic(names.measured_action(i + 1))?;
-    let sub_meas =
-        nash_msgs::subscription(node, &meas, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+    let sub_meas = dds::subscription(node, &meas, Measurement::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
     if sub_status.is_none() {
         let status = topic(names.status())?;
-        *sub_status = Some(
-            nash_msgs::subscription(node, &status, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?,
-        );
+        *sub_status =
+            Some(dds::subscription(node, &status, RunStatus::type_name(), Traffic::Status).map_err(|e| anyhow!(e))?);
     }
     let mut sub_neigh = Vec::with_capacity(h.spec.neighbours.len());
     for &(k, _) in &h.spec.neighbours {
         let t = topic(names.estimates(k + 1))?;
-        let sub = nash_msgs::subscription(node, &t, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
+        let sub = dds::subscription(node, &t, Estimates::type_name(), Traffic::Round).map_err(|e| anyhow!(e))?;
         sub_neigh.push((k, sub));
     }
     let params =
@@ -166,12 +164,12 @@ struct Shell<M> {
     /// never received each other's estimates), so the shell hands them over itself, and still
     /// publishes them on DDS for everybody else.
     local_readers: Vec<Vec<usize>>,
-    pub_errors: nash_msgs::PublishErrors,
+    pub_errors: dds::PublishErrors,
 }
 
 impl<M: Machine> Shell<M> {
     fn new(clock: Clock) -> Shell<M> {
-        let pub_errors = nash_msgs::PublishErrors::default();
+        let pub_errors = dds::PublishErrors::default();
         Shell {
             clock,
             machines: Vec::new(),

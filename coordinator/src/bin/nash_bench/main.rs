@@ -756,7 +756,7 @@ fn scale_bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) 
 }
 
 fn bench_names(domain: u16) -> anyhow::Result<(nash_msgs::ros2_client::Context, nash_msgs::Names)> {
-    let ctx = nash_msgs::context(domain, &nash_msgs::Network::Loopback).map_err(anyhow::Error::msg)?;
+    let ctx = nash_ros::dds::context(domain, &nash_ros::dds::Network::Loopback).map_err(anyhow::Error::msg)?;
     Ok((ctx, nash_msgs::Names::new("/nash_bench").map_err(anyhow::Error::msg)?))
 }
 
@@ -774,15 +774,15 @@ fn ping_pong(domain: u16, count: usize, qos: nash_msgs::RoundReliability) -> any
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let r = rt.block_on(async {
         let (ctx, names) = bench_names(domain)?;
-        let mut node = nash_msgs::new_node(&ctx, "/nash_bench", "ping").map_err(anyhow::Error::msg)?;
-        let ping = nash_msgs::publisher::<Estimates>(
+        let mut node = nash_ros::dds::new_node(&ctx, "/nash_bench", "ping").map_err(anyhow::Error::msg)?;
+        let ping = nash_ros::dds::publisher::<Estimates>(
             &mut node,
             &names.estimates(1)?,
             Estimates::type_name(),
             nash_msgs::Traffic::Round,
         )
         .map_err(anyhow::Error::msg)?;
-        let pong = nash_msgs::subscription::<Estimates>(
+        let pong = nash_ros::dds::subscription::<Estimates>(
             &mut node,
             &names.estimates(2)?,
             Estimates::type_name(),
@@ -851,15 +851,15 @@ fn pong(domain: u16) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async {
         let (ctx, names) = bench_names(domain)?;
-        let mut node = nash_msgs::new_node(&ctx, "/nash_bench", "pong").map_err(anyhow::Error::msg)?;
-        let sub = nash_msgs::subscription::<Estimates>(
+        let mut node = nash_ros::dds::new_node(&ctx, "/nash_bench", "pong").map_err(anyhow::Error::msg)?;
+        let sub = nash_ros::dds::subscription::<Estimates>(
             &mut node,
             &names.estimates(1)?,
             Estimates::type_name(),
             nash_msgs::Traffic::Round,
         )
         .map_err(anyhow::Error::msg)?;
-        let echo = nash_msgs::publisher::<Estimates>(
+        let echo = nash_ros::dds::publisher::<Estimates>(
             &mut node,
             &names.estimates(2)?,
             Estimates::type_name(),

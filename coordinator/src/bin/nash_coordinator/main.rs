@@ -73,7 +73,7 @@ struct Cli {
     record: Option<PathBuf>,
     /// A distributed run in `lockstep` (default: every stage a round, bit-equal to the
     /// in-process run) or in `realtime` (the plant on the wall clock, every player on its own
-    /// timer: `nash_agent --mode realtime`; README, "Real time").
+    /// timer: `nash_agent --mode realtime`; docs/realtime.md).
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     mode: Mode,
     /// A real-time run's lockstep reference, drawn beside it in its figures and compared in its
@@ -242,8 +242,8 @@ fn node_config(
     protocol.retransmit = table.integer("retransmit_ms") as f64 * 1e-3;
     protocol.real_time_factor = params::real_time_factor(&table).map_err(|e| Usage(format!("node {fqn}: {e}")))?;
     Ok(node::Config {
-        domain: nash_msgs::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?,
-        network: nash_msgs::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?,
+        domain: nash_ros::dds::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?,
+        network: nash_ros::dds::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?,
         names: nash_msgs::Names::new(&node_args.namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?,
         args: node_args,
         table,

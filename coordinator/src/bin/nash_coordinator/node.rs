@@ -13,7 +13,8 @@ use tracing::{error, warn};
 
 use nash_coordinator::proto::{Machine, Time, Transmit};
 use nash_msgs::ros2_client::{self, Name};
-use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Names, Network, Peer, Report, RunStatus, Traffic};
+use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
+use nash_ros::dds::{self, Network};
 use nash_ros::timer::Clock as MachineClock;
 use nash_ros::WallTimer;
 
@@ -90,7 +91,7 @@ struct Watch {
     est_topics: Vec<Name>,
     sub_est: Vec<ros2_client::Subscription<Estimates>>,
     bag: Bag,
-    pub_errors: nash_msgs::PublishErrors,
+    pub_errors: dds::PublishErrors,
 }
 
 impl Endpoints {
@@ -110,16 +111,16 @@ impl Endpoints {
         let mut pub_meas = Vec::with_capacity(players);
         let mut sub_ctl = Vec::with_capacity(players);
         for p in 0..players {
-            pub_meas.push(dds(nash_msgs::publisher(&mut node, &meas[p], Measurement::type_name(), Traffic::Round))?);
-            sub_ctl.push(dds(nash_msgs::subscription(&mut node, &ctl[p], Control::type_name(), Traffic::Round))?);
+            pub_meas.push(dds(dds::publisher(&mut node, &meas[p], Measurement::type_name(), Traffic::Round))?);
+            sub_ctl.push(dds(dds::subscription(&mut node, &ctl[p], Control::type_name(), Traffic::Round))?);
         }
         let mut sub_rep = Vec::new();
         for t in rep.iter().filter(|_| reports) {
-            sub_rep.push(dds(nash_msgs::subscription(&mut node, t, Report::type_name(), Traffic::Status))?);
+            sub_rep.push(dds(dds::subscription(&mut node, t, Report::type_name(), Traffic::Status))?);
         }
-        let pub_status = dds(nash_msgs::publisher(&mut node, &status, RunStatus::type_name(), Traffic::Status))?;
-        let pub_clock = dds(nash_msgs::publisher(&mut node, &clock, Clock::type_name(), Traffic::Clock))?;
-        let sub_join = dds(nash_msgs::subscription(&mut node, &join, Join::type_name(), Traffic::Join))?;
+        let pub_status = dds(dds::publisher(&mut node, &status, RunStatus::type_name(), Traffic::Status))?;
+        let pub_clock = dds(dds::publisher(&mut node, &clock, Clock::type_name(), Traffic::Clock))?;
+        let sub_join = dds(dds::subscription(&mut node, &join, Join::type_name(), Traffic::Join))?;
         let strings = |v: &[Name]| v.iter().map(|t| t.to_string()).collect::<Vec<_>>();
         let ends = Endpoints {
             meas_topics: strings(&meas),
@@ -135,7 +136,7 @@ impl Endpoints {
             sub_rep,
         };
         let bag = Bag { bag: cfg.record.as_deref().map(crate::bag::Bag::create).transpose()? };
-        let pub_errors = nash_msgs::PublishErrors::default();
+        let pub_errors = dds::PublishErrors::default();
         Ok((ends, Watch { node, est_topics: est, sub_est: Vec::new(), bag, pub_errors }))
     }
 }
@@ -144,7 +145,7 @@ impl Watch {
     /// Reads every player's estimates topic from now on.
     fn watch_estimates(&mut self) -> Result<()> {
         for t in &self.est_topics {
-            let sub = dds(nash_msgs::subscription(&mut self.node, t, Estimates::type_name(), Traffic::Round))?;
+            let sub = dds(dds::subscription(&mut self.node, t, Estimates::type_name(), Traffic::Round))?;
             self.sub_est.push(sub);
         }
         Ok(())
@@ -161,8 +162,8 @@ pub async fn run<M: Machine>(
     make: impl FnOnce(Time) -> M,
 ) -> Result<(M, Recording)> {
     let players = cfg.table.integer("players") as usize;
-    let ctx = dds(nash_msgs::context(cfg.domain, &cfg.network))?;
-    let mut node = dds(nash_msgs::new_node(&ctx, &cfg.args.namespace, &cfg.args.name))?;
+    let ctx = dds(dds::context(cfg.domain, &cfg.network))?;
+    let mut node = dds(dds::new_node(&ctx, &cfg.args.namespace, &cfg.args.name))?;
     let params = dds(nash_ros::ParameterServices::serve(&ctx, &mut node, &cfg.args, &cfg.table, &cfg.rosout, None))?;
     // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
@@ -171,7 +172,8 @@ pub async fn run<M: Machine>(
         // A recording holds every topic, the players' estimates included.
         watch.watch_estimates()?;
     }
-    tracing::info!(run_id = %cfg.protocol.common.run_id, domain = cfg.domain, namespace = %cfg.names.namespace, "coordinator up");
+    let up = if reports { "coordinator up (real time)" } else { "coordinator up" };
+    tracing::info!(run_id = %cfg.protocol.common.run_id, domain = cfg.domain, namespace = %cfg.names.namespace, "{up}");
     let mut m = make(clock.now());
     drive(&mut m, &ends, &mut watch, &params, cfg, clock).await?;
     cfg.progress.finish();
@@ -261,7 +263,7 @@ async fn drive<M: Machine>(
 }
 
 /// Publishes (and records) what the machine hands over.
-fn flush<M: Machine>(m: &mut M, ends: &Endpoints, bag: &mut Bag, errors: &mut nash_msgs::PublishErrors) {
+fn flush<M: Machine>(m: &mut M, ends: &Endpoints, bag: &mut Bag, errors: &mut dds::PublishErrors) {
     while let Some(t) = m.poll_transmit() {
         let (topic, r) = match t {
             Transmit::Measurement(i, msg) => {
