@@ -291,6 +291,45 @@ pub struct RealtimeSummary {
     pub controls_applied: u64,
 }
 
+impl RealtimeSummary {
+    /// The lines a person reads after a real-time run's summary: message ages, timer overruns,
+    /// stale ticks, suspensions of the plant and silences of the players.
+    pub fn human(&self) -> String {
+        let age = |a: &AgeStats| {
+            format!(
+                "p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+                a.p50.unwrap_or(0.0) * 1e3,
+                a.p99.unwrap_or(0.0) * 1e3,
+                a.max * 1e3
+            )
+        };
+        let mut lines = vec![format!(
+            "  ages: measurement {}; estimates {}; control {}",
+            age(&self.age_measurement),
+            age(&self.age_estimates),
+            age(&self.age_control)
+        )];
+        let overruns: Vec<u64> = self.players.iter().map(|p| p.timer_overruns).collect();
+        let stale: Vec<u64> = self.players.iter().map(|p| p.stale_neighbour_ticks).collect();
+        lines.push(format!("  timer overruns per player {overruns:?}; stale neighbour ticks {stale:?}"));
+        for x in &self.suspensions {
+            lines.push(format!(
+                "  this process (the plant) was suspended for {:.3} s from t = {:.3} s: no player blamed",
+                x.seconds, x.at
+            ));
+        }
+        for x in &self.silences {
+            lines.push(format!(
+                "  player {} silent: control input zero from t = {:.3} s{}",
+                x.player,
+                x.zeroed_at,
+                x.back_at.map_or(" to the end".to_string(), |b| format!(", back at t = {b:.3} s"))
+            ));
+        }
+        lines.join("\n")
+    }
+}
+
 /// `summary.json`'s `reference`: the reference's metrics beside the run's.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Comparison {
@@ -421,5 +460,49 @@ mod tests {
             );
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_real_time_runs_lines_say_its_ages_counters_suspensions_and_silences() {
+        let ages =
+            |ms: f64| AgeStats { count: 10, p50: Some(ms * 1e-3), p99: Some(2.0 * ms * 1e-3), max: 3.0 * ms * 1e-3 };
+        let player = |p: usize, overruns: u64| PlayerStats {
+            player: p,
+            rate: 100.0,
+            staleness: 0.05,
+            ticks: 1000,
+            timer_overruns: overruns,
+            stale_neighbour_ticks: 2 * overruns,
+            processes: 1,
+        };
+        let mut r = RealtimeSummary {
+            measurement_rate: 100.0,
+            staleness: 0.05,
+            hold: 0.5,
+            age_measurement: ages(1.0),
+            age_estimates: ages(2.0),
+            age_control: AgeStats { count: 0, p50: None, p99: None, max: 0.0 },
+            players: vec![player(1, 0), player(2, 3)],
+            silences: vec![],
+            suspensions: vec![],
+            measurements_sent: 2000,
+            controls_applied: 1990,
+        };
+        assert_eq!(
+            r.human(),
+            "  ages: measurement p50 1.00 ms, p99 2.00 ms, max 3.00 ms; estimates p50 2.00 ms, p99 4.00 ms, max 6.00 ms; control p50 0.00 ms, p99 0.00 ms, max 0.00 ms\n  timer overruns per player [0, 3]; stale neighbour ticks [0, 6]"
+        );
+        r.suspensions.push(Suspension { at: 4.25, seconds: 1.5 });
+        r.silences.push(Silence { player: 2, zeroed_at: 7.0, back_at: Some(9.5) });
+        r.silences.push(Silence { player: 1, zeroed_at: 12.0, back_at: None });
+        let lines: Vec<String> = r.human().lines().skip(2).map(String::from).collect();
+        assert_eq!(
+            lines,
+            [
+                "  this process (the plant) was suspended for 1.500 s from t = 4.250 s: no player blamed",
+                "  player 2 silent: control input zero from t = 7.000 s, back at t = 9.500 s",
+                "  player 1 silent: control input zero from t = 12.000 s to the end",
+            ]
+        );
     }
 }

@@ -207,38 +207,7 @@ pub fn run(
     let summary = summarise::realtime(s, nash, &run, reference.as_ref());
     out.write(s, &run.recorder, reference.as_ref(), &summary)?;
     if !out.quiet {
-        let r = &run.summary;
-        let age = |a: &nash_coordinator::summary::AgeStats| {
-            format!(
-                "p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-                a.p50.unwrap_or(0.0) * 1e3,
-                a.p99.unwrap_or(0.0) * 1e3,
-                a.max * 1e3
-            )
-        };
-        println!(
-            "  ages: measurement {}; estimates {}; control {}",
-            age(&r.age_measurement),
-            age(&r.age_estimates),
-            age(&r.age_control)
-        );
-        let overruns: Vec<u64> = r.players.iter().map(|p| p.timer_overruns).collect();
-        let stale: Vec<u64> = r.players.iter().map(|p| p.stale_neighbour_ticks).collect();
-        println!("  timer overruns per player {overruns:?}; stale neighbour ticks {stale:?}");
-        for x in &r.suspensions {
-            println!(
-                "  this process (the plant) was suspended for {:.3} s from t = {:.3} s: no player blamed",
-                x.seconds, x.at
-            );
-        }
-        for x in &r.silences {
-            println!(
-                "  player {} silent: control input zero from t = {:.3} s{}",
-                x.player,
-                x.zeroed_at,
-                x.back_at.map_or(" to the end".to_string(), |b| format!(", back at t = {b:.3} s"))
-            );
-        }
+        println!("{}", run.summary.human());
     }
     Ok(crate::outputs::exit_code(run.failure.as_deref(), run.interrupted))
 }
