@@ -16,6 +16,8 @@
 //! everything in process.
 
 pub mod allocations;
+#[cfg(test)]
+mod fixtures;
 pub mod output;
 pub mod proto;
 pub mod record;

@@ -35,6 +35,28 @@ pub fn command_line(program: &str) -> Result<(Vec<String>, RosArgs), ExitCode> {
     })
 }
 
+/// A bad command line (options, ROS arguments, parameter overrides): exit code 2, as rcl's own
+/// programs exit on one.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Usage(pub String);
+
+/// The exit code of a binary's run: its own code, or an error printed (`{program}: error: ...`)
+/// and exit code 2 for a [`Usage`] error, 1 for any other.
+pub fn exit_code(program: &str, result: Result<ExitCode, anyhow::Error>) -> ExitCode {
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("{program}: error: {e:#}");
+            if e.is::<Usage>() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
 /// The `tracing` filter: `RUST_LOG` if set (else `info` with RustDDS and ros2-client quiet),
 /// then `--log-level LEVEL` for the default level, then each `--log-level logger:=LEVEL`: the
 /// logger name of one of this process's nodes (`loggers`, e.g. `nash.player_1`) sets the level

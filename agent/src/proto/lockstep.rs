@@ -10,8 +10,6 @@
 //! answered again (the answer is kept), and the estimates with it, so that a loss anywhere is
 //! repaired by the plant's retransmission.
 
-use std::collections::VecDeque;
-
 use nash_msgs::{phase, Control, Estimates as EstimatesMsg, Measurement, Peer, RunStatus};
 use tracing::{debug, info, warn};
 
@@ -64,7 +62,6 @@ pub struct Player {
     answered_last: bool,
     /// The longest time this process was seen suspended [s].
     suspended: Option<Time>,
-    out: VecDeque<Transmit>,
 }
 
 impl Player {
@@ -89,7 +86,6 @@ impl Player {
             last_estimates: None,
             answered_last: false,
             suspended: None,
-            out: VecDeque::new(),
         }
     }
 
@@ -142,7 +138,7 @@ impl Player {
                 m
             }
         };
-        self.out.push_back(Transmit::Estimates(msg));
+        self.session.out.push_back(Transmit::Estimates(msg));
     }
 
     /// A measurement that passed the checks.
@@ -165,9 +161,9 @@ impl Player {
         } else if let Some(c) = self.last_control.clone().filter(|c| (c.step, c.stage) == r) {
             // A retransmission of the round we answered: the plant missed our answer, or a
             // neighbour missed our estimates for it (or, already, for the next round).
-            self.out.push_back(Transmit::Control(c));
+            self.session.out.push_back(Transmit::Control(c));
             if let Some(e) = self.last_estimates.clone() {
-                self.out.push_back(Transmit::Estimates(e));
+                self.session.out.push_back(Transmit::Estimates(e));
             }
             // (After the final round `expected` is still that round.)
             self.publish_own_estimates();
@@ -217,7 +213,7 @@ impl Player {
             estimates,
             stamp: 0.0,
         };
-        self.out.push_back(Transmit::Control(control.clone()));
+        self.session.out.push_back(Transmit::Control(control.clone()));
         self.last_control = Some(control);
         self.last_action = m.action;
         if m.last {
@@ -244,11 +240,7 @@ impl Machine for Player {
     }
 
     fn poll_transmit(&mut self) -> Option<Transmit> {
-        let t = self.out.pop_front();
-        if t.is_some() {
-            self.session.counts.sent += 1;
-        }
-        t
+        self.session.poll_transmit()
     }
 
     fn poll_timeout(&self) -> Option<Time> {
@@ -288,8 +280,7 @@ impl Machine for Player {
         match self.phase {
             Phase::Ended => {}
             Phase::Joining => {
-                let out = &mut self.out;
-                if let Some(o) = self.session.joining_tick(now, &mut |j| out.push_back(Transmit::Join(j))) {
+                if let Some(o) = self.session.joining_tick(now) {
                     self.end(o);
                 }
             }

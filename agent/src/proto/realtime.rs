@@ -8,8 +8,6 @@
 //! communication loss, a_ik = 0), and the scenario's outage windows apply on top. Every message
 //! carries the sender's stamp on the clock every node shares, so that a receiver knows its age.
 
-use std::collections::VecDeque;
-
 use nash_msgs::{phase, Control, Estimates as EstimatesMsg, Measurement, Peer, Report, RunStatus};
 use tracing::{info, warn};
 
@@ -70,7 +68,6 @@ pub struct Player {
     clock: Option<Clock>,
     next_tick: Time,
     next_report: Time,
-    out: VecDeque<Transmit>,
     /// Scratch: the neighbour messages of a stage, and the control input.
     received: Vec<Estimates>,
     control: ControlInput,
@@ -93,7 +90,6 @@ impl Player {
             clock: None,
             next_tick: now,
             next_report: now,
-            out: VecDeque::new(),
             received: Vec::new(),
             control: ControlInput { player: 0, u: Vec::new(), z_hat: Vec::new() },
         }
@@ -156,7 +152,7 @@ impl Player {
 
     fn push_report(&mut self, now: Time) {
         let c = &self.session.counts;
-        self.out.push_back(Transmit::Report(Report {
+        self.session.out.push_back(Transmit::Report(Report {
             run_id: self.session.run_id.clone().unwrap_or_default(),
             player: self.session.me,
             ticks: c.ticks,
@@ -302,7 +298,7 @@ impl Player {
         let y = self.player.estimates(&x_i).estimates;
         let run_id = self.session.run_id.clone().unwrap_or_default();
         let me = self.session.me;
-        self.out.push_back(Transmit::Estimates(EstimatesMsg {
+        self.session.out.push_back(Transmit::Estimates(EstimatesMsg {
             run_id: run_id.clone(),
             player: me,
             step,
@@ -311,7 +307,7 @@ impl Player {
             estimates: y.clone(),
             stamp: now,
         }));
-        self.out.push_back(Transmit::Control(Control {
+        self.session.out.push_back(Transmit::Control(Control {
             run_id,
             player: me,
             step,
@@ -330,11 +326,7 @@ impl Machine for Player {
     }
 
     fn poll_transmit(&mut self) -> Option<Transmit> {
-        let t = self.out.pop_front();
-        if t.is_some() {
-            self.session.counts.sent += 1;
-        }
-        t
+        self.session.poll_transmit()
     }
 
     fn poll_timeout(&self) -> Option<Time> {
@@ -371,8 +363,7 @@ impl Machine for Player {
         match self.phase {
             Phase::Ended => {}
             Phase::Joining => {
-                let out = &mut self.out;
-                if let Some(o) = self.session.joining_tick(now, &mut |j| out.push_back(Transmit::Join(j))) {
+                if let Some(o) = self.session.joining_tick(now) {
                     self.end(now, o);
                 }
             }

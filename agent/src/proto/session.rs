@@ -6,12 +6,12 @@
 //! message passes before a machine looks at its values. Messages of another run, another
 //! player, another round or another sender are refused and counted, never mixed in.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, VecDeque};
 
 use nash_msgs::{phase, Estimates as EstimatesMsg, Join, Measurement, Peer, RunStatus};
 use tracing::{debug, info, warn};
 
-use super::{Config, Counts, Outcome, Span, Time};
+use super::{Config, Counts, Outcome, Span, Time, Transmit};
 use crate::scenario::PlayerSpec;
 
 /// The clock-independent state of one player's membership of a run.
@@ -38,6 +38,8 @@ pub struct Session {
     pub next_join: Time,
     pub outcome: Option<Outcome>,
     pub counts: Counts,
+    /// What to publish, in order.
+    pub out: VecDeque<Transmit>,
     /// A lockstep player's (its outcomes' durations print as lockstep ones always have).
     lockstep: bool,
 }
@@ -74,6 +76,7 @@ impl Session {
             next_join: now,
             outcome: None,
             counts: Counts::default(),
+            out: VecDeque::new(),
             lockstep,
         }
     }
@@ -81,6 +84,15 @@ impl Session {
     /// A duration as this player's outcomes say it.
     pub fn span(&self, seconds: Time) -> Span {
         Span { seconds, lockstep: self.lockstep }
+    }
+
+    /// The next message to publish (counted as sent).
+    pub fn poll_transmit(&mut self) -> Option<Transmit> {
+        let t = self.out.pop_front();
+        if t.is_some() {
+            self.counts.sent += 1;
+        }
+        t
     }
 
     /// Counts and logs a refused message.
@@ -98,7 +110,7 @@ impl Session {
 
     /// The start-up timeout and the repeated Join, while not admitted: the outcome if the wait
     /// is over.
-    pub fn joining_tick(&mut self, now: Time, out: &mut impl FnMut(Join)) -> Option<Outcome> {
+    pub fn joining_tick(&mut self, now: Time) -> Option<Outcome> {
         if now >= self.began + self.cfg.startup_timeout {
             return Some(Outcome::NotAdmitted(self.span(self.cfg.startup_timeout)));
         }
@@ -110,12 +122,12 @@ impl Session {
                 None => self.other_runs.iter().cloned().collect(),
             };
             for run_id in targets {
-                out(Join {
+                self.out.push_back(Transmit::Join(Join {
                     run_id,
                     player: self.me,
                     scenario_hash: self.cfg.scenario_hash.clone(),
                     node_name: self.cfg.node_name.clone(),
-                });
+                }));
             }
             self.next_join = now + self.cfg.join_interval;
         }

@@ -892,9 +892,7 @@ mod tests {
     }
 
     fn scenario(horizon: f64) -> Scenario {
-        let text = include_str!("../../../launch_scripts/scenarios/example1_rise.yaml")
-            .replace("  horizon: 20", &format!("  horizon: {horizon}"));
-        Scenario::from_yaml(&text, "example1_rise (test)").unwrap()
+        crate::fixtures::example1_rise(horizon)
     }
 
     #[test]

@@ -16,7 +16,8 @@ use nash_msgs::{phase, Clock, Control, Estimates, Join, Measurement, Peer, RunSt
 use tracing::{debug, info, warn};
 
 use super::{
-    joined, refuse, secs, Claim, Ending, InvalidSetting, Machine, Progress, Rate, Roster, Time, Transmit, SUSPENSION,
+    joined, refuse, secs, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Roster, Time, Transmit,
+    SUSPENSION,
 };
 use crate::record::distance;
 use crate::sim::rounds::Lockstep;
@@ -54,15 +55,6 @@ pub struct Run {
     /// Simulated seconds per wall second.
     pub real_time_factor_achieved: f64,
     pub pacing: Option<Pacing>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Phase {
-    Waiting,
-    Running,
-    /// Telling the players how it ended.
-    Ending(Ending),
-    Finished,
 }
 
 /// The round in flight: when it was sent, when it is sent again, and its adaptive timer.

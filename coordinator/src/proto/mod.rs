@@ -217,6 +217,16 @@ pub(crate) fn joined(i: usize, node_name: &str, from: Peer) {
     info!("player {} joined (`{node_name}`, participant {from})", i + 1);
 }
 
+/// Where a coordinator's machine is: waiting for the players to join, running, telling the
+/// players how it ended, finished.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Phase {
+    Waiting,
+    Running,
+    Ending(Ending),
+    Finished,
+}
+
 /// After the run, the final status is sent again this many times, this far apart: the status
 /// topic is the only way the players learn it, and its reliable writer repairs losses only
 /// while this process lives.

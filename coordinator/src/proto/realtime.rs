@@ -16,7 +16,7 @@ use nash_msgs::{phase, AgeHistogram, Clock, Control, Join, Measurement, Peer, Re
 use tracing::{info, warn};
 
 use super::{
-    joined, refuse, Claim, Ending, InvalidSetting, Machine, Progress, Rate, Roster, Time, Transmit, SUSPENSION,
+    joined, refuse, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Roster, Time, Transmit, SUSPENSION,
 };
 use crate::record::{distance, grid_time, Recorder};
 use crate::sim::plant::Plant;
@@ -38,14 +38,6 @@ impl Config {
     pub fn new(run_id: String) -> Config {
         Config { common: super::Config::new(run_id), measurement_rate: None, hold: None }
     }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Phase {
-    Waiting,
-    Running,
-    Ending(Ending),
-    Finished,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -730,16 +722,7 @@ mod tests {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios/example1_rise.yaml");
         let s = Scenario::load(&path).unwrap();
-        let mut m = Coordinator::new(&s, vec![0.0; s.players * s.dim], Config::new("r".into()), 0.0);
-        for p in 1..=s.players {
-            let j = Join {
-                run_id: "r".into(),
-                player: p as u32,
-                scenario_hash: s.hash.clone(),
-                node_name: format!("/nash/player_{p}"),
-            };
-            m.handle_join(0.0, Peer([p as u8; 12]), j);
-        }
+        let m = crate::fixtures::realtime_started(&s, vec![0.0; s.players * s.dim], Config::new("r".into()));
         assert!(m.is_running());
         m
     }

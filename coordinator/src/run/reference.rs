@@ -103,9 +103,7 @@ mod tests {
     use super::*;
 
     fn scenario(horizon: f64) -> Scenario {
-        let text = include_str!("../../../launch_scripts/scenarios/example1_rise.yaml")
-            .replace("  horizon: 20", &format!("  horizon: {horizon}"));
-        Scenario::from_yaml(&text, "example1_rise (test)").unwrap()
+        crate::fixtures::example1_rise(horizon)
     }
 
     /// A lockstep run's outputs, as `nash_coordinator` writes them, in a fresh directory.

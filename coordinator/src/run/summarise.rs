@@ -39,7 +39,7 @@ pub fn realtime(s: &Scenario, nash: &NashEquilibrium, run: &realtime::Run, refer
 
 #[cfg(test)]
 pub(crate) mod tests {
-    use nash_msgs::{Control, Join, Peer};
+    use nash_msgs::{Control, Peer};
 
     use super::*;
     use crate::proto::Machine;
@@ -48,11 +48,8 @@ pub(crate) mod tests {
 
     /// Example 1 (RISE) to `horizon`, with x*.
     pub(crate) fn scenario(horizon: f64) -> (Scenario, NashEquilibrium) {
-        let text = include_str!("../../../launch_scripts/scenarios/example1_rise.yaml")
-            .replace("  horizon: 20", &format!("  horizon: {horizon}"));
-        let s = Scenario::from_yaml(&text, "example1_rise (test)").unwrap();
-        let nash =
-            nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs }.solve_nash(&s.initial_action).unwrap();
+        let s = crate::fixtures::example1_rise(horizon);
+        let nash = crate::fixtures::nash(&s);
         (s, nash)
     }
 
@@ -93,17 +90,8 @@ pub(crate) mod tests {
     /// 1.726 s without control), every player joined at 0 and sending u = 0 every 10 ms until
     /// `silent_from` [s].
     pub(crate) fn realtime_run(s: &Scenario, nash: &NashEquilibrium, silent_from: f64) -> realtime::Run {
-        let mut m = realtime::Coordinator::new(s, nash.x.clone(), realtime::Config::new("r".into()), 0.0);
+        let mut m = crate::fixtures::realtime_started(s, nash.x.clone(), realtime::Config::new("r".into()));
         let (np, n) = (s.players, s.dim);
-        for p in 1..=np {
-            let j = Join {
-                run_id: "r".into(),
-                player: p as u32,
-                scenario_hash: s.hash.clone(),
-                node_name: format!("/nash/player_{p}"),
-            };
-            m.handle_join(0.0, Peer([p as u8; 12]), j);
-        }
         let mut k = 1;
         while let Some(t) = m.poll_timeout() {
             while m.poll_transmit().is_some() {}

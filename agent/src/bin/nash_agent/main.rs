@@ -15,6 +15,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context as _, Result};
 use clap::Parser;
 use nash_agent::proto;
+use nash_ros::Usage;
 
 use nash_agent::Scenario;
 
@@ -94,23 +95,8 @@ fn main() -> ExitCode {
         Err(code) => return code,
     };
     let cli = Cli::parse_from(args);
-    match run(cli, ros) {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("nash_agent: error: {e:#}");
-            if e.is::<Usage>() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::FAILURE
-            }
-        }
-    }
+    nash_ros::exit_code("nash_agent", run(cli, ros))
 }
-
-/// A bad command line (options, ROS arguments, parameter overrides): exit code 2.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-struct Usage(String);
 
 fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
     if cli.player.0.len() > 1 && ros.renames_every_node() {

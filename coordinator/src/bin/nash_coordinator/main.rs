@@ -14,6 +14,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use nash_ros::Usage;
 
 use nash_agent::scenario::Scenario;
 use nash_agent::{Game, NashEquilibrium};
@@ -99,24 +100,8 @@ fn main() -> ExitCode {
         Err(code) => return code,
     };
     let cli = Cli::parse_from(args);
-    match run(&cli, &ros) {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("nash_coordinator: error: {e:#}");
-            // A bad command line (options, ROS arguments, parameter overrides): exit code 2.
-            if e.is::<Usage>() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::FAILURE
-            }
-        }
-    }
+    nash_ros::exit_code("nash_coordinator", run(&cli, &ros))
 }
-
-/// A bad command line (options, ROS arguments, parameter overrides): exit code 2.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-struct Usage(String);
 
 fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
     let node_args = ros.for_node(nash_msgs::DEFAULT_NAMESPACE, nash_msgs::Names::COORDINATOR_NODE);
