@@ -123,6 +123,56 @@ impl WallTimer {
     }
 }
 
+/// The timer a node shell waits on, by the clock of its machines: a lockstep machine on tokio's
+/// timer (a millisecond wheel, deadlines rounded up: the adaptive retransmission's 1 ms floor was
+/// tuned on it, and with a precise timer a loaded machine resent rounds that were on their way:
+/// 39-93 rounds resent per 4,001 against 3-38, `nash_bench distributed` in one window), a real-time
+/// machine on a precise [`WallTimer`] (a millisecond late is most of a 500 Hz period).
+pub enum Timer {
+    Tokio { sleep: std::pin::Pin<Box<tokio::time::Sleep>>, armed: Option<f64> },
+    Precise(WallTimer),
+}
+
+impl Timer {
+    /// The timer for machines on `clock` (CLOCK_MONOTONIC is the clock of tokio's `Instant`).
+    pub fn for_clock(clock: Clock) -> io::Result<Timer> {
+        Ok(match clock {
+            Clock::Monotonic => {
+                Timer::Tokio { sleep: Box::pin(tokio::time::sleep(std::time::Duration::ZERO)), armed: None }
+            }
+            Clock::Realtime => Timer::Precise(WallTimer::on(Clock::Realtime)?),
+        })
+    }
+
+    /// Arms the timer for `deadline` on its clock; a deadline already past expires at once.
+    pub fn set(&mut self, deadline: f64) -> io::Result<()> {
+        match self {
+            Timer::Tokio { sleep, armed } => {
+                if *armed != Some(deadline) {
+                    let wait = (deadline - Clock::Monotonic.now()).clamp(0.0, 3.2e7);
+                    let at = tokio::time::Instant::now() + std::time::Duration::from_secs_f64(wait);
+                    sleep.as_mut().reset(at);
+                    *armed = Some(deadline);
+                }
+                Ok(())
+            }
+            Timer::Precise(t) => t.set(deadline),
+        }
+    }
+
+    /// Completes when the armed deadline has passed. Cancel-safe.
+    pub async fn expired(&mut self) -> io::Result<()> {
+        match self {
+            Timer::Tokio { sleep, armed } => {
+                sleep.as_mut().await;
+                *armed = None;
+                Ok(())
+            }
+            Timer::Precise(t) => t.expired().await,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

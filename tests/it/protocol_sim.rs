@@ -351,17 +351,8 @@ fn delivered_run(s: &Scenario, reference: &Recorder, seed: u64, faults: Faults) 
                 .unwrap_or_default()
         );
     }
-    for (i, p) in sim.players.iter().enumerate() {
-        assert!(
-            matches!(p.outcome(), Some(PlayerOutcome::Done { .. })),
-            "{what}: player {} ended with {:?}",
-            i + 1,
-            p.outcome()
-        );
-    }
-    let now = sim.net.now;
-    let run = sim.coordinator.finish(now);
-    assert_eq!(run.failure, None, "{what}");
+    let clock = std::mem::take(&mut sim.clock);
+    let run = sim.finish_well(&what);
     assert_eq!(run.messages.refused, 0, "{what}: nothing is refused in a run of honest machines");
     assert_bit_equal(&run.lockstep.recorder, reference, &what);
     // /clock: t = 0 first, then every output sample to T, once each.
@@ -370,9 +361,9 @@ fn delivered_run(s: &Scenario, reference: &Recorder, seed: u64, faults: Faults) 
         .filter(|k| k % stride == 0)
         .map(|k| (k as f64 * s.integration.dt * 1e9).round() * 1e-9)
         .collect();
-    assert_eq!(sim.clock.len(), want.len(), "{what}: /clock samples {:?}", sim.clock);
-    for (c, w) in sim.clock.iter().zip(&want) {
-        assert!((c - w).abs() < 1e-9, "{what}: /clock {:?}, want {want:?}", sim.clock);
+    assert_eq!(clock.len(), want.len(), "{what}: /clock samples {clock:?}");
+    for (c, w) in clock.iter().zip(&want) {
+        assert!((c - w).abs() < 1e-9, "{what}: /clock {clock:?}, want {want:?}");
     }
     run
 }
@@ -649,22 +640,29 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
             }
             sim.step_once();
         }
-        let now = sim.net.now;
-        for (i, p) in sim.players.iter().enumerate() {
-            assert!(
-                matches!(p.outcome(), Some(PlayerOutcome::Done { .. })),
-                "seed {seed}: player {} ended with {:?}",
-                i + 1,
-                p.outcome()
-            );
-        }
-        let run = sim.coordinator.finish(now);
-        assert_eq!(run.failure, None, "seed {seed}");
+        let run = sim.finish_well(&format!("seed {seed}"));
         assert_bit_equal(&run.lockstep.recorder, &r, &format!("seed {seed}"));
     }
 }
 
 impl Sim {
+    /// The run of a schedule that ended well: every player done, no failure (else a panic
+    /// saying `what` and how it ended).
+    fn finish_well(self, what: &str) -> CoordinatorRun {
+        for (i, p) in self.players.iter().enumerate() {
+            assert!(
+                matches!(p.outcome(), Some(PlayerOutcome::Done { .. })),
+                "{what}: player {} ended with {:?}",
+                i + 1,
+                p.outcome()
+            );
+        }
+        let now = self.net.now;
+        let run = self.coordinator.finish(now);
+        assert_eq!(run.failure, None, "{what}");
+        run
+    }
+
     /// Runs until `stop` holds (or everything ended).
     fn run_until(&mut self, stop: impl Fn(&Sim) -> bool) {
         let mut n = 0u64;
@@ -724,17 +722,7 @@ fn suspensions_below_the_timeout_keep_the_run_bit_equal_and_longer_ones_blame_th
             pause
         );
         sim.run(600.0, None);
-        for (i, p) in sim.players.iter().enumerate() {
-            assert!(
-                matches!(p.outcome(), Some(PlayerOutcome::Done { .. })),
-                "{what}: player {} ended with {:?}",
-                i + 1,
-                p.outcome()
-            );
-        }
-        let now = sim.net.now;
-        let run = sim.coordinator.finish(now);
-        assert_eq!(run.failure, None, "{what}");
+        let run = sim.finish_well(&what);
         assert_bit_equal(&run.lockstep.recorder, &r, &what);
     }
     for (seed, who) in [(1u64, 0usize), (2, 3)] {

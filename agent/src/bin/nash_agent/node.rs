@@ -4,7 +4,7 @@
 //! own node (`<ns>/player_<i>`, its own topics and parameters); players hosted by one process
 //! share its DDS participant, as ROS 2 composition does. The shell publishes what each machine
 //! hands it, passes on what arrives with the participant it came from, and ticks each machine
-//! when it asks, on a timerfd of the machines' clock ([`nash_ros::timer::Clock`]: monotonic in
+//! when it asks, on the timer of the machines' clock ([`nash_ros::timer::Timer`]: monotonic in
 //! lockstep, the stamps' CLOCK_REALTIME in real time).
 
 use std::process::ExitCode;
@@ -21,7 +21,8 @@ use nash_msgs::{Control, Estimates, Join, Measurement, Names, Peer, Report, RunS
 use nash_ros::dds::{self, Network};
 use nash_ros::services::Request;
 use nash_ros::timer::Clock;
-use nash_ros::{NodeArgs, ParameterServices, ParameterTable, WallTimer};
+use nash_ros::timer::Timer;
+use nash_ros::{NodeArgs, ParameterServices, ParameterTable};
 
 /// One hosted player: its spec (gains and θ as its parameters say), its node's ROS arguments,
 /// its topic names, its parameters, and how it waits.
@@ -201,8 +202,8 @@ impl<M: Machine> Shell<M> {
             select_all(ends.iter().enumerate().map(|(h, e)| e.params.requests().map(move |r| (h, r)).boxed()));
         let ctrl_c = tokio::signal::ctrl_c();
         tokio::pin!(ctrl_c);
-        let timer_error = |e| anyhow!("the machines' timer (timerfd): {e}");
-        let mut timer = WallTimer::on(self.clock).map_err(timer_error)?;
+        let timer_error = |e| anyhow!("the machines' timer: {e}");
+        let mut timer = Timer::for_clock(self.clock).map_err(timer_error)?;
         loop {
             self.flush(ends);
             let Some(deadline) = self.machines.iter().filter_map(|m| m.poll_timeout()).min_by(f64::total_cmp) else {

@@ -2,8 +2,8 @@
 //! [`Machine`](nash_coordinator::proto::Machine) (lockstep or real time), which makes every
 //! decision (admission, rounds, retransmission, refusals, timeouts, pacing, the plant's ticks).
 //! The node publishes what the machine hands it, passes on what arrives with the participant it
-//! came from, ticks the machine when it asks, on a timerfd of the machine's clock (monotonic in
-//! lockstep, the stamps' CLOCK_REALTIME in real time), serves the node's parameters (a set that
+//! came from, ticks the machine when it asks, on the timer of the machine's clock
+//! ([`nash_ros::timer::Timer`]: monotonic in lockstep, the stamps' CLOCK_REALTIME in real time), serves the node's parameters (a set that
 //! reaches the machine goes to it), records every topic to MCAP when asked, and draws the
 //! progress line.
 
@@ -16,7 +16,7 @@ use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
 use nash_ros::dds::{self, Network};
 use nash_ros::timer::Clock as MachineClock;
-use nash_ros::WallTimer;
+use nash_ros::timer::Timer;
 
 /// What the node needs, whatever the clock.
 pub struct Config {
@@ -189,8 +189,8 @@ async fn drive<M: Machine>(
     cfg: &mut Config,
     clock: MachineClock,
 ) -> Result<()> {
-    let timer_error = |e| anyhow!("the machine's timer (timerfd): {e}");
-    let mut timer = WallTimer::on(clock).map_err(timer_error)?;
+    let timer_error = |e| anyhow!("the machine's timer: {e}");
+    let mut timer = Timer::for_clock(clock).map_err(timer_error)?;
     let mut param_stream = params.requests();
     let mut ctl_stream =
         select_all(ends.sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
