@@ -7,6 +7,7 @@ use nash_agent::scenario::Scenario;
 use nash_agent::Game;
 use nash_coordinator::allocations::{allocations, CountingAllocator};
 use nash_coordinator::in_process;
+use nash_tests::Shortened;
 
 /// Counts per thread (the tests run in parallel threads).
 #[global_allocator]
@@ -27,15 +28,6 @@ fn allocations_in_loop(s: &Scenario) -> (u64, usize) {
     (marks[marks.len() - 1] - marks[0], marks.len())
 }
 
-fn shortened(path: &std::path::Path, horizon: f64) -> Scenario {
-    let mut s = Scenario::load(path).unwrap();
-    // The loss cases' outage (0.01 < t < 2) stays inside the counted window.
-    let steps = (horizon / s.integration.dt).round() as u64;
-    s.integration.steps = steps;
-    s.integration.horizon = horizon;
-    s
-}
-
 #[test]
 fn the_step_loop_of_every_shipped_case_allocates_nothing() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios");
@@ -47,7 +39,8 @@ fn the_step_loop_of_every_shipped_case_allocates_nothing() {
     cases.sort();
     assert_eq!(cases.len(), 8, "the paper's eight cases");
     for p in cases {
-        let s = shortened(&p, 3.0);
+        // The loss cases' outage (0.01 < t < 2) stays inside the counted window.
+        let s = Shortened::of(&p, 3.0).scenario();
         let (allocations, seconds) = allocations_in_loop(&s);
         assert_eq!(
             allocations,

@@ -108,14 +108,46 @@ pub fn binary(name: &str) -> PathBuf {
     p
 }
 
-/// A scenario copied to a fresh temporary directory, with `horizon` replaced, so that a test can
-/// run a shorter version of a paper case. Returns the path of the copy.
-pub fn shortened(name: &str, horizon: f64, dir: &Path) -> PathBuf {
-    std::fs::create_dir_all(dir).unwrap();
-    let text = with_field(&scenario_text(name), "horizon", &horizon.to_string());
-    let p = dir.join(format!("{name}.yaml"));
-    std::fs::write(&p, text).unwrap();
-    p
+/// The paper case `NAME` with `horizon` [s]: a shorter run of it, loaded
+/// ([`Shortened::scenario`]) or written for a process to read ([`Shortened::write`]).
+pub fn shortened(name: &str, horizon: f64) -> Shortened {
+    Shortened::of(&scenario_path(name), horizon)
+}
+
+/// A scenario file with its `horizon` replaced (and other fields, [`Shortened::with`]), as text:
+/// what a shorter run reads is the shipped file but for those lines.
+#[derive(Debug, Clone)]
+pub struct Shortened {
+    /// The file it comes from.
+    pub source: PathBuf,
+    /// Its text, changed.
+    pub yaml: String,
+}
+
+impl Shortened {
+    /// The scenario file `source` with `horizon` [s].
+    pub fn of(source: &Path, horizon: f64) -> Shortened {
+        let yaml = std::fs::read_to_string(source).unwrap_or_else(|e| panic!("{}: {e}", source.display()));
+        Shortened { source: source.to_path_buf(), yaml }.with("horizon", &horizon.to_string())
+    }
+
+    /// The same with the line `  KEY: ...` replaced by `  KEY: VALUE` ([`with_field`]).
+    pub fn with(self, key: &str, value: &str) -> Shortened {
+        Shortened { yaml: with_field(&self.yaml, key, value), ..self }
+    }
+
+    /// Parsed and validated.
+    pub fn scenario(&self) -> Scenario {
+        Scenario::from_yaml(&self.yaml, &self.source.display().to_string()).expect("valid scenario")
+    }
+
+    /// Written as `DIR/<the source's file name>` (DIR created); returns that path.
+    pub fn write(&self, dir: &Path) -> PathBuf {
+        std::fs::create_dir_all(dir).unwrap();
+        let p = dir.join(self.source.file_name().expect("a file"));
+        std::fs::write(&p, &self.yaml).unwrap();
+        p
+    }
 }
 
 /// A fresh directory under the system's temp dir.

@@ -23,7 +23,7 @@ fn bit_equal(name: &str, domain: u16) {
 /// `method`: replace the integrator (None: the file's RK4).
 fn bit_equal_with(name: &str, domain: u16, horizon: f64, method: Option<&str>) {
     let dir = temp_dir(&format!("{name}-{}", method.unwrap_or("rk4")));
-    let scenario = shortened(name, horizon, &dir);
+    let scenario = shortened(name, horizon).write(&dir);
     if let Some(m) = method {
         let text = std::fs::read_to_string(&scenario).unwrap().replace("method: rk4", &format!("method: {m}"));
         std::fs::write(&scenario, text).unwrap();
@@ -109,7 +109,7 @@ fn example2_rise_loss_is_bit_equal() {
 fn a_killed_player_ends_the_run_within_the_timeout_naming_it() {
     let _machine = machine_shared();
     let dir = temp_dir("killed");
-    let scenario = shortened("example1_rise", 20.0, &dir);
+    let scenario = shortened("example1_rise", 20.0).write(&dir);
     let out = dir.join("run");
     let mut run =
         DistributedRun::start(&scenario, 5, 21, &out, &["--timeout", "2", "--real-time-factor", "2"], &[], &|_| {
@@ -143,7 +143,7 @@ fn a_killed_player_ends_the_run_within_the_timeout_naming_it() {
 fn an_agent_with_another_scenario_is_refused() {
     let _machine = machine_shared();
     let dir = temp_dir("other-scenario");
-    let scenario = shortened("example1_rise", HORIZON, &dir);
+    let scenario = shortened("example1_rise", HORIZON).write(&dir);
     let other = dir.join("other.yaml");
     std::fs::write(&other, std::fs::read_to_string(&scenario).unwrap().replace("beta: 30", "beta: 31")).unwrap();
     let out = dir.join("run");
@@ -178,7 +178,7 @@ fn two_runs_in_parallel_on_one_domain_do_not_disturb_each_other() {
     let _machine = machine_shared();
     // Same domain, same namespace, same scenario: only the run id tells them apart.
     let dir = temp_dir("parallel");
-    let scenario = shortened("example2_rise_loss", 1.0, &dir);
+    let scenario = shortened("example2_rise_loss", 1.0).write(&dir);
     let (a, b, local) = (dir.join("a"), dir.join("b"), dir.join("local"));
     let mut ra = DistributedRun::start(
         &scenario,
@@ -220,7 +220,7 @@ fn two_runs_in_parallel_on_one_domain_do_not_disturb_each_other() {
 fn ctrl_c_on_the_coordinator_ends_every_process_cleanly() {
     let _machine = machine_shared();
     let dir = temp_dir("ctrl-c");
-    let scenario = shortened("example1_pi", 20.0, &dir);
+    let scenario = shortened("example1_pi", 20.0).write(&dir);
     let out = dir.join("run");
     let mut run =
         DistributedRun::start(&scenario, 5, 24, &out, &["--real-time-factor", "1"], &[], &|_| scenario.clone());
@@ -243,7 +243,7 @@ fn ctrl_c_on_the_coordinator_ends_every_process_cleanly() {
 fn ctrl_c_on_a_player_ends_the_run() {
     let _machine = machine_shared();
     let dir = temp_dir("ctrl-c-player");
-    let scenario = shortened("example1_pi", 20.0, &dir);
+    let scenario = shortened("example1_pi", 20.0).write(&dir);
     let out = dir.join("run");
     let mut run =
         DistributedRun::start(&scenario, 5, 25, &out, &["--real-time-factor", "1", "--timeout", "2"], &[], &|_| {
@@ -261,7 +261,7 @@ fn ctrl_c_on_a_player_ends_the_run() {
 fn players_end_when_the_coordinator_is_killed() {
     let _machine = machine_shared();
     let dir = temp_dir("coordinator-killed");
-    let scenario = shortened("example1_rise", 20.0, &dir);
+    let scenario = shortened("example1_rise", 20.0).write(&dir);
     let out = dir.join("run");
     let mut run =
         DistributedRun::start(&scenario, 5, 26, &out, &["--real-time-factor", "1"], &["--timeout", "2"], &|_| {
@@ -382,7 +382,7 @@ fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
 fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
     let _machine = machine_shared();
     let dir = temp_dir("rogue");
-    let scenario = shortened("example1_rise_loss", 1.0, &dir);
+    let scenario = shortened("example1_rise_loss", 1.0).write(&dir);
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let s2 = stop.clone();
@@ -415,7 +415,7 @@ fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
 fn namespace_remapping_is_honoured() {
     let _machine = machine_shared();
     let dir = temp_dir("namespace");
-    let scenario = shortened("example1_pi", 0.3, &dir);
+    let scenario = shortened("example1_pi", 0.3).write(&dir);
     let out = dir.join("run");
     let ros = ["--ros-args", "-r", "__ns:=/team_b"];
     let mut run = DistributedRun::start(&scenario, 5, 28, &out, &ros, &ros, &|_| scenario.clone());
@@ -458,7 +458,7 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
     let _machine = machine_shared();
     use nash_msgs::{Estimates, Names};
     let dir = temp_dir("flood");
-    let scenario = shortened("example2_rise", 1.5, &dir);
+    let scenario = shortened("example2_rise", 1.5).write(&dir);
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
     let mut run = DistributedRun::start(&scenario, 5, 30, &dist, &["--timeout", "20"], &["--timeout", "20"], &|_| {
         scenario.clone()

@@ -38,7 +38,7 @@ fn lossy_loopback_keeps_the_lockstep_bit_equal() {
         "iptables is needed (apt-get install iptables; .ci/run does)"
     );
     let dir = temp_dir("loss");
-    let scenario = shortened("example1_rise_loss", 0.5, &dir);
+    let scenario = shortened("example1_rise_loss", 0.5).write(&dir);
     let local = dir.join("in_process");
     nash_tests::in_process_reference(&scenario, &local);
     let reference = std::fs::read(local.join("trajectory.csv")).unwrap();

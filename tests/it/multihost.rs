@@ -120,7 +120,7 @@ fn run(
 /// A networked run of `agents` over `hosts` must be bit-equal to the in-process run.
 fn bit_equal_across(hosts: &Hosts, tag: &str, domain: &str, agents: &[(usize, &str)]) {
     let dir = temp_dir(tag);
-    let scenario = shortened("example2_pi_loss", 0.5, &dir);
+    let scenario = shortened("example2_pi_loss", 0.5).write(&dir);
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
     let end = run(hosts, scenario.to_str().unwrap(), &dist, domain, agents, true, "30");
     assert_eq!(end.coordinator, Some(0), "{}", end.log);
@@ -158,7 +158,7 @@ fn by_default_dds_does_not_leave_loopback() {
     let _machine = machine_shared();
     let hosts = Hosts::new(std::process::id() % 1000 + 2000, 3);
     let dir = temp_dir("multihost-default");
-    let scenario = shortened("example1_rise", 0.5, &dir);
+    let scenario = shortened("example1_rise", 0.5).write(&dir);
     let start = std::time::Instant::now();
     let end = run(
         &hosts,

@@ -19,7 +19,7 @@ fn signal(pid: u32, sig: &str) {
 /// succeeded and equals the in-process run. Returns the number of pauses.
 fn paused_run(tag: &str, domain: u16, horizon: f64, pause: Duration, gap: Duration) -> u32 {
     let dir = temp_dir(tag);
-    let scenario = shortened("example1_rise", horizon, &dir);
+    let scenario = shortened("example1_rise", horizon).write(&dir);
     let (dist, local) = (dir.join("distributed"), dir.join("in_process"));
     let mut run = DistributedRun::start(&scenario, 5, domain, &dist, &[], &[], &|_| scenario.clone());
     run.wait_running(Duration::from_millis(200));
@@ -93,7 +93,7 @@ fn two_second_pauses_of_every_process_keep_the_run_bit_equal() {
 fn a_pause_longer_than_the_timeout_blames_the_paused_process() {
     let _machine = machine_shared();
     let dir = temp_dir("pause-over");
-    let scenario = shortened("example1_rise", 20.0, &dir);
+    let scenario = shortened("example1_rise", 20.0).write(&dir);
     // A player paused 4 s against a 2 s timeout: the coordinator names it.
     let out = dir.join("player");
     let mut run =

@@ -20,7 +20,7 @@ use nash_coordinator::protocol::{
 };
 use nash_coordinator::Recorder;
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, RunStatus};
-use nash_tests::{load, with_field, Rng};
+use nash_tests::{load, shortened, Rng};
 
 /// What the network does to messages.
 #[derive(Debug, Clone, Copy)]
@@ -297,14 +297,9 @@ impl Sim {
     }
 }
 
-/// A scenario of the paper, shortened (and the output every step, so that every sample is compared).
-fn shortened(name: &str, horizon: f64) -> Scenario {
-    let text = with_field(
-        &with_field(&nash_tests::scenario_text(name), "horizon", &horizon.to_string()),
-        "output_every",
-        "0.001",
-    );
-    Scenario::from_yaml(&text, name).unwrap()
+/// A scenario of the paper, shortened, with the output every step, so that every sample is compared.
+fn every_step(name: &str, horizon: f64) -> Scenario {
+    shortened(name, horizon).with("output_every", "0.001").scenario()
 }
 
 /// A generated game nobody tuned: N players on a ring with random chords, n = 1 or 2, quadratic
@@ -422,7 +417,7 @@ fn delivered_run(s: &Scenario, reference: &Recorder, seed: u64, faults: Faults) 
 #[test]
 fn clean_network_is_bit_equal_for_the_paper_cases() {
     for name in ["example1_pi", "example1_rise_loss", "example2_pi_loss", "example2_rise"] {
-        let s = shortened(name, 0.05);
+        let s = every_step(name, 0.05);
         let r = reference(&s);
         let run = delivered_run(&s, &r, 1, CLEAN);
         assert_eq!(run.retransmissions, 0, "{name}: a clean network needs no retransmission");
@@ -442,7 +437,7 @@ fn lossy_duplicating_reordering_networks_are_bit_equal() {
     let mut retransmitted = 0;
     for seed in 0..200u64 {
         let name = cases[seed as usize % cases.len()];
-        let s = shortened(name, 0.02);
+        let s = every_step(name, 0.02);
         let r = reference(&s);
         retransmitted += delivered_run(&s, &r, seed, faults[(seed / 4) as usize % faults.len()]).retransmissions;
     }
@@ -467,7 +462,7 @@ fn generated_games_are_bit_equal_under_faults() {
 #[test]
 fn a_crashed_player_is_named_and_every_survivor_ends_within_the_timeout() {
     for seed in 0..40u64 {
-        let s = shortened(["example1_rise", "example2_pi_loss", "example1_pi"][seed as usize % 3], 0.05);
+        let s = every_step(["example1_rise", "example2_pi_loss", "example1_pi"][seed as usize % 3], 0.05);
         let r = reference(&s);
         let mut sim = Sim::new(
             &s,
@@ -509,7 +504,7 @@ fn a_crashed_player_is_named_and_every_survivor_ends_within_the_timeout() {
 #[test]
 fn a_crashed_coordinator_ends_every_player_within_the_timeout() {
     for seed in 0..30u64 {
-        let s = shortened(["example2_rise", "example1_pi_loss"][seed as usize % 2], 0.05);
+        let s = every_step(["example2_rise", "example1_pi_loss"][seed as usize % 2], 0.05);
         let r = reference(&s);
         let mut sim = Sim::new(
             &s,
@@ -542,7 +537,7 @@ fn a_crashed_coordinator_ends_every_player_within_the_timeout() {
 /// Messages from a participant that is not the pinned one never change a run.
 #[test]
 fn impostor_controls_and_measurements_are_refused() {
-    let s = shortened("example1_rise", 0.02);
+    let s = every_step("example1_rise", 0.02);
     let r = reference(&s);
     let mut sim = Sim::new(&s, r.x_star.clone(), 7, CLEAN);
     let rogue = Peer([0xee; 12]);
@@ -594,7 +589,7 @@ fn impostor_controls_and_measurements_are_refused() {
 #[test]
 fn random_foreign_messages_never_panic_nor_change_the_run() {
     for seed in 0..40u64 {
-        let s = shortened(["example1_rise_loss", "example2_pi"][seed as usize % 2], 0.01);
+        let s = every_step(["example1_rise_loss", "example2_pi"][seed as usize % 2], 0.01);
         let r = reference(&s);
         let run_id = format!("sim-{seed}");
         let mut sim = Sim::new(
@@ -777,7 +772,7 @@ fn shipped_names_load() {
 /// suspended process.
 #[test]
 fn suspensions_below_the_timeout_keep_the_run_bit_equal_and_longer_ones_blame_the_suspended() {
-    let s = shortened("example1_rise_loss", 0.03);
+    let s = every_step("example1_rise_loss", 0.03);
     let r = reference(&s);
     for seed in 0..24u64 {
         let who = (seed % (s.players as u64 + 1)) as usize; // 0: the coordinator

@@ -23,13 +23,13 @@
 //! precise, `nash_ros::WallTimer`, tokio's millisecond timer made the plant send 270 instead of
 //! 1,000 measurements per second, ages reached 30-90 ms at p99 and bands 0.14.)
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use nash_tests::{
-    binary, in_process_reference, machine_alone, machine_shared, run_in_namespace, scenario_text, temp_dir, wait_child,
-    with_field, DistributedRun,
+    binary, in_process_reference, machine_alone, machine_shared, run_in_namespace, scenario_text, shortened, temp_dir,
+    wait_child, with_field, DistributedRun,
 };
 
 const TOLERANCE: f64 = 0.05;
@@ -39,13 +39,6 @@ const TOLERANCE_DELAYED: f64 = 0.1;
 
 // Each real-time run holds the machine alone (`nash_tests::machine_alone`): no other run of
 // real processes goes beside it on the builder's two cores.
-
-fn scenario(dir: &Path, horizon: f64) -> PathBuf {
-    let text = with_field(&scenario_text("example1_rise"), "horizon", &horizon.to_string());
-    let p = dir.join("example1_rise.yaml");
-    std::fs::write(&p, text).unwrap();
-    p
-}
 
 fn summary(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).unwrap()
@@ -103,7 +96,7 @@ fn within_tolerance(s: &serde_json::Value, what: &str, tolerance: f64) {
 fn example1_rise_converges_in_real_time() {
     let _machine = machine_alone();
     let dir = temp_dir("realtime");
-    let sc = scenario(&dir, 4.0);
+    let sc = shortened("example1_rise", 4.0).write(&dir);
     let out = dir.join("run");
     let mut run = start(&sc, &out, 61);
     let code = run.wait_coordinator(Duration::from_secs(60));
@@ -137,7 +130,7 @@ fn example1_rise_converges_in_real_time() {
 fn a_reference_of_another_scenario_is_refused_naming_the_file() {
     let _machine = machine_shared();
     let dir = temp_dir("realtime-reference");
-    let other = scenario(&dir, 2.0);
+    let other = shortened("example1_rise", 2.0).write(&dir);
     let lockstep = dir.join("lockstep");
     in_process_reference(&other, &lockstep);
     let sc = dir.join("example1_rise_4s.yaml");
@@ -166,7 +159,7 @@ fn example1_rise_converges_in_real_time_with_5_percent_loss() {
         "iptables is needed (apt-get install iptables; .ci/run does)"
     );
     let dir = temp_dir("realtime-loss");
-    let sc = scenario(&dir, 4.0);
+    let sc = shortened("example1_rise", 4.0).write(&dir);
     let out = dir.join("run");
     let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
     let drop = "iptables -A INPUT -i lo -m statistic --mode random --probability 0.05 -j DROP";
@@ -188,7 +181,7 @@ fn example1_rise_converges_in_real_time_with_5_percent_loss() {
 fn example1_rise_converges_in_real_time_with_2_ms_delay_and_jitter() {
     let _machine = machine_alone();
     let dir = temp_dir("realtime-delay");
-    let sc = scenario(&dir, 4.0);
+    let sc = shortened("example1_rise", 4.0).write(&dir);
     let out = dir.join("run");
     let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
     let ready = dir.join("netem.ready");
@@ -217,7 +210,7 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
     let _machine = machine_alone();
     let dir = temp_dir("realtime-kill");
     // Killed and not restarted: named in the log, the summary and the exit code.
-    let sc = scenario(&dir, 3.0);
+    let sc = shortened("example1_rise", 3.0).write(&dir);
     let out = dir.join("killed");
     let mut run = start(&sc, &out, 62);
     run.wait_running(Duration::from_secs(1));
@@ -235,7 +228,7 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
     // Killed, then started again with the same command: admitted again, the run ends within
     // tolerance (10 s: the rejoined player starts from its initial estimates, and a game started
     // afresh takes 1.5 s to come within 0.05 even in lockstep).
-    let sc = scenario(&dir, 10.0);
+    let sc = shortened("example1_rise", 10.0).write(&dir);
     let out = dir.join("restarted");
     let mut run = start(&sc, &out, 63);
     run.wait_running(Duration::from_millis(1500));
@@ -263,7 +256,7 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
 fn players_end_when_the_coordinator_is_killed_in_real_time() {
     let _machine = machine_alone();
     let dir = temp_dir("realtime-coordinator-killed");
-    let sc = scenario(&dir, 20.0);
+    let sc = shortened("example1_rise", 20.0).write(&dir);
     let out = dir.join("run");
     let mut run = DistributedRun::start(
         &sc,
@@ -290,7 +283,7 @@ fn players_end_when_the_coordinator_is_killed_in_real_time() {
 fn realtime_parameter_overrides_are_what_the_run_does() {
     let _machine = machine_alone();
     let dir = temp_dir("realtime-params");
-    let sc = scenario(&dir, 1.5);
+    let sc = shortened("example1_rise", 1.5).write(&dir);
     let out = dir.join("run");
     let file = dir.join("player_1.yaml");
     std::fs::write(
@@ -327,7 +320,7 @@ fn realtime_parameter_overrides_are_what_the_run_does() {
 fn a_suspended_coordinator_blames_no_player_in_real_time() {
     let _machine = machine_alone();
     let dir = temp_dir("realtime-coordinator-stopped");
-    let sc = scenario(&dir, 8.0);
+    let sc = shortened("example1_rise", 8.0).write(&dir);
     let out = dir.join("run");
     let mut run = start(&sc, &out, 65);
     run.wait_running(Duration::from_secs(3));

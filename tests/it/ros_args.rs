@@ -194,7 +194,7 @@ fn a_params_file_override_changes_what_the_coordinator_does() {
 fn ros_args_blocks_remaps_and_a_gain_override_reproduce_the_overridden_scenario() {
     let _machine = machine_shared();
     let dir = temp_dir("ros-args-run");
-    let scenario = shortened("example1_rise", 1.0, &dir);
+    let scenario = shortened("example1_rise", 1.0).write(&dir);
     // The reference: the same scenario with β = 20 in the file.
     let reference = dir.join("beta20.yaml");
     std::fs::write(&reference, with_field(&std::fs::read_to_string(&scenario).unwrap(), "beta", "20")).unwrap();

@@ -61,7 +61,7 @@ fn the_start_up_of_a_whole_run_has_its_own_panel() {
 fn an_in_process_run_writes_figures() {
     let _machine = machine_shared();
     let dir = temp_dir("fig-inproc");
-    let scenario = shortened("example2_pi_loss", 3.0, &dir);
+    let scenario = shortened("example2_pi_loss", 3.0).write(&dir);
     let out = dir.join("out");
     let st = Command::new(binary("nash_coordinator"))
         .args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--out", out.to_str().unwrap()])
@@ -78,7 +78,7 @@ fn an_in_process_run_writes_figures() {
 fn a_distributed_run_writes_figures() {
     let _machine = machine_shared();
     let dir = temp_dir("fig-dist");
-    let scenario = shortened("example1_rise", 0.5, &dir);
+    let scenario = shortened("example1_rise", 0.5).write(&dir);
     let out = dir.join("out");
     let mut run = DistributedRun::start(&scenario, 5, 31, &out, &[], &[], &|_| scenario.clone());
     assert_eq!(run.wait_coordinator(Duration::from_secs(120)), Some(0), "{}", run.coordinator_log());
@@ -134,7 +134,7 @@ fn the_report_lists_the_eight_cases_with_numbers_from_the_runs() {
 fn a_two_point_sweep_writes_its_table_and_figure() {
     let _machine = machine_shared();
     let dir = temp_dir("sweep");
-    let scenario = shortened("example1_pi", 10.0, &dir);
+    let scenario = shortened("example1_pi", 10.0).write(&dir);
     let out = dir.join("sweep");
     let st = Command::new(binary("nash_sweep"))
         .args([
