@@ -2,7 +2,7 @@
 //! real binaries; bad arguments get clear errors.
 
 use std::path::Path;
-use std::process::Command;
+use std::process::{Command, Output};
 use std::time::Duration;
 
 use nash_tests::{binary, machine_shared, root, shortened, temp_dir, DistributedRun};
@@ -34,15 +34,17 @@ fn assert_figures(dir: &Path) {
     assert!(std::fs::read_to_string(dir.join("paths.svg")).unwrap().contains("x_i* (Nash eq.)"));
 }
 
+/// `NAME --scenario SCENARIO ARGS --out OUT` (a file, or a paper case by name), run to its end.
+fn run_tool(name: &str, scenario: &Path, args: &[&str], out: &Path) -> Output {
+    Command::new(binary(name)).arg("--scenario").arg(scenario).args(args).arg("--out").arg(out).output().unwrap()
+}
+
 #[test]
 fn the_start_up_of_a_whole_run_has_its_own_panel() {
     let _machine = machine_shared();
     let dir = temp_dir("fig-startup");
     let out = dir.join("out");
-    let st = Command::new(binary("nash_coordinator"))
-        .args(["--scenario", "example1_rise", "--in-process", "--quiet", "--out", out.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let st = run_tool("nash_coordinator", Path::new("example1_rise"), &["--in-process", "--quiet"], &out);
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     assert_figures(&out);
     // Example 1 settles in about 1.5 s of 20: the start-up panel ends well before T/2, and the
@@ -63,10 +65,7 @@ fn an_in_process_run_writes_figures() {
     let dir = temp_dir("fig-inproc");
     let scenario = shortened("example2_pi_loss", 3.0).write(&dir);
     let out = dir.join("out");
-    let st = Command::new(binary("nash_coordinator"))
-        .args(["--scenario", scenario.to_str().unwrap(), "--in-process", "--out", out.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let st = run_tool("nash_coordinator", &scenario, &["--in-process"], &out);
     assert!(st.status.success());
     assert_figures(&out);
     // The loss window is shaded and named in the legend.
@@ -136,19 +135,8 @@ fn a_two_point_sweep_writes_its_table_and_figure() {
     let dir = temp_dir("sweep");
     let scenario = shortened("example1_pi", 10.0).write(&dir);
     let out = dir.join("sweep");
-    let st = Command::new(binary("nash_sweep"))
-        .args([
-            "--scenario",
-            scenario.to_str().unwrap(),
-            "--param",
-            "strategy.sigma=100,400",
-            "--metric",
-            "ne_error_max_last_period",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let args = ["--param", "strategy.sigma=100,400", "--metric", "ne_error_max_last_period"];
+    let st = run_tool("nash_sweep", &scenario, &args, &out);
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
@@ -174,19 +162,12 @@ fn a_sweep_keeps_a_diverging_point_as_a_failed_row_and_goes_on() {
     let scenario = dir.join("euler.yaml");
     std::fs::write(&scenario, text).unwrap();
     let out = dir.join("sweep");
-    let st = Command::new(binary("nash_sweep"))
-        .args([
-            "--scenario",
-            scenario.to_str().unwrap(),
-            "--param",
-            "integration.dt=0.0001,0.1",
-            "--metric",
-            "ne_error_final",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let st = run_tool(
+        "nash_sweep",
+        &scenario,
+        &["--param", "integration.dt=0.0001,0.1", "--metric", "ne_error_final"],
+        &out,
+    );
     let stdout = String::from_utf8_lossy(&st.stdout);
     assert!(st.status.success(), "{}{}", stdout, String::from_utf8_lossy(&st.stderr));
     assert!(stdout.contains("FAILED: the run diverged") && stdout.contains("1 failed"), "{stdout}");
