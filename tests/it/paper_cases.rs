@@ -91,31 +91,18 @@ fn literal_self_estimate_is_an_option_and_still_converges_without_loss() {
     assert!(sum.ne_error_final < 1e-2, "{}", sum.ne_error_final);
 }
 
+/// The keys of an in-process run's `summary.json`, as the README's "Outputs" lists them, in its
+/// order.
+const DOCUMENTED_KEYS: &str = "scenario, strategy, players, dim, integrator, dt, horizon, steps, steps_completed, \
+    nash_equilibrium, final_action, ne_error_final, ne_error_max_last_10pct, ne_error_max_last_period, \
+    time_to_0_05, time_to_0_01, observer_error_final, observer_error_max_last_10pct, \
+    consensus_error_final, wall_seconds, steps_per_second, failure";
+
 #[test]
 fn summary_has_the_documented_keys() {
     let s = run(&load("example1_pi"));
     let v = serde_json::to_value(&s).unwrap();
-    for key in [
-        "scenario",
-        "strategy",
-        "players",
-        "dim",
-        "integrator",
-        "dt",
-        "horizon",
-        "steps",
-        "nash_equilibrium",
-        "final_action",
-        "ne_error_final",
-        "ne_error_max_last_10pct",
-        "ne_error_max_last_period",
-        "time_to_0_05",
-        "time_to_0_01",
-        "observer_error_final",
-        "observer_error_max_last_10pct",
-        "wall_seconds",
-        "steps_per_second",
-    ] {
+    for key in DOCUMENTED_KEYS.split(", ") {
         assert!(v.get(key).is_some(), "summary lacks `{key}`");
     }
     assert_eq!(v["steps"], 20000);
