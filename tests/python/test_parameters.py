@@ -21,109 +21,41 @@ quarter of real time: about 12 s; rclpy starts 2 s after the Rust processes), an
 Every process started here is ended in all cases. DDS stays on loopback.
 """
 
+import json
 import os
+import time
+import unittest
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-
-import json  # noqa: E402
-import shutil  # noqa: E402
-import subprocess  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-import unittest  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import rclpy  # noqa: E402
-from rcl_interfaces.msg import Log, ParameterEvent, ParameterType  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[2]
-SCENARIO = REPO / "launch_scripts" / "scenarios" / "example1_rise.yaml"
-BIN_DIR = Path(os.environ.get("NASH_BIN_DIR", REPO / "target" / "release"))
-PLAYERS = 5
-# Seconds between starting the Rust processes and starting rclpy.
-STARTUP = 2.0
+# First: it sets the environment of DDS before rclpy is imported.
+from parameter_probe import PLAYERS, STARTUP, RunProbe
+from rcl_interfaces.msg import ParameterType
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 
 
 def domain_id():
     return 150 + os.getpid() % 50
 
 
-class ParametersOfARun(unittest.TestCase):
-    def setUp(self):
-        self.tmp = Path(tempfile.mkdtemp(prefix="nash_params_"))
-        self.procs = []
-        self.node = None
-
-    def tearDown(self):
-        for p in self.procs:
-            if p.poll() is None:
-                p.kill()
-            p.wait()
-        if self.node is not None:
-            self.node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        if not os.environ.get("NASH_KEEP"):
-            shutil.rmtree(self.tmp, ignore_errors=True)
-        else:
-            print("kept", self.tmp)
-
-    def spin_for(self, seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            rclpy.spin_once(self.node, timeout_sec=0.05)
-
-    def call(self, future, what):
-        rclpy.spin_until_future_complete(self.node, future, timeout_sec=10.0)
-        self.assertTrue(future.done(), f"{what}: no answer within 10 s")
-        return future.result()
-
-    def wait_ready(self, name, client):
-        t0 = time.monotonic()
-        ready = client.wait_for_services(timeout_sec=30.0)
-        self.assertTrue(ready, f"{name}: parameter services not found within 30 s; rclpy sees nodes "
-                        f"{self.node.get_node_names_and_namespaces()} and services "
-                        f"{[s for s, _ in self.node.get_service_names_and_types() if name in s]}")
-        print(f"\n  {name}: parameter services found after {time.monotonic() - t0:.2f} s", end="")
+class ParametersOfARun(RunProbe):
+    TMP_PREFIX = "nash_params_"
 
     def test_parameters_of_a_run(self):
-        text = SCENARIO.read_text().replace("  horizon: 20", "  horizon: 3")
-        self.assertIn("horizon: 3\n", text)
-        scenario = self.tmp / "example1_rise.yaml"
-        scenario.write_text(text)
+        scenario = self.shortened(3)
         params = self.tmp / "players.yaml"
         params.write_text("/**:\n  ros__parameters:\n    use_sim_time: true\n"
                           "/nash/player_2:\n  ros__parameters:\n    gains:\n      beta: 25.0\n")
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()))
         out = self.tmp / "out"
-        logs = []
         for i in range(1, PLAYERS + 1):
-            log = open(self.tmp / f"player_{i}.log", "wb")
-            logs.append(log)
-            self.procs.append(subprocess.Popen(
-                [str(BIN_DIR / "nash_agent"), "--scenario", str(scenario), "--player", str(i),
-                 "--ros-args", "--params-file", str(params)],
-                env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT))
-        clog = open(self.tmp / "coordinator.log", "wb")
-        self.procs.append(subprocess.Popen(
-            [str(BIN_DIR / "nash_coordinator"), "--scenario", str(scenario), "--out", str(out),
-             "--quiet", "--no-plots", "--ros-args", "-p", "real_time_factor:=0.25",
-             "--params-file", str(params)],
-            env=env, stdin=subprocess.DEVNULL, stdout=clog, stderr=subprocess.STDOUT))
-        # rclpy joins once the Rust participants are up: a Fast DDS participant that is up
-        # *before* RustDDS ones start sometimes never matches some of them (README, "Limits").
+            self.start(f"player_{i}", ["nash_agent", "--scenario", str(scenario), "--player", str(i),
+                                       "--ros-args", "--params-file", str(params)], env)
+        self.start("coordinator", ["nash_coordinator", "--scenario", str(scenario), "--out", str(out),
+                                   "--quiet", "--no-plots", "--ros-args", "-p", "real_time_factor:=0.25",
+                                   "--params-file", str(params)], env)
+        # rclpy joins once the Rust participants are up (STARTUP).
         time.sleep(STARTUP)
-        os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-        rclpy.init()
-        self.node = rclpy.create_node("nash_param_probe")
-        rosout, events = [], []
-        self.node.create_subscription(Log, "/rosout", rosout.append, QoSProfile(
-            depth=200, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
-        self.node.create_subscription(ParameterEvent, "/parameter_events", events.append, 200)
+        rosout, events = self.probe("nash_param_probe", env)
         p1 = AsyncParameterClient(self.node, "/nash/player_1")
         p2 = AsyncParameterClient(self.node, "/nash/player_2")
         coord = AsyncParameterClient(self.node, "/nash/coordinator")
@@ -183,10 +115,8 @@ class ParametersOfARun(unittest.TestCase):
         for p in self.procs:
             while p.poll() is None and time.monotonic() < deadline:
                 self.spin_for(0.2)
-        for log in logs + [clog]:
-            log.close()
         codes = [p.poll() for p in self.procs]
-        self.assertEqual(codes, [0] * (PLAYERS + 1), (self.tmp / "coordinator.log").read_text()[-2000:])
+        self.assertEqual(codes, [0] * (PLAYERS + 1), self.log_tail("coordinator"))
         summary = json.loads((out / "summary.json").read_text())
         self.assertEqual(summary["pacing"]["requested"], 0.25)
         # Declared parameters are announced as new on /parameter_events by each node.

@@ -24,34 +24,22 @@ Nothing here depends on how fast the machine is beyond the players keeping a ten
 NASH_BIN_DIR (default <repo>/target/release), NASH_TEST_DOMAIN_ID (default 98).
 """
 
+import json
 import os
+import time
+import unittest
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+# First: it sets the environment of DDS before rclpy is imported.
+from parameter_probe import PLAYERS, STARTUP, RunProbe
+import rclpy
+from rcl_interfaces.msg import ParameterType
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-import json  # noqa: E402
-import shutil  # noqa: E402
-import subprocess  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-import unittest  # noqa: E402
-from pathlib import Path  # noqa: E402
+from nash_msgs.msg import Report
 
-import rclpy  # noqa: E402
-from rcl_interfaces.msg import Log, ParameterEvent, ParameterType  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-
-from nash_msgs.msg import Report  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[2]
-SCENARIO = REPO / "launch_scripts" / "scenarios" / "example1_rise.yaml"
-BIN_DIR = Path(os.environ.get("NASH_BIN_DIR", REPO / "target" / "release"))
-PLAYERS = 5
 HORIZON = 4
-# Seconds between starting the Rust processes and starting rclpy (README, "Limits").
-STARTUP = 2.0
 NEW_RATE = 50.0
 
 
@@ -59,37 +47,8 @@ def domain_id():
     return int(os.environ.get("NASH_TEST_DOMAIN_ID", "98"))
 
 
-class RealtimeParametersOfARun(unittest.TestCase):
-    def setUp(self):
-        self.tmp = Path(tempfile.mkdtemp(prefix="nash_rt_params_"))
-        self.procs = []
-        self.logs = []
-        self.node = None
-
-    def tearDown(self):
-        for p in self.procs:
-            if p.poll() is None:
-                p.kill()
-            p.wait()
-        for log in self.logs:
-            log.close()
-        if self.node is not None:
-            self.node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        if not os.environ.get("NASH_KEEP"):
-            shutil.rmtree(self.tmp, ignore_errors=True)
-        else:
-            print("kept", self.tmp)
-
-    def start(self, name, args, env):
-        log = open(self.tmp / f"{name}.log", "wb")
-        self.logs.append(log)
-        self.procs.append(subprocess.Popen([str(BIN_DIR / args[0])] + args[1:], env=env,
-                                           stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT))
-
-    def log_tail(self, name):
-        return (self.tmp / f"{name}.log").read_text(errors="replace")[-2000:]
+class RealtimeParametersOfARun(RunProbe):
+    TMP_PREFIX = "nash_rt_params_"
 
     def spin_until(self, what, done, limit):
         end = time.monotonic() + limit
@@ -98,21 +57,8 @@ class RealtimeParametersOfARun(unittest.TestCase):
                             + self.log_tail("coordinator"))
             rclpy.spin_once(self.node, timeout_sec=0.05)
 
-    def call(self, future, what):
-        rclpy.spin_until_future_complete(self.node, future, timeout_sec=10.0)
-        self.assertTrue(future.done(), f"{what}: no answer within 10 s")
-        return future.result()
-
-    def wait_ready(self, name, client):
-        ready = client.wait_for_services(timeout_sec=30.0)
-        self.assertTrue(ready, f"{name}: parameter services not found within 30 s; rclpy sees nodes "
-                        f"{self.node.get_node_names_and_namespaces()}")
-
     def test_realtime_parameters_of_a_run(self):
-        text = SCENARIO.read_text().replace("  horizon: 20", f"  horizon: {HORIZON}")
-        self.assertIn(f"horizon: {HORIZON}\n", text)
-        scenario = self.tmp / "example1_rise.yaml"
-        scenario.write_text(text)
+        scenario = self.shortened(HORIZON)
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()))
         out = self.tmp / "out"
         common = ["--scenario", str(scenario), "--mode", "realtime"]
@@ -120,16 +66,11 @@ class RealtimeParametersOfARun(unittest.TestCase):
         for i in range(1, PLAYERS):
             self.start(f"player_{i}", ["nash_agent", *common, "--player", str(i)], env)
         time.sleep(STARTUP)
-        os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-        rclpy.init()
-        self.node = rclpy.create_node("nash_rt_param_probe")
-        reports, rosout, events = [], [], []
+        rosout, events = self.probe("nash_rt_param_probe", env)
+        reports = []
         self.node.create_subscription(Report, "/nash/player_1/report", reports.append, QoSProfile(
             depth=50, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
             history=HistoryPolicy.KEEP_LAST))
-        self.node.create_subscription(Log, "/rosout", rosout.append, QoSProfile(
-            depth=200, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
-        self.node.create_subscription(ParameterEvent, "/parameter_events", events.append, 200)
         p1 = AsyncParameterClient(self.node, "/nash/player_1")
         coord = AsyncParameterClient(self.node, "/nash/coordinator")
         self.wait_ready("/nash/player_1", p1)
