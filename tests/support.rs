@@ -1,5 +1,7 @@
-//! Shared helpers of the integration tests: where the paper's scenarios and our binaries are,
-//! and a one-call in-process run.
+//! Shared helpers of the integration tests: where the paper's scenarios are, a one-call
+//! in-process run, the processes of a distributed run with their logs, and the machine as the
+//! tests share it. How processes are started and ended is `nash_harness`'s, which `nash_bench`
+//! uses too; these helpers add what a test needs: a failure of the harness fails the test.
 
 use std::path::{Path, PathBuf};
 use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
@@ -74,23 +76,10 @@ pub fn load(name: &str) -> Scenario {
     Scenario::load(&scenario_path(name)).expect("valid scenario")
 }
 
-/// Replaces the line `  KEY: ...` (two-space indented, as in the shipped files) by `  KEY: VALUE`.
+/// Replaces the line `  KEY: ...` (two-space indented, as in the shipped files) by `  KEY: VALUE`
+/// ([`nash_harness::with_field`]); fails the test when there is no such line.
 pub fn with_field(yaml: &str, key: &str, value: &str) -> String {
-    let prefix = format!("  {key}:");
-    let mut found = false;
-    let out: Vec<String> = yaml
-        .lines()
-        .map(|l| {
-            if l.starts_with(&prefix) {
-                found = true;
-                format!("{prefix} {value}")
-            } else {
-                l.to_string()
-            }
-        })
-        .collect();
-    assert!(found, "no line `{prefix}` in the scenario");
-    out.join("\n") + "\n"
+    nash_harness::with_field(yaml, key, value).unwrap_or_else(|| panic!("no line `  {key}:` in the scenario"))
 }
 
 /// Runs a scenario in process; returns its summary and final x.
@@ -98,15 +87,12 @@ pub fn run(s: &Scenario) -> Summary {
     in_process::run_scenario(s).expect("run").0
 }
 
-/// A built binary of the workspace, next to the test executable's directory
-/// (target/<profile>/deps/.. ).
+/// A built binary of the workspace (`nash_harness::binary`).
 pub fn binary(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable");
-    let dir = exe.parent().and_then(|d| d.parent()).expect("target/<profile>");
-    let p = dir.join(name);
-    assert!(p.exists(), "{} is not built; run `cargo build --release --workspace --bins` first", p.display());
-    p
+    nash_harness::binary(name).unwrap_or_else(|e| panic!("{e}"))
 }
+
+pub use nash_harness::wait_child;
 
 /// The paper case `NAME` with `horizon` [s]: a shorter run of it, loaded
 /// ([`Shortened::scenario`]) or written for a process to read ([`Shortened::write`]).
@@ -114,39 +100,30 @@ pub fn shortened(name: &str, horizon: f64) -> Shortened {
     Shortened::of(&scenario_path(name), horizon)
 }
 
-/// A scenario file with its `horizon` replaced (and other fields, [`Shortened::with`]), as text:
-/// what a shorter run reads is the shipped file but for those lines.
+/// A scenario with another horizon and other fields ([`nash_harness::Shortened`]): a
+/// failure fails the test.
 #[derive(Debug, Clone)]
-pub struct Shortened {
-    /// The file it comes from.
-    pub source: PathBuf,
-    /// Its text, changed.
-    pub yaml: String,
-}
+pub struct Shortened(pub nash_harness::Shortened);
 
 impl Shortened {
     /// The scenario file `source` with `horizon` [s].
     pub fn of(source: &Path, horizon: f64) -> Shortened {
-        let yaml = std::fs::read_to_string(source).unwrap_or_else(|e| panic!("{}: {e}", source.display()));
-        Shortened { source: source.to_path_buf(), yaml }.with("horizon", &horizon.to_string())
+        Shortened(nash_harness::Shortened::new(source, horizon).unwrap_or_else(|e| panic!("{e}")))
     }
 
-    /// The same with the line `  KEY: ...` replaced by `  KEY: VALUE` ([`with_field`]).
+    /// The same with the line `  KEY: ...` replaced by `  KEY: VALUE`.
     pub fn with(self, key: &str, value: &str) -> Shortened {
-        Shortened { yaml: with_field(&self.yaml, key, value), ..self }
+        Shortened(self.0.with(key, value).unwrap_or_else(|e| panic!("{e}")))
     }
 
     /// Parsed and validated.
     pub fn scenario(&self) -> Scenario {
-        Scenario::from_yaml(&self.yaml, &self.source.display().to_string()).expect("valid scenario")
+        self.0.scenario().expect("valid scenario")
     }
 
     /// Written as `DIR/<the source's file name>` (DIR created); returns that path.
     pub fn write(&self, dir: &Path) -> PathBuf {
-        std::fs::create_dir_all(dir).unwrap();
-        let p = dir.join(self.source.file_name().expect("a file"));
-        std::fs::write(&p, &self.yaml).unwrap();
-        p
+        self.0.write(dir).expect("scenario written")
     }
 }
 
@@ -177,41 +154,16 @@ impl DistributedRun {
         agent_args: &[&str],
         agent_scenario: &dyn Fn(usize) -> PathBuf,
     ) -> DistributedRun {
-        use std::process::{Command, Stdio};
+        use std::process::Stdio;
         let coord_log = std::fs::File::create(out.with_extension("coordinator.log")).unwrap();
-        let coordinator = Command::new(binary("nash_coordinator"))
-            .args([
-                "--scenario",
-                scenario.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--domain-id",
-                &domain.to_string(),
-                "--quiet",
-            ])
-            .args(coordinator_args)
-            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-            .stdout(Stdio::piped())
-            .stderr(coord_log)
-            .spawn()
+        let coordinator = nash_harness::coordinator(scenario, out, domain)
+            .and_then(|mut c| c.args(coordinator_args).stdout(Stdio::piped()).stderr(coord_log).spawn())
             .expect("start nash_coordinator");
         let agents = (1..=players)
             .map(|p| {
                 let log = std::fs::File::create(out.with_extension(format!("agent{p}.log"))).unwrap();
-                Command::new(binary("nash_agent"))
-                    .args([
-                        "--scenario",
-                        agent_scenario(p).to_str().unwrap(),
-                        "--player",
-                        &p.to_string(),
-                        "--domain-id",
-                        &domain.to_string(),
-                    ])
-                    .args(agent_args)
-                    .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-                    .stdout(Stdio::null())
-                    .stderr(log)
-                    .spawn()
+                nash_harness::agent(&agent_scenario(p), &p.to_string(), domain)
+                    .and_then(|mut c| c.args(agent_args).stdout(Stdio::null()).stderr(log).spawn())
                     .expect("start nash_agent")
             })
             .collect();
@@ -241,22 +193,6 @@ impl DistributedRun {
     }
 }
 
-/// Waits for a child at most `limit`; kills it and returns None when it overstays.
-pub fn wait_child(c: &mut std::process::Child, limit: std::time::Duration) -> Option<i32> {
-    let start = std::time::Instant::now();
-    loop {
-        if let Ok(Some(st)) = c.try_wait() {
-            return Some(st.code().unwrap_or(-1));
-        }
-        if start.elapsed() > limit {
-            let _ = c.kill();
-            let _ = c.wait();
-            return None;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-}
-
 impl Drop for DistributedRun {
     fn drop(&mut self) {
         for c in std::iter::once(&mut self.coordinator).chain(self.agents.iter_mut()) {
@@ -276,25 +212,15 @@ pub fn interrupt(c: &std::process::Child) {
 /// Runs `scenario` with `nash_coordinator --in-process` into `out` (no plots): the reference a
 /// distributed run must equal byte for byte.
 pub fn in_process_reference(scenario: &Path, out: &Path) {
-    let st = std::process::Command::new(binary("nash_coordinator"))
-        .args([
-            "--scenario",
-            scenario.to_str().unwrap(),
-            "--in-process",
-            "--quiet",
-            "--no-plots",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .status()
-        .unwrap();
+    let st = nash_harness::in_process(scenario, out).and_then(|mut c| c.status()).unwrap();
     assert!(st.success(), "the in-process reference run of {} failed", scenario.display());
 }
 
 /// Runs a coordinator and one `nash_agent` per entry of `players` (its `--player`: `3`, `1-10`)
 /// in a fresh network namespace of its own (`unshare -n`) that has only loopback, after the shell
-/// lines `setup` (iptables rules, link flags). `args` go to every process; the logs are
-/// `<out>.coordinator.log` and `<out>.agent<p>.log`. Needs root and util-linux `unshare`.
+/// lines `setup` (iptables rules, link flags: [`nash_harness::namespace::Faults`]). `args` go to
+/// every process; the logs are `<out>.coordinator.log` and `<out>.agent<p>.log`. Needs root and
+/// util-linux `unshare`.
 pub fn run_in_namespace(
     setup: &str,
     scenario: &Path,
@@ -303,25 +229,13 @@ pub fn run_in_namespace(
     players: &[String],
     args: &[&str],
 ) -> std::process::Output {
-    let (c, a) = (binary("nash_coordinator"), binary("nash_agent"));
+    let sh = nash_harness::namespace::Shell::new(scenario, out, domain).unwrap_or_else(|e| panic!("{e}"));
+    let args = args.join(" ");
     let script = format!(
-        r#"set -e
-ip link set lo up
-{setup}
-"{c}" --scenario "{s}" --out "{o}" --domain-id {domain} --quiet --no-plots {args} 2> "{o}.coordinator.log" &
-C=$!
-for p in {players}; do "{a}" --scenario "{s}" --player $p --domain-id {domain} {args} 2> "{o}.agent$p.log" & done
-wait $C
-wait"#,
-        c = c.display(),
-        a = a.display(),
-        s = scenario.display(),
-        o = out.display(),
-        args = args.join(" "),
-        players = players.join(" ")
+        "{setup}\n{} &\nC=$!\nfor p in {}; do {} & done\nwait $C\nwait",
+        sh.coordinator(&args),
+        players.join(" "),
+        sh.agent("$p", &args, "agent$p")
     );
-    std::process::Command::new("unshare")
-        .args(["-n", "bash", "-c", &script])
-        .output()
-        .expect("unshare (util-linux) is needed")
+    nash_harness::namespace::command(&script).output().expect("unshare (util-linux) is needed")
 }

@@ -7,16 +7,13 @@
 use std::path::Path;
 use std::process::Command;
 
+use nash_harness::namespace::Faults;
 use nash_tests::{machine_shared, run_in_namespace, shortened, temp_dir};
 
 /// Runs the five players and the coordinator in a fresh namespace whose loopback drops `loss`
 /// of all packets; returns rounds per second.
 fn lossy_run(scenario: &Path, out: &Path, loss: f64) -> f64 {
-    let drop = if loss > 0.0 {
-        format!("iptables -A INPUT -i lo -m statistic --mode random --probability {loss} -j DROP")
-    } else {
-        String::new()
-    };
+    let drop = Faults { loss, ..Faults::default() }.setup(out).unwrap();
     let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
     let st = run_in_namespace(&drop, scenario, out, 5, &players, &["--timeout", "20"]);
     assert!(

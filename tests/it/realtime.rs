@@ -27,6 +27,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+use nash_harness::namespace::Faults;
 use nash_tests::{
     binary, in_process_reference, machine_alone, machine_shared, run_in_namespace, scenario_text, shortened, temp_dir,
     wait_child, with_field, DistributedRun,
@@ -58,21 +59,8 @@ fn start(scenario: &Path, out: &Path, domain: u16) -> DistributedRun {
 
 fn agent(scenario: &Path, out: &Path, domain: u16, p: usize) -> Child {
     let log = std::fs::File::create(out.with_extension(format!("agent{p}.restarted.log"))).unwrap();
-    Command::new(binary("nash_agent"))
-        .args([
-            "--scenario",
-            scenario.to_str().unwrap(),
-            "--player",
-            &p.to_string(),
-            "--domain-id",
-            &domain.to_string(),
-            "--mode",
-            "realtime",
-        ])
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .stdout(Stdio::null())
-        .stderr(log)
-        .spawn()
+    nash_harness::agent(scenario, &p.to_string(), domain)
+        .and_then(|mut c| c.args(["--mode", "realtime"]).stdout(Stdio::null()).stderr(log).spawn())
         .expect("start nash_agent")
 }
 
@@ -162,8 +150,8 @@ fn example1_rise_converges_in_real_time_with_5_percent_loss() {
     let sc = shortened("example1_rise", 4.0).write(&dir);
     let out = dir.join("run");
     let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
-    let drop = "iptables -A INPUT -i lo -m statistic --mode random --probability 0.05 -j DROP";
-    let st = run_in_namespace(drop, &sc, &out, 5, &players, &["--mode", "realtime"]);
+    let drop = Faults { loss: 0.05, ..Faults::default() }.setup(&out).unwrap();
+    let st = run_in_namespace(&drop, &sc, &out, 5, &players, &["--mode", "realtime"]);
     assert!(
         st.status.success(),
         "{}\n{}",
@@ -184,13 +172,7 @@ fn example1_rise_converges_in_real_time_with_2_ms_delay_and_jitter() {
     let sc = shortened("example1_rise", 4.0).write(&dir);
     let out = dir.join("run");
     let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
-    let ready = dir.join("netem.ready");
-    let delay = format!(
-        "\"{}\" --delay-ms 2 --jitter-ms 1 --ready \"{r}\" 2> \"{o}.netem.log\" & disown\nfor i in $(seq 500); do [ -e \"{r}\" ] && break; sleep 0.01; done\niptables -A INPUT -i lo -j NFQUEUE --queue-num 0",
-        binary("nash_netem").display(),
-        r = ready.display(),
-        o = out.display()
-    );
+    let delay = Faults { delay_ms: 2.0, jitter_ms: 1.0, ..Faults::default() }.setup(&out).unwrap();
     let st = run_in_namespace(&delay, &sc, &out, 6, &players, &["--mode", "realtime"]);
     assert!(
         st.status.success(),

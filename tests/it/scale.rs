@@ -63,8 +63,7 @@ fn idle_participants_are_quiet_once_discovered() {
     let scenario = dir.join("ring10.yaml");
     std::fs::write(&scenario, nash_coordinator::generated::ring_game(10, 0.05)).unwrap();
     let script = format!(
-        r#"ip link set lo up
-udp() {{ awk '/^Udp:/ {{ getline; print $5; exit }}' /proc/net/snmp; }}
+        r#"udp() {{ awk '/^Udp:/ {{ getline; print $5; exit }}' /proc/net/snmp; }}
 pids=""
 for p in $(seq 1 10); do "{a}" --scenario "{s}" --player $p --domain-id 6 --startup-timeout 30 2>/dev/null & pids="$pids $!"; done
 sleep 4
@@ -74,10 +73,7 @@ echo $((u1 - u0))"#,
         a = nash_tests::binary("nash_agent").display(),
         s = scenario.display()
     );
-    let out = std::process::Command::new("unshare")
-        .args(["-n", "bash", "-c", &script])
-        .output()
-        .expect("unshare (util-linux) is needed");
+    let out = nash_harness::namespace::command(&script).output().expect("unshare (util-linux) is needed");
     let sent: u64 = String::from_utf8_lossy(&out.stdout)
         .trim()
         .parse()
