@@ -4,7 +4,7 @@
 <package format="3">
   <name>nash_coordinator</name>
   <version>0.1.0</version>
-  <description>The plant and the lockstep driver of a distributed robust Nash equilibrium seeking run as a ROS 2 node (nash_coordinator), with nash_bench, nash_report and nash_sweep.</description>
+  <description>The plant and the lockstep driver of a distributed robust Nash equilibrium seeking run as a ROS 2 node (nash_coordinator), with nash_report, nash_sweep and nash_generate.</description>
   <maintainer email="nash@example.invalid">nash maintainers</maintainer>
   <license>Apache-2.0</license>
 

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Builds this repository as a colcon workspace, as a ROS 2 user would (`colcon build`): the
 # interface package msgs/nash_msgs (ament_cmake) and the Rust binaries as ament packages
-# nash_agent and nash_coordinator (agent/package.xml, coordinator/package.xml: build type
-# ament_cargo, built by colcon-ros-cargo with cargo-ament-build). Afterwards
+# nash_agent, nash_coordinator and nash_bench (agent/package.xml, coordinator/package.xml,
+# bench/package.xml: build type ament_cargo, built by colcon-ros-cargo with cargo-ament-build).
+# Afterwards
 #   . target/colcon/install/setup.sh
 #   ros2 run nash_agent nash_agent --help      # with a full ROS 2 install; the executables are
 #                                              # install/<pkg>/lib/<pkg>/<exe>, where ros2 run looks
@@ -62,13 +63,13 @@ fi
 . "$VENV/bin/nash-env"
 export CMAKE_PREFIX_PATH=$VENV
 mkdir -p "$WS/build"
-for pkg in nash_agent nash_coordinator; do
+for pkg in nash_agent nash_coordinator nash_bench; do
   if [ ! -L "$WS/build/$pkg" ]; then rm -rf "${WS:?}/build/$pkg"; ln -s "$REPO/target" "$WS/build/$pkg"; fi
 done
 cd "$WS"
 start=$(date +%s)
 colcon build \
-  --base-paths "$REPO/msgs/nash_msgs" "$REPO/agent" "$REPO/coordinator" \
+  --base-paths "$REPO/msgs/nash_msgs" "$REPO/agent" "$REPO/coordinator" "$REPO/bench" \
   --cargo-args --release --locked --workspace \
   --cmake-args -G Ninja "-DCMAKE_MAKE_PROGRAM=$VENV/bin/ninja" "-DPython3_EXECUTABLE=$VENV/bin/python" \
     -DBUILD_TESTING=OFF -DCMAKE_BUILD_TYPE=Release \

@@ -5,8 +5,8 @@
 
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
-use nash_coordinator::allocations::{allocations, CountingAllocator};
 use nash_coordinator::in_process;
+use nash_harness::allocations::{allocations, CountingAllocator};
 use nash_tests::Shortened;
 
 /// Counts per thread (the tests run in parallel threads).

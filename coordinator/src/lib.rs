@@ -4,7 +4,6 @@
 //! (summary, trajectory), the lockstep reference of a real-time run, and the figures. The
 //! `nash_coordinator` binary wraps this in a ROS 2 node, or runs everything in process.
 
-pub mod allocations;
 pub mod generated;
 pub mod in_process;
 pub mod lockstep;

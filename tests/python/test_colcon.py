@@ -1,12 +1,13 @@
 """The repository as a colcon workspace: launch_scripts/colcon_build.sh builds it with colcon
 from pinned wheels, and the install tree is what ROS 2 tools expect:
-- the ament index lists nash_msgs, nash_agent and nash_coordinator (a marker in
+- the ament index lists nash_msgs, nash_agent, nash_coordinator and nash_bench (a marker in
   share/ament_index/resource_index/packages, and share/<pkg>/package.xml), and
-  ament_index_python, with the environment of install/setup.sh, finds the three packages in
+  ament_index_python, with the environment of install/setup.sh, finds the four packages in
   their own prefixes;
 - the executables sit where `ros2 run <pkg> <exe>` looks (ros2run's rule: an executable file in
-  <prefix>/lib/<pkg>/): nash_agent in nash_agent; nash_coordinator, nash_bench, nash_report and
-  nash_sweep in nash_coordinator; found that way, each runs and prints its --help;
+  <prefix>/lib/<pkg>/): nash_agent in nash_agent; nash_coordinator, nash_report, nash_sweep and
+  nash_generate in nash_coordinator; nash_bench in nash_bench; found that way, each runs and
+  prints its --help;
 - the nash_msgs Python module imported with that environment is the one colcon installed.
 
 The Cargo packages build into the repository's target/ (colcon_build.sh links their colcon
@@ -24,7 +25,8 @@ WS = Path(os.environ.get("NASH_COLCON_WS", REPO / "target" / "colcon"))
 PACKAGES = {
     "nash_msgs": [],
     "nash_agent": ["nash_agent"],
-    "nash_coordinator": ["nash_coordinator", "nash_bench", "nash_report", "nash_sweep", "nash_generate"],
+    "nash_coordinator": ["nash_coordinator", "nash_report", "nash_sweep", "nash_generate"],
+    "nash_bench": ["nash_bench"],
 }
 
 

@@ -1,0 +1,121 @@
+//! `nash_bench distributed`: lockstep rounds per second of distributed runs of the five-player
+//! cases, beside a ping-pong round trip measured in the same run, with the processes' memory,
+//! CPU, context switches and UDP datagrams per round.
+
+use std::path::Path;
+
+use nash_agent::scenario::Scenario;
+use nash_msgs::RoundReliability;
+
+use crate::measured::{distributed_run, RunFigures};
+use crate::ping_pong::ping_pong;
+use crate::{median, scenario_files, scratch};
+
+/// The round traffic's QoS of `--qos`, in the order compared.
+fn kinds(qos: &str) -> Vec<RoundReliability> {
+    use RoundReliability::{BestEffort, Reliable};
+    match qos {
+        "reliable" => vec![Reliable],
+        "both" => vec![BestEffort, Reliable],
+        _ => vec![BestEffort],
+    }
+}
+
+/// The floor under one round: a ping-pong between two of our nodes, in this same run, with the
+/// same QoS as the rounds it is compared with. The median round trip [µs] of each QoS.
+fn round_trips(domain: u16, pings: usize, kinds: &[RoundReliability]) -> anyhow::Result<Vec<f64>> {
+    let mut rtt = Vec::new();
+    for &k in kinds {
+        let r = ping_pong(domain, pings, k)?;
+        println!("ping-pong between two nodes ({}, loopback, {pings} round trips): median {:.1} µs, p10 {:.1} µs, p90 {:.1} µs", k.env_value(), r.0, r.1, r.2);
+        rtt.push(r.0);
+    }
+    Ok(rtt)
+}
+
+fn print_header(horizon: f64) {
+    println!(
+        "distributed lockstep, 5 players, horizon {horizon} s; peak RSS of the coordinator and of the largest player"
+    );
+    println!("and, per round, the CPU time of all six processes, their context switches and the UDP datagrams sent (start-up included)");
+    println!(
+        "{:<20} {:>11} {:>7} {:>9} {:>8} {:>9} {:>7} {:>7} {:>9} {:>10} {:>9} {:>9} {:>9}",
+        "case",
+        "qos",
+        "rounds",
+        "rounds/s",
+        "steps/s",
+        "µs/round",
+        "× RTT",
+        "resent",
+        "coord MB",
+        "player MB",
+        "CPU µs/r",
+        "switch/r",
+        "UDP/r"
+    );
+}
+
+/// The row of one run; its rounds per second and the peak RSS of its largest player [MB].
+fn row(s: &Scenario, k: RoundReliability, f: &RunFigures, rtt: f64) -> (f64, f64) {
+    let sum = &f.summary;
+    let rps = sum["rounds_per_second"].as_f64().unwrap_or(f64::NAN);
+    let sps = sum["steps_per_second"].as_f64().unwrap_or(f64::NAN);
+    let us = 1e6 / rps;
+    let player_mb = f.usage[1..].iter().map(|u| u.peak_rss_kb).max().unwrap_or(0) as f64 / 1024.0;
+    let rounds = sum["rounds"].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "{:<20} {:>11} {:>7} {:>9.0} {:>8.0} {:>9.1} {:>7.1} {:>7} {:>9.1} {:>10.1} {:>9.0} {:>9.1} {:>9.1}",
+        s.name,
+        k.env_value(),
+        sum["rounds"],
+        rps,
+        sps,
+        us,
+        us / rtt,
+        sum["retransmissions"],
+        f.usage[0].peak_rss_kb as f64 / 1024.0,
+        player_mb,
+        f.cpu() * 1e6 / rounds,
+        f.switches() as f64 / rounds,
+        f.datagrams as f64 / rounds
+    );
+    (rps, player_mb)
+}
+
+pub fn bench(dir: &Path, horizon: f64, domain: u16, pings: usize, qos: &str) -> anyhow::Result<()> {
+    let tmp = scratch("")?;
+    let kinds = kinds(qos);
+    let rtt = round_trips(domain, pings, &kinds)?;
+    print_header(horizon);
+    let mut rates = vec![Vec::new(); kinds.len()];
+    let mut rss_players = Vec::new();
+    for p in scenario_files(dir)? {
+        let short = nash_harness::Shortened::new(&p, horizon).map_err(anyhow::Error::msg)?;
+        let s = short.scenario()?;
+        let file = short.write(&tmp)?;
+        for (q, &k) in kinds.iter().enumerate() {
+            let agents: Vec<String> = (1..=s.players).map(|p| p.to_string()).collect();
+            let f = distributed_run(&file, &agents, domain, &tmp.join(&s.name), k)?;
+            let (rps, player_mb) = row(&s, k, &f, rtt[q]);
+            rates[q].push(rps);
+            rss_players.push(player_mb);
+        }
+    }
+    for (q, &k) in kinds.iter().enumerate() {
+        let m = median(rates[q].clone());
+        println!(
+            "median over the cases, {}: {m:.0} rounds/s ({:.1} µs per round = {:.1} × the ping-pong RTT)",
+            k.env_value(),
+            1e6 / m,
+            1e6 / m / rtt[q]
+        );
+    }
+    println!(
+        "peak RSS of a player: median {:.1} MB, max {:.1} MB",
+        median(rss_players.clone()),
+        rss_players.iter().copied().fold(0.0, f64::max)
+    );
+    let _ = std::fs::remove_dir_all(&tmp);
+    Ok(())
+}
