@@ -5,7 +5,7 @@ use std::path::Path;
 
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
-use nash_coordinator::in_process;
+use nash_coordinator::sim::in_process;
 use nash_harness::allocations::allocations;
 
 use crate::{median, scenario_files};
@@ -82,7 +82,7 @@ pub fn bench(dir: &Path, repeats: usize) -> anyhow::Result<()> {
     }
     let mut base = None;
     for n in [5, 10, 20, 50] {
-        let s = Scenario::from_yaml(&nash_coordinator::generated::ring_game(n, 2.0), &format!("ring{n}"))?;
+        let s = Scenario::from_yaml(&nash_coordinator::sim::generated::ring_game(n, 2.0), &format!("ring{n}"))?;
         let f = measure(&s, repeats)?;
         let rate = f.cpu.unwrap_or(f.wall);
         let b = *base.get_or_insert(rate);

@@ -17,17 +17,17 @@ struct Side {
 
 impl Side {
     fn new(domain: u16, node: &str, speaks_as: usize, hears: usize) -> anyhow::Result<Side> {
-        let context = nash_msgs::context(domain, &nash_msgs::Network::Loopback).map_err(anyhow::Error::msg)?;
+        let context = nash_ros::dds::context(domain, &nash_ros::dds::Network::Loopback).map_err(anyhow::Error::msg)?;
         let names = nash_msgs::Names::new("/nash_bench").map_err(anyhow::Error::msg)?;
-        let mut node = nash_msgs::new_node(&context, "/nash_bench", node).map_err(anyhow::Error::msg)?;
-        let publisher = nash_msgs::publisher::<Estimates>(
+        let mut node = nash_ros::dds::new_node(&context, "/nash_bench", node).map_err(anyhow::Error::msg)?;
+        let publisher = nash_ros::dds::publisher::<Estimates>(
             &mut node,
             &names.estimates(speaks_as)?,
             Estimates::type_name(),
             nash_msgs::Traffic::Round,
         )
         .map_err(anyhow::Error::msg)?;
-        let subscription = nash_msgs::subscription::<Estimates>(
+        let subscription = nash_ros::dds::subscription::<Estimates>(
             &mut node,
             &names.estimates(hears)?,
             Estimates::type_name(),

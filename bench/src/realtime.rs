@@ -20,9 +20,9 @@ use anyhow::{bail, ensure, Context, Result};
 
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
-use nash_coordinator::realtime_plot::{write_error_curves, write_fault_map, Curve, FaultCell};
+use nash_coordinator::output::realtime_plot::{write_error_curves, write_fault_map, Curve, FaultCell};
 use nash_coordinator::record::{read_csv, Sample};
-use nash_coordinator::reference::Reference;
+use nash_coordinator::run::reference::Reference;
 use nash_harness::namespace::{self, Faults, Shell};
 
 use crate::scratch;
@@ -165,7 +165,7 @@ fn shortened(scenarios: &Path, case: &str, horizon: f64, dir: &Path) -> Result<C
 }
 
 /// The lockstep run of the same scenario, in process (what a real-time run compares itself
-/// with: `nash_coordinator::reference`).
+/// with: `nash_coordinator::run::reference`).
 fn lockstep(case: &Case) -> Result<Outcome> {
     let s = &case.scenario;
     let nash = Game { players: s.players, dim: s.dim, costs: &s.costs }

@@ -128,7 +128,7 @@ pub fn bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) ->
         let rounds = (budget / n).max(400) / 4 * 4;
         let horizon = rounds as f64 / 4000.0;
         let file = tmp.join(format!("ring{n}.yaml"));
-        std::fs::write(&file, nash_coordinator::generated::ring_game(n, horizon))?;
+        std::fs::write(&file, nash_coordinator::sim::generated::ring_game(n, horizon))?;
         // The reference, and the arithmetic alone.
         let (reference, inproc_us) = in_process(&file, &tmp.join(format!("ring{n}_in_process")), n)?;
         last.clear();

@@ -8,9 +8,11 @@
 
 mod bad_scenarios;
 mod distributed;
+mod equilibrium;
 mod generated;
 mod loss;
 mod multihost;
+mod net;
 mod paper_cases;
 mod pause;
 mod protocol_sim;

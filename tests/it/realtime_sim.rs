@@ -17,30 +17,30 @@
 //! (0.1) is 200 times below the initial error (≈ 23): a run that does not converge, or converges
 //! elsewhere, fails.
 
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
-
-use nash_agent::realtime::{RealtimeOutcome, RealtimePlayer, RealtimePlayerConfig, RealtimeTransmit};
+use nash_agent::proto::realtime::{Player as RealtimePlayer, Settings};
+use nash_agent::proto::{Config, Machine, Outcome as RealtimeOutcome, Transmit as RealtimeTransmit};
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
-use nash_coordinator::realtime::{PlantTransmit, RealtimePlant, RealtimePlantConfig, RealtimeRun};
-use nash_coordinator::realtime_plot::{write_error_curves, Curve};
+use nash_coordinator::output::realtime_plot::{write_error_curves, Curve};
+use nash_coordinator::proto::realtime::{self, Run as RealtimeRun};
+use nash_coordinator::proto::{Machine as _, Transmit as PlantTransmit};
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
-use nash_tests::{scenario_text, with_field, Rng};
+use nash_tests::{scenario_text, with_field};
+
+use crate::net::{Faults, Net};
 
 /// Example 1 RISE in real time on a clean loopback stays within this of x* over its last
 /// second (see the module's documentation).
 const TOLERANCE: f64 = 0.01;
 
-/// What the network does to round traffic: loss, and a delay uniform in [min, max] s.
-#[derive(Debug, Clone, Copy)]
-pub struct Faults {
-    pub loss: f64,
-    pub min_delay: f64,
-    pub max_delay: f64,
+/// Round traffic lost with probability `loss` and delayed uniformly in [min, max] s; reliable
+/// traffic (status, join, reports) in order after `max`.
+pub fn faults(loss: f64, min_delay: f64, max_delay: f64) -> Faults {
+    Faults { loss, duplication: 0.0, min_delay, max_delay, reliable_in_order: true }
 }
 
-const LOOPBACK: Faults = Faults { loss: 0.0, min_delay: 100e-6, max_delay: 300e-6 };
+const LOOPBACK: Faults =
+    Faults { loss: 0.0, duplication: 0.0, min_delay: 100e-6, max_delay: 300e-6, reliable_in_order: true };
 
 #[derive(Debug, Clone)]
 enum Delivery {
@@ -51,25 +51,6 @@ enum Delivery {
     Measurement(usize, Peer, Measurement),
     /// Estimates of player `.1` (sent by participant `.2`) to player `.0`.
     Estimates(usize, usize, Peer, Estimates),
-}
-
-struct Event(f64, u64, Delivery);
-impl PartialEq for Event {
-    fn eq(&self, o: &Self) -> bool {
-        self.cmp(o) == Ordering::Equal
-    }
-}
-impl Eq for Event {}
-impl PartialOrd for Event {
-    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
-        Some(self.cmp(o))
-    }
-}
-impl Ord for Event {
-    fn cmp(&self, o: &Self) -> Ordering {
-        // A min-heap on (time, sequence).
-        o.0.total_cmp(&self.0).then(o.1.cmp(&self.1))
-    }
 }
 
 const COORDINATOR: Peer = Peer([0xc0; 12]);
@@ -85,18 +66,16 @@ pub enum Action {
 }
 
 struct Sim {
-    now: f64,
-    rng: Rng,
-    faults: Faults,
-    queue: BinaryHeap<Event>,
-    seq: u64,
+    net: Net<Delivery>,
     scenario: Scenario,
-    plant: RealtimePlant,
+    plant: realtime::Coordinator,
     players: Vec<Option<RealtimePlayer>>,
     peers: Vec<Peer>,
     incarnation: Vec<u8>,
     neighbours: Vec<Vec<usize>>,
     ended: Vec<Option<RealtimeOutcome>>,
+    /// The run's scenario, seed, faults and actions, for [`dump`].
+    label: String,
 }
 
 fn player_peer(i: usize, incarnation: u8) -> Peer {
@@ -110,19 +89,16 @@ impl Sim {
         let game = Game { players: s.players, dim: s.dim, costs: &s.costs };
         let x_star = game.solve_nash(&s.initial_action).expect("Nash equilibrium").x;
         let now = EPOCH;
-        let plant = RealtimePlant::new(&s, x_star, RealtimePlantConfig::new(format!("rt-{seed}")), now);
+        let plant = realtime::Coordinator::new(&s, x_star, realtime::Config::new(format!("rt-{seed}")), now);
         let mut sim = Sim {
-            now,
-            rng: Rng::new(seed),
-            faults,
-            queue: BinaryHeap::new(),
-            seq: 0,
+            net: Net::new(now, seed, faults),
             plant,
             players: (0..s.players).map(|_| None).collect(),
             peers: (0..s.players).map(|i| player_peer(i, 0)).collect(),
             incarnation: vec![0; s.players],
             neighbours: (0..s.players).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| k).collect()).collect(),
             ended: vec![None; s.players],
+            label: format!("{}_{}_{}_{seed}_{faults:?}", s.name, s.realtime.rate[0], s.integration.horizon),
             scenario: s,
         };
         for i in 0..sim.players.len() {
@@ -133,29 +109,25 @@ impl Sim {
 
     fn spawn(&mut self, i: usize) {
         let s = &self.scenario;
-        let cfg = RealtimePlayerConfig {
+        let cfg = Config {
             scenario_hash: s.hash.clone(),
             node_name: format!("/sim/player_{}", i + 1),
             run_id: None,
-            me: self.peers[i],
-            rate: s.realtime.rate[i],
-            staleness: s.realtime.staleness,
             timeout: 5.0,
             startup_timeout: 30.0,
             join_interval: 0.2,
+        };
+        let settings = Settings {
+            me: self.peers[i],
+            rate: s.realtime.rate[i],
+            staleness: s.realtime.staleness,
             report_interval: 0.25,
         };
-        self.players[i] = Some(RealtimePlayer::new(s.player_spec(i), cfg, self.now));
+        self.players[i] = Some(RealtimePlayer::new(s.player_spec(i), cfg, settings, self.net.now));
     }
 
-    fn send(&mut self, d: Delivery, lossy: bool) {
-        let f = self.faults;
-        if lossy && self.rng.unit() < f.loss {
-            return;
-        }
-        let delay = if lossy { f.min_delay + (f.max_delay - f.min_delay) * self.rng.unit() } else { f.max_delay };
-        self.seq += 1;
-        self.queue.push(Event(self.now + delay, self.seq, d));
+    fn send(&mut self, d: Delivery, round: bool) {
+        self.net.send(d, round);
     }
 
     fn flush(&mut self) {
@@ -195,7 +167,7 @@ impl Sim {
     }
 
     fn deliver(&mut self, d: Delivery) {
-        let now = self.now;
+        let now = self.net.now;
         match d {
             Delivery::Join(from, j) => self.plant.handle_join(now, from, j),
             Delivery::Control(i, from, c) => self.plant.handle_control(now, i, from, c),
@@ -221,6 +193,7 @@ impl Sim {
     /// Runs to the end (bounded), applying `actions` at their plant times.
     fn run(mut self, mut actions: Vec<(f64, Action)>) -> (RealtimeRun, Vec<Option<RealtimeOutcome>>) {
         actions.sort_by(|a, b| a.0.total_cmp(&b.0));
+        self.label += &format!("_{actions:?}");
         let limit = EPOCH + self.scenario.integration.horizon + 60.0;
         loop {
             self.flush();
@@ -229,7 +202,7 @@ impl Sim {
             {
                 break;
             }
-            let mut next = self.queue.peek().map_or(f64::INFINITY, |e| e.0);
+            let mut next = self.net.next_at().unwrap_or(f64::INFINITY);
             next = next.min(self.plant.poll_timeout().unwrap_or(f64::INFINITY));
             for p in self.players.iter().flatten() {
                 next = next.min(p.poll_timeout().unwrap_or(f64::INFINITY));
@@ -237,11 +210,11 @@ impl Sim {
             assert!(
                 next.is_finite() && next < limit,
                 "the simulation does not end (virtual time {} s)",
-                self.now - EPOCH
+                self.net.now - EPOCH
             );
-            self.now = self.now.max(next);
+            self.net.now = self.net.now.max(next);
             while let Some(&(at, a)) = actions.first() {
-                if !self.plant.is_running() || self.plant.progress().0 < at {
+                if !self.plant.is_running() || self.plant.t_and_error().0 < at {
                     break;
                 }
                 actions.remove(0);
@@ -254,11 +227,10 @@ impl Sim {
                     }
                 }
             }
-            while self.queue.peek().is_some_and(|e| e.0 <= self.now) {
-                let Event(_, _, d) = self.queue.pop().expect("peeked");
+            while let Some(d) = self.net.due() {
                 self.deliver(d);
             }
-            let now = self.now;
+            let now = self.net.now;
             if self.plant.poll_timeout().is_some_and(|t| t <= now) {
                 self.plant.handle_timeout(now);
             }
@@ -273,8 +245,23 @@ impl Sim {
                 }
             }
         }
-        (self.plant.finish(self.now), self.ended)
+        let run = self.plant.finish(self.net.now);
+        dump(&self.scenario, &self.label, &run);
+        (run, self.ended)
     }
+}
+
+/// With `NASH_SIM_DUMP=DIR`, every simulated run writes its trajectory and its real-time
+/// summary there, named after its scenario, seed, faults and actions: two builds' runs can then
+/// be compared file by file.
+fn dump(s: &Scenario, label: &str, run: &RealtimeRun) {
+    let Ok(dir) = std::env::var("NASH_SIM_DUMP") else { return };
+    let name: String = label.chars().map(|c| if c.is_ascii_alphanumeric() || c == '.' { c } else { '_' }).collect();
+    let dir = std::path::Path::new(&dir);
+    std::fs::create_dir_all(dir).expect("NASH_SIM_DUMP directory");
+    run.recorder.write_csv(s, &dir.join(format!("{name}.csv"))).expect("dump trajectory");
+    let summary = serde_json::to_string_pretty(&run.summary).expect("summary");
+    std::fs::write(dir.join(format!("{name}.json")), summary).expect("dump summary");
 }
 
 /// Example 1 RISE (or `name`) with `horizon`, and `rate` Hz for every player.
@@ -292,11 +279,9 @@ fn max_last(run: &RealtimeRun, seconds: f64) -> f64 {
 
 #[test]
 fn example1_rise_converges_in_real_time_with_loss_delay_and_jitter() {
-    for (seed, faults, tolerance) in [
-        (1, LOOPBACK, TOLERANCE),
-        (2, Faults { loss: 0.05, min_delay: 0.2e-3, max_delay: 2e-3 }, 0.04),
-        (3, Faults { loss: 0.2, min_delay: 0.5e-3, max_delay: 5e-3 }, 0.1),
-    ] {
+    for (seed, faults, tolerance) in
+        [(1, LOOPBACK, TOLERANCE), (2, faults(0.05, 0.2e-3, 2e-3), 0.04), (3, faults(0.2, 0.5e-3, 5e-3), 0.1)]
+    {
         let (run, ended) = Sim::new(scenario("example1_rise", 4.0, 500.0), seed, faults).run(vec![]);
         let band = max_last(&run, 1.0);
         let e = *run.recorder.ne_errors.last().unwrap();
@@ -336,7 +321,7 @@ fn a_stale_neighbour_is_a_lost_link() {
     // estimates of the others stay at the initial ones).
     let text = with_field(&scenario_text("example1_rise"), "horizon", "2") + "realtime:\n  staleness: 0.0005\n";
     let s = Scenario::from_yaml(&text, "stale").unwrap();
-    let (run, _) = Sim::new(s, 4, Faults { loss: 0.0, min_delay: 1e-3, max_delay: 1e-3 }).run(vec![]);
+    let (run, _) = Sim::new(s, 4, faults(0.0, 1e-3, 1e-3)).run(vec![]);
     let p = &run.summary.players;
     assert!(p.iter().all(|p| p.stale_neighbour_ticks >= 2 * p.ticks - 2), "every (tick, neighbour) stale: {p:?}");
     let e = *run.recorder.ne_errors.last().unwrap();
@@ -382,7 +367,7 @@ fn a_killed_player_is_named_and_a_restarted_one_rejoins() {
     assert!(ended.iter().all(|o| matches!(o, Some(RealtimeOutcome::Done { .. }))), "{ended:?}");
 }
 
-/// The rate sweep of the README (`NASH_FIGURE_DIR=docs/realtime cargo test --release -p nash-tests
+/// The rate sweep of docs/realtime.md (`NASH_FIGURE_DIR=docs/realtime cargo test --release -p nash-tests
 /// --test it realtime_sim::rate_sweep -- --ignored --nocapture`): for the four paper cases, the
 /// Nash error at player rates of 1000, 500, 200, 100 and 50 Hz (measurements at 1 kHz,
 /// 0.1-0.3 ms delays), against the lockstep run: the table, and one figure per case.
@@ -395,7 +380,7 @@ fn rate_sweep() {
         let base = scenario(name, 20.0, 500.0);
         let nash =
             Game { players: base.players, dim: base.dim, costs: &base.costs }.solve_nash(&base.initial_action).unwrap();
-        let lockstep = nash_coordinator::in_process::run(&base, nash.x.clone(), |_, _| {}).lockstep.recorder;
+        let lockstep = nash_coordinator::sim::in_process::run(&base, nash.x.clone(), |_, _| {}).lockstep.recorder;
         let ls = lockstep.summary(&base, "in_process", 0.0, &nash);
         println!(
             "{name:14} lockstep: final {:.2e}  max last period {:.2e}  to 0.05 {:?}",
@@ -456,7 +441,7 @@ fn rate_sweep() {
     println!("  figure {}", files[0].display());
 }
 
-/// The robustness map of the README in virtual time (`cargo test --release -p nash-tests --test it
+/// The robustness map of docs/realtime.md in virtual time (`cargo test --release -p nash-tests --test it
 /// realtime_sim::fault_map -- --ignored --nocapture`): Example 1 RISE at 500 Hz, T = 6 s, the
 /// largest error over the last second for loss × delay (uniform jitter from a tenth of the
 /// delay to the delay), over seeds 1-4 (the worst seed).
@@ -468,12 +453,9 @@ fn fault_map() {
         for delay in [0.3e-3, 1e-3, 2e-3, 5e-3] {
             let worst = (1..=4)
                 .map(|seed| {
-                    let (run, _) = Sim::new(
-                        scenario("example1_rise", 6.0, 500.0),
-                        seed,
-                        Faults { loss, min_delay: delay / 10.0, max_delay: delay },
-                    )
-                    .run(vec![]);
+                    let (run, _) =
+                        Sim::new(scenario("example1_rise", 6.0, 500.0), seed, faults(loss, delay / 10.0, delay))
+                            .run(vec![]);
                     max_last(&run, 1.0)
                 })
                 .fold(0.0, f64::max);

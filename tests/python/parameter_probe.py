@@ -27,7 +27,7 @@ SCENARIO = REPO / "launch_scripts" / "scenarios" / "example1_rise.yaml"
 BIN_DIR = Path(os.environ.get("NASH_BIN_DIR", REPO / "target" / "release"))
 PLAYERS = 5
 # Seconds between starting the Rust processes and starting rclpy: a Fast DDS participant that is
-# up *before* RustDDS ones start sometimes never matches some of them (README, "Limits").
+# up *before* RustDDS ones start sometimes never matches some of them (docs/limits.md).
 STARTUP = 2.0
 
 

@@ -20,7 +20,7 @@ use nash_agent::scenario::Scenario;
 
 use crate::record::{Recorder, Sample};
 
-static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
 /// Registers the embedded font as `sans-serif` (once).
@@ -670,8 +670,8 @@ pub fn metric_label(metric: &str) -> String {
 /// A sweep's figure: `metric` against the first parameter (one line per value of the second),
 /// on log axes when the values are positive and span more than a decade.
 pub fn write_sweep_figure(
-    params: &[crate::sweep::Param],
-    rows: &[crate::sweep::Row],
+    params: &[crate::output::sweep::Param],
+    rows: &[crate::output::sweep::Row],
     metric: &str,
     title: &str,
     dir: &Path,
@@ -683,7 +683,7 @@ pub fn write_sweep_figure(
     let series: Vec<(String, Vec<(f64, f64)>)> = match params.get(1) {
         None => vec![(
             metric_label(metric),
-            rows.iter().map(|r| (r.point[0], crate::sweep::row_metric(r, metric))).collect(),
+            rows.iter().map(|r| (r.point[0], crate::output::sweep::row_metric(r, metric))).collect(),
         )],
         Some(p2) => {
             let name = parameter_label(&p2.path);
@@ -697,7 +697,7 @@ pub fn write_sweep_figure(
                         label,
                         rows.iter()
                             .filter(|r| r.point[1] == v2)
-                            .map(|r| (r.point[0], crate::sweep::row_metric(r, metric)))
+                            .map(|r| (r.point[0], crate::output::sweep::row_metric(r, metric)))
                             .collect(),
                     )
                 })
@@ -889,5 +889,43 @@ mod tests {
         assert_eq!(format!("{}", round_up(0.55)), "0.6");
         assert_eq!(format!("{}", round_up(0.0021)), "0.0025");
         assert_eq!(format!("{}", round_up(0.07)), "0.08");
+    }
+
+    fn scenario(horizon: f64) -> Scenario {
+        crate::fixtures::example1_rise(horizon)
+    }
+
+    #[test]
+    fn the_figures_of_a_run_with_a_reference_draw_and_label_it() {
+        let s = scenario(2.0);
+        let (_, done) = crate::sim::in_process::run_scenario(&s).unwrap();
+        let reference = done.lockstep.recorder.samples.clone();
+        // A synthetic real-time run: the lockstep one with a band around x* after 1 s.
+        let mut rec = done.lockstep.recorder;
+        for (k, p) in rec.samples.iter_mut().enumerate().filter(|(_, p)| p.t > 1.0) {
+            for (c, x) in p.x.iter_mut().enumerate() {
+                *x += 0.01 * ((k + 3 * c) as f64).sin();
+            }
+            p.ne_error = crate::record::distance(&p.x, &rec.x_star);
+        }
+        let dir = std::env::temp_dir().join(format!("nash-reference-figures-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let grey = format!("#{:02X}{:02X}{:02X}", LOCKSTEP.0, LOCKSTEP.1, LOCKSTEP.2);
+        for with in [true, false] {
+            let files = write_figures(&s, &rec, with.then_some(reference.as_slice()), &dir).unwrap();
+            assert_eq!(files.len(), 8, "actions, ne_error, observer_error, paths: {files:?}");
+            for f in files.iter().filter(|f| f.extension().is_some_and(|e| e == "svg")) {
+                let svg = std::fs::read_to_string(f).unwrap();
+                let (label, dots) = (svg.contains(LOCKSTEP_LABEL), svg.matches(&grey).count());
+                // Not beside z − ẑ (plot.rs says why).
+                if with && !f.ends_with("observer_error.svg") {
+                    // The legend's mark and the curves' dots.
+                    assert!(label && dots > 100, "{}: label {label}, {dots} grey dots", f.display());
+                } else {
+                    assert!(!label && dots == 0, "{}: label {label}, {dots} grey dots", f.display());
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
