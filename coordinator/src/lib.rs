@@ -15,7 +15,6 @@
 //! The `nash_coordinator` binary (`src/bin/nash_coordinator/`) wraps this in a ROS 2 node, or runs
 //! everything in process.
 
-pub mod allocations;
 #[cfg(test)]
 mod fixtures;
 pub mod output;

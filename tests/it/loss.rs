@@ -7,16 +7,13 @@
 use std::path::Path;
 use std::process::Command;
 
+use nash_harness::namespace::Faults;
 use nash_tests::{machine_shared, run_in_namespace, shortened, temp_dir};
 
 /// Runs the five players and the coordinator in a fresh namespace whose loopback drops `loss`
 /// of all packets; returns rounds per second.
 fn lossy_run(scenario: &Path, out: &Path, loss: f64) -> f64 {
-    let drop = if loss > 0.0 {
-        format!("iptables -A INPUT -i lo -m statistic --mode random --probability {loss} -j DROP")
-    } else {
-        String::new()
-    };
+    let drop = Faults { loss, ..Faults::default() }.setup(out).unwrap();
     let players: Vec<String> = (1..=5).map(|p| p.to_string()).collect();
     let st = run_in_namespace(&drop, scenario, out, 5, &players, &["--timeout", "20"]);
     assert!(
@@ -38,7 +35,7 @@ fn lossy_loopback_keeps_the_lockstep_bit_equal() {
         "iptables is needed (apt-get install iptables; .ci/run does)"
     );
     let dir = temp_dir("loss");
-    let scenario = shortened("example1_rise_loss", 0.5, &dir);
+    let scenario = shortened("example1_rise_loss", 0.5).write(&dir);
     let local = dir.join("in_process");
     nash_tests::in_process_reference(&scenario, &local);
     let reference = std::fs::read(local.join("trajectory.csv")).unwrap();
