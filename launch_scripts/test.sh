@@ -20,6 +20,8 @@ echo "== cargo fmt --check"
 cargo fmt --all --check || { echo "test.sh: the code is not formatted as rustfmt.toml says; run \`cargo fmt --all\` and commit the result" >&2; exit 1; }
 echo "== cargo clippy (warnings are errors)"
 cargo clippy --locked --workspace --all-targets -- -D warnings || { echo "test.sh: clippy found the problems above; fix them (or, for a deliberate exception, an #[allow] with a comment saying why)" >&2; exit 1; }
+echo "== module cycles (docs/ARCHITECTURE.md: no module cycle in any crate)"
+python3 launch_scripts/module_cycles.py >/dev/null || { python3 launch_scripts/module_cycles.py >&2; echo "test.sh: the modules above use each other in a cycle; move what both need below both" >&2; exit 1; }
 echo "== build (release, once for all tests)"
 cargo build --release --locked --workspace --bins --tests
 echo "== Rust tests"

@@ -7,9 +7,9 @@ use std::path::Path;
 use nash_agent::scenario::Scenario;
 use nash_msgs::RoundReliability;
 
+use crate::inputs::{median, scenario_files, scratch};
 use crate::measured::{distributed_run, RunFigures};
 use crate::ping_pong::ping_pong;
-use crate::{median, scenario_files, scratch};
 
 /// The round traffic's QoS of `--qos`, in the order compared.
 fn kinds(qos: &str) -> Vec<RoundReliability> {

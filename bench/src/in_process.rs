@@ -8,7 +8,7 @@ use nash_agent::Game;
 use nash_coordinator::sim::in_process;
 use nash_harness::allocations::allocations;
 
-use crate::{median, scenario_files};
+use crate::inputs::{median, scenario_files};
 
 /// CPU time of the calling thread [s] (CLOCK_THREAD_CPUTIME_ID, to the nanosecond): what a run
 /// costs on one core, whatever else the machine runs.

@@ -25,12 +25,13 @@
 
 mod distributed;
 mod in_process;
+mod inputs;
 mod measured;
 mod ping_pong;
 mod realtime;
 mod scale;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -139,6 +140,12 @@ fn main() -> ExitCode {
             distributed::bench(&scenarios, horizon, domain_id, pings, &qos)
         }
         What::Scale { players, per_process, round_budget, domain_id } => {
+            if players.is_empty() || players.iter().any(|&n| n < 3) {
+                refuse("--players: the ring game needs at least 3 players");
+            }
+            if per_process.is_empty() || per_process.contains(&0) {
+                refuse("--per-process: at least 1 player per process");
+            }
             scale::bench(&players, &per_process, round_budget, domain_id)
         }
         What::Realtime { scenarios, cases, rates, horizon, fault_case, losses, delays, parts, figures } => {
@@ -204,27 +211,4 @@ fn realtime_study(
         parts,
         figures,
     })
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
-
-/// The scenario files (`*.yaml`) of `dir`, sorted.
-fn scenario_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    let mut names: Vec<_> = std::fs::read_dir(dir)?
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
-        .collect();
-    names.sort();
-    Ok(names)
-}
-
-/// A scratch directory of this benchmark, `<temp>/nash-bench<tag>-<pid>` (removed at its end).
-fn scratch(tag: &str) -> anyhow::Result<PathBuf> {
-    let tmp = std::env::temp_dir().join(format!("nash-bench{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&tmp)?;
-    Ok(tmp)
 }

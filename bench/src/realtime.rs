@@ -25,7 +25,7 @@ use nash_coordinator::record::{read_csv, Sample};
 use nash_coordinator::run::reference::Reference;
 use nash_harness::namespace::{self, Faults, Shell};
 
-use crate::scratch;
+use crate::inputs::scratch;
 
 /// What the study needs from one run: its error over time and its summary.
 struct Outcome {

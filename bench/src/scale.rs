@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
+use crate::inputs::scratch;
 use crate::measured::{distributed_run, in_host_network_namespace, RunFigures};
-use crate::{refuse, scratch};
 
 /// `--player` of each `nash_agent` process: N players, `k` to a process.
 fn player_groups(n: usize, k: usize) -> Vec<String> {
@@ -112,12 +112,6 @@ fn print_costs(n: usize, last: &[Cost]) {
 }
 
 pub fn bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) -> anyhow::Result<()> {
-    if ns.is_empty() || ns.iter().any(|&n| n < 3) {
-        refuse("--players: the ring game needs at least 3 players");
-    }
-    if per_process.is_empty() || per_process.contains(&0) {
-        refuse("--per-process: at least 1 player per process");
-    }
     let tmp = scratch("-scale")?;
     print_header(ns[0]);
     let mut base: Vec<Option<f64>> = vec![None; per_process.len()];

@@ -714,15 +714,31 @@ impl Machine for Coordinator {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+
+    /// A real-time machine of run `r` with every player of `s` joined at t = 0 (player p from
+    /// participant `[p; 12]`), none sending control yet.
+    pub(crate) fn started_with(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Coordinator {
+        let mut m = Coordinator::new(s, x_star, cfg, 0.0);
+        for p in 1..=s.players {
+            let j = Join {
+                run_id: "r".into(),
+                player: p as u32,
+                scenario_hash: s.hash.clone(),
+                node_name: format!("/nash/player_{p}"),
+            };
+            m.handle_join(0.0, Peer([p as u8; 12]), j);
+        }
+        m
+    }
 
     /// Example 1 (RISE) with every player joined at t = 0 (virtual time), none sending control.
     fn started() -> Coordinator {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios/example1_rise.yaml");
         let s = Scenario::load(&path).unwrap();
-        let m = crate::fixtures::realtime_started(&s, vec![0.0; s.players * s.dim], Config::new("r".into()));
+        let m = started_with(&s, vec![0.0; s.players * s.dim], Config::new("r".into()));
         assert!(m.is_running());
         m
     }

@@ -90,7 +90,7 @@ pub(crate) mod tests {
     /// 1.726 s without control), every player joined at 0 and sending u = 0 every 10 ms until
     /// `silent_from` [s].
     pub(crate) fn realtime_run(s: &Scenario, nash: &NashEquilibrium, silent_from: f64) -> realtime::Run {
-        let mut m = crate::fixtures::realtime_started(s, nash.x.clone(), realtime::Config::new("r".into()));
+        let mut m = crate::proto::realtime::tests::started_with(s, nash.x.clone(), realtime::Config::new("r".into()));
         let (np, n) = (s.players, s.dim);
         let mut k = 1;
         while let Some(t) = m.poll_timeout() {
