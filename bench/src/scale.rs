@@ -13,7 +13,7 @@ fn player_groups(n: usize, k: usize) -> Vec<String> {
 }
 
 fn print_header(first_n: usize) {
-    println!("distributed lockstep of the generated ring game (nash_coordinator::generated::ring_game: dim 2, eq16, RISE, RK4 at 1 ms), best effort");
+    println!("distributed lockstep of the generated ring game (nash_coordinator::sim::generated::ring_game: dim 2, eq16, RISE, RK4 at 1 ms), best effort");
     println!("start-up: from spawning the processes to every player joined (in brackets: to the coordinator waiting, x* solved and its node up)");
     println!("RSS: peak, the coordinator, the largest nash_agent process, all processes; CPU and UDP datagrams per round: from every player joined to the end");
     println!("in-proc: µs per round of the same game in one process, no middleware (the arithmetic: all players and the plant, one core)");

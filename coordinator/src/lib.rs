@@ -28,9 +28,3 @@ pub use record::Recorder;
 pub use sim::plant::Plant;
 pub use sim::rounds::{Lockstep, Round, RunError};
 pub use summary::Summary;
-
-// The paths these modules had before the folders, for `nash_bench`, which uses them and moves
-// out of this crate next.
-pub use output::realtime_plot;
-pub use run::reference;
-pub use sim::{generated, in_process};

@@ -16,8 +16,8 @@ use nash_msgs::{phase, Clock, Control, Estimates, Join, Measurement, Peer, RunSt
 use tracing::{debug, info, warn};
 
 use super::{
-    joined, refuse, secs, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Roster, Time, Transmit,
-    SUSPENSION,
+    ended_as, joined, refuse, secs, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Roster, Time,
+    Transmit, SUSPENSION,
 };
 use crate::record::distance;
 use crate::sim::rounds::Lockstep;
@@ -541,14 +541,11 @@ impl Machine for Coordinator {
         self.notice_suspension(now);
         match self.phase {
             Phase::Finished => {}
-            Phase::Ending(mut e) => {
-                if let Some(last) = e.tick(now) {
-                    let st = match &self.failure {
-                        None => self.status(phase::DONE, vec![], "done".to_string()),
-                        Some(f) => self.status(phase::FAILED, vec![], f.clone()),
-                    };
+            Phase::Ending(_) => {
+                if self.phase.ending_due(now) {
+                    let (ph, m) = ended_as(&self.failure);
+                    let st = self.status(ph, vec![], m);
                     self.out.push_back(Transmit::Status(st));
-                    self.phase = if last { Phase::Finished } else { Phase::Ending(e) };
                 }
             }
             Phase::Waiting => {

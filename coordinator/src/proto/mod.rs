@@ -227,6 +227,31 @@ pub(crate) enum Phase {
     Finished,
 }
 
+impl Phase {
+    /// At a tick while ending: is the final status due again now? (After the last time the
+    /// phase is finished.)
+    pub(crate) fn ending_due(&mut self, now: Time) -> bool {
+        let Phase::Ending(e) = self else { return false };
+        match e.tick(now) {
+            None => false,
+            Some(last) => {
+                if last {
+                    *self = Phase::Finished;
+                }
+                true
+            }
+        }
+    }
+}
+
+/// The phase and message of the final status of a run that ended with `failure` (None: done).
+pub(crate) fn ended_as(failure: &Option<String>) -> (&'static str, String) {
+    match failure {
+        None => (nash_msgs::phase::DONE, "done".to_string()),
+        Some(f) => (nash_msgs::phase::FAILED, f.clone()),
+    }
+}
+
 /// After the run, the final status is sent again this many times, this far apart: the status
 /// topic is the only way the players learn it, and its reliable writer repairs losses only
 /// while this process lives.

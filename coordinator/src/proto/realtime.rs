@@ -16,7 +16,8 @@ use nash_msgs::{phase, AgeHistogram, Clock, Control, Join, Measurement, Peer, Re
 use tracing::{info, warn};
 
 use super::{
-    joined, refuse, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Roster, Time, Transmit, SUSPENSION,
+    ended_as, joined, refuse, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Roster, Time, Transmit,
+    SUSPENSION,
 };
 use crate::record::{distance, grid_time, Recorder};
 use crate::sim::plant::Plant;
@@ -543,14 +544,11 @@ impl Machine for Coordinator {
         self.notice(now);
         match self.phase {
             Phase::Finished => {}
-            Phase::Ending(mut e) => {
-                if let Some(last) = e.tick(now) {
-                    let st = match &self.failure {
-                        None => self.status(phase::DONE, "done".into()),
-                        Some(f) => self.status(phase::FAILED, f.clone()),
-                    };
+            Phase::Ending(_) => {
+                if self.phase.ending_due(now) {
+                    let (ph, m) = ended_as(&self.failure);
+                    let st = self.status(ph, m);
                     self.out.push_back(Transmit::Status(st));
-                    self.phase = if last { Phase::Finished } else { Phase::Ending(e) };
                 }
             }
             Phase::Waiting => {
