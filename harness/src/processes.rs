@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
-/// Discovery stays on this host: every process of a run gets it (as `launch_scripts/test.sh` and
-/// the README do), so that runs never reach the network around the machine.
+/// Discovery stays on this host: every process of a run gets it (as `launch_scripts/test.sh`
+/// sets it), so that runs never reach the network around the machine.
 pub const LOCALHOST: (&str, &str) = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST");
 
 /// The directory of the workspace's built binaries: the one this executable is in

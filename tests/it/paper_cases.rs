@@ -91,7 +91,7 @@ fn literal_self_estimate_is_an_option_and_still_converges_without_loss() {
     assert!(sum.ne_error_final < 1e-2, "{}", sum.ne_error_final);
 }
 
-/// The keys of an in-process run's `summary.json`, as the README's "Outputs" lists them, in its
+/// The keys of an in-process run's `summary.json`, as docs/outputs.md lists them, in its
 /// order.
 const DOCUMENTED_KEYS: &str = "scenario, strategy, players, dim, integrator, dt, horizon, steps, steps_completed, \
     nash_equilibrium, final_action, ne_error_final, ne_error_max_last_10pct, ne_error_max_last_period, \
