@@ -194,7 +194,7 @@ mod tests {
             late.push(now - d);
         }
         late.sort_by(f64::total_cmp);
-        // Printed, not asserted (a shared machine): `nash_bench timer` compares it with tokio's.
+        // Printed, not asserted (a shared machine: its lateness is a measurement, not a property).
         println!("lateness: median {:.0} µs, max {:.0} µs", late[100] * 1e6, late[199] * 1e6);
     }
 
