@@ -770,6 +770,23 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn the_progress_of_a_real_time_run_is_its_real_time_factor_not_a_step_count() {
+        // Half a second of plant time at the wall clock's pace (virtual time): the progress line
+        // says a real-time factor of 1 (the shell once passed t/dt, 500, as rounds per second).
+        let mut m = started();
+        run_until(&mut m, 0.5);
+        let p = m.progress(0.5).expect("running");
+        assert!((p.t - 0.5).abs() < 2e-3, "{p:?}");
+        match p.rate {
+            Rate::RealTimeFactor(f) => assert!((f - 1.0).abs() < 5e-3, "{p:?}"),
+            other => panic!("a real-time run's progress says {other:?}"),
+        }
+        // Behind the wall clock (the machine asked at 1.0 s, plant time still 0.5 s): below 1.
+        let Rate::RealTimeFactor(f) = m.progress(1.0).expect("running").rate else { unreachable!() };
+        assert!((f - 0.5).abs() < 5e-3, "{f}");
+    }
+
+    #[test]
     fn a_suspension_of_the_plant_is_noticed_and_blames_no_player() {
         // (Example 1 without any control input diverges at t = 1.726 s: x11' = x11² + ...; every
         // time below stays before it.)
