@@ -14,7 +14,7 @@ use nash_msgs::{phase, Control, Estimates as EstimatesMsg, Measurement, Peer, Ru
 use tracing::{debug, info, warn};
 
 use super::session::{EstimatesRefusal, Session};
-use super::{next_round, Config, Counts, InvalidSetting, Machine, Outcome, Round, StageAt, Time, Transmit, SUSPENSION};
+use super::{next_round, Config, InvalidSetting, Machine, Outcome, Round, StageAt, Time, Transmit, SUSPENSION};
 use crate::integrator::{Method, Stepper};
 use crate::player::{Estimates, Player as Equations};
 use crate::scenario::{PlayerSpec, SelfEstimate};
@@ -235,12 +235,12 @@ impl Player {
 }
 
 impl Machine for Player {
-    fn player_number(&self) -> u32 {
-        self.session.me
+    fn session(&self) -> &Session {
+        &self.session
     }
 
-    fn poll_transmit(&mut self) -> Option<Transmit> {
-        self.session.poll_transmit()
+    fn session_mut(&mut self) -> &mut Session {
+        &mut self.session
     }
 
     fn poll_timeout(&self) -> Option<Time> {
@@ -252,18 +252,6 @@ impl Machine for Player {
             // its silence, not this player's start-up clock, ends the wait.
             Phase::Admitted | Phase::Running => Some(s.last_heard + s.cfg.timeout),
         }
-    }
-
-    fn outcome(&self) -> Option<&Outcome> {
-        self.session.outcome.as_ref()
-    }
-
-    fn counts(&self) -> &Counts {
-        &self.session.counts
-    }
-
-    fn handle_malformed(&mut self, topic: &str, error: &str) {
-        self.session.refuse(format!("malformed message on {topic} refused: {error}"));
     }
 
     /// Changes how long the coordinator may be silent during a run (`timeout`); it counts from

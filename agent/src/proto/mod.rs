@@ -162,16 +162,14 @@ impl InvalidSetting {
 }
 
 /// A player's machine, as its node shell drives it: the same calls in lockstep and in real time.
+/// What the machines share is their [`session::Session`]: the calls it answers alone are
+/// provided here.
 pub trait Machine {
-    /// One-based player number.
-    fn player_number(&self) -> u32;
-    /// The next message to publish.
-    fn poll_transmit(&mut self) -> Option<Transmit>;
+    /// The player's membership of its run.
+    fn session(&self) -> &session::Session;
+    fn session_mut(&mut self) -> &mut session::Session;
     /// When [`Machine::handle_timeout`] must be called next (None: ended).
     fn poll_timeout(&self) -> Option<Time>;
-    /// How the player ended, once it has.
-    fn outcome(&self) -> Option<&Outcome>;
-    fn counts(&self) -> &Counts;
     /// Timers: the Join while not admitted, the start-up and silence timeouts, a real-time
     /// player's own tick and report.
     fn handle_timeout(&mut self, now: Time);
@@ -182,11 +180,29 @@ pub trait Machine {
     /// A message on neighbour `from_player`'s (zero-based) estimates topic, from participant
     /// `from` (None: handed over by this process's own node, for a co-hosted neighbour).
     fn handle_estimates(&mut self, now: Time, from: Option<Peer>, from_player: usize, e: EstimatesMsg);
-    /// A message on one of our topics that could not be decoded.
-    fn handle_malformed(&mut self, topic: &str, error: &str);
     /// A parameter set while the node runs (`timeout`, and in real time `realtime.rate` and
     /// `realtime.staleness`); others are not the machine's.
     fn set_parameter(&mut self, now: Time, name: &str, value: f64) -> Result<(), InvalidSetting>;
+
+    /// One-based player number.
+    fn player_number(&self) -> u32 {
+        self.session().me
+    }
+    /// The next message to publish.
+    fn poll_transmit(&mut self) -> Option<Transmit> {
+        self.session_mut().poll_transmit()
+    }
+    /// How the player ended, once it has.
+    fn outcome(&self) -> Option<&Outcome> {
+        self.session().outcome.as_ref()
+    }
+    fn counts(&self) -> &Counts {
+        &self.session().counts
+    }
+    /// A message on one of our topics that could not be decoded.
+    fn handle_malformed(&mut self, topic: &str, error: &str) {
+        self.session_mut().refuse(format!("malformed message on {topic} refused: {error}"));
+    }
     /// Must the node wake for each neighbour's estimates? A lockstep player needs them only once
     /// it holds the round's measurement (they travel one hop against its two, and are read when
     /// the measurement arrives); a real-time player always.

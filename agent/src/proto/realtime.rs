@@ -12,7 +12,7 @@ use nash_msgs::{phase, Control, Estimates as EstimatesMsg, Measurement, Peer, Re
 use tracing::{info, warn};
 
 use super::session::{EstimatesRefusal, Session};
-use super::{Config, Counts, InvalidSetting, Machine, Outcome, StageAt, Time, Transmit, SUSPENSION};
+use super::{Config, InvalidSetting, Machine, Outcome, StageAt, Time, Transmit, SUSPENSION};
 use crate::integrator::{Method, Stepper};
 use crate::player::{ControlInput, Estimates, Player as Equations};
 use crate::scenario::{PlayerSpec, SelfEstimate};
@@ -321,12 +321,12 @@ impl Player {
 }
 
 impl Machine for Player {
-    fn player_number(&self) -> u32 {
-        self.session.me
+    fn session(&self) -> &Session {
+        &self.session
     }
 
-    fn poll_transmit(&mut self) -> Option<Transmit> {
-        self.session.poll_transmit()
+    fn session_mut(&mut self) -> &mut Session {
+        &mut self.session
     }
 
     fn poll_timeout(&self) -> Option<Time> {
@@ -336,18 +336,6 @@ impl Machine for Player {
             Phase::Joining => Some(s.next_join.min(s.began + s.cfg.startup_timeout)),
             Phase::Running => Some(self.next_tick.min(self.next_report).min(s.last_heard + s.cfg.timeout)),
         }
-    }
-
-    fn outcome(&self) -> Option<&Outcome> {
-        self.session.outcome.as_ref()
-    }
-
-    fn counts(&self) -> &Counts {
-        &self.session.counts
-    }
-
-    fn handle_malformed(&mut self, topic: &str, error: &str) {
-        self.session.refuse(format!("malformed message on {topic} refused: {error}"));
     }
 
     fn set_parameter(&mut self, now: Time, name: &str, value: f64) -> Result<(), InvalidSetting> {
