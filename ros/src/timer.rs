@@ -178,7 +178,7 @@ mod tests {
     use super::*;
 
     fn wall() -> f64 {
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64()
+        Clock::Realtime.now()
     }
 
     #[tokio::test]

@@ -16,7 +16,7 @@ use nash_msgs::{phase, Clock, Control, Estimates, Join, Measurement, Peer, RunSt
 use tracing::{debug, info, warn};
 
 use super::{
-    ended_as, joined, refuse, secs, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Roster, Time,
+    ended_as, joined, refuse, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Roster, Span, Time,
     Transmit, SUSPENSION,
 };
 use crate::record::distance;
@@ -280,7 +280,7 @@ impl Coordinator {
             r.step,
             r.stage,
             r.t,
-            secs(timeout)
+            Span { seconds: timeout, lockstep: true }
         );
         if !silent.is_empty() && !blocked.is_empty() {
             m += &format!(" ({} waited for it)", list(&blocked));
@@ -288,7 +288,7 @@ impl Coordinator {
         if let Some(d) = self.suspended.filter(|&d| d >= timeout) {
             m = format!(
                 "this process (the coordinator) was suspended for {d:.1} s, longer than the players' timeout ({}), so they gave up on it: {m}",
-                secs(timeout)
+                Span { seconds: timeout, lockstep: true }
             );
         }
         m
@@ -551,8 +551,10 @@ impl Machine for Coordinator {
             Phase::Waiting => {
                 let missing = self.missing();
                 if now >= self.began + self.cfg.common.startup_timeout {
-                    let m =
-                        format!("players {missing:?} did not join within {}", secs(self.cfg.common.startup_timeout));
+                    let m = format!(
+                        "players {missing:?} did not join within {}",
+                        Span { seconds: self.cfg.common.startup_timeout, lockstep: true }
+                    );
                     return self.fail(now, m, missing);
                 }
                 if now >= self.next_status {

@@ -18,7 +18,7 @@ pub mod realtime;
 use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
 use tracing::{info, warn};
 
-pub use nash_agent::proto::{InvalidSetting, Time, SUSPENSION};
+pub use nash_agent::proto::{InvalidSetting, Span, Time, SUSPENSION};
 
 use crate::summary::MessageCounts;
 
@@ -283,10 +283,4 @@ impl Ending {
         self.next = now + Ending::INTERVAL;
         Some(self.left == 0)
     }
-}
-
-/// Formats seconds as `Duration`'s `Debug` does (`5s`, `50ms`, `2.5s`), as the lockstep
-/// machine's messages always have.
-pub(crate) fn secs(s: Time) -> String {
-    format!("{:?}", std::time::Duration::from_secs_f64(s.max(0.0)))
 }
