@@ -785,8 +785,6 @@ impl CryptoTransform for CryptographicBuiltin {
       return Err(security_error("Encoded payload smaller than minimum size"));
     }
     let (header_bytes, content_and_footer_bytes) = encoded_buffer.split_at(head_len);
-    let (content_bytes, footer_bytes) =
-      content_and_footer_bytes.split_at(content_and_footer_bytes.len() - foot_len);
 
     // Deserialize crypto header and footer
 
@@ -803,7 +801,30 @@ impl CryptoTransform for CryptographicBuiltin {
       builtin_crypto_header_extra: BuiltinCryptoHeaderExtra(initialization_vector),
     } = crypto_header.try_into()?;
 
-    let BuiltinCryptoFooter { common_mac, .. } = BuiltinCryptoFooter::try_from(footer_bytes)?;
+    // nash patch 4: the DATA submessage pads the encoded payload to a multiple of
+    // 4 bytes, so the footer is not always the buffer's last bytes. With
+    // encryption, CryptoContent carries its length (a big-endian u32, 9.5.2.4):
+    // the footer follows it. Signed only, the plaintext has no length: the
+    // footer is one of the (at most 4) positions that leave 0-3 bytes of
+    // padding, the one whose MAC verifies (below).
+    let content_len = match transformation_kind {
+      BuiltinCryptoTransformationKind::CRYPTO_TRANSFORMATION_KIND_AES128_GCM
+      | BuiltinCryptoTransformationKind::CRYPTO_TRANSFORMATION_KIND_AES256_GCM => {
+        let length_bytes: [u8; 4] = content_and_footer_bytes
+          .get(..4)
+          .and_then(|b| b.try_into().ok())
+          .ok_or_else(|| security_error("Encoded payload has no CryptoContent length"))?;
+        4 + u32::from_be_bytes(length_bytes) as usize
+      }
+      _ => content_and_footer_bytes.len() - foot_len,
+    };
+    if content_len + foot_len > content_and_footer_bytes.len() {
+      return Err(security_error(
+        "CryptoContent length exceeds the encoded payload",
+      ));
+    }
+    let (content_bytes, footer_and_padding) = content_and_footer_bytes.split_at(content_len);
+    let footer_bytes = &footer_and_padding[..foot_len];
 
     // Get the payload decode key material
     let decode_key_material = self.session_decode_crypto_materials(
@@ -835,12 +856,31 @@ impl CryptoTransform for CryptographicBuiltin {
       }
       BuiltinCryptoTransformationKind::CRYPTO_TRANSFORMATION_KIND_AES128_GMAC
       | BuiltinCryptoTransformationKind::CRYPTO_TRANSFORMATION_KIND_AES256_GMAC => {
-        validate_mac(decode_key, initialization_vector, content_bytes, common_mac)
-          // if validate_mac succeeds, then map result to content bytes
-          .map(|()| Vec::from(content_bytes))
+        // nash patch 4: try the footer at 0, 1, 2, 3 bytes before the end
+        // (content_len above is the position for no padding).
+        let mut result = Err(security_error("Encoded payload smaller than minimum size"));
+        for padding in 0..4.min(content_len + 1) {
+          let content = &content_and_footer_bytes[..content_len - padding];
+          let footer = &content_and_footer_bytes[content_len - padding..][..foot_len];
+          let common_mac = match BuiltinCryptoFooter::try_from(footer) {
+            Ok(BuiltinCryptoFooter { common_mac, .. }) => common_mac,
+            Err(e) => {
+              result = Err(e);
+              continue;
+            }
+          };
+          result = validate_mac(decode_key, initialization_vector, content, common_mac)
+            // if validate_mac succeeds, then map result to content bytes
+            .map(|()| Vec::from(content));
+          if result.is_ok() {
+            break;
+          }
+        }
+        result
       }
       BuiltinCryptoTransformationKind::CRYPTO_TRANSFORMATION_KIND_AES128_GCM
       | BuiltinCryptoTransformationKind::CRYPTO_TRANSFORMATION_KIND_AES256_GCM => {
+        let BuiltinCryptoFooter { common_mac, .. } = BuiltinCryptoFooter::try_from(footer_bytes)?;
         let ciphertext = CryptoContent::read_from_buffer(content_bytes)?.data;
         decrypt(decode_key, initialization_vector, &ciphertext, common_mac)
       }
