@@ -86,8 +86,8 @@ pub struct RosArgs {
     pub external_lib_logs: bool,
     pub log_config_file: Option<PathBuf>,
     pub log_file_name: Option<String>,
-    /// `-e/--enclave`: the SROS2 security enclave. Accepted and validated; our nodes run
-    /// without DDS Security, so it changes nothing (the process says so).
+    /// `-e/--enclave`: the SROS2 security enclave (`nash_ros::security` reads it with the
+    /// `ROS_SECURITY_*` variables).
     pub enclave: Option<String>,
 }
 

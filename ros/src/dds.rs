@@ -7,6 +7,8 @@
 use std::net::{IpAddr, Ipv4Addr};
 
 use nash_msgs::{qos, Traffic};
+
+use crate::security::{Security, SecurityError, Strategy};
 use ros2_client::{MessageTypeName, Name};
 use serde::Serialize;
 
@@ -53,14 +55,43 @@ pub fn domain_id(cli: Option<u16>) -> Result<u16, String> {
 }
 
 /// Builds the DDS participant, bound to `network` only (never ros2-client's default context, which uses every
-/// interface and domain 0), and wraps it in a ros2-client context.
-pub fn context(domain: u16, network: &Network) -> Result<ros2_client::Context, String> {
-    let b = rustdds::DomainParticipantBuilder::new(domain);
-    let b = match network {
-        Network::Loopback => b.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]),
-        Network::Only(a) => b.with_only_networks(a.clone()),
+/// interface and domain 0), secured with the enclave `security` names, and wraps it in a ros2-client context.
+/// A secured participant that cannot be created is an error under the Enforce strategy and an
+/// unsecured participant, with a warning, under Permissive (rcl's meaning; `nash_ros::security`).
+pub fn context(domain: u16, network: &Network, security: &Security) -> Result<ros2_client::Context, String> {
+    let builder = || {
+        let b = rustdds::DomainParticipantBuilder::new(domain);
+        match network {
+            Network::Loopback => b.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]),
+            Network::Only(a) => b.with_only_networks(a.clone()),
+        }
     };
-    let dp = b.build().map_err(|e| format!("cannot create the DDS participant on domain {domain}: {e:?}"))?;
+    let dp = match security {
+        Security::Off => builder().build(),
+        Security::Unsecured { warning } => {
+            tracing::warn!("{warning}");
+            builder().build()
+        }
+        Security::Enclave(e) => {
+            let files = rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(&e.dir, String::new());
+            match builder().builtin_security(files).build() {
+                Ok(dp) => {
+                    tracing::info!("DDS Security: enclave `{}` ({})", e.name, e.dir.display());
+                    Ok(dp)
+                }
+                Err(why) => {
+                    let err =
+                        SecurityError::Invalid { enclave: e.name.clone(), dir: e.dir.clone(), why: format!("{why:?}") };
+                    if e.strategy == Strategy::Enforce {
+                        return Err(err.to_string());
+                    }
+                    tracing::warn!("{}", Security::fallback_warning(&err));
+                    builder().build()
+                }
+            }
+        }
+    };
+    let dp = dp.map_err(|e| format!("cannot create the DDS participant on domain {domain}: {e:?}"))?;
     ros2_client::Context::from_domain_participant(dp).map_err(|e| format!("cannot create the ROS 2 context: {e:?}"))
 }
 

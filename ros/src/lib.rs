@@ -9,6 +9,7 @@ pub mod dds;
 pub mod parameters;
 pub mod params;
 pub mod rosout;
+pub mod security;
 pub mod services;
 pub mod timer;
 
@@ -97,9 +98,6 @@ pub fn init_logging(ros: &RosArgs, loggers: &[String]) -> Rosout {
     let rosout = Rosout::default();
     let layer = ros.rosout_logs.then(|| rosout.clone());
     let _ = tracing_subscriber::registry().with(filter).with(stderr).with(layer).try_init();
-    if let Some(e) = &ros.enclave {
-        tracing::warn!("--enclave {e}: accepted, but these nodes run without DDS Security (ros2-client is built without its `security` feature), so it has no effect");
-    }
     if ros.log_config_file.is_some() || ros.log_file_name.is_some() || !ros.external_lib_logs {
         tracing::info!("--log-config-file, --log-file-name and --enable/--disable-external-lib-logs configure rcl's log files; these nodes write none, so they are accepted and have no effect");
     }
@@ -137,13 +135,17 @@ pub const HELP_ROS_AND_ENVIRONMENT: &str = "ROS arguments (rcl's syntax; any num
     --log-level [LOGGER:=]LEVEL        debug|info|warn|error|fatal; LOGGER: a node's (nash.player_1) or a crate (rustdds)
     --enable-rosout-logs | --disable-rosout-logs   logs on /rosout (default on)
     --enable-stdout-logs | --disable-stdout-logs   logs on stderr (default on)
-    -e, --enclave ENCLAVE              accepted; no effect (no DDS Security in these nodes)
+    -e, --enclave ENCLAVE              the SROS2 enclave (with ROS_SECURITY_ENABLE=true; default /)
     --log-config-file F, --log-file-name N, --enable/--disable-external-lib-logs   accepted; no effect (no log files)
   Parameters (list, get, set from rclpy / ros2 param): see docs/ros2.md, \"ROS arguments and parameters\"; an override wins over the option (--rate and realtime.rate must agree).
 Environment:
   ROS_DOMAIN_ID                   the DDS domain when --domain-id is not given (default 0)
   RUST_LOG                        log filter for stderr and /rosout (default: info, RustDDS and ros2-client at error); --log-level wins
   NASH_ROUND_QOS=reliable         round topics reliable instead of best effort (a benchmark knob; set it for every process of a run)
+  ROS_SECURITY_ENABLE=true        DDS Security (SROS2) with the enclave's files from ROS_SECURITY_KEYSTORE (docs/security.md)
+  ROS_SECURITY_KEYSTORE           the keystore (launch_scripts/keystore.sh makes one); enclaves/<enclave>/ holds a node's files
+  ROS_SECURITY_STRATEGY=Enforce   a missing or invalid enclave is an error (otherwise Permissive: unsecured, with a warning)
+  ROS_SECURITY_ENCLAVE_OVERRIDE   the enclave, whatever --enclave says
   ROS_AUTOMATIC_DISCOVERY_RANGE   read by rclpy tools only; our nodes bind DDS to 127.0.0.1 unless --dds-network says otherwise";
 
 #[cfg(test)]

@@ -137,7 +137,8 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
 
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
-    let config = node::Config { hosted, domain, network, rosout };
+    let security = nash_ros::security::Security::from_process_env(ros.enclave.as_deref())?;
+    let config = node::Config { hosted, domain, network, security, rosout };
     let outcome = match cli.mode {
         Mode::Lockstep => rt.block_on(node::run(config, LOCKSTEP, &|h, spec, _, now| {
             proto::lockstep::Player::new(spec, machine_config(h, &hash), now)

@@ -41,6 +41,8 @@ pub struct Config {
     pub hosted: Vec<Hosted>,
     pub domain: u16,
     pub network: Network,
+    /// DDS Security for the participant (`nash_ros::security`).
+    pub security: nash_ros::security::Security,
     pub rosout: nash_ros::Rosout,
 }
 
@@ -77,7 +79,7 @@ struct Endpoints {
 /// Runs the hosted players until every machine has ended (or Ctrl-C): exit 0 when every one
 /// ended well, 130 when interrupted, an error naming each player that failed.
 pub async fn run<M: Machine>(cfg: Config, clocking: Clocking, make: MakeMachine<'_, M>) -> Result<ExitCode> {
-    let ctx = dds::context(cfg.domain, &cfg.network).map_err(|e| anyhow!(e))?;
+    let ctx = dds::context(cfg.domain, &cfg.network, &cfg.security).map_err(|e| anyhow!(e))?;
     let mut nodes = Vec::with_capacity(cfg.hosted.len());
     let mut ends = Vec::with_capacity(cfg.hosted.len());
     let mut shell = Shell::<M>::new(clocking.clock);

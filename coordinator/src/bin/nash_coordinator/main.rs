@@ -229,6 +229,7 @@ fn node_config(
     Ok(node::Config {
         domain: nash_ros::dds::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?,
         network: nash_ros::dds::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?,
+        security: nash_ros::security::Security::from_process_env(ros.enclave.as_deref())?,
         names: nash_msgs::Names::new(&node_args.namespace).map_err(|e| anyhow::anyhow!("--ros-args __ns: {e}"))?,
         args: node_args,
         table,
