@@ -8,6 +8,7 @@
 //! Above [`crate::record`] only: the machines and the reference fill these types in; this module
 //! knows none of them.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Deserializer, Serialize};
@@ -177,7 +178,7 @@ impl Summary {
             }
         }
         if let Some(m) = &self.messages {
-            s += &format!("\n  messages: {} sent, {} received, {} refused", m.sent, m.received, m.refused);
+            s += &format!("\n  messages: {} sent, {} received, {} refused{}", m.sent, m.received, m.refused, m.kinds());
         }
         if let Some(r) = &self.reference {
             s += &format!("\n  {}", r.human());
@@ -195,6 +196,33 @@ pub struct MessageCounts {
     pub sent: u64,
     pub received: u64,
     pub refused: u64,
+    /// The refused messages by kind (`nash_agent::proto::Refusal`); they add up to `refused`.
+    /// (Absent from the summaries of older builds.)
+    #[serde(default)]
+    pub refused_by_kind: BTreeMap<String, u64>,
+}
+
+impl MessageCounts {
+    /// The refused messages by kind as the summary's lines say them: ` (kind: n; ...)`, or
+    /// nothing.
+    fn kinds(&self) -> String {
+        if self.refused_by_kind.is_empty() {
+            return String::new();
+        }
+        let kinds: Vec<String> = self.refused_by_kind.iter().map(|(k, n)| format!("{k}: {n}")).collect();
+        format!(" ({})", kinds.join("; "))
+    }
+
+    /// Counts a refused message of `kind`.
+    pub fn refuse(&mut self, kind: &str) {
+        self.refused += 1;
+        match self.refused_by_kind.get_mut(kind) {
+            Some(n) => *n += 1,
+            None => {
+                self.refused_by_kind.insert(kind.to_string(), 1);
+            }
+        }
+    }
 }
 
 /// Pacing against the wall clock (`--real-time-factor`).
@@ -460,6 +488,25 @@ mod tests {
             );
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn refused_messages_are_counted_by_kind_and_read_back_from_old_summaries_too() {
+        let mut m = MessageCounts::default();
+        for kind in ["control from an unpinned participant", "join of another run", "join of another run"] {
+            m.refuse(kind);
+        }
+        assert_eq!(m.refused, 3);
+        assert_eq!(m.refused_by_kind.values().sum::<u64>(), m.refused);
+        let json = serde_json::to_string(&m).unwrap();
+        assert_eq!(
+            json,
+            r#"{"sent":0,"received":0,"refused":3,"refused_by_kind":{"control from an unpinned participant":1,"join of another run":2}}"#
+        );
+        let back: MessageCounts = serde_json::from_str(&json).unwrap();
+        assert_eq!(back.refused_by_kind, m.refused_by_kind);
+        let old: MessageCounts = serde_json::from_str(r#"{"sent":5,"received":4,"refused":1}"#).unwrap();
+        assert!(old.refused == 1 && old.refused_by_kind.is_empty());
     }
 
     #[test]

@@ -402,10 +402,17 @@ fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
         std::fs::read(dist.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap(),
         "foreign messages changed the run"
     );
-    assert!(
-        summary(&dist)["messages"]["refused"].as_u64().unwrap() > 0,
-        "the coordinator saw none of the rogue control inputs"
-    );
+    let refused = summary(&dist)["messages"]["refused"].as_u64().unwrap();
+    assert!(refused > 0, "the coordinator saw none of the rogue control inputs");
+    // A flood is logged by kind, once in full, then at most a line a second (RefusalLog), never
+    // a line per message.
+    let lines = run.coordinator_log().lines().filter(|l| l.contains("refused")).count();
+    println!("the coordinator refused {refused} messages and wrote {lines} lines about them");
+    assert!(lines <= 40, "{lines} log lines for {refused} refused messages:\n{}", run.coordinator_log());
+    for p in 1..=5 {
+        let lines = run.agent_log(p).lines().filter(|l| l.contains("refused")).count();
+        assert!(lines <= 40, "player {p}: {lines} log lines about refused messages:\n{}", run.agent_log(p));
+    }
     // The players say what they refused.
     assert!(run.agent_log(2).contains("refused"), "{}", run.agent_log(2));
     assert!(run.agent_log(5).contains("refused") || run.agent_log(3).contains("refused"));

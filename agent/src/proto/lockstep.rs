@@ -14,7 +14,9 @@ use nash_msgs::{phase, Control, Estimates as EstimatesMsg, Measurement, Peer, Ru
 use tracing::{debug, info, warn};
 
 use super::session::{EstimatesRefusal, Session};
-use super::{next_round, Config, InvalidSetting, Machine, Outcome, Round, StageAt, Time, Transmit, SUSPENSION};
+use super::{
+    next_round, Config, InvalidSetting, Machine, Outcome, Refusal, Round, StageAt, Time, Transmit, SUSPENSION,
+};
 use crate::integrator::{Method, Stepper};
 use crate::player::{Estimates, Player as Equations};
 use crate::scenario::{PlayerSpec, SelfEstimate};
@@ -247,10 +249,10 @@ impl Machine for Player {
         let s = &self.session;
         match self.phase {
             Phase::Ended => None,
-            Phase::Joining => Some(s.next_join.min(s.began + s.cfg.startup_timeout)),
+            Phase::Joining => Some(s.wake(s.next_join.min(s.began + s.cfg.startup_timeout))),
             // Admitted: the coordinator's statuses keep coming while it waits for the others;
             // its silence, not this player's start-up clock, ends the wait.
-            Phase::Admitted | Phase::Running => Some(s.last_heard + s.cfg.timeout),
+            Phase::Admitted | Phase::Running => Some(s.wake(s.last_heard + s.cfg.timeout)),
         }
     }
 
@@ -265,6 +267,7 @@ impl Machine for Player {
 
     fn handle_timeout(&mut self, now: Time) {
         self.notice_suspension(now);
+        self.session.tick_refusals(now);
         match self.phase {
             Phase::Ended => {}
             Phase::Joining => {
@@ -309,7 +312,10 @@ impl Machine for Player {
                 }
             }
             phase::FAILED => self.end(Outcome::CoordinatorFailed(st.message)),
-            other => self.session.refuse(format!("status with unknown phase `{other}` refused")),
+            other => {
+                let why = format!("status with unknown phase `{other}` refused");
+                self.session.refuse(now, Refusal::new("status with an unknown phase", why))
+            }
         }
     }
 
@@ -317,8 +323,8 @@ impl Machine for Player {
         if self.phase == Phase::Ended {
             return;
         }
-        if let Err(why) = self.session.check_measurement(from, &m, self.stages) {
-            return self.session.refuse(why);
+        if let Err(r) = self.session.check_measurement(from, &m, self.stages) {
+            return self.session.refuse(now, r);
         }
         self.session.counts.received += 1;
         self.session.last_heard = now;
@@ -329,26 +335,27 @@ impl Machine for Player {
     /// Until the coordinator has said which participant each player is, estimates are dropped
     /// (the round's retransmission brings them again); then only the neighbour's own
     /// participant is heard.
-    fn handle_estimates(&mut self, _now: Time, from: Option<Peer>, from_player: usize, e: EstimatesMsg) {
+    fn handle_estimates(&mut self, now: Time, from: Option<Peer>, from_player: usize, e: EstimatesMsg) {
         if self.phase == Phase::Ended {
             return;
         }
         let slot = match self.session.check_estimates(from, from_player, &e) {
             Ok(slot) => slot,
             Err(EstimatesRefusal::RosterUnknown) => return,
-            Err(EstimatesRefusal::NotThePinnedParticipant(why) | EstimatesRefusal::Malformed(why)) => {
-                return self.session.refuse(why)
+            Err(EstimatesRefusal::NotThePinnedParticipant(r) | EstimatesRefusal::Malformed(r)) => {
+                return self.session.refuse(now, r)
             }
         };
         let r = (e.step, e.stage);
         let Some(h) = self.held.iter_mut().find(|h| h.round == r) else {
             if r > self.held[1].round {
-                self.session.refuse(format!(
+                let why = format!(
                     "estimates of player {} for round {}.{} refused: more than one round ahead",
                     from_player + 1,
                     r.0,
                     r.1
-                ));
+                );
+                self.session.refuse(now, Refusal::new("estimates more than one round ahead", why));
             }
             // Older: a retransmission of a round we are done with.
             return;
@@ -363,5 +370,53 @@ impl Machine for Player {
     /// Is the player holding this round's measurement, waiting only for neighbours' estimates?
     fn waiting_for_neighbours(&self) -> bool {
         self.measurement.is_some()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    /// Player 1 of Example 1 (RISE), running at t = 0 (virtual time) under coordinator `[9; 12]`.
+    fn running() -> (Player, Scenario) {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios/example1_rise.yaml");
+        let s = Scenario::load(&path).unwrap();
+        let cfg = Config {
+            scenario_hash: s.hash.clone(),
+            node_name: "/nash/player_1".into(),
+            run_id: Some("r".into()),
+            timeout: 5.0,
+            startup_timeout: 60.0,
+            join_interval: 0.2,
+        };
+        let mut p = Player::new(s.player_spec(0), cfg, 0.0);
+        let st = RunStatus {
+            run_id: "r".into(),
+            scenario_hash: s.hash.clone(),
+            phase: phase::RUNNING.into(),
+            ..RunStatus::default()
+        };
+        p.handle_status(0.0, Peer([9; 12]), st);
+        assert_eq!(p.phase, Phase::Running);
+        (p, s)
+    }
+
+    #[test]
+    fn a_player_that_refused_messages_wakes_to_summarise_them() {
+        let (mut p, _) = running();
+        // Nothing refused: only the coordinator's silence wakes it.
+        assert_eq!(p.poll_timeout(), Some(5.0));
+        let forged = Measurement { run_id: "r".into(), player: 1, ..Measurement::default() };
+        for i in 0..100 {
+            p.handle_measurement(0.5 + i as f64 * 1e-3, Peer([66; 12]), forged.clone());
+        }
+        assert_eq!(p.session.counts.refused, 100);
+        // The first was logged in full at 0.5 s; the summary of the 99 others is due at 1.5 s.
+        assert_eq!(p.poll_timeout(), Some(1.5));
+        p.handle_timeout(1.5);
+        assert_eq!(p.poll_timeout(), Some(5.0));
+        assert_eq!(p.session.refusals.total(), 100);
     }
 }

@@ -4,7 +4,7 @@
 use nash_msgs::{Estimates as EstimatesMsg, Measurement, Peer, RunStatus};
 
 use super::session::Session;
-use super::{Counts, InvalidSetting, Outcome, Time, Transmit};
+use super::{Counts, InvalidSetting, Outcome, Refusal, Time, Transmit};
 
 /// A player's machine, as its node shell drives it: the same calls in lockstep and in real time.
 /// What the machines share is their [`Session`]: the calls it answers alone are
@@ -46,7 +46,7 @@ pub trait Machine {
     }
     /// A message on one of our topics that could not be decoded.
     fn handle_malformed(&mut self, topic: &str, error: &str) {
-        self.session_mut().refuse(format!("malformed message on {topic} refused: {error}"));
+        self.session_mut().refuse_undated(Refusal::undecodable(topic, error));
     }
     /// Must the node wake for each neighbour's estimates? A lockstep player needs them only once
     /// it holds the round's measurement (they travel one hop against its two, and are read when

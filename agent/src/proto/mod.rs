@@ -13,13 +13,18 @@
 //!   live neighbour's estimates are here (the run equals the in-process one bit for bit);
 //! - [`realtime::Player`]: nobody waits; at every tick of its own timer the player integrates
 //!   over the interval since the last one with the latest messages it holds.
+//!
+//! A refused message is counted and logged through a [`RefusalLog`] (each kind once in full,
+//! then a summary a second at most), which the coordinator's machines use too.
 
 pub mod lockstep;
 mod machine;
 pub mod realtime;
+pub mod refusal;
 pub mod session;
 
 pub use machine::Machine;
+pub use refusal::{Refusal, RefusalLog};
 
 use nash_msgs::{Control, Estimates as EstimatesMsg, Join, Report};
 

@@ -333,8 +333,8 @@ impl Machine for Player {
         let s = &self.session;
         match self.phase {
             Phase::Ended => None,
-            Phase::Joining => Some(s.next_join.min(s.began + s.cfg.startup_timeout)),
-            Phase::Running => Some(self.next_tick.min(self.next_report).min(s.last_heard + s.cfg.timeout)),
+            Phase::Joining => Some(s.wake(s.next_join.min(s.began + s.cfg.startup_timeout))),
+            Phase::Running => Some(s.wake(self.next_tick.min(self.next_report).min(s.last_heard + s.cfg.timeout))),
         }
     }
 
@@ -348,6 +348,7 @@ impl Machine for Player {
     }
 
     fn handle_timeout(&mut self, now: Time) {
+        self.session.tick_refusals(now);
         match self.phase {
             Phase::Ended => {}
             Phase::Joining => {
@@ -400,8 +401,8 @@ impl Machine for Player {
         if self.phase == Phase::Ended {
             return;
         }
-        if let Err(why) = self.session.check_measurement(from, &m, 1) {
-            return self.session.refuse(why);
+        if let Err(r) = self.session.check_measurement(from, &m, 1) {
+            return self.session.refuse(now, r);
         }
         self.session.counts.received += 1;
         self.session.last_heard = now;
@@ -412,7 +413,7 @@ impl Machine for Player {
 
     /// The latest estimates are kept, and only from the participant the coordinator lists for
     /// that player (a restarted player's new participant is heard once a status lists it).
-    fn handle_estimates(&mut self, _now: Time, from: Option<Peer>, from_player: usize, e: EstimatesMsg) {
+    fn handle_estimates(&mut self, now: Time, from: Option<Peer>, from_player: usize, e: EstimatesMsg) {
         if self.phase == Phase::Ended {
             return;
         }
@@ -422,7 +423,7 @@ impl Machine for Player {
                 self.session.counts.refused += 1;
                 return;
             }
-            Err(EstimatesRefusal::Malformed(why)) => return self.session.refuse(why),
+            Err(EstimatesRefusal::Malformed(r)) => return self.session.refuse(now, r),
         };
         self.session.counts.received += 1;
         if self.latest[slot].as_ref().is_none_or(|h| e.stamp > h.stamp) {
@@ -548,6 +549,22 @@ mod tests {
         let at = ticks_until(&mut p, 0.105);
         assert_eq!(at.len(), 6, "{at:?}");
         assert_period(&at, 0.02);
+    }
+
+    #[test]
+    fn a_flood_of_forged_measurements_is_counted_exactly_and_logged_by_kind() {
+        let (mut p, s) = admitted(100.0, 1e6);
+        let n = 3000;
+        for i in 0..n {
+            let now = i as f64 * 1e-3;
+            ticks_until(&mut p, now);
+            p.handle_measurement(now, Peer([66; 12]), measurement_at_zero(&s));
+        }
+        p.handle_malformed("measured_action", "garbage");
+        assert_eq!(p.counts().refused, n + 1);
+        let totals: Vec<_> = p.session.refusals.totals().collect();
+        assert_eq!(totals, [("measurement from an unpinned participant", n), ("undecodable message", 1)]);
+        assert!(p.is_running(), "a forged measurement changes nothing");
     }
 
     #[test]

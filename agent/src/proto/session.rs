@@ -4,14 +4,15 @@
 //! Security is what would authenticate that first contact), the participant the coordinator
 //! lists for each player, the Join it repeats until admitted, and the checks every incoming
 //! message passes before a machine looks at its values. Messages of another run, another
-//! player, another round or another sender are refused and counted, never mixed in.
+//! player, another round or another sender are refused and counted, never mixed in, and logged
+//! through a [`RefusalLog`] (each kind once in full, then a summary a second at most).
 
 use std::collections::{BTreeSet, VecDeque};
 
 use nash_msgs::{phase, Estimates as EstimatesMsg, Join, Measurement, Peer, RunStatus};
 use tracing::{debug, info, warn};
 
-use super::{Config, Counts, Outcome, Span, Time, Transmit};
+use super::{Config, Counts, Outcome, Refusal, RefusalLog, Span, Time, Transmit};
 use crate::scenario::PlayerSpec;
 
 /// The clock-independent state of one player's membership of a run.
@@ -38,6 +39,8 @@ pub struct Session {
     pub next_join: Time,
     pub outcome: Option<Outcome>,
     pub counts: Counts,
+    /// What of the refused messages is logged.
+    pub refusals: RefusalLog,
     /// What to publish, in order.
     pub out: VecDeque<Transmit>,
     /// A lockstep player's (its outcomes' durations print as lockstep ones always have).
@@ -53,9 +56,9 @@ pub enum EstimatesRefusal {
     /// Sent by another participant than the one the coordinator lists for that player. In
     /// lockstep that is an impostor; in real time it can also be a restarted player the next
     /// status will list.
-    NotThePinnedParticipant(String),
+    NotThePinnedParticipant(Refusal),
     /// Not a neighbour, another run, or values of the wrong size or not finite.
-    Malformed(String),
+    Malformed(Refusal),
 }
 
 impl Session {
@@ -76,6 +79,7 @@ impl Session {
             next_join: now,
             outcome: None,
             counts: Counts::default(),
+            refusals: RefusalLog::new(now),
             out: VecDeque::new(),
             lockstep,
         }
@@ -95,10 +99,31 @@ impl Session {
         t
     }
 
-    /// Counts and logs a refused message.
-    pub fn refuse(&mut self, why: String) {
+    /// Counts a refused message, and logs it as the [`RefusalLog`] says (the first of its kind
+    /// in full, then a summary a second at most).
+    pub fn refuse(&mut self, now: Time, r: Refusal) {
         self.counts.refused += 1;
-        warn!("player {}: {why}", self.me);
+        if let Some(line) = self.refusals.refuse(now, &r) {
+            warn!("player {}: {line}", self.me);
+        }
+    }
+
+    /// [`Session::refuse`] for a refusal the shell does not date (an undecodable message): at
+    /// the latest time the machine was given.
+    pub fn refuse_undated(&mut self, r: Refusal) {
+        self.refuse(self.refusals.latest(), r);
+    }
+
+    /// At a tick: logs the summaries of refused messages that are due.
+    pub fn tick_refusals(&mut self, now: Time) {
+        for line in self.refusals.tick(now) {
+            warn!("player {}: {line}", self.me);
+        }
+    }
+
+    /// The tick a machine asks for at `t`, or earlier if a summary of refusals is due before.
+    pub fn wake(&self, t: Time) -> Time {
+        self.refusals.deadline().map_or(t, |d| d.min(t))
     }
 
     /// Records how the player ended (the first outcome stays).
@@ -171,10 +196,9 @@ impl Session {
         match self.coordinator {
             None => self.coordinator = Some(from),
             Some(c) if c != from => {
-                self.refuse(format!(
-                    "status of run {} from participant {from} refused: the coordinator is {c}",
-                    st.run_id
-                ));
+                let why =
+                    format!("status of run {} from participant {from} refused: the coordinator is {c}", st.run_id);
+                self.refuse(now, Refusal::new("status from an unpinned participant", why));
                 return false;
             }
             _ => {}
@@ -190,15 +214,17 @@ impl Session {
 
     /// Checks a measurement: our run, from our coordinator, for us, of the sizes of our action
     /// and our neighbours' (in graph order), every value finite, stage below `stages`.
-    pub fn check_measurement(&self, from: Peer, m: &Measurement, stages: u8) -> Result<(), String> {
+    pub fn check_measurement(&self, from: Peer, m: &Measurement, stages: u8) -> Result<(), Refusal> {
         if self.run_id.as_deref() != Some(m.run_id.as_str()) {
-            return Err(format!("measurement of run `{}` refused (this player is in run {:?})", m.run_id, self.run_id));
+            let why = format!("measurement of run `{}` refused (this player is in run {:?})", m.run_id, self.run_id);
+            return Err(Refusal::new("measurement of another run", why));
         }
         if self.coordinator != Some(from) {
-            return Err(format!(
+            let why = format!(
                 "measurement from participant {from} refused: the coordinator is {:?}",
                 self.coordinator.map(|c| c.to_string())
-            ));
+            );
+            return Err(Refusal::new("measurement from an unpinned participant", why));
         }
         let (n, k) = (self.dim, self.neighbours.len());
         let neighbours_ok =
@@ -210,14 +236,15 @@ impl Session {
             || m.neighbour_actions.len() != k * n
             || m.action.iter().chain(&m.neighbour_actions).any(|v| !v.is_finite())
         {
-            return Err(format!(
+            let why = format!(
                 "malformed measurement refused (player {}, {} values, stage {}, neighbours {:?}, {} neighbour values)",
                 m.player,
                 m.action.len(),
                 m.stage,
                 m.neighbours,
                 m.neighbour_actions.len()
-            ));
+            );
+            return Err(Refusal::new("malformed measurement", why));
         }
         Ok(())
     }
@@ -234,20 +261,20 @@ impl Session {
             match self.roster.get(from_player).copied().flatten() {
                 None => return Err(EstimatesRefusal::RosterUnknown),
                 Some(pin) if pin != f => {
-                    return Err(EstimatesRefusal::NotThePinnedParticipant(format!(
+                    let why = format!(
                         "estimates on player {}'s topic from participant {f} refused: player {} is participant {pin}",
                         from_player + 1,
                         from_player + 1
-                    )))
+                    );
+                    let r = Refusal::new("estimates from an unpinned participant", why);
+                    return Err(EstimatesRefusal::NotThePinnedParticipant(r));
                 }
                 Some(_) => {}
             }
         }
         let Some(slot) = self.neighbours.iter().position(|&k| k == from_player) else {
-            return Err(EstimatesRefusal::Malformed(format!(
-                "estimates of player {} refused: not a neighbour",
-                from_player + 1
-            )));
+            let why = format!("estimates of player {} refused: not a neighbour", from_player + 1);
+            return Err(EstimatesRefusal::Malformed(Refusal::new("estimates of a player not a neighbour", why)));
         };
         if self.run_id.as_deref() != Some(e.run_id.as_str())
             || e.player as usize != from_player + 1
@@ -255,13 +282,14 @@ impl Session {
             || e.action.len() != self.dim
             || e.estimates.iter().any(|v| !v.is_finite())
         {
-            return Err(EstimatesRefusal::Malformed(format!(
+            let why = format!(
                 "estimates on player {}'s topic refused (run `{}`, player {}, {} estimates)",
                 from_player + 1,
                 e.run_id,
                 e.player,
                 e.estimates.len()
-            )));
+            );
+            return Err(EstimatesRefusal::Malformed(Refusal::new("estimates of another run or malformed", why)));
         }
         Ok(slot)
     }

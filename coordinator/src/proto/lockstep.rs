@@ -16,8 +16,9 @@ use nash_msgs::{phase, Clock, Control, Estimates, Join, Measurement, Peer, RunSt
 use tracing::{debug, info, warn};
 
 use super::{
-    ended_as, joined, refuse, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Roster, Span, Time,
-    Transmit, SUSPENSION,
+    ended_as, joined, refuse, tick_refusals, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Refusal,
+    RefusalLog, Roster, Span, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, SUSPENSION,
+    TWO_CLAIMS,
 };
 use crate::record::distance;
 use crate::sim::rounds::Lockstep;
@@ -101,6 +102,7 @@ pub struct Coordinator {
     wall_end: Option<Time>,
     rounds: u64,
     counts: MessageCounts,
+    refusals: RefusalLog,
     failure: Option<String>,
     interrupted: bool,
     /// The longest time this process was seen suspended [s].
@@ -148,6 +150,7 @@ impl Coordinator {
             wall_end: None,
             rounds: 0,
             counts: MessageCounts::default(),
+            refusals: RefusalLog::new(now),
             failure: None,
             interrupted: false,
             suspended: None,
@@ -184,7 +187,8 @@ impl Coordinator {
     }
 
     /// The run, once the machine is finished (or whenever the node must stop).
-    pub fn finish(self, now: Time) -> Run {
+    pub fn finish(mut self, now: Time) -> Run {
+        self.refusals.flush(now).iter().for_each(|line| warn!("{line}"));
         let end = self.wall_end.unwrap_or(now);
         let wall_seconds = self.wall_start.map_or(0.0, |w| end - w);
         let real_time_factor_achieved = self.lockstep.round().t / wall_seconds.max(1e-9);
@@ -218,6 +222,11 @@ impl Coordinator {
 
     fn missing(&self) -> Vec<u32> {
         (0..self.players).filter(|&i| self.roster.pins[i].is_none()).map(|i| (i + 1) as u32).collect()
+    }
+
+    /// Counts and logs refused message `r` ([`refuse`]).
+    fn refuse(&mut self, now: Time, r: Refusal) {
+        refuse(&mut self.counts, &mut self.refusals, now, r);
     }
 
     fn fail(&mut self, now: Time, message: String, missing: Vec<u32>) {
@@ -521,7 +530,8 @@ impl Machine for Coordinator {
     }
 
     fn handle_malformed(&mut self, topic: &str, error: &str) {
-        refuse(&mut self.counts, format!("malformed message on {topic} refused: {error}"));
+        let now = self.refusals.latest();
+        self.refuse(now, Refusal::undecodable(topic, error));
     }
 
     fn handle_interrupt(&mut self, now: Time) {
@@ -539,6 +549,7 @@ impl Machine for Coordinator {
 
     fn handle_timeout(&mut self, now: Time) {
         self.notice_suspension(now);
+        tick_refusals(&mut self.refusals, now);
         match self.phase {
             Phase::Finished => {}
             Phase::Ending(_) => {
@@ -581,22 +592,22 @@ impl Machine for Coordinator {
     fn handle_join(&mut self, now: Time, from: Peer, j: Join) {
         let i = match self.roster.check_join(&j) {
             Ok(i) => i,
-            Err(why) => return refuse(&mut self.counts, why),
+            Err(r) => return self.refuse(now, r),
         };
         let p = i + 1;
         match self.roster.claim(i, from) {
             Claim::Same => self.counts.received += 1,
+            Claim::Other(q) if self.phase == Phase::Waiting => {
+                self.counts.refuse(TWO_CLAIMS);
+                let m = self.roster.two_claims(i, q, from, &j.node_name);
+                self.fail(now, m, vec![j.player]);
+            }
             Claim::Other(q) => {
-                self.counts.refused += 1;
-                if self.phase == Phase::Waiting {
-                    let m = self.roster.two_claims(i, q, from, &j.node_name);
-                    self.fail(now, m, vec![j.player]);
-                } else {
-                    warn!(
-                        "join of player {p} from participant {from} (`{}`) refused: player {p} is participant {q}",
-                        j.node_name
-                    );
-                }
+                let why = format!(
+                    "join of player {p} from participant {from} (`{}`) refused: player {p} is participant {q}",
+                    j.node_name
+                );
+                self.refuse(now, Refusal::new(TWO_CLAIMS, why));
             }
             Claim::Free if self.phase == Phase::Waiting => {
                 self.counts.received += 1;
@@ -606,7 +617,10 @@ impl Machine for Coordinator {
                     self.start(now);
                 }
             }
-            Claim::Free => refuse(&mut self.counts, format!("join of player {p} refused: the run has started")),
+            Claim::Free => {
+                let why = format!("join of player {p} refused: the run has started");
+                self.refuse(now, Refusal::new("join after the start", why));
+            }
         }
     }
 
@@ -617,25 +631,25 @@ impl Machine for Coordinator {
         let p = topic_player + 1;
         if c.run_id != self.cfg.common.run_id || c.player as usize != p {
             let why = format!("control input on player {p}'s topic refused (run `{}`, player {})", c.run_id, c.player);
-            return refuse(&mut self.counts, why);
+            return self.refuse(now, Refusal::new(CONTROL_OF_ANOTHER, why));
         }
         let pin = self.roster.pins[topic_player].expect("running: every player is pinned");
         if from != pin {
             let why = format!(
                 "control input for player {p} from participant {from} refused: player {p} is participant {pin}"
             );
-            return refuse(&mut self.counts, why);
+            return self.refuse(now, Refusal::new(CONTROL_UNPINNED, why));
         }
         let r = self.lockstep.round();
         if (c.step, c.stage as usize) != (r.step, r.stage) {
             if (c.step, c.stage as usize) > (r.step, r.stage) {
                 let why = format!("control input of player {p} for a future round {}.{} refused", c.step, c.stage);
-                return refuse(&mut self.counts, why);
+                return self.refuse(now, Refusal::new("control for a future round", why));
             }
             return; // a retransmission of a round that is complete
         }
         if let Some(b) = self.bad_control(&c) {
-            self.counts.refused += 1;
+            self.counts.refuse(BAD_CONTROL);
             let m = format!(
                 "player {p} (`{}`, participant {pin}) sent a bad control input for round {}.{}: {b}",
                 self.roster.node_names[topic_player], r.step, r.stage
@@ -662,7 +676,8 @@ impl Machine for Coordinator {
             || e.player as usize != p
             || self.roster.pins[topic_player].is_some_and(|q| q != from)
         {
-            self.counts.refused += 1;
+            // Counted, not logged: watching is a diagnosis, these are not the run's.
+            self.counts.refuse("estimates of another run, player or participant");
             return;
         }
         let current = self.lockstep.round();

@@ -6,8 +6,10 @@
 //!
 //! What both do is here, once: the start-up barrier and the identity of each player
 //! ([`Roster`]: a join is checked, and pins the player to the DDS participant it joined from),
-//! the status they publish, and the end of a run told to the players a few times
-//! ([`Ending`]).
+//! the status they publish, the end of a run told to the players a few times ([`Ending`]), and
+//! refused messages counted by kind and logged through the players' [`RefusalLog`] (each kind
+//! once in full, then a summary a second at most: the machines tick at least every status
+//! interval while a run is live, which is what flushes a summary).
 //!
 //! Architecture invariant: no I/O, no clock and no async runtime here; the ROS 2 node shell of
 //! the `nash_coordinator` binary only moves messages between DDS and these machines.
@@ -18,7 +20,7 @@ pub mod realtime;
 use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
 use tracing::{info, warn};
 
-pub use nash_agent::proto::{InvalidSetting, Span, Time, SUSPENSION};
+pub use nash_agent::proto::{InvalidSetting, Refusal, RefusalLog, Span, Time, SUSPENSION};
 
 use crate::summary::MessageCounts;
 
@@ -147,27 +149,30 @@ impl Roster {
 
     /// Checks a join: a player of this run (1..=N), this run's id, this scenario's hash. The
     /// zero-based player, or why it is refused.
-    pub fn check_join(&self, j: &Join) -> Result<usize, String> {
+    pub fn check_join(&self, j: &Join) -> Result<usize, Refusal> {
         let p = j.player as usize;
         if p < 1 || p > self.players() {
-            return Err(format!(
+            let why = format!(
                 "join from `{}` refused: player {} is out of range 1..={}",
                 j.node_name,
                 j.player,
                 self.players()
-            ));
+            );
+            return Err(Refusal::new("join of a player out of range", why));
         }
         if j.run_id != self.run_id {
-            return Err(format!(
+            let why = format!(
                 "join of player {p} (`{}`) refused: run id `{}` is not this run's `{}`",
                 j.node_name, j.run_id, self.run_id
-            ));
+            );
+            return Err(Refusal::new("join of another run", why));
         }
         if j.scenario_hash != self.hash {
-            return Err(format!(
+            let why = format!(
                 "join of player {p} (`{}`) refused: its scenario has hash {}, this run's is {} — it was started with another scenario file",
                 j.node_name, j.scenario_hash, self.hash
-            ));
+            );
+            return Err(Refusal::new("join with another scenario", why));
         }
         Ok(p - 1)
     }
@@ -206,10 +211,28 @@ impl Roster {
     }
 }
 
-/// Counts and logs a refused message.
-pub(crate) fn refuse(counts: &mut MessageCounts, why: String) {
-    counts.refused += 1;
-    warn!("{why}");
+/// Kinds of refused message ([`Refusal::kind`]) that both machines count.
+pub(crate) const CONTROL_OF_ANOTHER: &str = "control of another run or player";
+pub(crate) const CONTROL_UNPINNED: &str = "control from an unpinned participant";
+/// A bad control input from a player's own participant: it ends the run (and that is logged).
+pub(crate) const BAD_CONTROL: &str = "bad control input";
+/// A join as a player that another participant is pinned as.
+pub(crate) const TWO_CLAIMS: &str = "join as a player pinned to another participant";
+
+/// Counts a refused message by its kind, and logs it as `log` says (the first of its kind in
+/// full, then a summary a second at most).
+pub(crate) fn refuse(counts: &mut MessageCounts, log: &mut RefusalLog, now: Time, r: Refusal) {
+    counts.refuse(r.kind);
+    if let Some(line) = log.refuse(now, &r) {
+        warn!("{line}");
+    }
+}
+
+/// At a tick: logs the summaries of refused messages that are due.
+pub(crate) fn tick_refusals(log: &mut RefusalLog, now: Time) {
+    for line in log.tick(now) {
+        warn!("{line}");
+    }
 }
 
 /// Logs a player's first join.

@@ -16,8 +16,8 @@ use nash_msgs::{phase, AgeHistogram, Clock, Control, Join, Measurement, Peer, Re
 use tracing::{info, warn};
 
 use super::{
-    ended_as, joined, refuse, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Roster, Time, Transmit,
-    SUSPENSION,
+    ended_as, joined, refuse, tick_refusals, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Refusal,
+    RefusalLog, Roster, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, SUSPENSION, TWO_CLAIMS,
 };
 use crate::record::{distance, grid_time, Recorder};
 use crate::sim::plant::Plant;
@@ -109,6 +109,7 @@ pub struct Coordinator {
     reports: BTreeMap<(usize, Peer), Report>,
     control_ages: AgeHistogram,
     counts: MessageCounts,
+    refusals: RefusalLog,
     measurements_sent: u64,
     controls_applied: u64,
     out: VecDeque<Transmit>,
@@ -173,6 +174,7 @@ impl Coordinator {
             reports: BTreeMap::new(),
             control_ages: AgeHistogram::default(),
             counts: MessageCounts::default(),
+            refusals: RefusalLog::new(now),
             measurements_sent: 0,
             controls_applied: 0,
             out: VecDeque::new(),
@@ -239,6 +241,11 @@ impl Coordinator {
         };
         self.out.push_back(Transmit::Status(st));
         self.next_status = now + self.cfg.common.status_interval;
+    }
+
+    /// Counts and logs refused message `r` ([`refuse`]).
+    fn refuse(&mut self, now: Time, r: Refusal) {
+        refuse(&mut self.counts, &mut self.refusals, now, r);
     }
 
     fn end(&mut self, now: Time, failure: Option<String>) {
@@ -468,7 +475,8 @@ impl Coordinator {
         }
     }
 
-    pub fn finish(self, now: Time) -> Run {
+    pub fn finish(mut self, now: Time) -> Run {
+        self.refusals.flush(now).iter().for_each(|line| warn!("{line}"));
         let summary = self.summary();
         let end = self.wall_end.unwrap_or(now);
         let wall_seconds = if self.phase == Phase::Waiting { 0.0 } else { (end - self.start).max(0.0) };
@@ -537,11 +545,12 @@ impl Machine for Coordinator {
     }
 
     fn handle_malformed(&mut self, topic: &str, error: &str) {
-        refuse(&mut self.counts, format!("malformed message on {topic} refused: {error}"));
+        self.refuse(self.last_event, Refusal::undecodable(topic, error));
     }
 
     fn handle_timeout(&mut self, now: Time) {
         self.notice(now);
+        tick_refusals(&mut self.refusals, now);
         match self.phase {
             Phase::Finished => {}
             Phase::Ending(_) => {
@@ -595,14 +604,14 @@ impl Machine for Coordinator {
         self.notice(now);
         let i = match self.roster.check_join(&j) {
             Ok(i) => i,
-            Err(why) => return refuse(&mut self.counts, why),
+            Err(r) => return self.refuse(now, r),
         };
         let p = i + 1;
         let t = self.t_and_error().0;
         match (self.phase, self.slots[i].presence, self.roster.claim(i, from)) {
             (Phase::Waiting, _, Claim::Same) => self.counts.received += 1,
             (Phase::Waiting, _, Claim::Other(q)) => {
-                self.counts.refused += 1;
+                self.counts.refuse(TWO_CLAIMS);
                 let m = self.roster.two_claims(i, q, from, &j.node_name);
                 self.end(now, Some(m));
             }
@@ -634,7 +643,7 @@ impl Machine for Coordinator {
                     "join of player {p} from participant {from} (`{}`) refused: player {p} is live",
                     j.node_name
                 );
-                refuse(&mut self.counts, why);
+                self.refuse(now, Refusal::new("join as a live player", why));
             }
         }
     }
@@ -646,17 +655,19 @@ impl Machine for Coordinator {
             return;
         }
         let (p, n, nd) = (topic_player + 1, self.dim, self.players * self.dim);
-        if c.run_id != self.cfg.common.run_id || c.player as usize != p || self.roster.pins[topic_player] != Some(from)
-        {
-            self.counts.refused += 1;
-            return;
+        // Counted, not logged: a restarted player's old participant may still be sending.
+        if c.run_id != self.cfg.common.run_id || c.player as usize != p {
+            return self.counts.refuse(CONTROL_OF_ANOTHER);
+        }
+        if self.roster.pins[topic_player] != Some(from) {
+            return self.counts.refuse(CONTROL_UNPINNED);
         }
         if c.u.len() != n
             || c.z_hat.len() != n
             || c.estimates.len() != nd
             || c.u.iter().chain(&c.z_hat).chain(&c.estimates).any(|v| !v.is_finite())
         {
-            self.counts.refused += 1;
+            self.counts.refuse(BAD_CONTROL);
             let m = format!(
                 "player {p} (`{}`) sent a bad control input ({} u, {} ẑ, {} estimates values, or a non-finite one)",
                 self.roster.node_names[topic_player],
@@ -700,8 +711,7 @@ impl Machine for Coordinator {
             || r.measurement_ages.len() > AgeHistogram::BINS
             || r.estimates_ages.len() > AgeHistogram::BINS
         {
-            self.counts.refused += 1;
-            return;
+            return self.counts.refuse("report of another run or player, or malformed");
         }
         self.counts.received += 1;
         let key = (topic_player, from);
@@ -808,6 +818,29 @@ pub(crate) mod tests {
         assert_eq!(m.summary().silences.len(), 5);
         // The ticks in between were no suspensions.
         assert_eq!(m.summary().suspensions.len(), 1);
+    }
+
+    #[test]
+    fn a_flood_of_forged_joins_and_controls_is_counted_exactly_by_kind() {
+        let mut m = started();
+        let forger = Peer([77; 12]);
+        // Within the hold time (0.5 s): every player stays live, none can be joined as again.
+        let (n, per_tick) = (3000, 30);
+        for i in 0..n {
+            let now = i as f64 * 1e-4;
+            if i % per_tick == 0 {
+                run_until(&mut m, now);
+            }
+            let j = Join { run_id: "r".into(), player: 2, scenario_hash: m.hash.clone(), node_name: "/forged".into() };
+            m.handle_join(now, forger, j);
+            let c = Control { run_id: "r".into(), player: 3, stamp: now, ..Control::default() };
+            m.handle_control(now, 2, forger, c);
+        }
+        m.handle_malformed("/nash/join", "garbage");
+        let run = m.finish(0.3);
+        assert_eq!(run.messages.refused, 2 * n + 1);
+        let by_kind: Vec<(&str, u64)> = run.messages.refused_by_kind.iter().map(|(k, n)| (k.as_str(), *n)).collect();
+        assert_eq!(by_kind, [(CONTROL_UNPINNED, n), ("join as a live player", n), ("undecodable message", 1)]);
     }
 
     #[test]

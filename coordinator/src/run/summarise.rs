@@ -62,7 +62,12 @@ pub(crate) mod tests {
             wall_seconds: 2.5,
             rounds: 4 * s.integration.steps + 1,
             retransmissions: 7,
-            messages: MessageCounts { sent: 40_012, received: 40_010, refused: 2 },
+            messages: MessageCounts {
+                sent: 40_012,
+                received: 40_010,
+                refused: 2,
+                refused_by_kind: [("control from an unpinned participant".to_string(), 2)].into(),
+            },
             failure: None,
             interrupted: false,
             real_time_factor_achieved: 0.8,
@@ -137,11 +142,16 @@ pub(crate) mod tests {
         assert_eq!(summary.real_time_factor_achieved, Some(0.8));
         let m = summary.messages.as_ref().unwrap();
         assert_eq!((m.sent, m.received, m.refused), (40_012, 40_010, 2));
+        assert_eq!(m.refused_by_kind, run.messages.refused_by_kind);
         assert_eq!(summary.pacing, run.pacing);
         assert!(summary.realtime.is_none() && summary.reference.is_none() && summary.failure.is_none());
         let human = summary.human();
         assert!(human.contains("2001 lockstep rounds (800 rounds/s, 7 retransmitted)"), "{human}");
         assert!(human.contains("(asked 1; 3 steps late, at most 0.250 s behind)"), "{human}");
+        assert!(
+            human.contains("messages: 40012 sent, 40010 received, 2 refused (control from an unpinned participant: 2)"),
+            "{human}"
+        );
     }
 
     #[test]
