@@ -20,4 +20,5 @@ mod realtime;
 mod realtime_sim;
 mod ros_args;
 mod scale;
+mod security;
 mod tools;
