@@ -3,7 +3,7 @@
 # own ROS 2 node, on DDS over loopback. Builds what is missing first. Ctrl-C stops every process.
 #
 #   launch_scripts/run.sh [SCENARIO.yaml | NAME] [--out DIR] [--mode lockstep|realtime] [--rate HZ]
-#                         [-- extra nash_coordinator options [--ros-args ...]]
+#                         [--keystore KEYSTORE] [-- extra nash_coordinator options [--ros-args ...]]
 #
 # `--mode realtime` runs every node on its own clock (docs/realtime.md), `--rate` sets the
 # players' timer rate there. A `--ros-args ...` block or a `--mode` among the extra options goes
@@ -12,12 +12,16 @@
 # With no scenario it runs the paper's Example 1 with the RISE observer. The summary is printed
 # at the end; summary.json, trajectory.csv and the figures are written to DIR
 # (default out/<scenario name>). ROS_DOMAIN_ID picks the DDS domain (default 0).
+# `--keystore KEYSTORE` runs it secured (DDS Security, SROS2: docs/security.md), each node with
+# its own enclave (NS/coordinator, NS/player_<i>) and ROS_SECURITY_STRATEGY=Enforce; a KEYSTORE
+# that does not exist yet is made first for this scenario (launch_scripts/keystore.sh).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
 scenario="$here/scenarios/example1_rise.yaml"
 out=""
 extra=()
+keystore=""
 every=()      # options for every node
 player_only=()
 while [ $# -gt 0 ]; do
@@ -25,8 +29,9 @@ while [ $# -gt 0 ]; do
     --out) out="$2"; shift 2 ;;
     --mode) [ $# -ge 2 ] || { echo "run.sh: --mode needs lockstep or realtime" >&2; exit 2; }; every+=(--mode "$2"); shift 2 ;;
     --rate) [ $# -ge 2 ] || { echo "run.sh: --rate needs a rate in Hz" >&2; exit 2; }; player_only+=(--rate "$2"); shift 2 ;;
+    --keystore) [ $# -ge 2 ] || { echo "run.sh: --keystore needs a keystore directory" >&2; exit 2; }; keystore="$2"; shift 2 ;;
     --) shift; extra=("$@"); break ;;
-    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
     *) scenario="$1"; shift ;;
   esac
 done
@@ -80,11 +85,27 @@ if [ ${#player_only[@]} -gt 0 ] && [[ " ${every[*]-} " != *" --mode realtime "* 
 fi
 extra=(${every[@]+"${every[@]}"} ${coord_extra[@]+"${coord_extra[@]}"} ${ros_args[@]+"${ros_args[@]}"})
 
+# DDS Security: each node's enclave is NS/<node> (NS from a __ns:= remap, else /nash).
+ns=/nash
+for a in ${ros_args[@]+"${ros_args[@]}"}; do case "$a" in __ns:=*) ns="${a#__ns:=}" ;; esac; done
+enclave() { :; }
+if [ -n "$keystore" ]; then
+  if [ ! -e "$keystore" ]; then
+    echo "== making the keystore $keystore for $name (namespace $ns)"
+    bash "$here/keystore.sh" "$keystore" "$scenario" --namespace "$ns"
+  fi
+  [ -d "$keystore/enclaves" ] || { echo "run.sh: --keystore $keystore: not a keystore (no enclaves/ directory)" >&2; exit 2; }
+  export ROS_SECURITY_ENABLE=true ROS_SECURITY_STRATEGY=Enforce ROS_SECURITY_KEYSTORE="$(cd "$keystore" && pwd)"
+  unset ROS_SECURITY_ENCLAVE_OVERRIDE
+  echo "== secured: DDS Security with the keystore $ROS_SECURITY_KEYSTORE (Enforce)"
+  enclave() { echo "--ros-args -e ${ns%/}/$1"; }
+fi
+
 echo "== $name: coordinator + $players players (domain $domain, run $run_id); logs in $logs"
-"$bin/nash_coordinator" --scenario "$scenario" --out "$out" --domain-id "$domain" --run-id "$run_id" --progress ${extra[@]+"${extra[@]}"} 2> "$logs/coordinator.log" &
+"$bin/nash_coordinator" --scenario "$scenario" --out "$out" --domain-id "$domain" --run-id "$run_id" --progress ${extra[@]+"${extra[@]}"} $(enclave coordinator) 2> "$logs/coordinator.log" &
 coord=$!; pids+=("$coord")
 for i in $(seq 1 "$players"); do
-  "$bin/nash_agent" --scenario "$scenario" --player "$i" --domain-id "$domain" --run-id "$run_id" ${every[@]+"${every[@]}"} ${player_only[@]+"${player_only[@]}"} ${ros_args[@]+"${ros_args[@]}"} 2> "$logs/player_$i.log" &
+  "$bin/nash_agent" --scenario "$scenario" --player "$i" --domain-id "$domain" --run-id "$run_id" ${every[@]+"${every[@]}"} ${player_only[@]+"${player_only[@]}"} ${ros_args[@]+"${ros_args[@]}"} $(enclave "player_$i") 2> "$logs/player_$i.log" &
   pids+=("$!")
 done
 set +e
