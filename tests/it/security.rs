@@ -91,6 +91,10 @@ struct Extras {
     spoof: bool,
     /// An unsecured `nash_agent --player 2` (no keystore) beside the real one: `<out>.impostor.log`.
     impostor: bool,
+    /// Options of every node (`--mode realtime`).
+    args: &'static str,
+    /// Script lines run once the run is under way (the players' pids are `$P1`..`$P5`).
+    during: String,
 }
 
 /// Runs Example 1 (RISE) in a namespace of its own; returns the script's output.
@@ -112,11 +116,18 @@ fn run(scenario: &Path, out: &Path, x: &Extras) -> std::process::Output {
             wire.display()
         );
     }
-    script +=
-        &format!("{} {} &\nC=$!\n", env("/nash/coordinator"), sh.coordinator("--timeout 30 --run-id secret-run-4711"));
-    script += &format!("for p in 1 2 3 4 5; do {} {} & done\n", env("/nash/player_$p"), sh.agent("$p", "", "agent$p"));
+    let coordinator = sh.coordinator(&format!("--timeout 30 --run-id secret-run-4711 {}", x.args));
+    script += &format!("{} {coordinator} &\nC=$!\n", env("/nash/coordinator"));
+    let agent = sh.agent("$p", x.args, "agent$p");
+    script += &format!("for p in 1 2 3 4 5; do {} {agent} & eval P$p=$!; done\n", env("/nash/player_$p"));
     if x.impostor {
         script += &format!("{} &\n", sh.agent("2", "--startup-timeout 5", "impostor"));
+    }
+    if !x.during.is_empty() {
+        script += &format!(
+            "for i in $(seq 600); do grep -q 'running' \"{o}.coordinator.log\" && break; sleep 0.05; done\n{}\n",
+            x.during
+        );
     }
     script += "wait $C && RC=0 || RC=$?\n";
     if x.spoof {
@@ -247,5 +258,90 @@ fn the_spoof_of_a_pinned_player_works_unsecured_and_changes_nothing_secured() {
             assert!(!same, "the spoof did not change an unsecured run (it did in every run measured): {stats}");
         }
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Runs `nash_agent --player 2` alone in a namespace with `env`; returns its exit code and stderr.
+fn lone_agent(env: &str, args: &str) -> (Option<i32>, String) {
+    let agent = nash_tests::binary("nash_agent");
+    let sc = nash_tests::scenario_path("example1_rise");
+    let script =
+        format!("{env} \"{}\" --scenario \"{}\" --player 2 --startup-timeout 2 {args}", agent.display(), sc.display());
+    let out = nash_harness::namespace::command(&script).output().expect("unshare");
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+/// rcl's meanings: Enforce with a missing enclave is an error before the participant exists;
+/// Permissive runs unsecured and says so; a valid certificate without the permission for a
+/// topic (player 3's enclave as player 2) is refused by access control at the topic.
+#[test]
+fn enforce_permissive_and_access_control() {
+    let _m = machine_shared();
+    let ks = keystore().display().to_string();
+    let enforce = format!("ROS_SECURITY_ENABLE=true ROS_SECURITY_STRATEGY=Enforce ROS_SECURITY_KEYSTORE=\"{ks}\"");
+    let (code, err) = lone_agent(&enforce, "--ros-args -e /nash/player_9");
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("enclave `/nash/player_9`: no directory") && !err.contains("joining"), "{err}");
+    let (code, err) = lone_agent(&enforce, "");
+    assert_eq!(code, Some(1), "the root enclave / has no certificate: {err}");
+    assert!(err.contains("enclave `/`"), "{err}");
+    let permissive = format!("ROS_SECURITY_ENABLE=true ROS_SECURITY_KEYSTORE=\"{ks}\"");
+    let (code, err) = lone_agent(&permissive, "--ros-args -e /nash/player_9");
+    assert_eq!(code, Some(1), "alone, it finds no coordinator: {err}");
+    assert!(err.contains("UNSECURED") && err.contains("no coordinator admitted"), "{err}");
+    let (code, err) =
+        lone_agent(&format!("{enforce} ROS_SECURITY_ENCLAVE_OVERRIDE=/nash/player_3"), "--ros-args -e /nash/player_2");
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("not allowed by security") && err.contains("rt/nash/player_2/"), "{err}");
+    assert!(!err.contains("joining"), "refused before it started: {err}");
+}
+
+/// A secured player paused for 2 s (SIGSTOP, SIGCONT) mid-run: the run goes on, bit-equal.
+#[test]
+fn a_paused_secured_player_keeps_the_run_bit_equal() {
+    let _m = machine_shared();
+    let dir = temp_dir("security-pause");
+    let sc = shortened("example1_rise", 0.5).write(&dir);
+    let local = dir.join("in_process");
+    in_process_reference(&sc, &local);
+    let out = dir.join("paused");
+    let during = "sleep 0.3; kill -STOP $P2; sleep 2; kill -CONT $P2".to_string();
+    let st = run(&sc, &out, &Extras { secure: true, during, ..Extras::default() });
+    assert!(st.status.success(), "{}\n{}", String::from_utf8_lossy(&st.stderr), log(&out, "coordinator"));
+    assert!(log(&out, "coordinator").contains("all 5 players present"), "{}", log(&out, "coordinator"));
+    let same =
+        std::fs::read(out.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap();
+    assert!(same, "the paused secured run differs from the in-process run");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(s["wall_seconds"].as_f64().unwrap() > 2.0, "the pause did not fall within the run: {}", s["wall_seconds"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A secured real-time run converges as an unsecured one does (within 0.05 over the last 10 %),
+/// and a player killed mid-run and started again (a new participant, which authenticates again)
+/// is admitted again.
+#[test]
+fn a_secured_real_time_run_converges_and_readmits_a_restarted_player() {
+    let _m = nash_tests::machine_alone();
+    let dir = temp_dir("security-realtime");
+    let sc = shortened("example1_rise", 10.0).write(&dir);
+    let out = dir.join("run");
+    let sh = nash_harness::namespace::Shell::new(&sc, &out, 0).unwrap();
+    let again = format!("{} {} &", secured("/nash/player_3"), sh.agent("3", "--mode realtime", "agent3.restarted"));
+    let during = format!("sleep 1.5; kill -KILL $P3; sleep 1; {again}");
+    let st = run(&sc, &out, &Extras { secure: true, args: "--mode realtime", during, ..Extras::default() });
+    let coordinator = log(&out, "coordinator");
+    assert!(st.status.success(), "{}\n{coordinator}", String::from_utf8_lossy(&st.stderr));
+    assert!(coordinator.contains("player 3 rejoined"), "{coordinator}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let band = s["ne_error_max_last_10pct"].as_f64().unwrap();
+    println!(
+        "secured real time: max ||x - x*|| over the last 10 % {band:.3e}; ages {}",
+        s["realtime"]["age_measurement"]
+    );
+    assert!(band < 0.05, "secured real time: ||x - x*|| reaches {band:.3e} over the last 10 %");
+    assert_eq!(s["realtime"]["players"][2]["processes"], 2, "{}", s["realtime"]["players"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
