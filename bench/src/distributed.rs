@@ -1,8 +1,10 @@
 //! `nash_bench distributed`: lockstep rounds per second of distributed runs of the five-player
 //! cases, beside a ping-pong round trip measured in the same run, with the processes' memory,
-//! CPU, context switches and UDP datagrams per round.
+//! CPU, context switches and UDP datagrams per round; with `--secure`, each case also secured
+//! (DDS Security, a keystore of its own), alternating, so that both are measured in the same
+//! minutes.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use nash_agent::scenario::Scenario;
 use nash_msgs::RoundReliability;
@@ -33,15 +35,26 @@ fn round_trips(domain: u16, pings: usize, kinds: &[RoundReliability]) -> anyhow:
     Ok(rtt)
 }
 
+/// A keystore for `scenario` (launch_scripts/keystore.sh) in `dir`.
+fn keystore(scenario: &Path, dir: &Path) -> anyhow::Result<PathBuf> {
+    let ks = dir.join("keystore");
+    let _ = std::fs::remove_dir_all(&ks);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/keystore.sh");
+    let out = std::process::Command::new("bash").arg(script).arg(&ks).arg(scenario).output()?;
+    anyhow::ensure!(out.status.success(), "keystore.sh: {}", String::from_utf8_lossy(&out.stderr));
+    Ok(ks)
+}
+
 fn print_header(horizon: f64) {
     println!(
         "distributed lockstep, 5 players, horizon {horizon} s; peak RSS of the coordinator and of the largest player"
     );
     println!("and, per round, the CPU time of all six processes, their context switches and the UDP datagrams sent (start-up included)");
     println!(
-        "{:<20} {:>11} {:>7} {:>9} {:>8} {:>9} {:>7} {:>7} {:>9} {:>10} {:>9} {:>9} {:>9}",
+        "{:<20} {:>11} {:>9} {:>7} {:>9} {:>8} {:>9} {:>7} {:>7} {:>9} {:>10} {:>9} {:>9} {:>9} {:>9}",
         "case",
         "qos",
+        "security",
         "rounds",
         "rounds/s",
         "steps/s",
@@ -52,12 +65,13 @@ fn print_header(horizon: f64) {
         "player MB",
         "CPU µs/r",
         "switch/r",
-        "UDP/r"
+        "UDP/r",
+        "joined s"
     );
 }
 
 /// The row of one run; its rounds per second and the peak RSS of its largest player [MB].
-fn row(s: &Scenario, k: RoundReliability, f: &RunFigures, rtt: f64) -> (f64, f64) {
+fn row(s: &Scenario, k: RoundReliability, secured: bool, f: &RunFigures, rtt: f64) -> (f64, f64) {
     let sum = &f.summary;
     let rps = sum["rounds_per_second"].as_f64().unwrap_or(f64::NAN);
     let sps = sum["steps_per_second"].as_f64().unwrap_or(f64::NAN);
@@ -65,9 +79,10 @@ fn row(s: &Scenario, k: RoundReliability, f: &RunFigures, rtt: f64) -> (f64, f64
     let player_mb = f.usage[1..].iter().map(|u| u.peak_rss_kb).max().unwrap_or(0) as f64 / 1024.0;
     let rounds = sum["rounds"].as_f64().unwrap_or(f64::NAN);
     println!(
-        "{:<20} {:>11} {:>7} {:>9.0} {:>8.0} {:>9.1} {:>7.1} {:>7} {:>9.1} {:>10.1} {:>9.0} {:>9.1} {:>9.1}",
+        "{:<20} {:>11} {:>9} {:>7} {:>9.0} {:>8.0} {:>9.1} {:>7.1} {:>7} {:>9.1} {:>10.1} {:>9.0} {:>9.1} {:>9.1} {:>9.2}",
         s.name,
         k.env_value(),
+        if secured { "secured" } else { "none" },
         sum["rounds"],
         rps,
         sps,
@@ -78,44 +93,70 @@ fn row(s: &Scenario, k: RoundReliability, f: &RunFigures, rtt: f64) -> (f64, f64
         player_mb,
         f.cpu() * 1e6 / rounds,
         f.switches() as f64 / rounds,
-        f.datagrams as f64 / rounds
+        f.datagrams as f64 / rounds,
+        f.joined_seconds
     );
     (rps, player_mb)
 }
 
-pub fn bench(dir: &Path, horizon: f64, domain: u16, pings: usize, qos: &str) -> anyhow::Result<()> {
+/// Medians of one kind of run over the cases.
+#[derive(Default, Clone)]
+struct Medians {
+    rates: Vec<f64>,
+    rss: Vec<f64>,
+    joined: Vec<f64>,
+}
+
+pub fn bench(dir: &Path, horizon: f64, domain: u16, pings: usize, qos: &str, secure: bool) -> anyhow::Result<()> {
     let tmp = scratch("")?;
     let kinds = kinds(qos);
     let rtt = round_trips(domain, pings, &kinds)?;
     print_header(horizon);
-    let mut rates = vec![Vec::new(); kinds.len()];
-    let mut rss_players = Vec::new();
+    let securities: &[bool] = if secure { &[false, true] } else { &[false] };
+    let mut m = vec![Medians::default(); kinds.len() * securities.len()];
     for p in scenario_files(dir)? {
         let short = nash_harness::Shortened::new(&p, horizon).map_err(anyhow::Error::msg)?;
         let s = short.scenario()?;
         let file = short.write(&tmp)?;
+        let ks = if secure { Some(keystore(&file, &tmp)?) } else { None };
         for (q, &k) in kinds.iter().enumerate() {
-            let agents: Vec<String> = (1..=s.players).map(|p| p.to_string()).collect();
-            let f = distributed_run(&file, &agents, domain, &tmp.join(&s.name), k)?;
-            let (rps, player_mb) = row(&s, k, &f, rtt[q]);
-            rates[q].push(rps);
-            rss_players.push(player_mb);
+            for (j, &secured) in securities.iter().enumerate() {
+                let agents: Vec<String> = (1..=s.players).map(|p| p.to_string()).collect();
+                let keystore = ks.as_deref().filter(|_| secured);
+                let f = distributed_run(&file, &agents, domain, &tmp.join(&s.name), k, keystore)?;
+                let (rps, player_mb) = row(&s, k, secured, &f, rtt[q]);
+                let c = &mut m[q * securities.len() + j];
+                c.rates.push(rps);
+                c.rss.push(player_mb);
+                c.joined.push(f.joined_seconds);
+            }
         }
     }
     for (q, &k) in kinds.iter().enumerate() {
-        let m = median(rates[q].clone());
-        println!(
-            "median over the cases, {}: {m:.0} rounds/s ({:.1} µs per round = {:.1} × the ping-pong RTT)",
-            k.env_value(),
-            1e6 / m,
-            1e6 / m / rtt[q]
-        );
+        for (j, &secured) in securities.iter().enumerate() {
+            let c = &m[q * securities.len() + j];
+            let r = median(c.rates.clone());
+            println!(
+                "median over the cases, {}{}: {r:.0} rounds/s ({:.1} µs per round = {:.1} × the ping-pong RTT); peak RSS of a player {:.1} MB; every player joined {:.2} s after the start",
+                k.env_value(),
+                if secured { ", secured" } else { "" },
+                1e6 / r,
+                1e6 / r / rtt[q],
+                median(c.rss.clone()),
+                median(c.joined.clone())
+            );
+        }
+        if secure {
+            let (plain, sec) = (&m[q * 2], &m[q * 2 + 1]);
+            println!(
+                "secured / unsecured, {}: rounds/s {:.2}×, peak RSS of a player {:.2}×, time to every player joined {:.2}× (medians of the same cases, same minutes)",
+                k.env_value(),
+                median(sec.rates.clone()) / median(plain.rates.clone()),
+                median(sec.rss.clone()) / median(plain.rss.clone()),
+                median(sec.joined.clone()) / median(plain.joined.clone())
+            );
+        }
     }
-    println!(
-        "peak RSS of a player: median {:.1} MB, max {:.1} MB",
-        median(rss_players.clone()),
-        rss_players.iter().copied().fold(0.0, f64::max)
-    );
     let _ = std::fs::remove_dir_all(&tmp);
     Ok(())
 }

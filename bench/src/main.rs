@@ -62,6 +62,10 @@ enum What {
         /// with each, alternating, so that they are compared in the same minutes).
         #[arg(long, default_value = "best-effort", value_parser = ["best-effort", "reliable", "both"])]
         qos: String,
+        /// Also run each case secured (DDS Security, a keystore made by launch_scripts/keystore.sh),
+        /// alternating with the unsecured run, and print the ratios.
+        #[arg(long)]
+        secure: bool,
     },
     /// Distributed rounds per second of the generated ring game for N players, one process per
     /// player and several per process; start-up, memory, CPU split, datagrams, bit-equality.
@@ -136,8 +140,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.what {
         What::InProcess { scenarios, repeats } => in_process::bench(&scenarios, repeats.max(1)),
-        What::Distributed { scenarios, horizon, domain_id, pings, qos } => {
-            distributed::bench(&scenarios, horizon, domain_id, pings, &qos)
+        What::Distributed { scenarios, horizon, domain_id, pings, qos, secure } => {
+            distributed::bench(&scenarios, horizon, domain_id, pings, &qos, secure)
         }
         What::Scale { players, per_process, round_budget, domain_id } => {
             if players.is_empty() || players.iter().any(|&n| n < 3) {

@@ -114,18 +114,34 @@ fn start(
     domain: u16,
     out: &Path,
     qos: nash_msgs::RoundReliability,
+    keystore: Option<&Path>,
 ) -> anyhow::Result<(Children, ChildStderr)> {
     let env = [("NASH_ROUND_QOS", qos.env_value()), ("RUST_LOG", "info,rustdds=error,ros2_client=error")];
+    // Secured: each process its own enclave of the keystore (Enforce), as run.sh --keystore does.
+    let security = |enclave: String| -> Vec<(&'static str, String)> {
+        let Some(ks) = keystore else { return Vec::new() };
+        vec![
+            ("ROS_SECURITY_ENABLE", "true".into()),
+            ("ROS_SECURITY_STRATEGY", "Enforce".into()),
+            ("ROS_SECURITY_KEYSTORE", ks.display().to_string()),
+            ("ROS_SECURITY_ENCLAVE_OVERRIDE", enclave),
+        ]
+    };
     let mut coord = nash_harness::coordinator(scenario, out, domain)?
         .arg("--no-plots")
         .envs(env)
+        .envs(security("/nash/coordinator".into()))
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()?;
     let mut children = Children(vec![Some(coord.id())]);
     for p in agents {
-        let a =
-            nash_harness::agent(scenario, p, domain)?.envs(env).stdout(Stdio::null()).stderr(Stdio::null()).spawn()?;
+        let a = nash_harness::agent(scenario, p, domain)?
+            .envs(env)
+            .envs(security(format!("/nash/player_{p}")))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()?;
         children.0.push(Some(a.id()));
     }
     Ok((children, coord.stderr.take().expect("piped")))
@@ -203,10 +219,11 @@ pub fn distributed_run(
     domain: u16,
     out: &Path,
     qos: nash_msgs::RoundReliability,
+    keystore: Option<&Path>,
 ) -> anyhow::Result<RunFigures> {
     let started = Instant::now();
     let udp0 = udp_out_datagrams().unwrap_or(0);
-    let (mut children, log) = start(scenario, agents, domain, out, qos)?;
+    let (mut children, log) = start(scenario, agents, domain, out, qos, keystore)?;
     let reader = watch(log, started, children.0.iter().flatten().copied().collect());
     let usage = reap_all(&mut children, scenario)?;
     let datagrams_end = udp_out_datagrams().unwrap_or(0);

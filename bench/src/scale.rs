@@ -130,7 +130,7 @@ pub fn bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) ->
             let k = k.min(n);
             let groups = player_groups(n, k);
             let out = tmp.join(format!("ring{n}_by{k}"));
-            let f = distributed_run(&file, &groups, domain, &out, nash_msgs::RoundReliability::BestEffort)?;
+            let f = distributed_run(&file, &groups, domain, &out, nash_msgs::RoundReliability::BestEffort, None)?;
             let equal = std::fs::read(out.join("trajectory.csv"))? == reference;
             all_equal &= equal;
             let rps = f.summary["rounds_per_second"].as_f64().unwrap_or(f64::NAN);
