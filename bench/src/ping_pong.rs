@@ -18,7 +18,7 @@ struct Side {
 impl Side {
     fn new(domain: u16, node: &str, speaks_as: usize, hears: usize) -> anyhow::Result<Side> {
         let context =
-            nash_ros::dds::context(domain, &nash_ros::dds::Network::Loopback, &nash_ros::security::Security::Off)
+            nash_ros::dds::context(domain, &nash_ros::dds::Network::Loopback, &mut nash_ros::security::Security::Off)
                 .map_err(anyhow::Error::msg)?;
         let names = nash_msgs::Names::new("/nash_bench").map_err(anyhow::Error::msg)?;
         let mut node = nash_ros::dds::new_node(&context, "/nash_bench", node).map_err(anyhow::Error::msg)?;

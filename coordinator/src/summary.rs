@@ -78,6 +78,9 @@ pub struct Summary {
     pub real_time_factor_achieved: Option<f64>,
     /// `--real-time-factor`: what was asked, how many steps began late, the largest lag.
     pub pacing: Option<Pacing>,
+    /// DDS Security of the coordinator's participant (distributed runs; null: not secured).
+    #[serde(default)]
+    pub security: Option<Secured>,
     /// A real-time run (`--mode realtime`): message ages, stale ticks, timer overruns, silences.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub realtime: Option<RealtimeSummary>,
@@ -177,6 +180,9 @@ impl Summary {
                 );
             }
         }
+        if let Some(sec) = &self.security {
+            s += &format!("\n  DDS Security: enclave {} ({})", sec.enclave, sec.strategy);
+        }
         if let Some(m) = &self.messages {
             s += &format!("\n  messages: {} sent, {} received, {} refused{}", m.sent, m.received, m.refused, m.kinds());
         }
@@ -223,6 +229,14 @@ impl MessageCounts {
             }
         }
     }
+}
+
+/// A secured run: the coordinator's enclave and the strategy it was secured under.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Secured {
+    pub enclave: String,
+    /// `Enforce` or `Permissive`.
+    pub strategy: String,
 }
 
 /// Pacing against the wall clock (`--real-time-factor`).
@@ -457,6 +471,7 @@ impl Recorder {
             retransmissions: None,
             real_time_factor_achieved: None,
             pacing: None,
+            security: None,
             realtime: None,
             reference: None,
             failure: None,

@@ -57,8 +57,9 @@ pub fn domain_id(cli: Option<u16>) -> Result<u16, String> {
 /// Builds the DDS participant, bound to `network` only (never ros2-client's default context, which uses every
 /// interface and domain 0), secured with the enclave `security` names, and wraps it in a ros2-client context.
 /// A secured participant that cannot be created is an error under the Enforce strategy and an
-/// unsecured participant, with a warning, under Permissive (rcl's meaning; `nash_ros::security`).
-pub fn context(domain: u16, network: &Network, security: &Security) -> Result<ros2_client::Context, String> {
+/// unsecured participant, with a warning, under Permissive (rcl's meaning; `nash_ros::security`):
+/// `security` then becomes [`Security::Unsecured`], so that it says what the participant is.
+pub fn context(domain: u16, network: &Network, security: &mut Security) -> Result<ros2_client::Context, String> {
     let builder = || {
         let b = rustdds::DomainParticipantBuilder::new(domain);
         match network {
@@ -85,7 +86,9 @@ pub fn context(domain: u16, network: &Network, security: &Security) -> Result<ro
                     if e.strategy == Strategy::Enforce {
                         return Err(err.to_string());
                     }
-                    tracing::warn!("{}", Security::fallback_warning(&err));
+                    let warning = Security::fallback_warning(&err);
+                    tracing::warn!("{warning}");
+                    *security = Security::Unsecured { warning };
                     builder().build()
                 }
             }

@@ -287,8 +287,8 @@ fn rogue(domain: u16, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
     struct Garbage {
         a: u8,
     }
-    let ctx =
-        nash_ros::dds::context(domain, &nash_ros::dds::Network::Loopback, &nash_ros::security::Security::Off).unwrap();
+    let ctx = nash_ros::dds::context(domain, &nash_ros::dds::Network::Loopback, &mut nash_ros::security::Security::Off)
+        .unwrap();
     let mut node = nash_ros::dds::new_node(&ctx, "/nash", "rogue").unwrap();
     let names = Names::new("/nash").unwrap();
     let est = nash_ros::dds::publisher::<Estimates>(
@@ -475,8 +475,8 @@ fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let s2 = stop.clone();
     let flood = std::thread::spawn(move || {
-        let ctx =
-            nash_ros::dds::context(30, &nash_ros::dds::Network::Loopback, &nash_ros::security::Security::Off).unwrap();
+        let ctx = nash_ros::dds::context(30, &nash_ros::dds::Network::Loopback, &mut nash_ros::security::Security::Off)
+            .unwrap();
         let mut node = nash_ros::dds::new_node(&ctx, "/nash", "flood").unwrap();
         let names = Names::new("/nash").unwrap();
         let pubs: Vec<_> = [1, 4]

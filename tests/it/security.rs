@@ -45,8 +45,8 @@ fn secured_samples_of_every_length_arrive() {
     let domain = 140;
     let net = nash_ros::dds::Network::Loopback;
     let names = Names::new("/nash").unwrap();
-    let tx = nash_ros::dds::context(domain, &net, &enclave("/nash/player_1")).expect("secured participant");
-    let rx = nash_ros::dds::context(domain, &net, &enclave("/nash/coordinator")).expect("secured participant");
+    let tx = nash_ros::dds::context(domain, &net, &mut enclave("/nash/player_1")).expect("secured participant");
+    let rx = nash_ros::dds::context(domain, &net, &mut enclave("/nash/coordinator")).expect("secured participant");
     let mut tn = nash_ros::dds::new_node(&tx, "/nash", "player_1").unwrap();
     let mut rn = nash_ros::dds::new_node(&rx, "/nash", "coordinator").unwrap();
     let publisher =
@@ -206,10 +206,12 @@ fn a_secured_run_is_bit_equal_opaque_and_deaf_to_the_uncertified() {
             wire.len()
         );
         assert!(wire.len() > 1000, "secure {secure}: only {} datagrams captured", wire.len());
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
         if secure {
             assert_eq!((run_id, actions), (0, 0), "a secured run's datagrams carry the run id or an action in clear");
-            let s: serde_json::Value =
-                serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+            assert_eq!(s["security"]["enclave"], "/nash/coordinator", "{}", s["security"]);
+            assert_eq!(s["security"]["strategy"], "Enforce", "{}", s["security"]);
             assert_eq!(
                 s["messages"]["refused"], 0,
                 "the uncertified impostor reached the coordinator: {}",
@@ -225,6 +227,7 @@ fn a_secured_run_is_bit_equal_opaque_and_deaf_to_the_uncertified() {
                 run_id > 100 && actions > 0,
                 "the capture of an unsecured run should show the run id and the actions"
             );
+            assert!(s["security"].is_null(), "an unsecured run's summary says {}", s["security"]);
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

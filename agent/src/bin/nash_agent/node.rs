@@ -78,8 +78,8 @@ struct Endpoints {
 
 /// Runs the hosted players until every machine has ended (or Ctrl-C): exit 0 when every one
 /// ended well, 130 when interrupted, an error naming each player that failed.
-pub async fn run<M: Machine>(cfg: Config, clocking: Clocking, make: MakeMachine<'_, M>) -> Result<ExitCode> {
-    let ctx = dds::context(cfg.domain, &cfg.network, &cfg.security).map_err(|e| anyhow!(e))?;
+pub async fn run<M: Machine>(mut cfg: Config, clocking: Clocking, make: MakeMachine<'_, M>) -> Result<ExitCode> {
+    let ctx = dds::context(cfg.domain, &cfg.network, &mut cfg.security).map_err(|e| anyhow!(e))?;
     let mut nodes = Vec::with_capacity(cfg.hosted.len());
     let mut ends = Vec::with_capacity(cfg.hosted.len());
     let mut shell = Shell::<M>::new(clocking.clock);

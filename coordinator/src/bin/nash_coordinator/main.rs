@@ -248,7 +248,8 @@ fn run_lockstep(out: &Outputs, scenario: &Scenario, nash: &NashEquilibrium, mut 
     let make = |now| lockstep::Coordinator::new(scenario, nash.x.clone(), pcfg, now);
     let (m, recording) = rt.block_on(node::run(&mut cfg, Clock::Monotonic, false, make))?;
     let run = &m.finish(Clock::Monotonic.now());
-    let summary = summarise::distributed(scenario, nash, run);
+    let mut summary = summarise::distributed(scenario, nash, run);
+    summary.security = outputs::secured(&cfg.security);
     out.write(scenario, &run.lockstep.recorder, None, &summary)?;
     if let Some((path, n)) = &recording {
         println!("  recorded {n} messages to {}", path.display());

@@ -164,7 +164,7 @@ pub async fn run<M: Machine>(
     make: impl FnOnce(Time) -> M,
 ) -> Result<(M, Recording)> {
     let players = cfg.table.integer("players") as usize;
-    let ctx = dds(dds::context(cfg.domain, &cfg.network, &cfg.security))?;
+    let ctx = dds(dds::context(cfg.domain, &cfg.network, &mut cfg.security))?;
     let mut node = dds(dds::new_node(&ctx, &cfg.args.namespace, &cfg.args.name))?;
     let params = dds(nash_ros::ParameterServices::serve(&ctx, &mut node, &cfg.args, &cfg.table, &cfg.rosout, None))?;
     // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes

@@ -103,3 +103,10 @@ pub fn exit_code(failure: Option<&str>, interrupted: bool) -> ExitCode {
         }
     }
 }
+
+/// What `summary.json` says of the participant's DDS Security (None: not secured).
+pub fn secured(security: &nash_ros::security::Security) -> Option<nash_coordinator::summary::Secured> {
+    security
+        .enclave()
+        .map(|e| nash_coordinator::summary::Secured { enclave: e.name.clone(), strategy: format!("{:?}", e.strategy) })
+}

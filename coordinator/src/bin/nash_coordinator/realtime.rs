@@ -51,7 +51,8 @@ pub fn run(
         ReferenceRun::Read(r) => Some(r),
         ReferenceRun::InProcessAfter => Some(Reference::in_process(s, nash)),
     };
-    let summary = summarise::realtime(s, nash, &run, reference.as_ref());
+    let mut summary = summarise::realtime(s, nash, &run, reference.as_ref());
+    summary.security = crate::outputs::secured(&cfg.security);
     out.write(s, &run.recorder, reference.as_ref(), &summary)?;
     if !out.quiet {
         println!("{}", run.summary.human());
