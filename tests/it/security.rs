@@ -292,6 +292,24 @@ fn enforce_permissive_and_access_control() {
     let (code, err) = lone_agent(&permissive, "--ros-args -e /nash/player_9");
     assert_eq!(code, Some(1), "alone, it finds no coordinator: {err}");
     assert!(err.contains("UNSECURED") && err.contains("no coordinator admitted"), "{err}");
+    // An invalid enclave: its certificate is not one.
+    let bad = temp_dir("security-invalid").join("ks");
+    let dir = enclave_dir(&bad, "/nash/player_2");
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in nash_ros::security::ENCLAVE_FILES {
+        std::fs::copy(enclave_dir(keystore(), "/nash/player_2").join(f), dir.join(f)).unwrap();
+    }
+    std::fs::write(
+        dir.join("cert.pem"),
+        "-----BEGIN CERTIFICATE-----\nbm90IGEgY2VydGlmaWNhdGU=\n-----END CERTIFICATE-----\n",
+    )
+    .unwrap();
+    let invalid = format!("ROS_SECURITY_ENABLE=true ROS_SECURITY_KEYSTORE=\"{}\"", bad.display());
+    let (code, err) = lone_agent(&format!("{invalid} ROS_SECURITY_STRATEGY=Enforce"), "--ros-args -e /nash/player_2");
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("the secured DDS participant could not be created") && !err.contains("joining"), "{err}");
+    let (_, err) = lone_agent(&invalid, "--ros-args -e /nash/player_2");
+    assert!(err.contains("UNSECURED") && err.contains("could not be created"), "Permissive: {err}");
     let (code, err) =
         lone_agent(&format!("{enforce} ROS_SECURITY_ENCLAVE_OVERRIDE=/nash/player_3"), "--ros-args -e /nash/player_2");
     assert_eq!(code, Some(1), "{err}");
