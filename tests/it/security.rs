@@ -42,7 +42,7 @@ fn enclave(name: &str) -> Security {
 #[test]
 fn secured_samples_of_every_length_arrive() {
     let _m = machine_shared();
-    let domain = 140;
+    let domain = 40;
     let net = nash_ros::dds::Network::Loopback;
     let names = Names::new("/nash").unwrap();
     let tx = nash_ros::dds::context(domain, &net, &mut enclave("/nash/player_1")).expect("secured participant");
