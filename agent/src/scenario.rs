@@ -451,7 +451,7 @@ impl Scenario {
                 message: format!("nested {depth} levels deep; a scenario file may nest at most {MAX_YAML_DEPTH}"),
             });
         }
-        let raw: RawScenario = serde_yaml::from_str(text)
+        let raw: RawScenario = serde_norway::from_str(text)
             .map_err(|e| ScenarioError::Syntax { file: file.to_string(), message: e.to_string() })?;
         let hash = hex(&Sha256::digest(text.as_bytes()));
         Validator { file }.scenario(raw, hash)

@@ -4,7 +4,7 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-use serde_yaml::Value;
+use serde_norway::Value;
 
 use nash_agent::scenario::Scenario;
 
@@ -137,7 +137,7 @@ pub fn run(base: &str, file: &str, params: &[Param], threads: usize) -> Result<V
     if params.len() > 2 {
         return Err(SweepError::TooMany(params.len()));
     }
-    let doc: Value = serde_yaml::from_str(base)
+    let doc: Value = serde_norway::from_str(base)
         .map_err(|e| nash_agent::ScenarioError::Syntax { file: file.into(), message: e.to_string() })?;
     let mut points: Vec<Vec<f64>> = vec![vec![]];
     for p in params {
@@ -150,7 +150,7 @@ pub fn run(base: &str, file: &str, params: &[Param], threads: usize) -> Result<V
         for (p, &v) in params.iter().zip(pt) {
             set_field(&mut d, &p.path, v).map_err(|m| SweepError::Parameter { path: p.path.clone(), message: m })?;
         }
-        let text = serde_yaml::to_string(&d).expect("a YAML value serialises");
+        let text = serde_norway::to_string(&d).expect("a YAML value serialises");
         let label = format!("{file} with {}", describe(params, pt));
         let s = Scenario::from_yaml(&text, &label)?;
         scenarios.push(s);
@@ -243,7 +243,7 @@ mod tests {
 
     #[test]
     fn set_field_paths() {
-        let mut d: Value = serde_yaml::from_str("a: {b: 1, c: [1, 2]}\n").unwrap();
+        let mut d: Value = serde_norway::from_str("a: {b: 1, c: [1, 2]}\n").unwrap();
         set_field(&mut d, "a.b", 5.0).unwrap();
         set_field(&mut d, "a.c[1]", 7.0).unwrap();
         assert_eq!(d["a"]["b"].as_f64(), Some(5.0));

@@ -231,7 +231,7 @@ impl Bag {
         };
         let qos = offered_qos(type_name);
         let mut meta = BTreeMap::new();
-        meta.insert("offered_qos_profiles".to_string(), serde_yaml::to_string(&[qos.yaml()])?);
+        meta.insert("offered_qos_profiles".to_string(), serde_norway::to_string(&[qos.yaml()])?);
         let id = self.writer.add_channel(schema, topic, "cdr", &meta)?;
         self.channel_list.push(Channel { id, topic: topic.to_string(), type_name, qos, messages: 0 });
         self.channels.insert(topic.to_string(), self.channel_list.len() - 1);
@@ -277,7 +277,7 @@ impl Bag {
             custom_data: BTreeMap::new(),
             ros_distro: "kilted",
         };
-        Ok(serde_yaml::to_string(&m)?)
+        Ok(serde_norway::to_string(&m)?)
     }
 
     pub fn finish(mut self) -> Result<PathBuf> {
@@ -335,7 +335,7 @@ mod tests {
         let idx = &summary.metadata_indexes[0];
         assert_eq!(idx.name, "rosbag2");
         let rec = mcap::read::metadata(&bytes, idx).unwrap();
-        let yaml: serde_yaml::Value = serde_yaml::from_str(&rec.metadata["serialized_metadata"]).unwrap();
+        let yaml: serde_norway::Value = serde_norway::from_str(&rec.metadata["serialized_metadata"]).unwrap();
         assert_eq!(yaml["version"].as_u64(), Some(9));
         assert_eq!(yaml["storage_identifier"].as_str(), Some("mcap"));
         assert_eq!(yaml["message_count"].as_u64(), Some(2000));
