@@ -138,6 +138,46 @@ fn unknown_field_and_bad_yaml_name_the_place() {
     assert!(matches!(Scenario::from_yaml("", "bad.yaml"), Err(ScenarioError::Syntax { .. })));
 }
 
+/// The YAML crate's messages, word for word: the field path, line and column. A change of YAML
+/// crate (docs/scenarios.md, "Loading and its limits") must keep them.
+#[test]
+fn yaml_errors_keep_their_exact_text() {
+    let cases = [
+        (
+            "  ks: 50",
+            "  kss: 50",
+            "strategy: unknown field `kss`, expected one of `observer`, `theta`, `theta_bar`, `sigma`, `k1`, `k2`, \
+             `ks`, `c`, `beta` at line 21 column 3",
+        ),
+        ("players: 5", "players: five", "players: invalid type: string \"five\", expected i64 at line 4 column 10"),
+        (
+            "r_i: [1, 1]",
+            "r_i: [1, x]",
+            "costs[0].connectivity.r_i[1]: invalid type: string \"x\", expected f64 at line 8 column 38",
+        ),
+        (
+            "{player: 3, c: 1}",
+            "{player: 3, c: 1, d: 2}",
+            "costs[1].connectivity.coupling[0]: unknown field `d`, expected `player` or `c` at line 9 column 79",
+        ),
+        (
+            "  method: rk4",
+            " method: rk4",
+            "integration.method: unknown variant `rk4 dt`, expected `euler` or `rk4` at line 25 column 10",
+        ),
+        (
+            "[[1, 2], [2, 3]",
+            "[[1, 2] [2, 3]",
+            "did not find expected ',' or ']' at line 14 column 18, while parsing a flow sequence at line 14 column 10",
+        ),
+    ];
+    for (from, to, message) in cases {
+        let y = base().replacen(from, to, 1);
+        let e = Scenario::from_yaml(&y, "bad.yaml").expect_err("a bad scenario was accepted");
+        assert_eq!(e.to_string(), format!("bad.yaml: not a valid scenario: {message}"));
+    }
+}
+
 #[test]
 fn binary_refuses_a_bad_file_with_its_name_and_no_panic() {
     let _machine = machine_shared();
