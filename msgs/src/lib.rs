@@ -320,6 +320,17 @@ pub fn ros2msg_schema(type_name: &str) -> Option<&'static str> {
     })
 }
 
+/// A message as DDS carries it and rosbag2 stores it in MCAP (`cdr` message encoding):
+/// little-endian CDR after the 4-byte encapsulation header (CDR_LE = 0x0001, options 0).
+pub fn cdr<M: Serialize>(msg: &M) -> Result<Vec<u8>, String> {
+    let body = rustdds::cdr_encoding::to_vec::<M, byteorder::LittleEndian>(msg)
+        .map_err(|e| format!("CDR serialisation: {e}"))?;
+    let mut v = Vec::with_capacity(body.len() + 4);
+    v.extend_from_slice(&[0x00, 0x01, 0x00, 0x00]);
+    v.extend_from_slice(&body);
+    Ok(v)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

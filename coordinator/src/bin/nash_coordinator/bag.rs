@@ -49,14 +49,10 @@ fn now_ns() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
 }
 
-/// Little-endian CDR with the encapsulation header (CDR_LE = 0x0001, options 0).
+/// The message's bytes as the recording stores them (`nash_msgs::cdr`: CDR with its
+/// encapsulation header, the bytes DDS carries).
 pub fn cdr<M: Serialize>(msg: &M) -> Result<Vec<u8>> {
-    let body = nash_msgs::rustdds::cdr_encoding::to_vec::<M, byteorder::LittleEndian>(msg)
-        .map_err(|e| anyhow!("CDR serialisation: {e}"))?;
-    let mut v = Vec::with_capacity(body.len() + 4);
-    v.extend_from_slice(&[0x00, 0x01, 0x00, 0x00]);
-    v.extend_from_slice(&body);
-    Ok(v)
+    nash_msgs::cdr(msg).map_err(|e| anyhow!(e))
 }
 
 /// A writer's QoS as rosbag2 records it (`offered_qos_profiles`): volatile, keep last `depth`,
