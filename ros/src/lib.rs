@@ -23,7 +23,7 @@ pub use services::ParameterServices;
 pub use timer::WallTimer;
 
 /// Our crates: what `--log-level LEVEL` and a node's logger name set the level of.
-const OUR_TARGETS: [&str; 4] = ["nash_agent", "nash_coordinator", "nash_msgs", "nash_ros"];
+const OUR_TARGETS: [&str; 5] = ["nash_agent", "nash_coordinator", "nash_foxglove", "nash_msgs", "nash_ros"];
 /// Quiet unless asked for by name (or by RUST_LOG).
 const QUIET_TARGETS: &str = "rustdds=error,ros2_client=error";
 

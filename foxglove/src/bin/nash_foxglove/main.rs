@@ -1,0 +1,277 @@
+//! `nash_foxglove`: a live view of a run in Foxglove. A node (`<ns>/foxglove_bridge`) with
+//! best-effort readers of the run's topics serves each as a channel of the Foxglove WebSocket
+//! protocol (the SDK's server, on 127.0.0.1:8765 unless asked), at most `--rate` samples a
+//! second per channel, the latest one. It learns the players from the run's status.
+//!
+//! The readers are polled (every [`POLL`] and at the rate limit's deadline), not woken per
+//! sample: between two polls DDS keeps the last few samples of each topic (the depth of its
+//! traffic), older ones are overwritten, as the rate limit would drop them anyway.
+
+use std::net::SocketAddr;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Context as _, Result};
+use clap::Parser;
+use foxglove::{ChannelBuilder, RawChannel, Schema, WebSocketServer};
+use nash_foxglove::topics::{self, Kind};
+use nash_foxglove::Limiter;
+use nash_msgs::ros2_client::{self, qos::Reliability, MessageTypeName, Name, Subscription};
+use nash_msgs::{Clock, Control, Estimates, Measurement, Names, Report, RunStatus};
+use nash_ros::dds;
+use nash_ros::Usage;
+use tracing::{info, warn};
+
+/// The node's name (in the run's namespace, `/nash` unless remapped).
+const NODE: &str = "foxglove_bridge";
+/// The longest the readers go unread [s].
+const POLL: f64 = 0.002;
+
+#[derive(Debug, Parser)]
+#[command(name = "nash_foxglove", version, about = "A live view of a run in Foxglove: the run's topics over the Foxglove WebSocket protocol, rate-limited (a ROS 2 node)", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
+struct Cli {
+    /// Where the WebSocket server listens (loopback unless asked; port 0: any free port).
+    #[arg(long, default_value = "127.0.0.1:8765")]
+    address: SocketAddr,
+    /// DDS domain id (default: ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    domain_id: Option<u16>,
+    /// At most this many samples per second on each channel, the latest [Hz].
+    #[arg(long, default_value_t = 60.0)]
+    rate: f64,
+    /// Each client's queue of messages not yet written to its socket: beyond it the oldest are
+    /// dropped (the SDK's policy), so a slow client holds at most this many.
+    #[arg(long, default_value_t = 1024)]
+    backlog: usize,
+}
+
+fn main() -> ExitCode {
+    let (args, ros) = match nash_ros::command_line("nash_foxglove") {
+        Ok(x) => x,
+        Err(code) => return code,
+    };
+    let cli = Cli::parse_from(args);
+    nash_ros::exit_code("nash_foxglove", run(cli, ros))
+}
+
+/// A sample as read, encoded only when it is sent.
+enum Sample {
+    Status(RunStatus),
+    Clock(Clock),
+    Measurement(Measurement),
+    Estimates(Estimates),
+    Control(Control),
+    Report(Report),
+}
+
+impl Sample {
+    fn cdr(&self) -> Result<Vec<u8>, String> {
+        match self {
+            Sample::Status(m) => nash_msgs::cdr(m),
+            Sample::Clock(m) => nash_msgs::cdr(m),
+            Sample::Measurement(m) => nash_msgs::cdr(m),
+            Sample::Estimates(m) => nash_msgs::cdr(m),
+            Sample::Control(m) => nash_msgs::cdr(m),
+            Sample::Report(m) => nash_msgs::cdr(m),
+        }
+    }
+}
+
+/// A best-effort reader of one topic.
+enum Reader {
+    Status(Subscription<RunStatus>),
+    Clock(Subscription<Clock>),
+    Measurement(Subscription<Measurement>),
+    Estimates(Subscription<Estimates>),
+    Control(Subscription<Control>),
+    Report(Subscription<Report>),
+}
+
+impl Reader {
+    /// The next sample (None: none now). A sample that does not decode is skipped and counted.
+    fn take(&self, malformed: &mut u64) -> Option<Sample> {
+        fn next<M: serde::de::DeserializeOwned + 'static>(s: &Subscription<M>, malformed: &mut u64) -> Option<M> {
+            loop {
+                match s.take() {
+                    Ok(Some((m, _))) => return Some(m),
+                    Ok(None) => return None,
+                    Err(_) => *malformed += 1,
+                }
+            }
+        }
+        Some(match self {
+            Reader::Status(s) => Sample::Status(next(s, malformed)?),
+            Reader::Clock(s) => Sample::Clock(next(s, malformed)?),
+            Reader::Measurement(s) => Sample::Measurement(next(s, malformed)?),
+            Reader::Estimates(s) => Sample::Estimates(next(s, malformed)?),
+            Reader::Control(s) => Sample::Control(next(s, malformed)?),
+            Reader::Report(s) => Sample::Report(next(s, malformed)?),
+        })
+    }
+}
+
+/// One watched topic: its reader and its Foxglove channel.
+struct Watched {
+    reader: Reader,
+    channel: Arc<RawChannel>,
+}
+
+/// A best-effort reader (it matches reliable and best-effort writers alike, and never holds a
+/// writer back) keeping the depth of the topic's traffic.
+fn subscription<M: 'static>(node: &mut ros2_client::Node, name: &Name, kind: Kind) -> Result<Subscription<M>> {
+    let q = nash_msgs::qos(kind.traffic()).reliability(Reliability::BestEffort);
+    let (package, ty) = kind.type_name().split_once("/msg/").expect("package/msg/Type");
+    let topic =
+        node.create_topic(name, MessageTypeName::new(package, ty), &q).map_err(|e| anyhow!("topic {name}: {e:?}"))?;
+    node.create_subscription(&topic, Some(q)).map_err(|e| anyhow!("subscription to {name}: {e:?}"))
+}
+
+struct Bridge {
+    node: ros2_client::Node,
+    args: nash_ros::NodeArgs,
+    names: Names,
+    foxglove: Arc<foxglove::Context>,
+    metadata: std::collections::BTreeMap<String, String>,
+    watched: Vec<Watched>,
+    players: usize,
+}
+
+impl Bridge {
+    fn watch(&mut self, kind: Kind, name: &Name) -> Result<()> {
+        let name = self.args.topic(name).map_err(|e| anyhow!(e))?;
+        let reader = match kind {
+            Kind::Status => Reader::Status(subscription(&mut self.node, &name, kind)?),
+            Kind::Clock => Reader::Clock(subscription(&mut self.node, &name, kind)?),
+            Kind::MeasuredAction => Reader::Measurement(subscription(&mut self.node, &name, kind)?),
+            Kind::Estimates => Reader::Estimates(subscription(&mut self.node, &name, kind)?),
+            Kind::Control => Reader::Control(subscription(&mut self.node, &name, kind)?),
+            Kind::Report => Reader::Report(subscription(&mut self.node, &name, kind)?),
+        };
+        let text = nash_msgs::ros2msg_schema(kind.type_name()).expect("every kind has a schema");
+        let channel = ChannelBuilder::new(name.to_string())
+            .message_encoding("cdr")
+            .schema(Schema::new(kind.type_name(), "ros2msg", text.as_bytes()))
+            .metadata(self.metadata.clone())
+            .context(&self.foxglove)
+            .build_raw()
+            .with_context(|| format!("the Foxglove channel of {name}"))?;
+        self.watched.push(Watched { reader, channel });
+        Ok(())
+    }
+
+    /// Watches the players up to `n` not watched yet.
+    fn grow(&mut self, n: usize) -> Result<()> {
+        while self.players < n {
+            let p = self.players + 1;
+            for (kind, name) in topics::player_topics(&self.names, p)? {
+                self.watch(kind, &name)?;
+            }
+            self.players = p;
+            info!("watching player {p}'s topics");
+        }
+        Ok(())
+    }
+}
+
+fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
+    if !(cli.rate.is_finite() && cli.rate > 0.0 && cli.rate <= 10_000.0) {
+        bail!(Usage(format!("--rate: must be a number of Hz in (0, 10000], got {}", cli.rate)));
+    }
+    if cli.backlog == 0 {
+        bail!(Usage("--backlog: must be at least 1".into()));
+    }
+    let args = ros.for_node(nash_msgs::DEFAULT_NAMESPACE, NODE);
+    let fqn = args.fqn();
+    let rosout = nash_ros::init_logging(&ros, &[nash_ros::rosout::logger_name(&fqn)]);
+    let names = Names::new(&args.namespace).map_err(|e| anyhow!(Usage(e)))?;
+    let domain = dds::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?;
+    let ctx = dds::context(domain, &dds::Network::Loopback, &mut nash_ros::security::Security::Off)
+        .map_err(anyhow::Error::msg)?;
+    let mut node = dds::new_node(&ctx, &args.namespace, &args.name).map_err(anyhow::Error::msg)?;
+    rosout.add_node(&ctx, &mut node, &fqn, None).map_err(anyhow::Error::msg)?;
+
+    let rt =
+        tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
+    let foxglove = foxglove::Context::new();
+    let server = rt
+        .block_on(
+            WebSocketServer::new()
+                .name("nash_foxglove")
+                .bind(cli.address.ip().to_string(), cli.address.port())
+                .message_backlog_size(cli.backlog)
+                .context(&foxglove)
+                .start(),
+        )
+        .with_context(|| format!("starting the WebSocket server on {}", cli.address))?;
+    let url = format!("ws://{}:{}", cli.address.ip(), server.port());
+    // On stdout, for scripts: where to connect.
+    println!("nash_foxglove: {fqn} serving {} on {url}", names.namespace);
+    info!("Foxglove: Open connection, Foxglove WebSocket, {url}; {} Hz per channel, latest sample; backlog {} messages per client", cli.rate, cli.backlog);
+
+    let mut bridge = Bridge {
+        node,
+        args,
+        names: names.clone(),
+        foxglove,
+        metadata: topics::channel_metadata(cli.rate),
+        watched: Vec::new(),
+        players: 0,
+    };
+    for (kind, name) in topics::run_topics(&names)? {
+        bridge.watch(kind, &name)?;
+    }
+    let outcome = rt.block_on(serve(&mut bridge, cli.rate));
+    let counts = outcome?;
+    info!(
+        "{} samples read, {} sent, {} replaced by a later one (rate limit), {} malformed",
+        counts.0.offered, counts.0.sent, counts.0.replaced, counts.1
+    );
+    rosout.clear();
+    drop(server.stop());
+    Ok(ExitCode::from(130))
+}
+
+/// Moves samples from the readers through the rate limit to the channels until interrupted.
+async fn serve(bridge: &mut Bridge, rate: f64) -> Result<(nash_foxglove::limiter::Counts, u64)> {
+    let start = Instant::now();
+    let now = || start.elapsed().as_secs_f64();
+    let mut limiter: Limiter<usize, Sample> = Limiter::new(rate);
+    let mut malformed = 0u64;
+    let mut encode_errors = 0u64;
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+    loop {
+        let mut players = bridge.players;
+        for (k, w) in bridge.watched.iter().enumerate() {
+            while let Some(s) = w.reader.take(&mut malformed) {
+                if let Sample::Status(st) = &s {
+                    players = players.max(topics::players_of(st));
+                }
+                limiter.offer(now(), k, s);
+            }
+        }
+        bridge.grow(players)?;
+        for (k, s) in limiter.due(now()) {
+            let channel = &bridge.watched[k].channel;
+            if !channel.has_sinks() {
+                continue;
+            }
+            match s.cdr() {
+                Ok(bytes) => channel.log(&bytes),
+                Err(e) => {
+                    encode_errors += 1;
+                    if encode_errors == 1 {
+                        warn!("{}: {e}", channel.topic());
+                    }
+                }
+            }
+        }
+        let t = now();
+        let wake = limiter.deadline().map_or(t + POLL, |d| d.min(t + POLL)).max(t);
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_secs_f64(wake - t)) => {}
+            _ = &mut ctrl_c => return Ok((limiter.counts(), malformed)),
+        }
+    }
+}
