@@ -1,0 +1,411 @@
+"""A real five-player run, watched live through `nash_foxglove` by Foxglove WebSocket clients.
+
+Starts the five `nash_agent` processes, `nash_coordinator` and `nash_foxglove` (release
+binaries) on a domain of its own, the bridge on a free port of 127.0.0.1, and three clients of
+the Foxglove WebSocket protocol (subprotocol `foxglove.sdk.v1`, the one the SDK's server
+negotiates besides `foxglove.sdk.v1.1`):
+- a reading client: it receives serverInfo and the advertised channels (each with its `ros2msg`
+  schema, `cdr` encoding and the rate-limit metadata), subscribes to player 1's
+  measured_action, /clock and the status, decodes every binary message-data frame (opcode 1:
+  u32 subscription id, u64 log time, payload) with rclpy's `deserialize_message`, and the test
+  checks that each measured action at a step on trajectory.csv's output grid (stage 0) equals
+  that row's x_1, that the status and /clock make sense, and that no channel delivers faster
+  than the limit;
+- a slow client, subscribed to every channel, which reads nothing for seconds at a time;
+- a silent client, subscribed to every channel, which never reads at all.
+The run must still complete (exit code 0 everywhere), and the bridge's resident memory
+(/proc/<pid>/status VmRSS, sampled every 0.25 s) stays bounded: both are printed.
+
+The scenario is example1_rise with its horizon shortened (NASH_TEST_HORIZON, default 2 s) and
+paced (NASH_TEST_REAL_TIME_FACTOR, default 0.2: about ten seconds of wall time). Other knobs:
+NASH_BIN_DIR, NASH_TEST_DOMAIN_ID (default 150 + pid % 50), NASH_TEST_FOXGLOVE_RATE (default
+30 Hz, below the run's message rates so the limit bites), NASH_TEST_TIMEOUT. Every process
+started here is ended in all cases. DDS stays on loopback.
+"""
+
+import os
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+
+import csv  # noqa: E402
+import json  # noqa: E402
+import re  # noqa: E402
+import shutil  # noqa: E402
+import signal  # noqa: E402
+import socket  # noqa: E402
+import struct  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+import unittest  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from rclpy.serialization import deserialize_message  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from websockets.exceptions import ConnectionClosed  # noqa: E402
+from websockets.sync.client import connect  # noqa: E402
+
+from nash_msgs.msg import Measurement, RunStatus  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+SCENARIO = REPO / "launch_scripts" / "scenarios" / "example1_rise.yaml"
+BIN_DIR = Path(os.environ.get("NASH_BIN_DIR", REPO / "target" / "release"))
+PLAYERS = 5
+DT = 0.001
+OUTPUT_EVERY = 10  # steps between rows of trajectory.csv (output_every: 0.01 s)
+HORIZON = float(os.environ.get("NASH_TEST_HORIZON", "2"))
+REAL_TIME_FACTOR = float(os.environ.get("NASH_TEST_REAL_TIME_FACTOR", "0.2"))
+RATE = float(os.environ.get("NASH_TEST_FOXGLOVE_RATE", "30"))
+RUN_TIMEOUT = float(os.environ.get("NASH_TEST_TIMEOUT", "180"))
+NS = "/nash"
+SUBPROTOCOL = "foxglove.sdk.v1"
+MEAS = f"{NS}/player_1/measured_action"
+WATCHED = {MEAS: Measurement, "/clock": Clock, f"{NS}/status": RunStatus}
+# The bridge's resident memory may not grow by more than this once the clients are connected.
+RSS_GROWTH_LIMIT_KB = 64 * 1024
+
+
+def domain_id():
+    if os.environ.get("NASH_TEST_DOMAIN_ID"):
+        return int(os.environ["NASH_TEST_DOMAIN_ID"])
+    return 150 + os.getpid() % 50
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rss_kb(pid):
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def _terminate(signum, _frame):
+    raise KeyboardInterrupt(f"terminated by signal {signum}")
+
+
+class Process:
+    """A child process in its own process group, with its output in a log file."""
+
+    def __init__(self, name, argv, env, log_dir):
+        self.name = name
+        self.log_path = Path(log_dir) / f"{name}.log"
+        self.log = open(self.log_path, "wb")
+        self.popen = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=self.log,
+                                      stderr=subprocess.STDOUT, start_new_session=True)
+
+    def stop(self, first=signal.SIGTERM):
+        """Ends the process (and its group) if it still runs: `first`, then SIGKILL."""
+        p = self.popen
+        if p.poll() is None:
+            for sig, grace in ((first, 5), (signal.SIGKILL, 5)):
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    p.wait(timeout=grace)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        if not self.log.closed:
+            self.log.close()
+
+    def tail(self, lines=15):
+        try:
+            text = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+
+class Client(threading.Thread):
+    """A Foxglove WebSocket client: the handshake, serverInfo, the advertisements, and
+    subscriptions to the channels `wanted` (a set of topics, or None: every channel) as they
+    are advertised. `mode` is "read" (decode and keep every message), "slow" (read nothing for
+    `pause` seconds, then read for a while, again and again) or "silent" (never read after
+    subscribing)."""
+
+    def __init__(self, url, wanted, mode, pause=3.0):
+        super().__init__(daemon=True)
+        # Every channel: the run's two, then four per player once the status names them.
+        self.need = len(wanted) if wanted is not None else 2 + 4 * PLAYERS
+        self.url, self.wanted, self.mode, self.pause = url, wanted, mode, pause
+        self.stop_flag = threading.Event()
+        self.subscribed = threading.Event()
+        self.server_info = None
+        self.channels = {}  # id -> advertised channel
+        self.subs = {}  # subscription id -> topic
+        self.messages = {}  # topic -> [(received, log_time, msg)]
+        self.frames = 0
+        self.error = None
+        self.subprotocol = None
+
+    def _handle(self, ws, frame):
+        if isinstance(frame, str):
+            m = json.loads(frame)
+            if m.get("op") == "serverInfo":
+                self.server_info = m
+            elif m.get("op") == "advertise":
+                new = []
+                for c in m["channels"]:
+                    self.channels[c["id"]] = c
+                    if self.wanted is None or c["topic"] in self.wanted:
+                        sid = len(self.subs) + 1
+                        self.subs[sid] = c["topic"]
+                        new.append({"id": sid, "channelId": c["id"]})
+                if new:
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                if len(self.subs) >= self.need:
+                    self.subscribed.set()
+            return
+        self.frames += 1
+        if self.mode != "read":
+            return
+        assert frame[0] == 1, f"binary opcode {frame[0]}"
+        sid, log_time = struct.unpack_from("<IQ", frame, 1)
+        topic = self.subs[sid]
+        msg = deserialize_message(bytes(frame[13:]), WATCHED[topic])
+        self.messages.setdefault(topic, []).append((time.monotonic(), log_time, msg))
+
+    def run(self):
+        try:
+            # max_queue: frames the library's reader thread buffers before it stops reading the
+            # socket (so that a client that does not call recv() pushes back on the server).
+            with connect(self.url, subprotocols=[SUBPROTOCOL], max_queue=4, open_timeout=20,
+                         max_size=None) as ws:
+                self.subprotocol = ws.subprotocol
+                while not self.stop_flag.is_set():
+                    if self.mode == "silent" and self.subscribed.is_set():
+                        self.stop_flag.wait(0.5)
+                        continue
+                    if self.mode == "slow" and self.subscribed.is_set():
+                        self.stop_flag.wait(self.pause)
+                        end = time.monotonic() + 0.3
+                        while time.monotonic() < end and not self.stop_flag.is_set():
+                            try:
+                                self._handle(ws, ws.recv(timeout=0.1))
+                            except TimeoutError:
+                                pass
+                        continue
+                    try:
+                        self._handle(ws, ws.recv(timeout=0.2))
+                    except TimeoutError:
+                        pass
+        except ConnectionClosed as e:
+            if not self.stop_flag.is_set():
+                self.error = f"connection closed: {e}"
+        except Exception as e:  # noqa: BLE001 (reported by the test)
+            self.error = f"{type(e).__name__}: {e}"
+
+
+class FoxgloveBridge(unittest.TestCase):
+    """One run for all checks: set up in setUpClass, each check its own test."""
+
+    @classmethod
+    def setUpClass(cls):
+        for exe in ("nash_agent", "nash_coordinator", "nash_foxglove"):
+            if not (BIN_DIR / exe).is_file():
+                raise AssertionError(f"{BIN_DIR / exe} does not exist: build the workspace first "
+                                     "(cargo build --release --workspace --bins)")
+        cls.domain = domain_id()
+        cls.run_id = f"pytest-fox-{os.getpid()}-{int(time.time())}"
+        cls.tmp = Path(tempfile.mkdtemp(prefix="nash_foxglove_"))
+        cls.procs = []
+        cls.clients = []
+        cls.failed = True
+        previous = signal.signal(signal.SIGTERM, _terminate)
+        try:
+            cls._run()
+            cls.failed = False
+        except BaseException:
+            print(f"\n(the run failed; logs kept in {cls.tmp})", file=sys.stderr)
+            raise
+        finally:
+            cls._cleanup()
+            signal.signal(signal.SIGTERM, previous)
+
+    @classmethod
+    def tearDownClass(cls):
+        if getattr(cls, "tmp", None) is None:
+            return
+        if cls.failed or os.environ.get("NASH_TEST_KEEP"):
+            print(f"\n(logs kept in {cls.tmp})", file=sys.stderr)
+        else:
+            shutil.rmtree(cls.tmp, ignore_errors=True)
+
+    @classmethod
+    def _scenario(cls):
+        text = SCENARIO.read_text()
+        short, n = re.subn(r"(?m)^(\s*horizon:\s*)[0-9.eE+-]+", lambda m: f"{m.group(1)}{HORIZON:g}", text)
+        assert n == 1, f"no `horizon:` line in {SCENARIO}"
+        path = cls.tmp / SCENARIO.name
+        path.write_text(short)
+        return path
+
+    @classmethod
+    def _run(cls):
+        scenario = cls._scenario()
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(cls.domain))
+        port = free_port()
+        cls.url = f"ws://127.0.0.1:{port}"
+        cls.bridge = Process("nash_foxglove", [
+            str(BIN_DIR / "nash_foxglove"), "--address", f"127.0.0.1:{port}", "--domain-id", str(cls.domain),
+            "--rate", f"{RATE:g}"], env, cls.tmp)
+        cls.procs.append(cls.bridge)
+        common = ["--scenario", str(scenario), "--domain-id", str(cls.domain), "--run-id", cls.run_id]
+        for i in range(1, PLAYERS + 1):
+            cls.procs.append(Process(f"player_{i}", [str(BIN_DIR / "nash_agent"), *common,
+                                                     "--player", str(i), "--startup-timeout", "60"],
+                                     env, cls.tmp))
+        cls.coordinator = Process("coordinator", [
+            str(BIN_DIR / "nash_coordinator"), *common, "--out", str(cls.tmp / "out"),
+            "--real-time-factor", f"{REAL_TIME_FACTOR:g}", "--no-plots", "--quiet",
+            "--startup-timeout", "60"], env, cls.tmp)
+        cls.procs.append(cls.coordinator)
+        started = time.monotonic()
+        deadline = started + RUN_TIMEOUT
+        # The server is up once the port accepts.
+        while time.monotonic() < started + 20:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                time.sleep(0.1)
+        cls.reader = Client(cls.url, set(WATCHED), "read")
+        cls.slow = Client(cls.url, None, "slow")
+        cls.silent = Client(cls.url, None, "silent")
+        cls.clients = [cls.reader, cls.slow, cls.silent]
+        for c in cls.clients:
+            c.start()
+        cls.rss = []  # (seconds since start, kB)
+        while time.monotonic() < deadline and cls.coordinator.popen.poll() is None:
+            kb = rss_kb(cls.bridge.popen.pid)
+            if kb is not None:
+                cls.rss.append((round(time.monotonic() - started, 2), kb))
+            time.sleep(0.25)
+        cls.wall = time.monotonic() - started
+        time.sleep(0.5)  # the last messages
+        for p in cls.procs:
+            if p is not cls.bridge:
+                try:
+                    p.popen.wait(timeout=max(0.1, min(15.0, deadline - time.monotonic())))
+                except subprocess.TimeoutExpired:
+                    pass
+        cls.bridge_alive = cls.bridge.popen.poll() is None
+        # The clients leave first (a server that goes away under them is not their error).
+        for c in cls.clients:
+            c.stop_flag.set()
+        for c in cls.clients:
+            c.join(timeout=5)
+        cls.bridge.stop(first=signal.SIGINT)
+        cls.returncodes = {p.name: p.popen.poll() for p in cls.procs}
+        subscribed_at = next((t for t, _ in cls.rss if t >= 3.0), None)
+        base = [kb for t, kb in cls.rss if subscribed_at is not None and t <= subscribed_at]
+        cls.rss_base = base[-1] if base else None
+        cls.rss_max = max((kb for _, kb in cls.rss), default=None)
+        counts = {t: len(v) for t, v in cls.reader.messages.items()}
+        print(f"\nrun {cls.run_id} on domain {cls.domain}: {cls.wall:.1f} s wall for {HORIZON:g} s simulated "
+              f"(real-time factor {REAL_TIME_FACTOR:g}); bridge at {cls.url}, {RATE:g} Hz per channel; "
+              f"reader got {counts}; slow client {cls.slow.frames} frames, silent {cls.silent.frames}; "
+              f"bridge VmRSS {cls.rss_base} kB at 3 s, at most {cls.rss_max} kB "
+              f"({len(cls.rss)} samples; each second: {[kb for _, kb in cls.rss[::4]]}); "
+              f"exit codes {cls.returncodes}", file=sys.stderr)
+
+    @classmethod
+    def _cleanup(cls):
+        for c in cls.clients:
+            c.stop_flag.set()
+        for p in cls.procs:
+            p.stop()
+
+    def diagnose(self):
+        return "\n".join(f"--- {p.name} (rc {p.popen.returncode}):\n{p.tail()}" for p in self.procs)
+
+    def test_run_completes_with_the_bridge_and_its_clients(self):
+        self.assertTrue(self.bridge_alive, f"the bridge ended during the run\n{self.diagnose()}")
+        want = {p.name: 0 for p in self.procs if p is not self.bridge}
+        got = {k: v for k, v in self.returncodes.items() if k != "nash_foxglove"}
+        self.assertEqual(got, want, self.diagnose())
+        # Interrupted by the test: 130, as our binaries exit on Ctrl-C.
+        self.assertEqual(self.returncodes["nash_foxglove"], 130, self.diagnose())
+        summary = json.loads((self.tmp / "out" / "summary.json").read_text())
+        self.assertEqual(summary["mode"], "distributed")
+
+    def test_handshake_server_info_and_channels(self):
+        r = self.reader
+        self.assertIsNone(r.error)
+        self.assertEqual(r.subprotocol, SUBPROTOCOL)
+        self.assertIsNotNone(r.server_info)
+        self.assertEqual(r.server_info["name"], "nash_foxglove")
+        topics = {c["topic"]: c for c in r.channels.values()}
+        want = {f"{NS}/status", "/clock"} | {f"{NS}/player_{i}/{k}" for i in range(1, PLAYERS + 1)
+                                            for k in ("measured_action", "estimates", "control", "report")}
+        self.assertEqual(set(topics), want)
+        m = topics[MEAS]
+        self.assertEqual(m["encoding"], "cdr")
+        self.assertEqual(m["schemaName"], "nash_msgs/msg/Measurement")
+        self.assertEqual(m["schemaEncoding"], "ros2msg")
+        self.assertEqual(m["schema"], (REPO / "msgs/nash_msgs/msg/Measurement.msg").read_text())
+        self.assertIn("MSG: builtin_interfaces/Time", topics["/clock"]["schema"])
+        self.assertEqual(m["metadata"], {"nash.rate_limit_hz": f"{RATE:g}", "nash.policy": "latest sample"})
+
+    def test_measured_actions_match_the_trajectory(self):
+        rows = {}
+        with open(self.tmp / "out" / "trajectory.csv") as f:
+            for row in csv.DictReader(f):
+                rows[round(float(row["t"]) / DT)] = (float(row["x1_1"]), float(row["x1_2"]))
+        msgs = [m for _, _, m in self.reader.messages.get(MEAS, [])]
+        self.assertGreater(len(msgs), 20, "too few measured actions arrived")
+        compared = 0
+        for m in msgs:
+            self.assertEqual(m.run_id, self.run_id)
+            self.assertEqual(m.player, 1)
+            if m.stage == 0 and m.step in rows:
+                self.assertEqual(tuple(m.action), rows[m.step], f"step {m.step}")
+                compared += 1
+        print(f"\n{len(msgs)} measured actions of player 1, {compared} at trajectory.csv's rows, all equal",
+              file=sys.stderr)
+        self.assertGreater(compared, 0, "no measured action at an output step")
+        steps = [m.step for m in msgs]
+        self.assertGreater(max(steps), 0.8 * HORIZON / DT, "the view did not follow the run to its end")
+
+    def test_status_and_clock(self):
+        statuses = [m for _, _, m in self.reader.messages.get(f"{NS}/status", [])]
+        self.assertTrue(statuses)
+        self.assertEqual(statuses[-1].phase, "done")
+        self.assertTrue(all(s.run_id == self.run_id for s in statuses))
+        clocks = [m.clock.sec + m.clock.nanosec * 1e-9 for _, _, m in self.reader.messages.get("/clock", [])]
+        self.assertTrue(clocks)
+        self.assertEqual(clocks, sorted(clocks))
+        self.assertLessEqual(clocks[-1], HORIZON + 1e-6)
+
+    def test_no_channel_exceeds_the_rate_limit(self):
+        period = 1.0 / RATE
+        for topic, got in self.reader.messages.items():
+            times = [log_time * 1e-9 for _, log_time, _ in got]
+            gaps = [b - a for a, b in zip(times, times[1:])]
+            # The log time is the bridge's clock when it sent: never closer than one period.
+            self.assertTrue(all(g >= period - 1e-3 for g in gaps), f"{topic}: gap {min(gaps, default=None)}")
+            if len(got) > 10:
+                span = got[-1][0] - got[0][0]
+                # As received (a little jitter on the way): at most the rate, with 10 % slack.
+                self.assertLessEqual((len(got) - 1) / span, RATE * 1.1, topic)
+        n = len(self.reader.messages.get(MEAS, []))
+        print(f"\nplayer 1's measured_action: {n} messages at most {RATE:g} Hz", file=sys.stderr)
+
+    def test_slow_and_silent_clients_keep_the_bridge_bounded(self):
+        self.assertTrue(self.slow.subscribed.is_set() and self.silent.subscribed.is_set())
+        self.assertIsNotNone(self.rss_base)
+        self.assertLess(self.rss_max - self.rss_base, RSS_GROWTH_LIMIT_KB,
+                        f"VmRSS over time: {self.rss}")
