@@ -11,7 +11,7 @@ bash launch_scripts/setup_python.sh
 # shellcheck disable=SC1091
 . .venv/bin/nash-env
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-for exe in nash_agent nash_coordinator; do
+for exe in nash_agent nash_coordinator nash_foxglove; do
   [ -x "${NASH_BIN_DIR:-target/release}/$exe" ] || {
     echo "python_tests: ${NASH_BIN_DIR:-target/release}/$exe not found; build first: cargo build --release --workspace --bins" >&2
     exit 1

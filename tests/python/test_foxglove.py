@@ -12,7 +12,11 @@ negotiates besides `foxglove.sdk.v1.1`):
   that row's x_1, that the status and /clock make sense, and that no channel delivers faster
   than the limit;
 - a slow client, subscribed to every channel, which reads nothing for seconds at a time;
-- a silent client, subscribed to every channel, which never reads at all.
+- a silent client, subscribed to every channel, which never reads at all;
+- if chromium is installed (Debian: apt-get install chromium), a browser: headless Chromium
+  opens tests/python/foxglove_count.html, whose script counts player 1's measured_action
+  frames for 4 s and POSTs the count to an HTTP server of the test's (--dump-dom would dump
+  the page at its load event, before any frame arrives).
 The run must still complete (exit code 0 everywhere), and the bridge's resident memory
 (/proc/<pid>/status VmRSS, sampled every 0.25 s) stays bounded: both are printed.
 
@@ -29,6 +33,7 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
 
 import csv  # noqa: E402
+import http.server  # noqa: E402
 import json  # noqa: E402
 import re  # noqa: E402
 import shutil  # noqa: E402
@@ -64,6 +69,10 @@ NS = "/nash"
 SUBPROTOCOL = "foxglove.sdk.v1"
 MEAS = f"{NS}/player_1/measured_action"
 WATCHED = {MEAS: Measurement, "/clock": Clock, f"{NS}/status": RunStatus}
+# A headless browser as a client too, if there is one (Debian: apt-get install chromium).
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+PAGE = Path(__file__).resolve().parent / "foxglove_count.html"
+BROWSER_SECONDS = 4.0
 # The bridge's resident memory may not grow by more than this once the clients are connected.
 RSS_GROWTH_LIMIT_KB = 64 * 1024
 
@@ -209,6 +218,31 @@ class Client(threading.Thread):
             self.error = f"{type(e).__name__}: {e}"
 
 
+class ReportServer:
+    """An HTTP server on a free port of 127.0.0.1 that keeps the body of the first POST."""
+
+    def __init__(self):
+        report = self
+        self.received = threading.Event()
+        self.body = None
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_POST(self):
+                n = int(self.headers.get("Content-Length", "0"))
+                if report.body is None:
+                    report.body = self.rfile.read(n).decode()
+                    report.received.set()
+                self.send_response(204)
+                self.end_headers()
+
+            def log_message(self, *_):
+                pass
+
+        self.server = http.server.HTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/result"
+        threading.Thread(target=self.server.serve_forever, daemon=True).start()
+
+
 class FoxgloveBridge(unittest.TestCase):
     """One run for all checks: set up in setUpClass, each check its own test."""
 
@@ -288,6 +322,19 @@ class FoxgloveBridge(unittest.TestCase):
         cls.clients = [cls.reader, cls.slow, cls.silent]
         for c in cls.clients:
             c.start()
+        cls.browser = None
+        if CHROMIUM:
+            # A browser client too: once the player channels exist (the reader subscribed).
+            cls.reader.subscribed.wait(timeout=30)
+            cls.report = ReportServer()
+            page = (PAGE.as_uri() + f"?url={cls.url}&topic={MEAS}&seconds={BROWSER_SECONDS:g}"
+                    f"&report={cls.report.url}")
+            cls.browser_log = open(cls.tmp / "chromium.log", "wb")
+            cls.browser = subprocess.Popen(
+                [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                 f"--user-data-dir={cls.tmp / 'chromium-profile'}", page],
+                stdin=subprocess.DEVNULL, stdout=cls.browser_log, stderr=cls.browser_log,
+                start_new_session=True)
         cls.rss = []  # (seconds since start, kB)
         while time.monotonic() < deadline and cls.coordinator.popen.poll() is None:
             kb = rss_kb(cls.bridge.popen.pid)
@@ -302,6 +349,14 @@ class FoxgloveBridge(unittest.TestCase):
                     p.popen.wait(timeout=max(0.1, min(15.0, deadline - time.monotonic())))
                 except subprocess.TimeoutExpired:
                     pass
+        cls.browser_result = None
+        if cls.browser is not None:
+            if cls.report.received.wait(timeout=max(0.1, deadline - time.monotonic())):
+                cls.browser_result = json.loads(cls.report.body)
+            os.killpg(cls.browser.pid, signal.SIGKILL)
+            cls.browser.wait()
+            cls.browser_log.close()
+            cls.report.server.shutdown()
         cls.bridge_alive = cls.bridge.popen.poll() is None
         # The clients leave first (a server that goes away under them is not their error).
         for c in cls.clients:
@@ -320,10 +375,15 @@ class FoxgloveBridge(unittest.TestCase):
               f"reader got {counts}; slow client {cls.slow.frames} frames, silent {cls.silent.frames}; "
               f"bridge VmRSS {cls.rss_base} kB at 3 s, at most {cls.rss_max} kB "
               f"({len(cls.rss)} samples; each second: {[kb for _, kb in cls.rss[::4]]}); "
+              f"headless Chromium: {cls.browser_result if CHROMIUM else 'not installed'}; "
               f"exit codes {cls.returncodes}", file=sys.stderr)
 
     @classmethod
     def _cleanup(cls):
+        b = getattr(cls, "browser", None)
+        if b is not None and b.poll() is None:
+            os.killpg(b.pid, signal.SIGKILL)
+            b.wait()
         for c in cls.clients:
             c.stop_flag.set()
         for p in cls.procs:
@@ -409,3 +469,14 @@ class FoxgloveBridge(unittest.TestCase):
         self.assertIsNotNone(self.rss_base)
         self.assertLess(self.rss_max - self.rss_base, RSS_GROWTH_LIMIT_KB,
                         f"VmRSS over time: {self.rss}")
+
+    @unittest.skipUnless(CHROMIUM, "no chromium (apt-get install chromium)")
+    def test_a_browser_counts_a_channel(self):
+        r = self.browser_result
+        self.assertIsInstance(r, dict, f"no result from the page: {r!r}")
+        self.assertEqual(r["subprotocol"], SUBPROTOCOL)
+        self.assertEqual(r["error"], "")
+        self.assertEqual(r["channels"], 2 + 4 * PLAYERS)
+        self.assertGreater(r["count"], BROWSER_SECONDS * RATE * 0.5, r)
+        # Log times of the messages it counted: at most the rate.
+        self.assertLessEqual((r["count"] - 1) / r["span"], RATE * 1.02, r)
