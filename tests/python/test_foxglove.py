@@ -455,8 +455,9 @@ class FoxgloveBridge(unittest.TestCase):
         for topic, got in self.reader.messages.items():
             times = [log_time * 1e-9 for _, log_time, _ in got]
             gaps = [b - a for a, b in zip(times, times[1:])]
-            # The log time is the bridge's clock when it sent: never closer than one period.
-            self.assertTrue(all(g >= period - 1e-3 for g in gaps), f"{topic}: gap {min(gaps, default=None)}")
+            # The log time is when the bridge's limiter let the message go: never closer than
+            # one period (1 µs: the nanosecond rounding).
+            self.assertTrue(all(g >= period - 1e-6 for g in gaps), f"{topic}: gap {min(gaps, default=None)}")
             if len(got) > 10:
                 span = got[-1][0] - got[0][0]
                 # As received (a little jitter on the way): at most the rate, with 10 % slack.

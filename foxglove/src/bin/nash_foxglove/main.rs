@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context as _, Result};
 use clap::Parser;
-use foxglove::{ChannelBuilder, RawChannel, Schema, WebSocketServer};
+use foxglove::{ChannelBuilder, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use nash_foxglove::topics::{self, Kind};
 use nash_foxglove::Limiter;
 use nash_msgs::ros2_client::{self, qos::Reliability, MessageTypeName, Name, Subscription};
@@ -236,6 +236,11 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
 async fn serve(bridge: &mut Bridge, rate: f64) -> Result<(nash_foxglove::limiter::Counts, u64)> {
     let start = Instant::now();
     let now = || start.elapsed().as_secs_f64();
+    // A message's log time is when the limiter let it go, on the monotonic clock from the
+    // wall-clock time of the start: two of a channel are never closer than the period, whatever
+    // the scheduler or the wall clock do between the decision and the send.
+    let epoch_ns =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
     let mut limiter: Limiter<usize, Sample> = Limiter::new(rate);
     let mut malformed = 0u64;
     let mut encode_errors = 0u64;
@@ -252,13 +257,15 @@ async fn serve(bridge: &mut Bridge, rate: f64) -> Result<(nash_foxglove::limiter
             }
         }
         bridge.grow(players)?;
-        for (k, s) in limiter.due(now()) {
+        let t = now();
+        let log_time = PartialMetadata { log_time: Some(epoch_ns + (t * 1e9) as u64) };
+        for (k, s) in limiter.due(t) {
             let channel = &bridge.watched[k].channel;
             if !channel.has_sinks() {
                 continue;
             }
             match s.cdr() {
-                Ok(bytes) => channel.log(&bytes),
+                Ok(bytes) => channel.log_with_meta(&bytes, log_time),
                 Err(e) => {
                     encode_errors += 1;
                     if encode_errors == 1 {
