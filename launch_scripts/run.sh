@@ -3,7 +3,8 @@
 # own ROS 2 node, on DDS over loopback. Builds what is missing first. Ctrl-C stops every process.
 #
 #   launch_scripts/run.sh [SCENARIO.yaml | NAME] [--out DIR] [--mode lockstep|realtime] [--rate HZ]
-#                         [--keystore KEYSTORE] [-- extra nash_coordinator options [--ros-args ...]]
+#                         [--keystore KEYSTORE] [--foxglove [ADDR:PORT]]
+#                         [-- extra nash_coordinator options [--ros-args ...]]
 #
 # `--mode realtime` runs every node on its own clock (docs/realtime.md), `--rate` sets the
 # players' timer rate there. A `--ros-args ...` block or a `--mode` among the extra options goes
@@ -15,6 +16,9 @@
 # `--keystore KEYSTORE` runs it secured (DDS Security, SROS2: docs/security.md), each node with
 # its own enclave (NS/coordinator, NS/player_<i>) and ROS_SECURITY_STRATEGY=Enforce; a KEYSTORE
 # that does not exist yet is made first for this scenario (launch_scripts/keystore.sh).
+# `--foxglove [ADDR:PORT]` also starts nash_foxglove (default 127.0.0.1:8765) for the run's live
+# view in Foxglove (docs/foxglove.md); it ends with the run. Not with --keystore (the bridge has
+# no enclave).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
@@ -22,6 +26,7 @@ scenario="$here/scenarios/example1_rise.yaml"
 out=""
 extra=()
 keystore=""
+foxglove=""
 every=()      # options for every node
 player_only=()
 while [ $# -gt 0 ]; do
@@ -30,8 +35,11 @@ while [ $# -gt 0 ]; do
     --mode) [ $# -ge 2 ] || { echo "run.sh: --mode needs lockstep or realtime" >&2; exit 2; }; every+=(--mode "$2"); shift 2 ;;
     --rate) [ $# -ge 2 ] || { echo "run.sh: --rate needs a rate in Hz" >&2; exit 2; }; player_only+=(--rate "$2"); shift 2 ;;
     --keystore) [ $# -ge 2 ] || { echo "run.sh: --keystore needs a keystore directory" >&2; exit 2; }; keystore="$2"; shift 2 ;;
+    --foxglove)
+      foxglove="127.0.0.1:8765"
+      case "${2-}" in ''|-*) shift ;; *:*) foxglove="$2"; shift 2 ;; *) shift ;; esac ;;
     --) shift; extra=("$@"); break ;;
-    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
     *) scenario="$1"; shift ;;
   esac
 done
@@ -56,10 +64,11 @@ run_id="run-$(date +%s)-$$"
 logs="$out/logs"; mkdir -p "$logs"
 
 pids=()
+fox_pid=""
 cleanup() {
-  for p in "${pids[@]}"; do kill -INT "$p" 2>/dev/null || true; done
+  for p in ${pids[@]+"${pids[@]}"} $fox_pid; do kill -INT "$p" 2>/dev/null || true; done
   sleep 0.5
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+  for p in ${pids[@]+"${pids[@]}"} $fox_pid; do kill -KILL "$p" 2>/dev/null || true; done
 }
 trap 'echo; echo "run.sh: interrupted; stopping every process"; cleanup; exit 130' INT TERM
 
@@ -101,6 +110,12 @@ if [ -n "$keystore" ]; then
   enclave() { echo "--ros-args -e ${ns%/}/$1"; }
 fi
 
+if [ -n "$foxglove" ]; then
+  [ -z "$keystore" ] || { echo "run.sh: --foxglove and --keystore: the bridge cannot join a secured run (no enclave)" >&2; exit 2; }
+  "$bin/nash_foxglove" --address "$foxglove" --domain-id "$domain" ${ros_args[@]+"${ros_args[@]}"} > "$logs/foxglove.out" 2> "$logs/foxglove.log" &
+  fox_pid=$!
+  echo "== live view: Foxglove → Open connection → ws://$foxglove (layout docs/foxglove/nash_layout.json)"
+fi
 echo "== $name: coordinator + $players players (domain $domain, run $run_id); logs in $logs"
 "$bin/nash_coordinator" --scenario "$scenario" --out "$out" --domain-id "$domain" --run-id "$run_id" --progress ${extra[@]+"${extra[@]}"} $(enclave coordinator) 2> "$logs/coordinator.log" &
 coord=$!; pids+=("$coord")
