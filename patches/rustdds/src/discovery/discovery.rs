@@ -583,7 +583,8 @@ impl Discovery {
       builtin_topic_type_names::DCPS_PARTICIPANT_STATELESS_MESSAGE,
       ParticipantStatelessMessage,
       Some(Self::create_participant_stateless_message_qos()),
-      None, // Reader QoS: as above
+      // nash patch 5: the reader keeps every message until discovery takes it (PATCHES.md).
+      Some(Self::create_participant_stateless_message_reader_qos()),
       true, // Important: STATELESS RTPS Reader & Writer (see Security spec. section 7.4.3)
       EntityId::P2P_BUILTIN_PARTICIPANT_STATELESS_READER,
       P2P_PARTICIPANT_STATELESS_MESSAGE_TOKEN,
@@ -2108,6 +2109,18 @@ impl Discovery {
     QosPolicyBuilder::new()
       .reliability(Reliability::BestEffort) // Important!
       .history(History::KeepLast { depth: 1 })
+      .build()
+  }
+
+  // nash patch 5 (PATCHES.md): the stateless messages carry no key, so KEEP_LAST 1 kept only
+  // the newest of all the handshake messages (to any participant) that arrived between two
+  // reads by discovery, and dropped the others. History is local (never on the wire): keep
+  // all; discovery takes them all at each wake-up.
+  #[cfg(feature = "security")]
+  pub const fn create_participant_stateless_message_reader_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+      .reliability(Reliability::BestEffort)
+      .history(History::KeepAll)
       .build()
   }
 
