@@ -1414,8 +1414,11 @@ impl SecureDiscovery {
     discovery_db: &Arc<RwLock<DiscoveryDB>>,
     discovery_updated_sender: &WakeSender<DiscoveryNotificationType>,
   ) {
-    let mut db = discovery_db_write(discovery_db);
-    db.update_authentication_status(participant_guid_prefix, new_status);
+    // nash patch 6 (PATCHES.md): release the DiscoveryDB lock before notifying. The
+    // notification channel is bounded and drained by the event loop, which takes the lock
+    // to read: holding the guard across a send to a full channel deadlocked both threads.
+    discovery_db_write(discovery_db)
+      .update_authentication_status(participant_guid_prefix, new_status);
 
     send_discovery_notification(
       discovery_updated_sender,
