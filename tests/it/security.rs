@@ -5,7 +5,7 @@
 //! permission for a topic is refused; the spoof of a pinned player's Control (raw datagrams with
 //! its GUID prefix, writer id and next sequence number: `tests/python/wire.py spoof`) works on an
 //! unsecured run and changes nothing in a secured one. And RustDDS patch 4: secured samples of
-//! every length arrive.
+//! every length arrive; patch 8: no secured process logs a crypto handle error.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -229,6 +229,37 @@ fn a_secured_run_is_bit_equal_opaque_and_deaf_to_the_uncertified() {
             );
             assert!(s["security"].is_null(), "an unsecured run's summary says {}", s["security"]);
         }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// RustDDS patch 8: no secured process logs an encoding failure. The event loop matched a remote
+/// endpoint before discovery had registered its crypto handle, so every message to it (data,
+/// heartbeats, acknowledgements, and any other reader of the same message) failed to encode:
+/// about 20 such errors in the coordinator's log per run; and endpoint tokens that arrived before
+/// the registration were refused with the same error. The run stays bit-equal.
+#[test]
+fn a_secured_run_logs_no_crypto_handle_errors() {
+    let _m = machine_shared();
+    let dir = temp_dir("security-handles");
+    let sc = shortened("example1_rise", 0.5).write(&dir);
+    let local = dir.join("in_process");
+    in_process_reference(&sc, &local);
+    let out = dir.join("secured");
+    let st = run(&sc, &out, &Extras { secure: true, ..Extras::default() });
+    let coordinator = log(&out, "coordinator");
+    assert!(st.status.success(), "{}\n{coordinator}", String::from_utf8_lossy(&st.stderr));
+    let same =
+        std::fs::read(out.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap();
+    assert!(same, "the secured run differs from the in-process run");
+    for tag in ["coordinator", "agent1", "agent2", "agent3", "agent4", "agent5"] {
+        let text = log(&out, tag);
+        assert!(!text.is_empty(), "no log {tag}");
+        let bad: Vec<&str> = text
+            .lines()
+            .filter(|l| l.contains("Could not find a remote EndpointCryptoHandle") || l.contains("Encoding failed"))
+            .collect();
+        assert!(bad.is_empty(), "{tag}: {} crypto handle errors, the first: {}", bad.len(), bad[0]);
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

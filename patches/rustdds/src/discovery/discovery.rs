@@ -823,13 +823,24 @@ impl Discovery {
                   local_endpoint_guid,
                   remote_endpoint_guid,
                 } => {
+                  // nash patch 8 (PATCHES.md): the event loop matches a remote endpoint once
+                  // its crypto handle exists. When this registers it, announce it again.
+                  let mut registered_now = false;
                   if let Some(security) = self.security_opt.as_mut() {
+                    let was_ready = security
+                      .remote_endpoint_crypto_ready(local_endpoint_guid, remote_endpoint_guid);
                     security.start_key_exchange_with_remote_endpoint(
                       local_endpoint_guid,
                       remote_endpoint_guid,
                       &self.dcps_participant_volatile_message_secure.writer,
                       &self.discovery_db,
                     );
+                    registered_now = !was_ready
+                      && security
+                        .remote_endpoint_crypto_ready(local_endpoint_guid, remote_endpoint_guid);
+                  }
+                  if registered_now {
+                    self.announce_remote_endpoint(remote_endpoint_guid);
                   }
                 }
               };
@@ -2144,6 +2155,27 @@ impl Discovery {
       .history(History::KeepAll)
       .durability(Durability::Volatile)
       .build()
+  }
+
+  // nash patch 8 (PATCHES.md): tell the event loop about a remote endpoint again.
+  #[cfg(feature = "security")]
+  fn announce_remote_endpoint(&self, guid: GUID) {
+    let db = discovery_db_read(&self.discovery_db);
+    let notification = if guid.entity_id.entity_kind.is_writer() {
+      db.get_topic_writer(&guid)
+        .map(|d| DiscoveryNotificationType::WriterUpdated {
+          discovered_writer_data: d.clone(),
+        })
+    } else {
+      db.get_topic_reader(&guid)
+        .map(|d| DiscoveryNotificationType::ReaderUpdated {
+          discovered_reader_data: d.clone(),
+        })
+    };
+    drop(db); // not held across the (bounded, blocking) send: see patch 6
+    if let Some(n) = notification {
+      self.send_discovery_notification(n);
+    }
   }
 
   fn send_discovery_notification(&self, dntype: DiscoveryNotificationType) {

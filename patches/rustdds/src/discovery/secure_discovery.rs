@@ -1937,6 +1937,28 @@ impl SecureDiscovery {
       .map(|dh| CryptoToken::from(dh.clone()))
       .collect();
 
+    // nash patch 8 (PATCHES.md): endpoint tokens that arrive before we have registered the
+    // remote endpoint (it discovered ours first) are kept, and set when we register it, with
+    // no error: setting them now could only fail.
+    let class_id = msg.generic.message_class_id.as_str();
+    if (class_id == GMCLASSID_SECURITY_DATAWRITER_CRYPTO_TOKENS
+      || class_id == GMCLASSID_SECURITY_DATAREADER_CRYPTO_TOKENS)
+      && !self
+        .security_plugins
+        .get_plugins()
+        .has_remote_endpoint_been_registered_already(
+          msg.generic.destination_endpoint_guid,
+          msg.generic.source_endpoint_guid,
+        )
+    {
+      debug!(
+        "Keeping crypto tokens of remote {:?} until it is registered",
+        msg.generic.source_endpoint_guid
+      );
+      self.store_received_volatile_message(msg.clone());
+      return;
+    }
+
     match msg.generic.message_class_id.as_str() {
       GMCLASSID_SECURITY_PARTICIPANT_CRYPTO_TOKENS => {
         // Got participant crypto tokens, see "7.4.4.6.1 Data for message class
@@ -2290,6 +2312,14 @@ impl SecureDiscovery {
         }
       }
     }
+  }
+
+  // nash patch 8 (PATCHES.md)
+  pub fn remote_endpoint_crypto_ready(&self, local_guid: GUID, remote_guid: GUID) -> bool {
+    self
+      .security_plugins
+      .get_plugins()
+      .remote_endpoint_crypto_ready(local_guid, remote_guid)
   }
 
   pub fn start_key_exchange_with_remote_endpoint(

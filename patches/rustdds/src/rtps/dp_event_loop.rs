@@ -957,7 +957,16 @@ impl DPEventLoop {
                    {remote_reader_guid:?}. Reason: {e}."
                 );
               });
-            true // match_to_reader
+            // nash patch 8 (PATCHES.md): match once the reader's crypto handle exists (until
+            // then nothing to it can be encoded); discovery registers it on the command above
+            // and then announces the reader again.
+            let ready = plugins_handle
+              .get_plugins()
+              .remote_endpoint_crypto_ready(local_writer_guid, remote_reader_guid);
+            if !ready {
+              debug!("Matching remote reader {remote_reader_guid:?} once its crypto handle exists");
+            }
+            ready // match_to_reader
           }
         } else {
           // No security enabled. Always match
@@ -1045,7 +1054,14 @@ impl DPEventLoop {
                  {remote_writer_guid:?}. Reason: {e}."
               );
             }
-            true // match_to_writer
+            // nash patch 8 (PATCHES.md): as for a remote reader above.
+            let ready = plugins_handle
+              .get_plugins()
+              .remote_endpoint_crypto_ready(local_reader_guid, remote_writer_guid);
+            if !ready {
+              debug!("Matching remote writer {remote_writer_guid:?} once its crypto handle exists");
+            }
+            ready // match_to_writer
           }
         } else {
           // No security enabled. Always match

@@ -303,7 +303,7 @@ impl SecurityPlugins {
     }
   }
 
-  fn has_remote_endpoint_been_registered_already(
+  pub fn has_remote_endpoint_been_registered_already(
     &self,
     local_guid: GUID,
     remote_guid: GUID,
@@ -311,6 +311,14 @@ impl SecurityPlugins {
     self
       .remote_endpoint_crypto_handle_cache
       .contains_key(&(local_guid, remote_guid))
+  }
+
+  /// nash patch 8 (PATCHES.md): can the local endpoint exchange messages with the remote one:
+  /// the remote's crypto handle is registered, or the local endpoint protects neither its
+  /// submessages nor its payloads (so encoding and decoding need no remote handle).
+  pub fn remote_endpoint_crypto_ready(&self, local_guid: GUID, remote_guid: GUID) -> bool {
+    (self.submessage_not_protected(&local_guid) && self.payload_not_protected(&local_guid))
+      || self.has_remote_endpoint_been_registered_already(local_guid, remote_guid)
   }
 }
 
