@@ -583,7 +583,8 @@ impl Discovery {
       builtin_topic_type_names::DCPS_PARTICIPANT_STATELESS_MESSAGE,
       ParticipantStatelessMessage,
       Some(Self::create_participant_stateless_message_qos()),
-      None, // Reader QoS: as above
+      // nash patch 5: the reader keeps every message until discovery takes it (PATCHES.md).
+      Some(Self::create_participant_stateless_message_reader_qos()),
       true, // Important: STATELESS RTPS Reader & Writer (see Security spec. section 7.4.3)
       EntityId::P2P_BUILTIN_PARTICIPANT_STATELESS_READER,
       P2P_PARTICIPANT_STATELESS_MESSAGE_TOKEN,
@@ -822,13 +823,24 @@ impl Discovery {
                   local_endpoint_guid,
                   remote_endpoint_guid,
                 } => {
+                  // nash patch 8 (PATCHES.md): the event loop matches a remote endpoint once
+                  // its crypto handle exists. When this registers it, announce it again.
+                  let mut registered_now = false;
                   if let Some(security) = self.security_opt.as_mut() {
+                    let was_ready = security
+                      .remote_endpoint_crypto_ready(local_endpoint_guid, remote_endpoint_guid);
                     security.start_key_exchange_with_remote_endpoint(
                       local_endpoint_guid,
                       remote_endpoint_guid,
                       &self.dcps_participant_volatile_message_secure.writer,
                       &self.discovery_db,
                     );
+                    registered_now = !was_ready
+                      && security
+                        .remote_endpoint_crypto_ready(local_endpoint_guid, remote_endpoint_guid);
+                  }
+                  if registered_now {
+                    self.announce_remote_endpoint(remote_endpoint_guid);
                   }
                 }
               };
@@ -2111,6 +2123,18 @@ impl Discovery {
       .build()
   }
 
+  // nash patch 5 (PATCHES.md): the stateless messages carry no key, so KEEP_LAST 1 kept only
+  // the newest of all the handshake messages (to any participant) that arrived between two
+  // reads by discovery, and dropped the others. History is local (never on the wire): keep
+  // all; discovery takes them all at each wake-up.
+  #[cfg(feature = "security")]
+  pub const fn create_participant_stateless_message_reader_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+      .reliability(Reliability::BestEffort)
+      .history(History::KeepAll)
+      .build()
+  }
+
   #[cfg(feature = "security")]
   pub const fn create_participant_volatile_message_secure_qos() -> QosPolicies {
     // See Table 18 – Non-default Qos policies for
@@ -2131,6 +2155,27 @@ impl Discovery {
       .history(History::KeepAll)
       .durability(Durability::Volatile)
       .build()
+  }
+
+  // nash patch 8 (PATCHES.md): tell the event loop about a remote endpoint again.
+  #[cfg(feature = "security")]
+  fn announce_remote_endpoint(&self, guid: GUID) {
+    let db = discovery_db_read(&self.discovery_db);
+    let notification = if guid.entity_id.entity_kind.is_writer() {
+      db.get_topic_writer(&guid)
+        .map(|d| DiscoveryNotificationType::WriterUpdated {
+          discovered_writer_data: d.clone(),
+        })
+    } else {
+      db.get_topic_reader(&guid)
+        .map(|d| DiscoveryNotificationType::ReaderUpdated {
+          discovered_reader_data: d.clone(),
+        })
+    };
+    drop(db); // not held across the (bounded, blocking) send: see patch 6
+    if let Some(n) = notification {
+      self.send_discovery_notification(n);
+    }
   }
 
   fn send_discovery_notification(&self, dntype: DiscoveryNotificationType) {
