@@ -166,7 +166,7 @@ mod tests {
         );
         assert_eq!(
             log_filter(None, &none("x --ros-args --log-level nash.player_1:=debug --log-level rustdds:=info --log-level nash_coordinator.protocol:=fatal"), &loggers),
-            "info,rustdds=error,ros2_client=error,nash_agent=debug,nash_coordinator=debug,nash_msgs=debug,nash_ros=debug,rustdds=info,nash_coordinator::protocol=error"
+            "info,rustdds=error,ros2_client=error,nash_agent=debug,nash_coordinator=debug,nash_foxglove=debug,nash_msgs=debug,nash_ros=debug,rustdds=info,nash_coordinator::protocol=error"
         );
     }
 }
