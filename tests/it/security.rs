@@ -140,6 +140,21 @@ fn run(scenario: &Path, out: &Path, x: &Extras) -> std::process::Output {
     nash_harness::namespace::command(&script).output().expect("unshare (util-linux) is needed")
 }
 
+/// Example 1 (RISE) shortened to T = 0.5 s in a fresh directory `tag`, and the trajectory of its
+/// in-process run, which every secured lockstep run here must equal.
+fn example1(tag: &str) -> (PathBuf, PathBuf, Vec<u8>) {
+    let dir = temp_dir(tag);
+    let sc = shortened("example1_rise", 0.5).write(&dir);
+    let local = dir.join("in_process");
+    in_process_reference(&sc, &local);
+    let reference = std::fs::read(local.join("trajectory.csv")).unwrap();
+    (dir, sc, reference)
+}
+
+fn summary(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
 fn log(out: &Path, tag: &str) -> String {
     std::fs::read_to_string(out.with_extension(format!("{tag}.log"))).unwrap_or_default()
 }
@@ -180,11 +195,7 @@ fn action_bytes(trajectory: &Path) -> Vec<Vec<u8>> {
 #[test]
 fn a_secured_run_is_bit_equal_opaque_and_deaf_to_the_uncertified() {
     let _m = machine_shared();
-    let dir = temp_dir("security-run");
-    let sc = shortened("example1_rise", 0.5).write(&dir);
-    let local = dir.join("in_process");
-    in_process_reference(&sc, &local);
-    let reference = std::fs::read(local.join("trajectory.csv")).unwrap();
+    let (dir, sc, reference) = example1("security-run");
     for secure in [false, true] {
         let out = dir.join(if secure { "secured" } else { "unsecured" });
         let st = run(&sc, &out, &Extras { secure, capture: true, impostor: secure, ..Extras::default() });
@@ -206,8 +217,7 @@ fn a_secured_run_is_bit_equal_opaque_and_deaf_to_the_uncertified() {
             wire.len()
         );
         assert!(wire.len() > 1000, "secure {secure}: only {} datagrams captured", wire.len());
-        let s: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        let s = summary(&out);
         if secure {
             assert_eq!((run_id, actions), (0, 0), "a secured run's datagrams carry the run id or an action in clear");
             assert_eq!(s["security"]["enclave"], "/nash/coordinator", "{}", s["security"]);
@@ -241,16 +251,12 @@ fn a_secured_run_is_bit_equal_opaque_and_deaf_to_the_uncertified() {
 #[test]
 fn a_secured_run_logs_no_crypto_handle_errors() {
     let _m = machine_shared();
-    let dir = temp_dir("security-handles");
-    let sc = shortened("example1_rise", 0.5).write(&dir);
-    let local = dir.join("in_process");
-    in_process_reference(&sc, &local);
+    let (dir, sc, reference) = example1("security-handles");
     let out = dir.join("secured");
     let st = run(&sc, &out, &Extras { secure: true, ..Extras::default() });
     let coordinator = log(&out, "coordinator");
     assert!(st.status.success(), "{}\n{coordinator}", String::from_utf8_lossy(&st.stderr));
-    let same =
-        std::fs::read(out.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap();
+    let same = std::fs::read(out.join("trajectory.csv")).unwrap() == reference;
     assert!(same, "the secured run differs from the in-process run");
     for tag in ["coordinator", "agent1", "agent2", "agent3", "agent4", "agent5"] {
         let text = log(&out, tag);
@@ -271,11 +277,7 @@ fn a_secured_run_logs_no_crypto_handle_errors() {
 #[test]
 fn the_spoof_of_a_pinned_player_works_unsecured_and_changes_nothing_secured() {
     let _m = machine_shared();
-    let dir = temp_dir("security-spoof");
-    let sc = shortened("example1_rise", 0.5).write(&dir);
-    let local = dir.join("in_process");
-    in_process_reference(&sc, &local);
-    let reference = std::fs::read(local.join("trajectory.csv")).unwrap();
+    let (dir, sc, reference) = example1("security-spoof");
     for secure in [false, true] {
         let out = dir.join(if secure { "secured" } else { "unsecured" });
         let st = run(&sc, &out, &Extras { secure, spoof: true, ..Extras::default() });
@@ -352,20 +354,15 @@ fn enforce_permissive_and_access_control() {
 #[test]
 fn a_paused_secured_player_keeps_the_run_bit_equal() {
     let _m = machine_shared();
-    let dir = temp_dir("security-pause");
-    let sc = shortened("example1_rise", 0.5).write(&dir);
-    let local = dir.join("in_process");
-    in_process_reference(&sc, &local);
+    let (dir, sc, reference) = example1("security-pause");
     let out = dir.join("paused");
     let during = "sleep 0.3; kill -STOP $P2; sleep 2; kill -CONT $P2".to_string();
     let st = run(&sc, &out, &Extras { secure: true, during, ..Extras::default() });
     assert!(st.status.success(), "{}\n{}", String::from_utf8_lossy(&st.stderr), log(&out, "coordinator"));
     assert!(log(&out, "coordinator").contains("all 5 players present"), "{}", log(&out, "coordinator"));
-    let same =
-        std::fs::read(out.join("trajectory.csv")).unwrap() == std::fs::read(local.join("trajectory.csv")).unwrap();
+    let same = std::fs::read(out.join("trajectory.csv")).unwrap() == reference;
     assert!(same, "the paused secured run differs from the in-process run");
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s = summary(&out);
     assert!(s["wall_seconds"].as_f64().unwrap() > 2.0, "the pause did not fall within the run: {}", s["wall_seconds"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -386,8 +383,7 @@ fn a_secured_real_time_run_converges_and_readmits_a_restarted_player() {
     let coordinator = log(&out, "coordinator");
     assert!(st.status.success(), "{}\n{coordinator}", String::from_utf8_lossy(&st.stderr));
     assert!(coordinator.contains("player 3 rejoined"), "{coordinator}");
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s = summary(&out);
     let band = s["ne_error_max_last_10pct"].as_f64().unwrap();
     println!(
         "secured real time: max ||x - x*|| over the last 10 % {band:.3e}; ages {}",
