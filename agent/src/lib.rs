@@ -6,7 +6,7 @@
 //! equilibrium ([`game`]), the stage-by-stage integrator ([`integrator`]) and the player itself
 //! ([`player`]: consensus, PI and RISE observers, control law), and the player's side of the
 //! distributed protocol as one family of state machines without I/O or clock, lockstep and real
-//! time ([`proto`]). The `nash_agent` binary wraps them in ROS 2 nodes.
+//! time ([`proto`]), and a robot as the plant ([`robot`]: its poses in, its velocity commands out). The `nash_agent` binary wraps them in ROS 2 nodes.
 
 pub mod expr;
 pub mod game;
@@ -15,6 +15,7 @@ pub mod integrator;
 pub mod player;
 pub mod program;
 pub mod proto;
+pub mod robot;
 pub mod scenario;
 
 pub use game::{Cost, Game, NashEquilibrium};

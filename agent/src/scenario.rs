@@ -21,6 +21,7 @@ use crate::graph::Graph;
 use crate::program::Program;
 
 use crate::integrator::Method;
+use crate::robot::ExternalPlant;
 
 /// What is wrong with a scenario file.
 #[derive(Debug, thiserror::Error)]
@@ -138,6 +139,24 @@ struct RawPlant {
     unmodeled: Option<Vec<String>>,
     /// d_i(t), one formula per coordinate. Absent: zero.
     disturbance: Option<Vec<String>>,
+    /// The robots are the plant (docs/robots.md): the players measure their actions from their
+    /// robots' poses and send their control inputs as velocity commands; there are no formulas.
+    external: Option<RawExternal>,
+}
+
+/// The `plant.external:` section: every field optional (docs/robots.md).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawExternal {
+    /// `pose_stamped` (geometry_msgs/PoseStamped on `~/pose`, the default) or `odometry`
+    /// (nav_msgs/Odometry on `~/odom`).
+    pose: Option<crate::robot::PoseSource>,
+    /// The position axis of each action coordinate (default [x], [x, y] or [x, y, z] for n = 1-3).
+    action: Option<Vec<crate::robot::Axis>>,
+    /// No valid pose for this long ends a player's run [s].
+    pose_timeout: Option<f64>,
+    /// A pose farther than this from the last one accepted is refused [m].
+    max_jump: Option<f64>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -321,6 +340,8 @@ pub struct PlantSpec {
     pub terms: Program,
     pub unmodeled_src: Vec<String>,
     pub disturbance_src: Vec<String>,
+    /// The robots are the plant (`plant.external`): then the formulas are zero and unused.
+    pub external: Option<ExternalPlant>,
 }
 
 /// A validated scenario.
@@ -368,6 +389,8 @@ pub struct PlayerSpec {
     pub schedule: Schedule,
     pub method: Method,
     pub dt: f64,
+    /// The player's robot, when the robots are the plant (`plant.external`).
+    pub external: Option<ExternalPlant>,
 }
 
 /// The memory a run may use for what it records and solves (docs/limits.md): a scenario that
@@ -478,6 +501,7 @@ impl Scenario {
             schedule: self.schedule.clone(),
             method: self.integration.method,
             dt: self.integration.dt,
+            external: self.plant.external.clone(),
         }
     }
 
@@ -824,7 +848,55 @@ impl Validator<'_> {
             self.plant_formulas("plant.disturbance", raw.disturbance.as_deref(), n, dim)?;
         // Variables: x (N·n), then t.
         let terms = Program::compile(&unmodeled.iter().chain(&disturbance).collect::<Vec<_>>(), Some(n * dim));
-        Ok(PlantSpec { terms, unmodeled_src, disturbance_src })
+        let external = match &raw.external {
+            None => None,
+            Some(e) => {
+                for (field, given) in
+                    [("plant.unmodeled", raw.unmodeled.is_some()), ("plant.disturbance", raw.disturbance.is_some())]
+                {
+                    if given {
+                        return Err(self.err(field, "has no meaning with plant.external: the robots are the plant, and what they do that dx/dt = u does not say is theirs"));
+                    }
+                }
+                Some(self.external(e, dim)?)
+            }
+        };
+        Ok(PlantSpec { terms, unmodeled_src, disturbance_src, external })
+    }
+
+    /// The robots as the plant (`plant.external`): one distinct position axis per coordinate of
+    /// the action (a position has three), a positive pose timeout and jump limit.
+    fn external(&self, e: &RawExternal, dim: usize) -> Result<ExternalPlant, ScenarioError> {
+        use crate::robot::{Axis, PoseSource, DEFAULT_MAX_JUMP, DEFAULT_POSE_TIMEOUT};
+        let all = [Axis::X, Axis::Y, Axis::Z];
+        let axes = match &e.action {
+            Some(a) => a.clone(),
+            None if dim <= 3 => all[..dim].to_vec(),
+            None => return Err(self.err(
+                "plant.external.action",
+                format!(
+                    "dim = {dim}: a robot's position has 3 coordinates, so a robot can carry an action of at most 3"
+                ),
+            )),
+        };
+        if axes.len() != dim {
+            return Err(self.err(
+                "plant.external.action",
+                format!("has {} axes, expected one per coordinate of the action (dim = {dim})", axes.len()),
+            ));
+        }
+        for (j, a) in axes.iter().enumerate() {
+            if axes[..j].contains(a) {
+                return Err(self.err("plant.external.action", format!("axis {a:?} is given twice")));
+            }
+        }
+        Ok(ExternalPlant {
+            source: e.pose.unwrap_or(PoseSource::PoseStamped),
+            axes,
+            pose_timeout: self
+                .positive("plant.external.pose_timeout", e.pose_timeout.unwrap_or(DEFAULT_POSE_TIMEOUT))?,
+            max_jump: self.positive("plant.external.max_jump", e.max_jump.unwrap_or(DEFAULT_MAX_JUMP))?,
+        })
     }
 
     /// One of the plant's lists (`field`): a formula over x and t per coordinate; absent, zero.

@@ -16,6 +16,7 @@ pub use rustdds;
 
 mod age;
 pub use age::AgeHistogram;
+pub mod geometry;
 
 /// Declares a message struct and the list of its fields (name, Rust type) from the same tokens,
 /// so that a test can compare the struct with its `.msg` file field by field.
@@ -201,6 +202,20 @@ impl Names {
     pub fn report(&self, player: usize) -> Result<Name, NameError> {
         Name::new(&self.player_ns(player), "report")
     }
+    /// A robot's measured pose for player i (`plant.external`, `geometry_msgs/PoseStamped`):
+    /// `~/pose` of the player's node; `--ros-args -r ~/pose:=...` points it at a robot.
+    pub fn pose(&self, player: usize) -> Result<Name, NameError> {
+        Name::new(&self.player_ns(player), "pose")
+    }
+    /// A robot's odometry for player i (`plant.external`, `nav_msgs/Odometry`): `~/odom`.
+    pub fn odom(&self, player: usize) -> Result<Name, NameError> {
+        Name::new(&self.player_ns(player), "odom")
+    }
+    /// Player i's velocity command to its robot (`plant.external`, `geometry_msgs/Twist`):
+    /// `~/cmd_vel`.
+    pub fn cmd_vel(&self, player: usize) -> Result<Name, NameError> {
+        Name::new(&self.player_ns(player), "cmd_vel")
+    }
     pub fn join(&self) -> Result<Name, NameError> {
         Name::new(&self.namespace, "join")
     }
@@ -223,6 +238,12 @@ pub enum Traffic {
     Join,
     /// /clock: every output sample.
     Clock,
+    /// A robot's pose or odometry (`plant.external`), read best effort, as ROS 2's sensor-data
+    /// profile does: it matches reliable and best-effort publishers alike.
+    RobotState,
+    /// A player's velocity command to its robot, published reliable (keep last): it matches
+    /// rclpy's default subscription (reliable) and best-effort ones.
+    RobotCommand,
 }
 
 /// The QoS of each kind of traffic: volatile, keep last `depth`; reliable except the round
@@ -234,6 +255,8 @@ pub fn qos(traffic: Traffic) -> QosProfile {
         Traffic::Join => (JOIN_DEPTH, true),
         // rclpy's time source (use_sim_time) reads /clock best effort, as simulators offer it.
         Traffic::Clock => (STATUS_DEPTH, false),
+        Traffic::RobotState => (ROUND_DEPTH, false),
+        Traffic::RobotCommand => (ROUND_DEPTH, true),
     };
     let q = QosProfile::subscription_default().durability(Durability::Volatile).history(History::KeepLast { depth });
     if reliable {

@@ -139,6 +139,7 @@ impl Sim {
                         }
                     }
                     PlayerTransmit::Report(_) => panic!("a lockstep player sent a real-time report"),
+                    PlayerTransmit::Command(_) => panic!("a lockstep player sent a robot command"),
                 }
             }
         }

@@ -122,6 +122,7 @@ impl Sim {
             rate: s.realtime.rate[i],
             staleness: s.realtime.staleness,
             report_interval: 0.25,
+            pose_topic: String::new(),
         };
         self.players[i] = Some(RealtimePlayer::new(s.player_spec(i), cfg, settings, self.net.now));
     }
@@ -156,6 +157,7 @@ impl Sim {
                     RealtimeTransmit::Control(c) => self.send(Delivery::Control(i, peer, c), true),
                     // Reports ride reliable QoS, as statuses and joins do.
                     RealtimeTransmit::Report(r) => self.send(Delivery::Report(i, peer, r), false),
+                    RealtimeTransmit::Command(_) => panic!("a player of a simulated plant sent a robot command"),
                     RealtimeTransmit::Estimates(e) => {
                         for k in self.neighbours[i].clone() {
                             self.send(Delivery::Estimates(k, i, peer, e.clone()), true);

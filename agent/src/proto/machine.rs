@@ -3,6 +3,8 @@
 
 use nash_msgs::{Estimates as EstimatesMsg, Measurement, Peer, RunStatus};
 
+use crate::robot::MeasuredPose;
+
 use super::session::Session;
 use super::{Counts, InvalidSetting, Outcome, Refusal, Time, Transmit};
 
@@ -28,6 +30,13 @@ pub trait Machine {
     /// A parameter set while the node runs (`timeout`, and in real time `realtime.rate` and
     /// `realtime.staleness`); others are not the machine's.
     fn set_parameter(&mut self, now: Time, name: &str, value: f64) -> Result<(), InvalidSetting>;
+
+    /// A pose of the player's robot (`plant.external`, real time); a lockstep player has no
+    /// robot and refuses it.
+    fn handle_pose(&mut self, now: Time, _p: &MeasuredPose) {
+        let why = "a pose, but a lockstep player has no robot".to_string();
+        self.session_mut().refuse(now, Refusal::new("pose in lockstep", why));
+    }
 
     /// One-based player number.
     fn player_number(&self) -> u32 {

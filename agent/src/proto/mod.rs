@@ -76,6 +76,9 @@ pub enum Transmit {
     Control(Control),
     /// Real time only: the player's counters, for the coordinator's summary.
     Report(Report),
+    /// Real time with `plant.external` only: the control input as the robot's velocity command
+    /// (`~/cmd_vel`).
+    Command(nash_msgs::geometry::Twist),
 }
 
 /// How a player ended.
@@ -93,6 +96,11 @@ pub enum Outcome {
         .round.map_or(String::new(), |r| format!(" (waiting for round {}.{})", r.0, r.1)),
         .suspended.map_or(String::new(), |d| format!(" (this process was itself suspended for {d:.1} s before: longer than the timeout, so the coordinator will have ended the run without it)")))]
     CoordinatorSilent { silent: Span, round: Option<Round>, suspended: Option<Time> },
+    /// The player's robot sent no valid pose for longer than the pose timeout (`plant.external`).
+    #[error("no valid pose of its robot on {topic} for {silent:.3} s{}{}: the robot is gone, or its poses are refused; the run cannot go on without it",
+        if *.refused > 0 { format!(" ({} refused meanwhile)", .refused) } else { String::new() },
+        if *.ever { "" } else { " (none ever arrived)" })]
+    PoseLost { topic: String, silent: Time, refused: u64, ever: bool },
     /// A stage of the player's equations failed (a cost that is not finite, ...).
     #[error("{at}: {message}")]
     Stage { at: StageAt, message: String },

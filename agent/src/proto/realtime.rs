@@ -7,14 +7,21 @@
 //! estimates are older than the staleness limit counts as a lost link for the tick (the paper's
 //! communication loss, a_ik = 0), and the scenario's outage windows apply on top. Every message
 //! carries the sender's stamp on the clock every node shares, so that a receiver knows its age.
+//!
+//! When the robots are the plant (`plant.external`, [`crate::robot`]) the measurement is the
+//! player's own robot's latest pose (checked first: finite, in order, no jump), a neighbour's
+//! action is the one its estimates carry, and each tick also sends the control input to the
+//! robot as a velocity command. A robot whose valid poses stop for the pose timeout ends the
+//! player's run, naming its topic.
 
 use nash_msgs::{phase, Control, Estimates as EstimatesMsg, Measurement, Peer, Report, RunStatus};
 use tracing::{info, warn};
 
 use super::session::{EstimatesRefusal, Session};
-use super::{Config, InvalidSetting, Machine, Outcome, StageAt, Time, Transmit, SUSPENSION};
+use super::{Config, InvalidSetting, Machine, Outcome, Refusal, StageAt, Time, Transmit, SUSPENSION};
 use crate::integrator::{Method, Stepper};
 use crate::player::{ControlInput, Estimates, Player as Equations};
+use crate::robot::{Accepted, ExternalPlant, MeasuredPose, PoseRefusal};
 use crate::scenario::{PlayerSpec, SelfEstimate};
 
 /// What a real-time player needs besides its [`Config`]. Times in seconds.
@@ -28,6 +35,21 @@ pub struct Settings {
     pub staleness: Time,
     /// How often to send the coordinator a [`Report`].
     pub report_interval: Time,
+    /// The topic the robot's pose arrives on (`plant.external`), for the messages.
+    pub pose_topic: String,
+}
+
+/// The player's robot (`plant.external`): how it maps, its latest pose accepted, and when.
+#[derive(Debug, Clone)]
+struct Robot {
+    plant: ExternalPlant,
+    pose: Option<Accepted>,
+    /// Our clock when the last pose was accepted (or the run admitted us).
+    heard: Time,
+    /// Poses refused since the last one accepted.
+    refused_since: u64,
+    /// Our clock at the run's t = 0 (from the status that admitted us).
+    run_start: Time,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -66,6 +88,7 @@ pub struct Player {
     /// Each neighbour's latest estimates (indexed like the session's neighbours).
     latest: Vec<Option<EstimatesMsg>>,
     clock: Option<Clock>,
+    robot: Option<Robot>,
     next_tick: Time,
     next_report: Time,
     /// Scratch: the neighbour messages of a stage, and the control input.
@@ -76,6 +99,13 @@ pub struct Player {
 impl Player {
     pub fn new(spec: PlayerSpec, cfg: Config, settings: Settings, now: Time) -> Player {
         let session = Session::new(&spec, cfg, false, now);
+        let robot = spec.external.clone().map(|plant| Robot {
+            plant,
+            pose: None,
+            heard: now,
+            refused_since: 0,
+            run_start: now,
+        });
         Player {
             method: spec.method,
             dt: spec.dt,
@@ -88,6 +118,7 @@ impl Player {
             phase: Phase::Joining,
             measurement: None,
             clock: None,
+            robot,
             next_tick: now,
             next_report: now,
             received: Vec::new(),
@@ -176,6 +207,7 @@ impl Player {
     fn stage_inputs(&mut self, t: f64, x_i: &[f64], fresh: &[bool]) {
         let (n, i) = (self.session.dim, self.session.index);
         let m = self.measurement.as_ref().expect("ticks integrate only with a measurement");
+        let external = self.robot.is_some();
         self.received.clear();
         let mut own: Option<Vec<f64>> = None;
         for (slot, &k) in self.session.neighbours.iter().enumerate() {
@@ -183,14 +215,10 @@ impl Player {
                 continue;
             }
             if fresh[slot] {
-                let y_k = &self.latest[slot].as_ref().expect("fresh").estimates;
-                self.received.push(Estimates::assemble(
-                    k,
-                    n,
-                    self.self_estimate,
-                    y_k,
-                    &m.neighbour_actions[slot * n..(slot + 1) * n],
-                ));
+                let e = self.latest[slot].as_ref().expect("fresh");
+                // A robot's neighbour: the action its estimates carry (its own robot's pose).
+                let x_k = if external { &e.action[..] } else { &m.neighbour_actions[slot * n..(slot + 1) * n] };
+                self.received.push(Estimates::assemble(k, n, self.self_estimate, &e.estimates, x_k));
             } else {
                 let y = own.get_or_insert_with(|| self.player.estimates(x_i).estimates);
                 self.received.push(Estimates {
@@ -264,6 +292,17 @@ impl Player {
             self.session.counts.overruns += 1;
         }
         self.next_tick = if due + self.period > now { due + self.period } else { now + self.period };
+        if let Some(r) = &self.robot {
+            if now - r.heard > r.plant.pose_timeout {
+                let o = Outcome::PoseLost {
+                    topic: self.settings.pose_topic.clone(),
+                    silent: now - r.heard,
+                    refused: r.refused_since,
+                    ever: r.pose.is_some(),
+                };
+                return self.end(now, o);
+            }
+        }
         let Some(m) = &self.measurement else { return };
         let x_i = m.action.clone();
         let age = (now - m.stamp).max(0.0);
@@ -298,6 +337,9 @@ impl Player {
         let y = self.player.estimates(&x_i).estimates;
         let run_id = self.session.run_id.clone().unwrap_or_default();
         let me = self.session.me;
+        if let Some(r) = &self.robot {
+            self.session.out.push_back(Transmit::Command(r.plant.twist(&self.control.u)));
+        }
         self.session.out.push_back(Transmit::Estimates(EstimatesMsg {
             run_id: run_id.clone(),
             player: me,
@@ -318,6 +360,12 @@ impl Player {
             stamp: now,
         }));
     }
+}
+
+/// A robot's pose accepted, as the measurement a tick integrates with: the plant time of its
+/// stamp on the run's clock, no neighbour actions (those come with the neighbours' estimates).
+fn robot_measurement(p: &Accepted, run_start: Time) -> Measurement {
+    Measurement { t: p.stamp - run_start, action: p.action.clone(), stamp: p.stamp, ..Measurement::default() }
 }
 
 impl Machine for Player {
@@ -385,6 +433,13 @@ impl Machine for Player {
                     self.session.me, st.t, self.settings.rate
                 );
                 self.phase = Phase::Running;
+                if let Some(r) = &mut self.robot {
+                    (r.heard, r.run_start) = (now, now - st.t);
+                    self.measurement = None;
+                    if let Some(p) = r.pose.clone() {
+                        self.measurement = Some(robot_measurement(&p, r.run_start));
+                    }
+                }
                 self.next_tick = now;
                 self.next_report = now + self.settings.report_interval;
             }
@@ -401,6 +456,10 @@ impl Machine for Player {
         if self.phase == Phase::Ended {
             return;
         }
+        if self.robot.is_some() {
+            let why = format!("a measurement from {from}: this player's robot is its plant (plant.external)");
+            return self.session.refuse(now, Refusal::new("measurement in a run of robots", why));
+        }
         if let Err(r) = self.session.check_measurement(from, &m, 1) {
             return self.session.refuse(now, r);
         }
@@ -408,6 +467,42 @@ impl Machine for Player {
         self.session.last_heard = now;
         if self.measurement.as_ref().is_none_or(|h| m.stamp > h.stamp) {
             self.measurement = Some(m);
+        }
+    }
+
+    /// A pose of the player's robot: checked ([`ExternalPlant::accept`]), then the latest is the
+    /// measurement. Refused poses are counted and logged by kind; they do not renew the pose
+    /// timeout.
+    fn handle_pose(&mut self, now: Time, p: &MeasuredPose) {
+        if self.phase == Phase::Ended {
+            return;
+        }
+        let Some(r) = &mut self.robot else {
+            let why = "a pose, but this run's plant is simulated (no plant.external)".to_string();
+            return self.session.refuse(now, Refusal::new("pose without plant.external", why));
+        };
+        match r.plant.accept(now, p, r.pose.as_ref()) {
+            Ok(a) => {
+                r.heard = now;
+                r.refused_since = 0;
+                if self.phase == Phase::Running {
+                    self.measurement = Some(robot_measurement(&a, r.run_start));
+                }
+                r.pose = Some(a);
+                self.session.counts.received += 1;
+            }
+            Err(e) => {
+                r.refused_since += 1;
+                let kind = match e {
+                    PoseRefusal::NotFinite(_) => "pose not finite",
+                    PoseRefusal::Jump { .. } => "pose jump",
+                    PoseRefusal::Future { .. } => "pose from the future",
+                    PoseRefusal::OutOfOrder => "pose out of order",
+                };
+                let why =
+                    format!("player {}: {e} on {}: refused, not integrated", self.session.me, self.settings.pose_topic);
+                self.session.refuse(now, Refusal::new(kind, why));
+            }
         }
     }
 
@@ -432,7 +527,12 @@ impl Machine for Player {
     }
 
     fn up_note(&self) -> String {
-        format!(" (real time, {} Hz)", self.settings.rate)
+        match &self.robot {
+            None => format!(" (real time, {} Hz)", self.settings.rate),
+            Some(_) => {
+                format!(" (real time, {} Hz; its robot's pose on {})", self.settings.rate, self.settings.pose_topic)
+            }
+        }
     }
 
     fn done_note(&self) -> String {
@@ -466,7 +566,7 @@ mod tests {
             startup_timeout: 1e6,
             join_interval: 0.2,
         };
-        let settings = Settings { me: ME, rate, staleness: 0.05, report_interval: report };
+        let settings = Settings { me: ME, rate, staleness: 0.05, report_interval: report, pose_topic: String::new() };
         let mut p = Player::new(s.player_spec(0), cfg, settings, 0.0);
         let mut participants = vec![Peer([2; 12]).to_string(); s.players];
         participants[0] = ME.to_string();

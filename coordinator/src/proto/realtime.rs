@@ -6,13 +6,18 @@
 //! /clock. It waits for nobody: a player silent longer than the hold time gets u = 0, and is
 //! named in the log and the summary; one that comes back (the same process, or a new one started
 //! with the same command, which joins again) is admitted again and the run goes on.
+//!
+//! When the robots are the plant (`plant.external`) nothing is integrated and no measurement is
+//! sent: each player measures its own robot. The plant's state is then what the players'
+//! estimates say they measured ([`Robots`]), recorded on the same grid of dt; and a player
+//! silent longer than the hold time fails the run, naming it: a robot cannot be held.
 
 use std::collections::{BTreeMap, VecDeque};
 
 use nash_agent::integrator::Method;
 use nash_agent::integrator::Stepper;
 use nash_agent::scenario::Scenario;
-use nash_msgs::{phase, AgeHistogram, Clock, Control, Join, Measurement, Peer, Report, RunStatus};
+use nash_msgs::{phase, AgeHistogram, Clock, Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
 use tracing::{info, warn};
 
 use super::{
@@ -21,6 +26,7 @@ use super::{
 };
 use crate::record::{distance, grid_time, Recorder};
 use crate::sim::plant::Plant;
+use crate::sim::robots::Robots;
 use crate::sim::rounds::diverged_state;
 use crate::summary::{AgeStats, MessageCounts, PlayerStats, RealtimeSummary, Silence, Suspension};
 
@@ -61,6 +67,40 @@ struct Slot {
     estimates: Vec<f64>,
 }
 
+/// What the players act on: eq15 simulated here, or robots measured by the players.
+#[derive(Debug, Clone)]
+enum Physics {
+    Simulated(Box<Plant>),
+    Robots(Robots),
+}
+
+impl Physics {
+    fn state(&self) -> &[f64] {
+        match self {
+            Physics::Simulated(p) => p.state(),
+            Physics::Robots(r) => r.state(),
+        }
+    }
+
+    fn extended_state(&mut self, t: f64, out: &mut [f64]) {
+        match self {
+            Physics::Simulated(p) => p.extended_state(t, out),
+            Physics::Robots(r) => r.extended_state(out),
+        }
+    }
+
+    /// One integrator stage (robots move by themselves).
+    fn advance(&mut self, t: f64, u: &[f64]) {
+        if let Physics::Simulated(p) = self {
+            p.advance(t, u);
+        }
+    }
+
+    fn robots(&self) -> bool {
+        matches!(self, Physics::Robots(_))
+    }
+}
+
 /// How a real-time run ended.
 pub struct Run {
     pub recorder: Recorder,
@@ -86,7 +126,7 @@ pub struct Coordinator {
     staleness: f64,
     hold: f64,
     neighbours: Vec<Vec<u32>>,
-    plant: Plant,
+    plant: Physics,
     pub recorder: Recorder,
     roster: Roster,
     phase: Phase,
@@ -153,7 +193,10 @@ impl Coordinator {
             staleness: s.realtime.staleness,
             hold: cfg.hold.unwrap_or(s.realtime.hold),
             neighbours: (0..np).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| (k + 1) as u32).collect()).collect(),
-            plant: Plant::new(s),
+            plant: match s.plant.external {
+                None => Physics::Simulated(Box::new(Plant::new(s))),
+                Some(_) => Physics::Robots(Robots::new(s)),
+            },
             recorder: Recorder::new(s, x_star),
             roster: Roster::new(&cfg.common.run_id, &s.hash, np),
             phase: Phase::Waiting,
@@ -294,6 +337,15 @@ impl Coordinator {
         let t = self.t_and_error().0;
         for i in 0..self.players {
             let s = &mut self.slots[i];
+            if s.presence == Presence::Live && now >= s.last_heard + self.hold && self.plant.robots() {
+                let m = format!(
+                    "player {} (`{}`) silent for {:.3} s at t = {t:.3} s: its robot's pose may have stopped, or the player ended (see its log); a robot cannot be held, so the run fails",
+                    i + 1,
+                    self.roster.node_names[i],
+                    now - s.last_heard
+                );
+                return self.end(now, Some(m));
+            }
             if s.presence == Presence::Live && now >= s.last_heard + self.hold {
                 s.presence = Presence::Silent;
                 s.u.iter_mut().for_each(|u| *u = 0.0);
@@ -324,6 +376,9 @@ impl Coordinator {
     }
 
     fn push_measurements(&mut self, now: Time) {
+        if self.plant.robots() {
+            return; // each player measures its own robot
+        }
         let (t, n) = (self.t_and_error().0, self.dim);
         let x = self.plant.state();
         for i in 0..self.players {
@@ -704,6 +759,36 @@ impl Machine for Coordinator {
     }
 
     /// A message on player `topic_player`'s (zero-based) report topic: its latest counters.
+    /// Robots only: the nodes read the players' estimates, whose action is what each measured.
+    fn watching_estimates(&self) -> bool {
+        self.plant.robots()
+    }
+
+    /// A message on player `topic_player`'s (zero-based) estimates topic: with robots as the
+    /// plant, its action is that player's robot as measured at its stamp.
+    fn handle_estimates(&mut self, now: Time, topic_player: usize, from: Peer, e: Estimates) {
+        self.notice(now);
+        if self.phase != Phase::Running || !self.plant.robots() {
+            return;
+        }
+        if e.run_id != self.cfg.common.run_id || e.player as usize != topic_player + 1 {
+            return self.counts.refuse("estimates of another run or player");
+        }
+        if self.roster.pins[topic_player] != Some(from) {
+            return self.counts.refuse("estimates from an unpinned participant");
+        }
+        if e.action.len() != self.dim || e.action.iter().any(|v| !v.is_finite()) || !e.stamp.is_finite() {
+            return self.counts.refuse("estimates with a bad measured action");
+        }
+        if !self.advance_to(now) {
+            return;
+        }
+        let u = self.slots[topic_player].u.clone();
+        if let Physics::Robots(r) = &mut self.plant {
+            r.observe(topic_player, &e.action, e.stamp, &u);
+        }
+    }
+
     fn handle_report(&mut self, now: Time, topic_player: usize, from: Peer, r: Report) {
         self.notice(now);
         if r.run_id != self.cfg.common.run_id

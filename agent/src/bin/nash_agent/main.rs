@@ -149,6 +149,7 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
                 rate: h.table.double("realtime.rate"),
                 staleness: h.table.double("realtime.staleness"),
                 report_interval: REPORT_INTERVAL,
+                pose_topic: h.pose_topic.clone().unwrap_or_default(),
             };
             proto::realtime::Player::new(spec, machine_config(h, &hash), settings, now)
         }))?,
@@ -198,6 +199,12 @@ fn check_options(cli: &Cli, scenario: &Scenario) -> Result<()> {
         if !(v > 0.0 && v <= 3.2e7) {
             bail!("{name}: must be a positive number of seconds, at most 3.2e7 (a year), got {v}");
         }
+    }
+    if scenario.plant.external.is_some() && cli.mode != Mode::Realtime {
+        bail!(Usage(format!(
+            "{}: the robots are the plant (plant.external): run with --mode realtime (a robot does not wait for a lockstep round)",
+            cli.scenario.display()
+        )));
     }
     if let Some(r) = cli.rate {
         let rates = nash_agent::scenario::RATES;
@@ -256,5 +263,21 @@ fn host(
         bail!(Usage(format!("node {fqn}: {e}")));
     }
     let (timeout, startup_timeout, run_id) = params::waits(&table);
-    Ok(node::Hosted { spec, args, names, table, timeout, startup_timeout, run_id })
+    // The robot's topics (`~/pose` or `~/odom`, `~/cmd_vel`) under their remapped names.
+    let robot = match &spec.external {
+        None => None,
+        Some(e) => {
+            let topic = |n: Result<nash_msgs::ros2_client::Name, _>| -> Result<String> {
+                let n = n.map_err(|e| anyhow::anyhow!("topic name: {e:?}"))?;
+                args.topic(&n).map(|t| t.to_string()).map_err(anyhow::Error::msg)
+            };
+            let pose = match e.source {
+                nash_agent::robot::PoseSource::PoseStamped => topic(names.pose(p))?,
+                nash_agent::robot::PoseSource::Odometry => topic(names.odom(p))?,
+            };
+            Some(node::RobotTopics { source: e.source, pose, cmd_vel: topic(names.cmd_vel(p))? })
+        }
+    };
+    let pose_topic = robot.as_ref().map(|r| r.pose.clone());
+    Ok(node::Hosted { spec, args, names, table, timeout, startup_timeout, run_id, robot, pose_topic })
 }

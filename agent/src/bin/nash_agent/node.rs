@@ -15,7 +15,9 @@ use futures::stream::{select_all, StreamExt};
 use tracing::{error, info, warn};
 
 use nash_agent::proto::{Machine, Outcome, Transmit};
+use nash_agent::robot::{MeasuredPose, PoseSource};
 use nash_agent::scenario::PlayerSpec;
+use nash_msgs::geometry::{Odometry, PoseStamped, Twist};
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Control, Estimates, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
 use nash_ros::dds::{self, Network};
@@ -34,6 +36,37 @@ pub struct Hosted {
     pub timeout: Duration,
     pub startup_timeout: Duration,
     pub run_id: Option<String>,
+    /// The robot's topics, when the robots are the plant (`plant.external`).
+    pub robot: Option<RobotTopics>,
+    pub pose_topic: Option<String>,
+}
+
+/// A player's robot topics (after remapping): its pose in, its velocity command out.
+#[derive(Debug, Clone)]
+pub struct RobotTopics {
+    pub source: PoseSource,
+    pub pose: String,
+    pub cmd_vel: String,
+}
+
+/// The reader of a robot's pose, of the message the scenario names.
+enum PoseReader {
+    Stamped(ros2_client::Subscription<PoseStamped>),
+    Odometry(ros2_client::Subscription<Odometry>),
+}
+
+impl PoseReader {
+    /// Its samples, as poses (an undecodable one as its error).
+    fn stream(&self) -> futures::stream::BoxStream<'_, Result<MeasuredPose, String>> {
+        match self {
+            PoseReader::Stamped(s) => {
+                s.async_stream().map(|r| r.map(|(m, _)| MeasuredPose::from(&m)).map_err(|e| format!("{e:?}"))).boxed()
+            }
+            PoseReader::Odometry(s) => {
+                s.async_stream().map(|r| r.map(|(m, _)| MeasuredPose::from(&m)).map_err(|e| format!("{e:?}"))).boxed()
+            }
+        }
+    }
 }
 
 /// What the shell needs: the hosted players and the process's DDS settings.
@@ -65,7 +98,7 @@ fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
 
 /// One hosted player's endpoints.
 struct Endpoints {
-    topics: [String; 4],
+    topics: [String; 5],
     pub_est: ros2_client::Publisher<Estimates>,
     pub_ctl: ros2_client::Publisher<Control>,
     pub_join: ros2_client::Publisher<Join>,
@@ -74,6 +107,9 @@ struct Endpoints {
     /// (zero-based neighbour, its estimates).
     sub_neigh: Vec<(usize, ros2_client::Subscription<Estimates>)>,
     params: ParameterServices,
+    /// The robot's pose reader and velocity command writer (`plant.external`).
+    sub_pose: Option<PoseReader>,
+    pub_cmd: Option<ros2_client::Publisher<Twist>>,
 }
 
 /// Runs the hosted players until every machine has ended (or Ctrl-C): exit 0 when every one
@@ -151,8 +187,24 @@ fn endpoints(
     }
     let params =
         ParameterServices::serve(ctx, node, a, &h.table, rosout, Some(i as u32 + 1)).map_err(|e| anyhow!(e))?;
-    let topics = [est, ctl, join, report].map(|t| t.to_string());
-    Ok(Endpoints { topics, pub_est, pub_ctl, pub_join, pub_report, sub_meas, sub_neigh, params })
+    let (mut sub_pose, mut pub_cmd, mut cmd_topic) = (None, None, String::new());
+    if let Some(r) = &h.robot {
+        let parse = |t: &str| Name::parse(t).map_err(|e| anyhow!("topic {t}: {e:?}"));
+        let (pose, cmd) = (parse(&r.pose)?, parse(&r.cmd_vel)?);
+        let state = Traffic::RobotState;
+        sub_pose = Some(match r.source {
+            PoseSource::PoseStamped => PoseReader::Stamped(
+                dds::subscription(node, &pose, PoseStamped::type_name(), state).map_err(|e| anyhow!(e))?,
+            ),
+            PoseSource::Odometry => PoseReader::Odometry(
+                dds::subscription(node, &pose, Odometry::type_name(), state).map_err(|e| anyhow!(e))?,
+            ),
+        });
+        pub_cmd = Some(dds::publisher(node, &cmd, Twist::type_name(), Traffic::RobotCommand).map_err(|e| anyhow!(e))?);
+        cmd_topic = r.cmd_vel.clone();
+    }
+    let topics = [est.to_string(), ctl.to_string(), join.to_string(), report.to_string(), cmd_topic];
+    Ok(Endpoints { topics, pub_est, pub_ctl, pub_join, pub_report, sub_meas, sub_neigh, params, sub_pose, pub_cmd })
 }
 
 /// The hosted players' machines and parameters, and what the shell needs to move their messages.
@@ -200,6 +252,9 @@ impl<M: Machine> Shell<M> {
         let mut neigh_stream = select_all(ends.iter().enumerate().flat_map(|(h, e)| {
             e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())
         }));
+        let mut pose_stream = select_all(
+            ends.iter().enumerate().filter_map(|(h, e)| e.sub_pose.as_ref().map(|p| p.stream().map(move |r| (h, r)))),
+        );
         let mut param_stream =
             select_all(ends.iter().enumerate().map(|(h, e)| e.params.requests().map(move |r| (h, r)).boxed()));
         let ctrl_c = tokio::signal::ctrl_c();
@@ -216,6 +271,7 @@ impl<M: Machine> Shell<M> {
             tokio::select! {
                 biased;
                 Some((h, r)) = meas_stream.next() => self.on_measurement(ends, h, r),
+                Some((h, r)) = pose_stream.next() => self.on_pose(ends, h, r),
                 Some((h, k, r)) = neigh_stream.next(), if waiting => self.on_estimates(h, k, r),
                 Some(r) = status_stream.next() => self.on_status(r),
                 Some((h, req)) = param_stream.next() => self.on_parameters(ends, h, req),
@@ -247,6 +303,10 @@ impl<M: Machine> Shell<M> {
                         Transmit::Report(x) => match &e.pub_report {
                             Some(p) => (3, p.publish(x).map_err(|e| e.to_string())),
                             None => (3, Err("a report without a report publisher".to_string())),
+                        },
+                        Transmit::Command(x) => match &e.pub_cmd {
+                            Some(p) => (4, p.publish(x).map_err(|e| e.to_string())),
+                            None => (4, Err("a velocity command without a robot".to_string())),
                         },
                     };
                     if let Some(w) = self.pub_errors.check(&e.topics[topic], r) {
@@ -292,6 +352,21 @@ impl<M: Machine> Shell<M> {
                 self.machines[h].handle_measurement(now, Peer::of(&info), msg);
             }
             Err(e) => self.machines[h].handle_malformed("measured_action", &format!("{e:?}")),
+        }
+    }
+
+    /// A pose of hosted player `h`'s robot (or why it could not be decoded).
+    fn on_pose(&mut self, ends: &[Endpoints], h: usize, r: Result<MeasuredPose, String>) {
+        let now = self.clock.now();
+        match r {
+            Ok(p) => self.machines[h].handle_pose(now, &p),
+            Err(e) => {
+                let topic = match &ends[h].sub_pose {
+                    Some(PoseReader::Stamped(_)) => "its robot's pose",
+                    _ => "its robot's odometry",
+                };
+                self.machines[h].handle_malformed(topic, &e)
+            }
         }
     }
 

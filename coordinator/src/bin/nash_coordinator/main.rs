@@ -108,6 +108,12 @@ fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
     let rosout = nash_ros::init_logging(ros, &[nash_ros::rosout::logger_name(&node_args.fqn())]);
     let scenario = Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
     let nash = solve(cli, &scenario)?;
+    if scenario.plant.external.is_some() && (cli.in_process || cli.mode != Mode::Realtime) {
+        anyhow::bail!(
+            "{}: the robots are the plant (plant.external): run with --mode realtime, distributed (robots do not wait for lockstep rounds, and this process has no plant of theirs to simulate)",
+            cli.scenario.display()
+        );
+    }
     if (cli.reference.is_some() || cli.no_reference) && (cli.mode != Mode::Realtime || cli.in_process) {
         anyhow::bail!("--reference and --no-reference are for --mode realtime (a lockstep run is its own reference)");
     }
