@@ -44,7 +44,7 @@ impl Axis {
 
 /// How a player's robot maps to its action, and what it accepts of it (validated by the
 /// scenario loader: one distinct axis per coordinate of the action, positive limits).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ExternalPlant {
     pub source: PoseSource,
     /// Action coordinate j is the robot's position along `axes[j]`; u_j is its commanded linear
@@ -52,13 +52,17 @@ pub struct ExternalPlant {
     pub axes: Vec<Axis>,
     /// No valid pose for this long ends the player's run [s].
     pub pose_timeout: f64,
-    /// A pose farther than this from the last one accepted is refused [m].
+    /// A pose farther from the last one accepted than `max_jump + max_speed · Δt` (Δt between
+    /// their stamps) is refused [m].
     pub max_jump: f64,
+    /// The fastest a robot moves [m/s].
+    pub max_speed: f64,
 }
 
 /// The documented defaults (docs/robots.md).
 pub const DEFAULT_POSE_TIMEOUT: f64 = 0.5;
-pub const DEFAULT_MAX_JUMP: f64 = 1.0;
+pub const DEFAULT_MAX_JUMP: f64 = 0.5;
+pub const DEFAULT_MAX_SPEED: f64 = 20.0;
 
 /// A pose as measured: the position and the stamp of its header (None when unset, 0 s).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -90,8 +94,8 @@ fn stamp(h: &nash_msgs::geometry::Header) -> Option<f64> {
 pub enum PoseRefusal {
     #[error("a pose that is not a finite number (position {0:?})")]
     NotFinite([f64; 3]),
-    #[error("a pose {distance:.3} m from the last one accepted (more than max_jump = {max} m)")]
-    Jump { distance: f64, max: f64 },
+    #[error("a pose {distance:.3} m from the last one accepted {dt:.3} s before (more than max_jump + max_speed · {dt:.3} s = {max:.3} m)")]
+    Jump { distance: f64, dt: f64, max: f64 },
     #[error("a pose stamped {ahead:.3} s in the future (the robot's clock is not this host's)")]
     Future { ahead: f64 },
     #[error("a pose stamped before the last one accepted")]
@@ -141,8 +145,10 @@ impl ExternalPlant {
                 return Err(PoseRefusal::OutOfOrder);
             }
             let distance = action.iter().zip(&l.action).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
-            if distance > self.max_jump {
-                return Err(PoseRefusal::Jump { distance, max: self.max_jump });
+            let dt = stamp - l.stamp;
+            let max = self.max_jump + self.max_speed * dt;
+            if distance > max {
+                return Err(PoseRefusal::Jump { distance, dt, max });
             }
         }
         Ok(Accepted { action, stamp })
@@ -161,6 +167,7 @@ mod tests {
             axes: vec![Axis::X, Axis::Y],
             pose_timeout: 0.5,
             max_jump: 1.0,
+            max_speed: 10.0,
         }
     }
 
@@ -220,10 +227,13 @@ mod tests {
         };
         assert!(matches!(check(f64::NAN, 1.0, 10.05), Err(PoseRefusal::NotFinite(_))));
         assert!(matches!(check(1.0, f64::INFINITY, 10.05), Err(PoseRefusal::NotFinite(_))));
-        // A jump of kilometres, and one just over the limit.
+        // A jump of kilometres, and one just over the limit (1 m + 10 m/s · 0.05 s).
         assert!(matches!(check(2000.0, 1.0, 10.05), Err(PoseRefusal::Jump { .. })));
-        let Err(PoseRefusal::Jump { distance, .. }) = check(1.6, 1.9, 10.05) else { panic!() };
-        assert!((distance - 1.0817).abs() < 1e-3);
+        let Err(PoseRefusal::Jump { distance, max, .. }) = check(2.0, 2.2, 10.05) else { panic!() };
+        assert!((distance - 1.5620).abs() < 1e-3 && (max - 1.5).abs() < 1e-9, "{distance} {max}");
+        assert!(check(2.0, 2.0, 10.05).is_ok(), "1.414 m in 0.05 s is within 1.5 m");
+        // The same distance 0.5 s later is within 1 m + 10 m/s · 0.5 s.
+        assert!(check(2.0, 2.2, 10.55).is_ok());
         assert_eq!(check(1.0, 1.0, 9.0), Err(PoseRefusal::OutOfOrder));
         assert!(matches!(check(1.0, 1.0, 20.0), Err(PoseRefusal::Future { .. })));
         // Within the limits.
@@ -233,6 +243,6 @@ mod tests {
         let e3 = e.accept(10.1, &MeasuredPose { position: [1.0, 1.0, 500.0], stamp: Some(10.05) }, Some(&first));
         assert!(e3.is_ok());
         let msg = check(2000.0, 1.0, 10.05).unwrap_err().to_string();
-        assert!(msg.contains("max_jump = 1 m"), "{msg}");
+        assert!(msg.contains("max_jump + max_speed"), "{msg}");
     }
 }

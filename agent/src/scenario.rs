@@ -155,8 +155,10 @@ struct RawExternal {
     action: Option<Vec<crate::robot::Axis>>,
     /// No valid pose for this long ends a player's run [s].
     pose_timeout: Option<f64>,
-    /// A pose farther than this from the last one accepted is refused [m].
+    /// A pose farther than `max_jump + max_speed · Δt` from the last one accepted is refused [m].
     max_jump: Option<f64>,
+    /// The fastest the robots move [m/s].
+    max_speed: Option<f64>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -867,17 +869,19 @@ impl Validator<'_> {
     /// The robots as the plant (`plant.external`): one distinct position axis per coordinate of
     /// the action (a position has three), a positive pose timeout and jump limit.
     fn external(&self, e: &RawExternal, dim: usize) -> Result<ExternalPlant, ScenarioError> {
-        use crate::robot::{Axis, PoseSource, DEFAULT_MAX_JUMP, DEFAULT_POSE_TIMEOUT};
+        use crate::robot::{Axis, PoseSource, DEFAULT_MAX_JUMP, DEFAULT_MAX_SPEED, DEFAULT_POSE_TIMEOUT};
         let all = [Axis::X, Axis::Y, Axis::Z];
         let axes = match &e.action {
             Some(a) => a.clone(),
             None if dim <= 3 => all[..dim].to_vec(),
-            None => return Err(self.err(
-                "plant.external.action",
-                format!(
+            None => {
+                return Err(self.err(
+                    "plant.external.action",
+                    format!(
                     "dim = {dim}: a robot's position has 3 coordinates, so a robot can carry an action of at most 3"
                 ),
-            )),
+                ))
+            }
         };
         if axes.len() != dim {
             return Err(self.err(
@@ -896,6 +900,7 @@ impl Validator<'_> {
             pose_timeout: self
                 .positive("plant.external.pose_timeout", e.pose_timeout.unwrap_or(DEFAULT_POSE_TIMEOUT))?,
             max_jump: self.positive("plant.external.max_jump", e.max_jump.unwrap_or(DEFAULT_MAX_JUMP))?,
+            max_speed: self.positive("plant.external.max_speed", e.max_speed.unwrap_or(DEFAULT_MAX_SPEED))?,
         })
     }
 

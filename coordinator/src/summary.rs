@@ -81,6 +81,10 @@ pub struct Summary {
     /// DDS Security of the coordinator's participant (distributed runs; null: not secured).
     #[serde(default)]
     pub security: Option<Secured>,
+    /// The robots, when they are the plant (`plant.external`): how each player's action maps
+    /// to its robot; the state is what the players measured (`sim/robots.rs`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robots: Option<nash_agent::robot::ExternalPlant>,
     /// A real-time run (`--mode realtime`): message ages, stale ticks, timer overruns, silences.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub realtime: Option<RealtimeSummary>,
@@ -182,6 +186,12 @@ impl Summary {
         }
         if let Some(sec) = &self.security {
             s += &format!("\n  DDS Security: enclave {} ({})", sec.enclave, sec.strategy);
+        }
+        if let Some(r) = &self.robots {
+            s += &format!(
+                "\n  robots: the plant; x_i is robot i's position along {:?} ({:?}); z = dx/dt - u is estimated from the poses, and the reference is this game on ideal robots (dx/dt = u)",
+                r.axes, r.source
+            );
         }
         if let Some(m) = &self.messages {
             s += &format!("\n  messages: {} sent, {} received, {} refused{}", m.sent, m.received, m.refused, m.kinds());
@@ -472,6 +482,7 @@ impl Recorder {
             real_time_factor_achieved: None,
             pacing: None,
             security: None,
+            robots: None,
             realtime: None,
             reference: None,
             failure: None,

@@ -6,6 +6,9 @@
 //! - Example 1 (RISE) converges in real time to the tolerance below, with and without faults;
 //! - a player killed mid-run is named (log, summary, failure at the end);
 //! - a player restarted as a new process rejoins and the run ends within tolerance.
+//! - with robots as the plant (`plant.external`, [`SimRobots`]: first-order velocity lag,
+//!   saturation, poses at 200 Hz over the same network) Example 1 converges; a robot whose poses
+//!   stop is named and fails the run; NaN and far-away poses are refused, never integrated.
 //!
 //! The tolerances are measured, not chosen: in lockstep Example 1 RISE is at ||x - x*|| ≈
 //! 2.5e-4 by t = 3 s and stays below 3e-4 (in-process run, T = 20 s). In real time each input
@@ -19,11 +22,13 @@
 
 use nash_agent::proto::realtime::{Player as RealtimePlayer, Settings};
 use nash_agent::proto::{Config, Machine, Outcome as RealtimeOutcome, Transmit as RealtimeTransmit};
+use nash_agent::robot::MeasuredPose;
 use nash_agent::scenario::Scenario;
 use nash_agent::Game;
 use nash_coordinator::output::realtime_plot::{write_error_curves, Curve};
 use nash_coordinator::proto::realtime::{self, Run as RealtimeRun};
 use nash_coordinator::proto::{Machine as _, Transmit as PlantTransmit};
+use nash_msgs::geometry::Twist;
 use nash_msgs::{Control, Estimates, Join, Measurement, Peer, Report, RunStatus};
 use nash_tests::{scenario_text, with_field};
 
@@ -51,6 +56,81 @@ enum Delivery {
     Measurement(usize, Peer, Measurement),
     /// Estimates of player `.1` (sent by participant `.2`) to player `.0`.
     Estimates(usize, usize, Peer, Estimates),
+    /// Robots only: player `.0`'s estimates to the coordinator, its robot's pose to it, and its
+    /// velocity command to its robot.
+    EstimatesToCoordinator(usize, Peer, Estimates),
+    Pose(usize, MeasuredPose),
+    Command(usize, Twist),
+}
+
+/// Robots for `plant.external` in virtual time: each a point whose velocity follows its command,
+/// saturated, with time constant `tau` (dv/dt = (sat(u) - v) / tau, dx/dt = v), integrated at
+/// 1 kHz; a pose of each every `pose_period`, sent as round traffic.
+struct SimRobots {
+    x: Vec<[f64; 2]>,
+    v: Vec<[f64; 2]>,
+    u: Vec<[f64; 2]>,
+    tau: f64,
+    speed_limit: f64,
+    pose_period: f64,
+    next_pose: f64,
+    t: f64,
+    /// Robot `.0`'s poses stop at plant time `.1`.
+    stop: Option<(usize, f64)>,
+    /// (plant time, robot, position): a bad pose sent once instead of the true one.
+    bad: Vec<(f64, usize, [f64; 3])>,
+}
+
+impl SimRobots {
+    fn new(x0: &[f64], now: f64) -> SimRobots {
+        let n = x0.len() / 2;
+        SimRobots {
+            x: (0..n).map(|i| [x0[2 * i], x0[2 * i + 1]]).collect(),
+            v: vec![[0.0; 2]; n],
+            u: vec![[0.0; 2]; n],
+            tau: 0.005,
+            speed_limit: 10.0,
+            pose_period: 0.005,
+            next_pose: now,
+            t: now,
+            stop: None,
+            bad: Vec::new(),
+        }
+    }
+
+    /// Moves the robots up to `now`; returns the poses due (robot, pose).
+    fn advance(&mut self, now: f64, plant_t: f64) -> Vec<(usize, MeasuredPose)> {
+        const DT: f64 = 1e-3;
+        while self.t + DT <= now {
+            for i in 0..self.x.len() {
+                for k in 0..2 {
+                    let u = self.u[i][k].clamp(-self.speed_limit, self.speed_limit);
+                    self.v[i][k] += DT * (u - self.v[i][k]) / self.tau;
+                    self.x[i][k] += DT * self.v[i][k];
+                }
+            }
+            self.t += DT;
+        }
+        let mut out = Vec::new();
+        if now >= self.next_pose {
+            self.next_pose += self.pose_period;
+            for i in 0..self.x.len() {
+                if self.stop.is_some_and(|(r, at)| r == i && plant_t >= at) {
+                    continue;
+                }
+                let mut position = [self.x[i][0], self.x[i][1], 0.0];
+                if let Some(k) = self.bad.iter().position(|&(at, r, _)| r == i && plant_t >= at) {
+                    position = self.bad.remove(k).2;
+                }
+                out.push((i, MeasuredPose { position, stamp: Some(now) }));
+            }
+        }
+        out
+    }
+
+    fn next_at(&self) -> f64 {
+        self.next_pose.min(self.t + 1e-3)
+    }
 }
 
 const COORDINATOR: Peer = Peer([0xc0; 12]);
@@ -74,6 +154,7 @@ struct Sim {
     incarnation: Vec<u8>,
     neighbours: Vec<Vec<usize>>,
     ended: Vec<Option<RealtimeOutcome>>,
+    robots: Option<SimRobots>,
     /// The run's scenario, seed, faults and actions, for [`dump`].
     label: String,
 }
@@ -98,6 +179,7 @@ impl Sim {
             incarnation: vec![0; s.players],
             neighbours: (0..s.players).map(|i| s.graph.neighbours(i).iter().map(|&(k, _)| k).collect()).collect(),
             ended: vec![None; s.players],
+            robots: s.plant.external.as_ref().map(|_| SimRobots::new(&s.initial_action, now)),
             label: format!("{}_{}_{}_{seed}_{faults:?}", s.name, s.realtime.rate[0], s.integration.horizon),
             scenario: s,
         };
@@ -122,7 +204,7 @@ impl Sim {
             rate: s.realtime.rate[i],
             staleness: s.realtime.staleness,
             report_interval: 0.25,
-            pose_topic: String::new(),
+            pose_topic: format!("/robot_{}/pose", i + 1),
         };
         self.players[i] = Some(RealtimePlayer::new(s.player_spec(i), cfg, settings, self.net.now));
     }
@@ -157,10 +239,16 @@ impl Sim {
                     RealtimeTransmit::Control(c) => self.send(Delivery::Control(i, peer, c), true),
                     // Reports ride reliable QoS, as statuses and joins do.
                     RealtimeTransmit::Report(r) => self.send(Delivery::Report(i, peer, r), false),
-                    RealtimeTransmit::Command(_) => panic!("a player of a simulated plant sent a robot command"),
+                    RealtimeTransmit::Command(c) => {
+                        assert!(self.robots.is_some(), "a player of a simulated plant sent a robot command");
+                        self.send(Delivery::Command(i, c), true)
+                    }
                     RealtimeTransmit::Estimates(e) => {
                         for k in self.neighbours[i].clone() {
                             self.send(Delivery::Estimates(k, i, peer, e.clone()), true);
+                        }
+                        if self.plant.watching_estimates() {
+                            self.send(Delivery::EstimatesToCoordinator(i, peer, e), true);
                         }
                     }
                 }
@@ -189,6 +277,17 @@ impl Sim {
                     p.handle_estimates(now, Some(from), from_player, e)
                 }
             }
+            Delivery::EstimatesToCoordinator(i, from, e) => self.plant.handle_estimates(now, i, from, e),
+            Delivery::Pose(i, pose) => {
+                if let Some(p) = self.players[i].as_mut() {
+                    p.handle_pose(now, &pose)
+                }
+            }
+            Delivery::Command(i, c) => {
+                if let Some(r) = self.robots.as_mut() {
+                    r.u[i] = [c.linear.x, c.linear.y];
+                }
+            }
         }
     }
 
@@ -204,7 +303,16 @@ impl Sim {
             {
                 break;
             }
+            if let Some(r) = self.robots.as_mut() {
+                let t = if self.plant.is_running() { self.plant.t_and_error().0 } else { 0.0 };
+                for (i, pose) in r.advance(self.net.now, t) {
+                    self.net.send(Delivery::Pose(i, pose), true);
+                }
+            }
             let mut next = self.net.next_at().unwrap_or(f64::INFINITY);
+            if let Some(r) = &self.robots {
+                next = next.min(r.next_at());
+            }
             next = next.min(self.plant.poll_timeout().unwrap_or(f64::INFINITY));
             for p in self.players.iter().flatten() {
                 next = next.min(p.poll_timeout().unwrap_or(f64::INFINITY));
@@ -497,4 +605,65 @@ fn the_realtime_section_is_validated() {
     }
     let e = Scenario::from_yaml(&(base + "realtime:\n  rates: 5\n"), "bad.yaml").err().unwrap().to_string();
     assert!(e.contains("rates"), "an unknown field is named: {e}");
+}
+
+/// Example 1 (RISE) on simulated robots (`plant.external`) for `horizon` s at `rate` Hz.
+fn robots_scenario(observer: &str, horizon: f64) -> Scenario {
+    let text = with_field(&scenario_text(&format!("example1_{observer}_mujoco")), "horizon", &horizon.to_string());
+    Scenario::from_yaml(&text, "robots").unwrap()
+}
+
+#[test]
+fn example1_converges_on_simulated_robots() {
+    // Measured (seed 1, clean loopback, 12 s), the worst over the last second: RISE 1.6e-2 (its
+    // sgn term chatters on held poses), PI 3.2e-14 (no disturbance is left once the robots
+    // stand: their lag and saturation only act while they move). Tolerances about 3 times that,
+    // or 1e-3; the start is 19.7 away.
+    for (observer, tolerance) in [("rise", 0.05), ("pi", 1e-3)] {
+        let (run, ended) = Sim::new(robots_scenario(observer, 12.0), 1, LOOPBACK).run(vec![]);
+        let band = max_last(&run, 1.0);
+        println!(
+            "robots, {observer}: max over the last second {band:.3e}, ||x(0) - x*|| {:.1}",
+            run.recorder.ne_errors[0]
+        );
+        assert!(run.failure.is_none(), "{observer}: {:?}", run.failure);
+        assert!(band < tolerance, "{observer}: the robots end {band:.3e} from x* (tolerance {tolerance})");
+        assert!(ended.iter().all(|o| matches!(o, Some(RealtimeOutcome::Done { .. }))), "{ended:?}");
+        // No measurement was sent: each player measured its own robot.
+        assert_eq!(run.summary.measurements_sent, 0);
+        assert!(run.summary.age_measurement.count > 1000, "the players saw their poses");
+    }
+}
+
+#[test]
+fn a_robot_whose_poses_stop_is_named_and_fails_the_run() {
+    let mut sim = Sim::new(robots_scenario("rise", 4.0), 2, LOOPBACK);
+    sim.robots.as_mut().unwrap().stop = Some((2, 1.0));
+    let (run, ended) = sim.run(vec![]);
+    let f = run.failure.expect("a run whose robot stopped must fail");
+    assert!(f.contains("player 3") && f.contains("silent"), "{f}");
+    match &ended[2] {
+        Some(RealtimeOutcome::PoseLost { topic, ever: true, .. }) => assert_eq!(topic, "/robot_3/pose"),
+        o => panic!("player 3 ended with {o:?}"),
+    }
+    assert!(ended[2].as_ref().unwrap().to_string().contains("no valid pose of its robot on /robot_3/pose"));
+    let t_end = run.recorder.ne_errors.len() as f64 * run.recorder.dt;
+    assert!(t_end < 2.5, "the run went on to t = {t_end} without robot 3");
+}
+
+#[test]
+fn bad_poses_are_refused_and_never_integrated() {
+    let mut sim = Sim::new(robots_scenario("rise", 12.0), 3, LOOPBACK);
+    let r = sim.robots.as_mut().unwrap();
+    r.bad = vec![(1.0, 1, [f64::NAN, 0.0, 0.0]), (1.5, 1, [2000.0, 0.0, 0.0]), (2.0, 3, [0.0, f64::INFINITY, 0.0])];
+    let (run, ended) = sim.run(vec![]);
+    assert!(run.failure.is_none(), "{:?}", run.failure);
+    assert!(ended.iter().all(|o| matches!(o, Some(RealtimeOutcome::Done { .. }))), "{ended:?}");
+    // What the coordinator recorded is what the players measured: never a refused pose.
+    let x = run.recorder.samples.iter().flat_map(|s| s.x.iter());
+    assert!(
+        x.clone().count() > 1000 && x.clone().all(|v| v.is_finite() && v.abs() < 50.0),
+        "a refused pose reached the record"
+    );
+    assert!(max_last(&run, 1.0) < 0.05, "{}", max_last(&run, 1.0));
 }

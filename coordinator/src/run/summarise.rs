@@ -33,6 +33,7 @@ pub fn realtime(s: &Scenario, nash: &NashEquilibrium, run: &realtime::Run, refer
         Some(summary.steps_completed as f64 * s.integration.dt / run.wall_seconds.max(1e-9));
     summary.failure = run.failure.clone();
     summary.realtime = Some(run.summary.clone());
+    summary.robots = s.plant.external.clone();
     summary.reference = reference.map(|r| r.compare(&summary));
     summary
 }
