@@ -390,3 +390,54 @@ fn bad_output_directory_and_player_number_fail_before_the_run() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn robots_as_the_plant_are_validated() {
+    let robots = scenario_text("example1_rise_mujoco");
+    assert!(Scenario::from_yaml(&robots, "ok.yaml").is_ok());
+    let y = robots.replace("action: [x, y]", "action: [x, x]");
+    assert_invalid(&y, "plant.external.action", "axis X is given twice");
+    let y = robots.replace("action: [x, y]", "action: [x]");
+    assert_invalid(&y, "plant.external.action", "has 1 axes, expected one per coordinate");
+    let y = robots.replace("pose_timeout: 0.5", "pose_timeout: -1");
+    assert_invalid(&y, "plant.external.pose_timeout", "must be a positive number");
+    let y = robots.replace("max_speed: 20", "max_speed: .nan");
+    assert_invalid(&y, "plant.external.max_speed", "must be a positive number");
+    // Formulas of a simulated plant mean nothing with robots.
+    let y = robots.replace(
+        "  external:\n",
+        "  disturbance: [\"sin(t)\", \"0\", \"0\", \"0\", \"0\", \"0\", \"0\", \"0\", \"0\", \"0\"]\n  external:\n",
+    );
+    assert_invalid(&y, "plant.disturbance", "has no meaning with plant.external");
+    // An unknown axis or message is a syntax error naming the field.
+    for (from, to) in [("action: [x, y]", "action: [x, w]"), ("pose: pose_stamped", "pose: laser")] {
+        match Scenario::from_yaml(&robots.replace(from, to), "bad.yaml") {
+            Err(ScenarioError::Syntax { message, .. }) => assert!(message.contains("plant.external"), "{message}"),
+            other => panic!("{to}: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn robots_need_a_distributed_real_time_run() {
+    let dir = tempfile_dir("robots-mode");
+    let file = dir.join("robots.yaml");
+    std::fs::write(&file, scenario_text("example1_rise_mujoco")).unwrap();
+    for (bin, args) in [
+        ("nash_agent", vec!["--player", "1", "--startup-timeout", "1"]),
+        ("nash_coordinator", vec!["--in-process", "--out", dir.join("out").to_str().unwrap()]),
+        ("nash_coordinator", vec!["--out", dir.join("out").to_str().unwrap()]),
+    ] {
+        let out = Command::new(binary(bin)).arg("--scenario").arg(&file).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{bin} {args:?} ran a robot scenario outside a real-time run");
+        assert!(err.contains("plant.external") && err.contains("--mode realtime"), "{bin}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}
+
+fn tempfile_dir(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("nash-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}

@@ -6,8 +6,8 @@
   of a 20 s run, docs/robots.md), every robot received commands, and the figures are written.
 - A robot whose pose stops (`--freeze 3:2`): the run fails (non-zero exit), player 3's log
   names its pose topic, the coordinator's names player 3.
-- By hand from rclpy: the test itself is five ideal robots (dx/dt = u, integrated on the wall
-  clock): it publishes each player's pose (`geometry_msgs/PoseStamped`) and takes the `Twist`
+- By hand from rclpy: the test itself is five robots (dx/dt = u saturated at 10 m/s, on the
+  wall clock): it publishes each player's pose (`geometry_msgs/PoseStamped`) and takes the `Twist`
   that comes back. Player 2's robot also sends a NaN pose and a pose 2 km away, once each: they
   are refused with a message, never integrated (no value of the trajectory is beyond 50 m), and
   the run converges and exits 0.
@@ -117,8 +117,12 @@ class MujocoRobots(unittest.TestCase):
         self.assertIn("player 3", s["failure"])
 
 
+SPEED_LIMIT = 10.0
+
+
 class Fake:
-    """Five ideal robots in this process: dx/dt = u on the wall clock, poses at 100 Hz."""
+    """Five robots in this process: dx/dt = u saturated at SPEED_LIMIT (m/s per axis), on the
+    wall clock, poses at 100 Hz."""
 
     def __init__(self, node, start):
         self.x = [list(start[2 * i : 2 * i + 2]) for i in range(PLAYERS)]
@@ -143,7 +147,7 @@ class Fake:
         stamp = self.node.get_clock().now().to_msg()
         for i in range(PLAYERS):
             for k in range(2):
-                self.x[i][k] += self.u[i][k] * dt
+                self.x[i][k] += max(-SPEED_LIMIT, min(SPEED_LIMIT, self.u[i][k])) * dt
             pos = self.x[i]
             for b in list(self.bad):
                 if b[1] == i and now - self.t0 >= b[0]:
@@ -160,7 +164,7 @@ class ByHand(unittest.TestCase):
         tmp = tempfile.mkdtemp(prefix="nash-robots-")
         procs = []
         try:
-            scenario = shortened("example1_rise_mujoco", tmp, 8, **{"max_jump: 0.5": "max_jump: 5"})
+            scenario = shortened("example1_rise_mujoco", tmp, 10)
             out = Path(tmp) / "out"
             domain = domain_id(2)
             env = dict(os.environ, ROS_DOMAIN_ID=domain)

@@ -381,6 +381,9 @@ impl Machine for Player {
         let s = &self.session;
         match self.phase {
             Phase::Ended => None,
+            Phase::Joining if self.robot.as_ref().is_some_and(|r| r.pose.is_none()) => {
+                Some(s.wake(s.began + s.cfg.startup_timeout))
+            }
             Phase::Joining => Some(s.wake(s.next_join.min(s.began + s.cfg.startup_timeout))),
             Phase::Running => Some(s.wake(self.next_tick.min(self.next_report).min(s.last_heard + s.cfg.timeout))),
         }
@@ -400,6 +403,21 @@ impl Machine for Player {
         match self.phase {
             Phase::Ended => {}
             Phase::Joining => {
+                // A robot's player joins once it has measured its robot: the start-up barrier
+                // then holds the run until every robot is seen.
+                if let Some(r) = self.robot.as_ref().filter(|r| r.pose.is_none()) {
+                    let s = &self.session;
+                    if now >= s.began + s.cfg.startup_timeout {
+                        let o = Outcome::PoseLost {
+                            topic: self.settings.pose_topic.clone(),
+                            silent: now - s.began,
+                            refused: r.refused_since,
+                            ever: false,
+                        };
+                        self.end(now, o);
+                    }
+                    return;
+                }
                 if let Some(o) = self.session.joining_tick(now) {
                     self.end(now, o);
                 }
@@ -499,8 +517,7 @@ impl Machine for Player {
                     PoseRefusal::Future { .. } => "pose from the future",
                     PoseRefusal::OutOfOrder => "pose out of order",
                 };
-                let why =
-                    format!("player {}: {e} on {}: refused, not integrated", self.session.me, self.settings.pose_topic);
+                let why = format!("{e} on {}: refused, not integrated", self.settings.pose_topic);
                 self.session.refuse(now, Refusal::new(kind, why));
             }
         }
