@@ -80,10 +80,29 @@ pub fn log_filter(rust_log: Option<&str>, ros: &RosArgs, loggers: &[String]) -> 
     d.join(",")
 }
 
+/// Events a binary does not log whatever the filter: those of `target` (exactly) at `level`.
+#[derive(Debug, Clone, Copy)]
+pub struct Muted {
+    pub target: &'static str,
+    pub level: tracing::Level,
+    /// Why, for the reader of the code.
+    pub because: &'static str,
+}
+
+/// Whether `muted` silences an event of `target` at `level`.
+pub fn is_muted(muted: &[Muted], target: &str, level: &tracing::Level) -> bool {
+    muted.iter().any(|m| m.target == target && m.level == *level)
+}
+
 /// Starts logging: to stderr (unless `--disable-stdout-logs`; colours only on a terminal) and,
 /// once nodes are added to the returned [`Rosout`], to `/rosout` (unless
 /// `--disable-rosout-logs`). Says what the accepted-but-inert arguments do.
 pub fn init_logging(ros: &RosArgs, loggers: &[String]) -> Rosout {
+    init_logging_muting(ros, loggers, &[])
+}
+
+/// [`init_logging`], without the events `muted` names.
+pub fn init_logging_muting(ros: &RosArgs, loggers: &[String], muted: &'static [Muted]) -> Rosout {
     use tracing_subscriber::prelude::*;
     let filter = log_filter(std::env::var("RUST_LOG").ok().as_deref(), ros, loggers);
     let filter = tracing_subscriber::EnvFilter::try_new(&filter).unwrap_or_else(|e| {
@@ -97,7 +116,8 @@ pub fn init_logging(ros: &RosArgs, loggers: &[String]) -> Rosout {
     });
     let rosout = Rosout::default();
     let layer = ros.rosout_logs.then(|| rosout.clone());
-    let _ = tracing_subscriber::registry().with(filter).with(stderr).with(layer).try_init();
+    let mute = tracing_subscriber::filter::filter_fn(move |m| !is_muted(muted, m.target(), m.level()));
+    let _ = tracing_subscriber::registry().with(filter).with(mute).with(stderr).with(layer).try_init();
     if ros.log_config_file.is_some() || ros.log_file_name.is_some() || !ros.external_lib_logs {
         tracing::info!("--log-config-file, --log-file-name and --enable/--disable-external-lib-logs configure rcl's log files; these nodes write none, so they are accepted and have no effect");
     }
@@ -151,6 +171,16 @@ Environment:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn muted_events_are_one_target_at_one_level() {
+        let muted =
+            [Muted { target: "foxglove::websocket::x", level: tracing::Level::ERROR, because: "a client's business" }];
+        assert!(is_muted(&muted, "foxglove::websocket::x", &tracing::Level::ERROR));
+        assert!(!is_muted(&muted, "foxglove::websocket::x", &tracing::Level::INFO));
+        assert!(!is_muted(&muted, "foxglove::websocket", &tracing::Level::ERROR));
+        assert!(!is_muted(&[], "foxglove::websocket::x", &tracing::Level::ERROR));
+    }
 
     #[test]
     fn log_filters() {

@@ -17,8 +17,16 @@ negotiates besides `foxglove.sdk.v1.1`):
   opens tests/python/foxglove_count.html, whose script counts player 1's measured_action
   frames for 4 s and POSTs the count to an HTTP server of the test's (--dump-dom would dump
   the page at its load event, before any frame arrives).
-The run must still complete (exit code 0 everywhere), and the bridge's resident memory
-(/proc/<pid>/status VmRSS, sampled every 0.25 s) stays bounded: both are printed.
+The run must still complete (exit code 0 everywhere) at its pace (a real-time factor at least
+PACE_FRACTION of the one asked), and the bridge's resident memory (/proc/<pid>/status VmRSS,
+sampled every 0.25 s) stays bounded: both are printed.
+
+Two more runs, the same way: ten clients at once, each subscribed to every channel, five reading
+everything and five never reading (the same bounds; every reader gets every channel of a
+lockstep run); and a client that reads while two others leave mid-run, one abruptly (its TCP
+socket shut down, no WebSocket close frame), one with a close frame: the bridge still sends to
+the first after they left, logs no error of its own or of the WebSocket server, and the run
+completes.
 
 The scenario is example1_rise with its horizon shortened (NASH_TEST_HORIZON, default 2 s) and
 paced (NASH_TEST_REAL_TIME_FACTOR, default 0.2: about ten seconds of wall time). Other knobs:
@@ -75,6 +83,10 @@ PAGE = Path(__file__).resolve().parent / "foxglove_count.html"
 BROWSER_SECONDS = 4.0
 # The bridge's resident memory may not grow by more than this once the clients are connected.
 RSS_GROWTH_LIMIT_KB = 64 * 1024
+# The run's speed with clients of the bridge: at least this fraction of the real-time factor
+# asked for (the pacing is the run's speed limit, the bridge must not become it). Not closer:
+# on two shared cores another build alone took a run to 0.62 of its pace.
+PACE_FRACTION = 0.5
 
 
 def domain_id():
@@ -140,18 +152,25 @@ class Process:
 
 class Client(threading.Thread):
     """A Foxglove WebSocket client: the handshake, serverInfo, the advertisements, and
-    subscriptions to the channels `wanted` (a set of topics, or None: every channel) as they
-    are advertised. `mode` is "read" (decode and keep every message), "slow" (read nothing for
+    subscriptions to the channels `wanted` (a set of topics, or None: every channel; `unwanted`
+    taken out) as they are advertised. `mode` is "read" (decode and keep every message),
+    "drain" (read every message, count and time them, decode none), "slow" (read nothing for
     `pause` seconds, then read for a while, again and again) or "silent" (never read after
-    subscribing)."""
+    subscribing). `leave(abrupt)` ends the connection during the run: with a WebSocket close
+    frame, or abruptly (the TCP socket shut down, no close frame)."""
 
-    def __init__(self, url, wanted, mode, pause=3.0):
+    def __init__(self, url, wanted, mode, pause=3.0, unwanted=()):
         super().__init__(daemon=True)
         # Every channel: the run's two, then four per player once the status names them.
-        self.need = len(wanted) if wanted is not None else 2 + 4 * PLAYERS
+        self.need = (len(wanted) if wanted is not None else 2 + 4 * PLAYERS) - len(unwanted)
         self.url, self.wanted, self.mode, self.pause = url, wanted, mode, pause
+        self.unwanted = set(unwanted)
         self.stop_flag = threading.Event()
         self.subscribed = threading.Event()
+        self.leaving = None  # None, or "abrupt" / "close" once asked to leave
+        self.left = threading.Event()
+        self.received = []  # drain mode: time.monotonic() of each message-data frame
+        self.per_topic = {}  # drain mode: topic -> message-data frames
         self.server_info = None
         self.channels = {}  # id -> advertised channel
         self.subs = {}  # subscription id -> topic
@@ -169,7 +188,7 @@ class Client(threading.Thread):
                 new = []
                 for c in m["channels"]:
                     self.channels[c["id"]] = c
-                    if self.wanted is None or c["topic"] in self.wanted:
+                    if (self.wanted is None or c["topic"] in self.wanted) and c["topic"] not in self.unwanted:
                         sid = len(self.subs) + 1
                         self.subs[sid] = c["topic"]
                         new.append({"id": sid, "channelId": c["id"]})
@@ -179,6 +198,10 @@ class Client(threading.Thread):
                     self.subscribed.set()
             return
         self.frames += 1
+        if self.mode == "drain":
+            self.received.append(time.monotonic())
+            topic = self.subs[struct.unpack_from("<I", frame, 1)[0]]
+            self.per_topic[topic] = self.per_topic.get(topic, 0) + 1
         if self.mode != "read":
             return
         assert frame[0] == 1, f"binary opcode {frame[0]}"
@@ -195,6 +218,9 @@ class Client(threading.Thread):
                          max_size=None) as ws:
                 self.subprotocol = ws.subprotocol
                 while not self.stop_flag.is_set():
+                    if self.leaving is not None:
+                        self._leave(ws)
+                        return
                     if self.mode == "silent" and self.subscribed.is_set():
                         self.stop_flag.wait(0.5)
                         continue
@@ -212,10 +238,28 @@ class Client(threading.Thread):
                     except TimeoutError:
                         pass
         except ConnectionClosed as e:
-            if not self.stop_flag.is_set():
+            if not self.stop_flag.is_set() and not self.left.is_set():
                 self.error = f"connection closed: {e}"
         except Exception as e:  # noqa: BLE001 (reported by the test)
-            self.error = f"{type(e).__name__}: {e}"
+            # Once it has left, what the library makes of the closed socket is not an error.
+            if not self.left.is_set():
+                self.error = f"{type(e).__name__}: {e}"
+
+    def leave(self, abrupt):
+        """Asks the client to end its connection (see `left`)."""
+        self.leaving = "abrupt" if abrupt else "close"
+
+    def _leave(self, ws):
+        # Gone for the server once the FIN or the close frame is sent (ws.close() then waits for
+        # the server's close frame behind the data frames it queued).
+        self.left_at = time.monotonic()
+        if self.leaving == "abrupt":
+            # FIN in both directions and nothing more: the library's close frame, if it tries
+            # one on the way out of `connect`, cannot be written.
+            ws.socket.shutdown(socket.SHUT_RDWR)
+        else:
+            ws.close()
+        self.left.set()
 
 
 class ReportServer:
@@ -243,8 +287,13 @@ class ReportServer:
         threading.Thread(target=self.server.serve_forever, daemon=True).start()
 
 
-class FoxgloveBridge(unittest.TestCase):
-    """One run for all checks: set up in setUpClass, each check its own test."""
+class BridgeRun(unittest.TestCase):
+    """A run watched through the bridge, for all the checks of a class: set up in setUpClass
+    (`_run`, each subclass's clients), each check its own test. The helpers start the processes
+    (`_start`), sample the bridge's VmRSS until the coordinator ends (`_monitor`) and end
+    everything (`_finish`)."""
+
+    __test__ = False  # the subclasses are the tests
 
     @classmethod
     def setUpClass(cls):
@@ -288,7 +337,9 @@ class FoxgloveBridge(unittest.TestCase):
         return path
 
     @classmethod
-    def _run(cls):
+    def _start(cls):
+        """Starts the bridge, the players and the coordinator; returns once the bridge says that
+        it serves (`cls.url`)."""
         scenario = cls._scenario()
         env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(cls.domain))
         port = free_port()
@@ -307,15 +358,107 @@ class FoxgloveBridge(unittest.TestCase):
             "--real-time-factor", f"{REAL_TIME_FACTOR:g}", "--no-plots", "--quiet",
             "--startup-timeout", "60"], env, cls.tmp)
         cls.procs.append(cls.coordinator)
-        started = time.monotonic()
-        deadline = started + RUN_TIMEOUT
-        # The server is up once the port accepts.
-        while time.monotonic() < started + 20:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-                break
-            except OSError:
-                time.sleep(0.1)
+        cls.started = time.monotonic()
+        cls.deadline = cls.started + RUN_TIMEOUT
+        # The server is up once the bridge prints where (a connection that only probed the port
+        # would be a client whose handshake failed, an error in the bridge's log).
+        serving = f" on {cls.url}\n"
+        while serving not in cls.bridge.log_path.read_text(errors="replace"):
+            if time.monotonic() > cls.started + 20 or cls.bridge.popen.poll() is not None:
+                raise AssertionError(f"the bridge does not serve on {cls.url}:\n{cls.bridge.tail()}")
+            time.sleep(0.05)
+
+    @classmethod
+    def _monitor(cls, tick=None):
+        """Samples the bridge's VmRSS every 0.25 s (`cls.rss`: seconds since the start, kB) until
+        the coordinator ends or the deadline; calls `tick(seconds since the start)` each time."""
+        cls.rss = []
+        while time.monotonic() < cls.deadline and cls.coordinator.popen.poll() is None:
+            kb = rss_kb(cls.bridge.popen.pid)
+            if kb is not None:
+                cls.rss.append((round(time.monotonic() - cls.started, 2), kb))
+            if tick is not None:
+                tick(time.monotonic() - cls.started)
+            time.sleep(0.25)
+        cls.wall = time.monotonic() - cls.started
+
+    @classmethod
+    def _wait_for_the_run(cls):
+        """Waits for the players and the coordinator to end (the last messages on the way)."""
+        time.sleep(0.5)  # the last messages
+        for p in cls.procs:
+            if p is not cls.bridge:
+                try:
+                    p.popen.wait(timeout=max(0.1, min(15.0, cls.deadline - time.monotonic())))
+                except subprocess.TimeoutExpired:
+                    pass
+
+    @classmethod
+    def _finish(cls):
+        """Ends the clients, then the bridge (Ctrl-C); keeps the exit codes and the VmRSS at
+        3 s (`rss_base`, once the clients subscribed) and at most (`rss_max`)."""
+        cls.bridge_alive = cls.bridge.popen.poll() is None
+        # The clients leave first (a server that goes away under them is not their error).
+        for c in cls.clients:
+            c.stop_flag.set()
+        for c in cls.clients:
+            c.join(timeout=5)
+        cls.bridge.stop(first=signal.SIGINT)
+        cls.returncodes = {p.name: p.popen.poll() for p in cls.procs}
+        subscribed_at = next((t for t, _ in cls.rss if t >= 3.0), None)
+        base = [kb for t, kb in cls.rss if subscribed_at is not None and t <= subscribed_at]
+        cls.rss_base = base[-1] if base else None
+        cls.rss_max = max((kb for _, kb in cls.rss), default=None)
+        summary = cls.tmp / "out" / "summary.json"
+        cls.summary = json.loads(summary.read_text()) if summary.is_file() else None
+
+    @classmethod
+    def _cleanup(cls):
+        b = getattr(cls, "browser", None)
+        if b is not None and b.poll() is None:
+            os.killpg(b.pid, signal.SIGKILL)
+            b.wait()
+        for c in cls.clients:
+            c.stop_flag.set()
+        for p in cls.procs:
+            p.stop()
+
+    def diagnose(self):
+        return "\n".join(f"--- {p.name} (rc {p.popen.returncode}):\n{p.tail()}" for p in self.procs)
+
+    def assert_the_run_completes(self):
+        """Exit code 0 for the run's processes, 130 (Ctrl-C, from `_finish`) for the bridge,
+        which stayed up through the run."""
+        self.assertTrue(self.bridge_alive, f"the bridge ended during the run\n{self.diagnose()}")
+        want = {p.name: 0 for p in self.procs if p is not self.bridge}
+        got = {k: v for k, v in self.returncodes.items() if k != "nash_foxglove"}
+        self.assertEqual(got, want, self.diagnose())
+        # Interrupted by the test: 130, as our binaries exit on Ctrl-C.
+        self.assertEqual(self.returncodes["nash_foxglove"], 130, self.diagnose())
+        self.assertIsNotNone(self.summary, "no summary.json")
+        self.assertEqual(self.summary["mode"], "distributed")
+
+    def assert_the_run_keeps_its_pace(self):
+        """The bound on the run's speed with clients of the bridge: the real-time factor it
+        achieved is at least PACE_FRACTION of the one asked for."""
+        achieved = self.summary["real_time_factor_achieved"]
+        self.assertGreaterEqual(achieved, PACE_FRACTION * REAL_TIME_FACTOR,
+                                f"real-time factor {achieved:.3f} for {REAL_TIME_FACTOR:g} asked "
+                                f"({self.summary['rounds_per_second']:.0f} rounds/s, {self.wall:.1f} s wall)")
+
+    def assert_the_bridge_stays_bounded(self):
+        self.assertIsNotNone(self.rss_base)
+        self.assertLess(self.rss_max - self.rss_base, RSS_GROWTH_LIMIT_KB, f"VmRSS over time: {self.rss}")
+
+
+class FoxgloveBridge(BridgeRun):
+    """A reading client, a slow one, a silent one and, if there is chromium, a browser."""
+
+    __test__ = True
+
+    @classmethod
+    def _run(cls):
+        cls._start()
         cls.reader = Client(cls.url, set(WATCHED), "read")
         cls.slow = Client(cls.url, None, "slow")
         cls.silent = Client(cls.url, None, "silent")
@@ -335,72 +478,30 @@ class FoxgloveBridge(unittest.TestCase):
                  f"--user-data-dir={cls.tmp / 'chromium-profile'}", page],
                 stdin=subprocess.DEVNULL, stdout=cls.browser_log, stderr=cls.browser_log,
                 start_new_session=True)
-        cls.rss = []  # (seconds since start, kB)
-        while time.monotonic() < deadline and cls.coordinator.popen.poll() is None:
-            kb = rss_kb(cls.bridge.popen.pid)
-            if kb is not None:
-                cls.rss.append((round(time.monotonic() - started, 2), kb))
-            time.sleep(0.25)
-        cls.wall = time.monotonic() - started
-        time.sleep(0.5)  # the last messages
-        for p in cls.procs:
-            if p is not cls.bridge:
-                try:
-                    p.popen.wait(timeout=max(0.1, min(15.0, deadline - time.monotonic())))
-                except subprocess.TimeoutExpired:
-                    pass
+        cls._monitor()
+        cls._wait_for_the_run()
         cls.browser_result = None
         if cls.browser is not None:
-            if cls.report.received.wait(timeout=max(0.1, deadline - time.monotonic())):
+            if cls.report.received.wait(timeout=max(0.1, cls.deadline - time.monotonic())):
                 cls.browser_result = json.loads(cls.report.body)
             os.killpg(cls.browser.pid, signal.SIGKILL)
             cls.browser.wait()
             cls.browser_log.close()
             cls.report.server.shutdown()
-        cls.bridge_alive = cls.bridge.popen.poll() is None
-        # The clients leave first (a server that goes away under them is not their error).
-        for c in cls.clients:
-            c.stop_flag.set()
-        for c in cls.clients:
-            c.join(timeout=5)
-        cls.bridge.stop(first=signal.SIGINT)
-        cls.returncodes = {p.name: p.popen.poll() for p in cls.procs}
-        subscribed_at = next((t for t, _ in cls.rss if t >= 3.0), None)
-        base = [kb for t, kb in cls.rss if subscribed_at is not None and t <= subscribed_at]
-        cls.rss_base = base[-1] if base else None
-        cls.rss_max = max((kb for _, kb in cls.rss), default=None)
+        cls._finish()
         counts = {t: len(v) for t, v in cls.reader.messages.items()}
         print(f"\nrun {cls.run_id} on domain {cls.domain}: {cls.wall:.1f} s wall for {HORIZON:g} s simulated "
-              f"(real-time factor {REAL_TIME_FACTOR:g}); bridge at {cls.url}, {RATE:g} Hz per channel; "
+              f"(real-time factor {REAL_TIME_FACTOR:g}, achieved {cls.summary and cls.summary['real_time_factor_achieved']}); "
+              f"bridge at {cls.url}, {RATE:g} Hz per channel; "
               f"reader got {counts}; slow client {cls.slow.frames} frames, silent {cls.silent.frames}; "
               f"bridge VmRSS {cls.rss_base} kB at 3 s, at most {cls.rss_max} kB "
               f"({len(cls.rss)} samples; each second: {[kb for _, kb in cls.rss[::4]]}); "
               f"headless Chromium: {cls.browser_result if CHROMIUM else 'not installed'}; "
               f"exit codes {cls.returncodes}", file=sys.stderr)
 
-    @classmethod
-    def _cleanup(cls):
-        b = getattr(cls, "browser", None)
-        if b is not None and b.poll() is None:
-            os.killpg(b.pid, signal.SIGKILL)
-            b.wait()
-        for c in cls.clients:
-            c.stop_flag.set()
-        for p in cls.procs:
-            p.stop()
-
-    def diagnose(self):
-        return "\n".join(f"--- {p.name} (rc {p.popen.returncode}):\n{p.tail()}" for p in self.procs)
-
     def test_run_completes_with_the_bridge_and_its_clients(self):
-        self.assertTrue(self.bridge_alive, f"the bridge ended during the run\n{self.diagnose()}")
-        want = {p.name: 0 for p in self.procs if p is not self.bridge}
-        got = {k: v for k, v in self.returncodes.items() if k != "nash_foxglove"}
-        self.assertEqual(got, want, self.diagnose())
-        # Interrupted by the test: 130, as our binaries exit on Ctrl-C.
-        self.assertEqual(self.returncodes["nash_foxglove"], 130, self.diagnose())
-        summary = json.loads((self.tmp / "out" / "summary.json").read_text())
-        self.assertEqual(summary["mode"], "distributed")
+        self.assert_the_run_completes()
+        self.assert_the_run_keeps_its_pace()
 
     def test_handshake_server_info_and_channels(self):
         r = self.reader
@@ -467,9 +568,7 @@ class FoxgloveBridge(unittest.TestCase):
 
     def test_slow_and_silent_clients_keep_the_bridge_bounded(self):
         self.assertTrue(self.slow.subscribed.is_set() and self.silent.subscribed.is_set())
-        self.assertIsNotNone(self.rss_base)
-        self.assertLess(self.rss_max - self.rss_base, RSS_GROWTH_LIMIT_KB,
-                        f"VmRSS over time: {self.rss}")
+        self.assert_the_bridge_stays_bounded()
 
     @unittest.skipUnless(CHROMIUM, "no chromium (apt-get install chromium)")
     def test_a_browser_counts_a_channel(self):
@@ -481,3 +580,111 @@ class FoxgloveBridge(unittest.TestCase):
         self.assertGreater(r["count"], BROWSER_SECONDS * RATE * 0.5, r)
         # Log times of the messages it counted: at most the rate.
         self.assertLessEqual((r["count"] - 1) / r["span"], RATE * 1.02, r)
+
+
+# The round channels and the run's own, on which a lockstep run publishes (not `report`).
+LOCKSTEP_TOPICS = {f"{NS}/status", "/clock"} | {f"{NS}/player_{i}/{k}" for i in range(1, PLAYERS + 1)
+                                               for k in ("measured_action", "estimates", "control")}
+
+
+class TenClients(BridgeRun):
+    """Ten clients at once, each subscribed to every channel: five read everything, five never
+    read. The run keeps its pace, every reader gets every channel, the bridge stays bounded."""
+
+    __test__ = True
+
+    @classmethod
+    def _run(cls):
+        cls._start()
+        cls.readers = [Client(cls.url, None, "drain") for _ in range(5)]
+        cls.silents = [Client(cls.url, None, "silent") for _ in range(5)]
+        cls.clients = cls.readers + cls.silents
+        for c in cls.clients:
+            c.start()
+        cls._monitor()
+        cls._wait_for_the_run()
+        cls._finish()
+        print(f"\nten clients, run {cls.run_id}: {cls.wall:.1f} s wall, real-time factor "
+              f"{cls.summary and cls.summary['real_time_factor_achieved']} for {REAL_TIME_FACTOR:g} asked, "
+              f"{cls.summary and cls.summary['rounds_per_second']} rounds/s; readers got "
+              f"{[c.frames for c in cls.readers]} frames, the silent ones {[c.frames for c in cls.silents]}; "
+              f"bridge VmRSS {cls.rss_base} kB at 3 s, at most {cls.rss_max} kB; exit codes {cls.returncodes}",
+              file=sys.stderr)
+
+    def test_the_run_completes_at_its_pace(self):
+        self.assert_the_run_completes()
+        self.assert_the_run_keeps_its_pace()
+
+    def test_every_client_subscribes_and_every_reader_gets_every_channel(self):
+        for c in self.clients:
+            self.assertIsNone(c.error)
+            self.assertTrue(c.subscribed.is_set(), f"{c.mode} client: {len(c.subs)} subscriptions")
+        for c in self.readers:
+            self.assertEqual(set(c.per_topic), LOCKSTEP_TOPICS, c.per_topic)
+
+    def test_the_bridge_stays_bounded(self):
+        self.assert_the_bridge_stays_bounded()
+
+
+# Only the clients that leave subscribe to it: its reader goes when they have both left.
+LEAVERS_ONLY = f"{NS}/player_{PLAYERS}/estimates"
+# When the two clients leave, once they receive messages [s since the start].
+LEAVE_AFTER = 4.0
+
+
+class ClientsLeave(BridgeRun):
+    """Mid-run, one client leaves abruptly (its TCP socket shut down, no WebSocket close frame)
+    and one with a close frame, while a third keeps reading: the bridge keeps serving it, logs
+    nothing at ERROR level, and the run completes."""
+
+    __test__ = True
+
+    @classmethod
+    def _run(cls):
+        cls._start()
+        cls.keeper = Client(cls.url, None, "drain", unwanted={LEAVERS_ONLY})
+        cls.abrupt = Client(cls.url, None, "drain")
+        cls.closing = Client(cls.url, None, "drain")
+        cls.clients = [cls.keeper, cls.abrupt, cls.closing]
+        for c in cls.clients:
+            c.start()
+        cls.asked_to_leave = None
+
+        def leave(t):
+            if (cls.asked_to_leave is None and t >= LEAVE_AFTER
+                    and all(c.subscribed.is_set() and c.received for c in cls.clients)):
+                cls.asked_to_leave = t
+                cls.abrupt.leave(abrupt=True)
+                cls.closing.leave(abrupt=False)
+
+        cls._monitor(tick=leave)
+        cls._wait_for_the_run()
+        cls._finish()
+        cls.bridge_log = cls.bridge.log_path.read_text(errors="replace")
+        left = [getattr(c, "left_at", None) for c in (cls.abrupt, cls.closing)]
+        cls.last_left = max(left) if None not in left else None
+        after = [t for t in cls.keeper.received if cls.last_left is not None and t > cls.last_left]
+        cls.after = len(after)
+        print(f"\nclients leave, run {cls.run_id}: asked at {cls.asked_to_leave} s; the keeper got "
+              f"{cls.keeper.frames} frames, {cls.after} after both had left; exit codes {cls.returncodes}",
+              file=sys.stderr)
+
+    def test_the_run_completes(self):
+        self.assert_the_run_completes()
+
+    def test_the_clients_left_during_the_run_and_the_other_is_still_served(self):
+        self.assertIsNotNone(self.asked_to_leave, "the clients never all subscribed and received")
+        self.assertTrue(self.abrupt.left.is_set() and self.closing.left.is_set())
+        self.assertIsNone(self.keeper.error)
+        # Still served: at least a second's worth of one channel after both had left, and the
+        # status to the end of the run.
+        self.assertGreater(self.after, RATE, f"{self.after} messages after the others left")
+        self.assertGreater(self.keeper.per_topic.get(f"{NS}/status", 0), 0)
+        self.assertNotIn(LEAVERS_ONLY, self.keeper.per_topic)
+
+    def test_the_bridge_logs_no_error(self):
+        # Ours and the WebSocket server's (RustDDS logs an error of its own when a participant
+        # leaves its multicast groups at exit, in every process of the run).
+        errors = [line for line in self.bridge_log.splitlines()
+                  if re.search(r"\bERROR (nash|foxglove)", line)]
+        self.assertEqual(errors, [], "the bridge logged errors")

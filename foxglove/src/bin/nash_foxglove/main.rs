@@ -28,6 +28,16 @@ const NODE: &str = "foxglove_bridge";
 /// The longest the readers go unread [s].
 const POLL: f64 = 0.002;
 
+/// The SDK logs at ERROR what a client does to its own connection: going away without a close
+/// frame ("Error receiving from client ...: Connection reset without closing handshake"), and
+/// the sends to its socket that then fail. Neither is an error of the bridge, which goes on
+/// serving the others; the SDK's `Connection closed by client ...` (INFO, same target) stays.
+const MUTED: &[nash_ros::Muted] = &[nash_ros::Muted {
+    target: "foxglove::websocket::connected_client::poller",
+    level: tracing::Level::ERROR,
+    because: "a client's own connection",
+}];
+
 #[derive(Debug, Parser)]
 #[command(name = "nash_foxglove", version, about = "A live view of a run in Foxglove: the run's topics over the Foxglove WebSocket protocol, rate-limited (a ROS 2 node)", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
 struct Cli {
@@ -183,7 +193,7 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
     }
     let args = ros.for_node(nash_msgs::DEFAULT_NAMESPACE, NODE);
     let fqn = args.fqn();
-    let rosout = nash_ros::init_logging(&ros, &[nash_ros::rosout::logger_name(&fqn)]);
+    let rosout = nash_ros::init_logging_muting(&ros, &[nash_ros::rosout::logger_name(&fqn)], MUTED);
     let names = Names::new(&args.namespace).map_err(|e| anyhow!(Usage(e)))?;
     let domain = dds::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?;
     let ctx = dds::context(domain, &dds::Network::Loopback, &mut nash_ros::security::Security::Off)
