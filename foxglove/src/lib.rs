@@ -3,9 +3,10 @@
 //! topic becomes one Foxglove channel (the ROS name, schema `ros2msg`, message encoding `cdr`:
 //! the bytes rosbag2 stores in MCAP), sent at most `--rate` times a second, the latest sample.
 //!
-//! This library is the pure part: the rate limit ([`limiter`]) and what is watched
-//! ([`topics`]). The binary is the shell: DDS readers in, the SDK's WebSocket server out.
+//! This library is the pure part: the rate limit ([`limiter`]), what is watched ([`topics`])
+//! and which channels need a reader ([`demand`]). The binary is the shell: DDS readers in, the SDK's WebSocket server out.
 
+pub mod demand;
 pub mod limiter;
 pub mod topics;
 

@@ -25,8 +25,9 @@ Two more runs, the same way: ten clients at once, each subscribed to every chann
 everything and five never reading (the same bounds; every reader gets every channel of a
 lockstep run); and a client that reads while two others leave mid-run, one abruptly (its TCP
 socket shut down, no WebSocket close frame), one with a close frame: the bridge still sends to
-the first after they left, logs no error of its own or of the WebSocket server, and the run
-completes.
+the first after they left, logs no error of its own or of the WebSocket server, drops the DDS
+reader of the one channel only the two leaving clients subscribed to (the bridge reads a topic
+only while a client subscribes to it), and the run completes.
 
 The scenario is example1_rise with its horizon shortened (NASH_TEST_HORIZON, default 2 s) and
 paced (NASH_TEST_REAL_TIME_FACTOR, default 0.2: about ten seconds of wall time). Other knobs:
@@ -635,7 +636,8 @@ LEAVE_AFTER = 4.0
 class ClientsLeave(BridgeRun):
     """Mid-run, one client leaves abruptly (its TCP socket shut down, no WebSocket close frame)
     and one with a close frame, while a third keeps reading: the bridge keeps serving it, logs
-    nothing at ERROR level, and the run completes."""
+    nothing at ERROR level, notices that they left (it drops the reader of the channel only they
+    subscribed to), and the run completes."""
 
     __test__ = True
 
@@ -659,6 +661,8 @@ class ClientsLeave(BridgeRun):
 
         cls._monitor(tick=leave)
         cls._wait_for_the_run()
+        # While the keeper is still connected (it leaves in _finish, and its channels' readers go).
+        cls.log_at_the_end_of_the_run = cls.bridge.log_path.read_text(errors="replace")
         cls._finish()
         cls.bridge_log = cls.bridge.log_path.read_text(errors="replace")
         left = [getattr(c, "left_at", None) for c in (cls.abrupt, cls.closing)]
@@ -688,3 +692,11 @@ class ClientsLeave(BridgeRun):
         errors = [line for line in self.bridge_log.splitlines()
                   if re.search(r"\bERROR (nash|foxglove)", line)]
         self.assertEqual(errors, [], "the bridge logged errors")
+
+    def test_the_reader_nobody_needs_any_more_goes(self):
+        log = self.log_at_the_end_of_the_run
+        self.assertIn(f"no longer reading {LEAVERS_ONLY}: no client subscribes to it", log)
+        # The others stay while the keeper subscribes to them; the status, the bridge reads.
+        gone = re.findall(r"no longer reading (\S+):", log)
+        self.assertEqual(gone, [LEAVERS_ONLY])
+        self.assertNotIn(f"no longer reading {NS}/status:", self.bridge_log)

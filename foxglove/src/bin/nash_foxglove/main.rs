@@ -3,6 +3,10 @@
 //! protocol (the SDK's server, on 127.0.0.1:8765 unless asked), at most `--rate` samples a
 //! second per channel, the latest one. It learns the players from the run's status.
 //!
+//! Every channel is advertised as soon as its topic is known, but its DDS reader exists only
+//! while some client subscribes to it (the server's subscribe and unsubscribe events, through
+//! [`Demand`]); the status is read all along, by the bridge itself.
+//!
 //! The readers are polled (every [`POLL`] and at the rate limit's deadline), not woken per
 //! sample: between two polls DDS keeps the last few samples of each topic (the depth of its
 //! traffic), older ones are overwritten, as the rate limit would drop them anyway.
@@ -14,10 +18,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context as _, Result};
 use clap::Parser;
+use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{ChannelBuilder, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use nash_foxglove::demand::{Change, Demand, Subscriber};
 use nash_foxglove::topics::{self, Kind};
 use nash_foxglove::Limiter;
-use nash_msgs::ros2_client::{self, qos::Reliability, MessageTypeName, Name, Subscription};
+use nash_msgs::ros2_client::dds::rustdds::Topic;
+use nash_msgs::ros2_client::{self, qos::Reliability, MessageTypeName, Name, QosProfile, Subscription};
 use nash_msgs::{Clock, Control, Estimates, Measurement, Names, Report, RunStatus};
 use nash_ros::dds;
 use nash_ros::Usage;
@@ -121,20 +128,45 @@ impl Reader {
     }
 }
 
-/// One watched topic: its reader and its Foxglove channel.
+/// One watched topic: its Foxglove channel, and its reader while someone subscribes to it.
 struct Watched {
-    reader: Reader,
+    kind: Kind,
+    topic: Topic,
+    reader: Option<Reader>,
     channel: Arc<RawChannel>,
 }
 
-/// A best-effort reader (it matches reliable and best-effort writers alike, and never holds a
-/// writer back) keeping the depth of the topic's traffic.
-fn subscription<M: 'static>(node: &mut ros2_client::Node, name: &Name, kind: Kind) -> Result<Subscription<M>> {
-    let q = nash_msgs::qos(kind.traffic()).reliability(Reliability::BestEffort);
-    let (package, ty) = kind.type_name().split_once("/msg/").expect("package/msg/Type");
-    let topic =
-        node.create_topic(name, MessageTypeName::new(package, ty), &q).map_err(|e| anyhow!("topic {name}: {e:?}"))?;
-    node.create_subscription(&topic, Some(q)).map_err(|e| anyhow!("subscription to {name}: {e:?}"))
+/// The QoS of the bridge's readers: best effort (it matches reliable and best-effort writers
+/// alike, and never holds a writer back), keeping the depth of the topic's traffic.
+fn reader_qos(kind: Kind) -> QosProfile {
+    nash_msgs::qos(kind.traffic()).reliability(Reliability::BestEffort)
+}
+
+/// A reader of `topic`.
+fn subscription<M: 'static>(node: &mut ros2_client::Node, topic: &Topic, kind: Kind) -> Result<Subscription<M>> {
+    node.create_subscription(topic, Some(reader_qos(kind))).map_err(|e| anyhow!("{e:?}"))
+}
+
+/// A client's subscription or unsubscription of a channel (by their ids), as the server reports it.
+#[derive(Debug)]
+enum Event {
+    Subscribe(u32, u64),
+    Unsubscribe(u32, u64),
+}
+
+/// The server's listener: it only passes the events on to the bridge's loop (its callbacks must
+/// not block; the readers are the loop's, with the node).
+struct Listener(tokio::sync::mpsc::UnboundedSender<Event>);
+
+impl ServerListener for Listener {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        // The receiver goes only when the bridge ends.
+        let _ = self.0.send(Event::Subscribe(client.id().into(), channel.id().into()));
+    }
+
+    fn on_unsubscribe(&self, client: Client, channel: ChannelView) {
+        let _ = self.0.send(Event::Unsubscribe(client.id().into(), channel.id().into()));
+    }
 }
 
 struct Bridge {
@@ -144,20 +176,23 @@ struct Bridge {
     foxglove: Arc<foxglove::Context>,
     metadata: std::collections::BTreeMap<String, String>,
     watched: Vec<Watched>,
+    /// The index in `watched` of each Foxglove channel id.
+    by_channel: std::collections::HashMap<u64, usize>,
+    /// Who subscribes to each of `watched`.
+    demand: Demand<usize>,
     players: usize,
 }
 
 impl Bridge {
+    /// Advertises the channel of topic `name`; its reader waits for a subscriber (the status's
+    /// is the bridge itself).
     fn watch(&mut self, kind: Kind, name: &Name) -> Result<()> {
         let name = self.args.topic(name).map_err(|e| anyhow!(e))?;
-        let reader = match kind {
-            Kind::Status => Reader::Status(subscription(&mut self.node, &name, kind)?),
-            Kind::Clock => Reader::Clock(subscription(&mut self.node, &name, kind)?),
-            Kind::MeasuredAction => Reader::Measurement(subscription(&mut self.node, &name, kind)?),
-            Kind::Estimates => Reader::Estimates(subscription(&mut self.node, &name, kind)?),
-            Kind::Control => Reader::Control(subscription(&mut self.node, &name, kind)?),
-            Kind::Report => Reader::Report(subscription(&mut self.node, &name, kind)?),
-        };
+        let (package, ty) = kind.type_name().split_once("/msg/").expect("package/msg/Type");
+        let topic = self
+            .node
+            .create_topic(&name, MessageTypeName::new(package, ty), &reader_qos(kind))
+            .map_err(|e| anyhow!("topic {name}: {e:?}"))?;
         let text = nash_msgs::ros2msg_schema(kind.type_name()).expect("every kind has a schema");
         let channel = ChannelBuilder::new(name.to_string())
             .message_encoding("cdr")
@@ -166,7 +201,55 @@ impl Bridge {
             .context(&self.foxglove)
             .build_raw()
             .with_context(|| format!("the Foxglove channel of {name}"))?;
-        self.watched.push(Watched { reader, channel });
+        let k = self.watched.len();
+        self.by_channel.insert(channel.id().into(), k);
+        self.watched.push(Watched { kind, topic, reader: None, channel });
+        if kind == Kind::Status {
+            let change = self.demand.subscribe(Subscriber::Bridge, k);
+            self.apply(change)?;
+        }
+        Ok(())
+    }
+
+    /// A client's event: opens or closes a reader if it was the channel's first or last.
+    fn handle(&mut self, event: Event) -> Result<()> {
+        let (client, channel, subscribe) = match event {
+            Event::Subscribe(c, ch) => (c, ch, true),
+            Event::Unsubscribe(c, ch) => (c, ch, false),
+        };
+        let Some(&k) = self.by_channel.get(&channel) else {
+            // Every channel of the server is one of ours, registered before it is advertised.
+            warn!("client {client}: an event for channel {channel}, not one of ours; ignored");
+            return Ok(());
+        };
+        let who = Subscriber::Client(client);
+        let change = if subscribe { self.demand.subscribe(who, k) } else { self.demand.unsubscribe(who, k) };
+        self.apply(change)
+    }
+
+    fn apply(&mut self, change: Option<Change<usize>>) -> Result<()> {
+        match change {
+            None => {}
+            Some(Change::Open(k)) => {
+                let w = &self.watched[k];
+                let (node, topic, kind) = (&mut self.node, &w.topic, w.kind);
+                let reader = match kind {
+                    Kind::Status => subscription(node, topic, kind).map(Reader::Status),
+                    Kind::Clock => subscription(node, topic, kind).map(Reader::Clock),
+                    Kind::MeasuredAction => subscription(node, topic, kind).map(Reader::Measurement),
+                    Kind::Estimates => subscription(node, topic, kind).map(Reader::Estimates),
+                    Kind::Control => subscription(node, topic, kind).map(Reader::Control),
+                    Kind::Report => subscription(node, topic, kind).map(Reader::Report),
+                }
+                .with_context(|| format!("a reader of {}", w.channel.topic()))?;
+                self.watched[k].reader = Some(reader);
+                info!("reading {}", self.watched[k].channel.topic());
+            }
+            Some(Change::Close(k)) => {
+                self.watched[k].reader = None;
+                info!("no longer reading {}: no client subscribes to it", self.watched[k].channel.topic());
+            }
+        }
         Ok(())
     }
 
@@ -204,12 +287,14 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let foxglove = foxglove::Context::new();
+    let (events_tx, mut events) = tokio::sync::mpsc::unbounded_channel();
     let server = rt
         .block_on(
             WebSocketServer::new()
                 .name("nash_foxglove")
                 .bind(cli.address.ip().to_string(), cli.address.port())
                 .message_backlog_size(cli.backlog)
+                .listener(Arc::new(Listener(events_tx)))
                 .context(&foxglove)
                 .start(),
         )
@@ -226,12 +311,14 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
         foxglove,
         metadata: topics::channel_metadata(cli.rate),
         watched: Vec::new(),
+        by_channel: Default::default(),
+        demand: Demand::default(),
         players: 0,
     };
     for (kind, name) in topics::run_topics(&names)? {
         bridge.watch(kind, &name)?;
     }
-    let outcome = rt.block_on(serve(&mut bridge, cli.rate));
+    let outcome = rt.block_on(serve(&mut bridge, &mut events, cli.rate));
     let counts = outcome?;
     info!(
         "{} samples read, {} sent, {} replaced by a later one (rate limit), {} malformed",
@@ -243,7 +330,11 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
 }
 
 /// Moves samples from the readers through the rate limit to the channels until interrupted.
-async fn serve(bridge: &mut Bridge, rate: f64) -> Result<(nash_foxglove::limiter::Counts, u64)> {
+async fn serve(
+    bridge: &mut Bridge,
+    events: &mut tokio::sync::mpsc::UnboundedReceiver<Event>,
+    rate: f64,
+) -> Result<(nash_foxglove::limiter::Counts, u64)> {
     let start = Instant::now();
     let now = || start.elapsed().as_secs_f64();
     // A message's log time is when the limiter let it go, on the monotonic clock from the
@@ -257,9 +348,13 @@ async fn serve(bridge: &mut Bridge, rate: f64) -> Result<(nash_foxglove::limiter
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
     loop {
+        while let Ok(e) = events.try_recv() {
+            bridge.handle(e)?;
+        }
         let mut players = bridge.players;
         for (k, w) in bridge.watched.iter().enumerate() {
-            while let Some(s) = w.reader.take(&mut malformed) {
+            let Some(reader) = &w.reader else { continue };
+            while let Some(s) = reader.take(&mut malformed) {
                 if let Sample::Status(st) = &s {
                     players = players.max(topics::players_of(st));
                 }
@@ -288,6 +383,8 @@ async fn serve(bridge: &mut Bridge, rate: f64) -> Result<(nash_foxglove::limiter
         let wake = limiter.deadline().map_or(t + POLL, |d| d.min(t + POLL)).max(t);
         tokio::select! {
             _ = tokio::time::sleep(Duration::from_secs_f64(wake - t)) => {}
+            // A subscription opens its reader at once (handled at the top of the loop).
+            Some(e) = events.recv() => bridge.handle(e)?,
             _ = &mut ctrl_c => return Ok((limiter.counts(), malformed)),
         }
     }
