@@ -383,7 +383,7 @@ async fn serve(
         let wake = limiter.deadline().map_or(t + POLL, |d| d.min(t + POLL)).max(t);
         tokio::select! {
             _ = tokio::time::sleep(Duration::from_secs_f64(wake - t)) => {}
-            // A subscription opens its reader at once (handled at the top of the loop).
+            // A first subscription opens its reader at once, not at the next poll.
             Some(e) = events.recv() => bridge.handle(e)?,
             _ = &mut ctrl_c => return Ok((limiter.counts(), malformed)),
         }
