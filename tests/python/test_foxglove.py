@@ -62,7 +62,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from websockets.exceptions import ConnectionClosed  # noqa: E402
 from websockets.sync.client import connect  # noqa: E402
 
-from nash_msgs.msg import Measurement, RunStatus  # noqa: E402
+from nash_msgs.msg import Estimates, Measurement, RunStatus  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "launch_scripts" / "scenarios" / "example1_rise.yaml"
@@ -157,15 +157,16 @@ class Client(threading.Thread):
     taken out) as they are advertised. `mode` is "read" (decode and keep every message),
     "drain" (read every message, count and time them, decode none), "slow" (read nothing for
     `pause` seconds, then read for a while, again and again) or "silent" (never read after
-    subscribing). `leave(abrupt)` ends the connection during the run: with a WebSocket close
+    subscribing; "read" decodes with `types`). `leave(abrupt)` ends the connection during the run: with a WebSocket close
     frame, or abruptly (the TCP socket shut down, no close frame)."""
 
-    def __init__(self, url, wanted, mode, pause=3.0, unwanted=()):
+    def __init__(self, url, wanted, mode, pause=3.0, unwanted=(), types=WATCHED):
         super().__init__(daemon=True)
         # Every channel: the run's two, then four per player once the status names them.
         self.need = (len(wanted) if wanted is not None else 2 + 4 * PLAYERS) - len(unwanted)
         self.url, self.wanted, self.mode, self.pause = url, wanted, mode, pause
         self.unwanted = set(unwanted)
+        self.types = types  # read mode: topic -> message type
         self.stop_flag = threading.Event()
         self.subscribed = threading.Event()
         self.leaving = None  # None, or "abrupt" / "close" once asked to leave
@@ -193,6 +194,8 @@ class Client(threading.Thread):
                         sid = len(self.subs) + 1
                         self.subs[sid] = c["topic"]
                         new.append({"id": sid, "channelId": c["id"]})
+                if len(self.subs) >= self.need and not self.subscribed.is_set():
+                    self.subscribed_at = time.monotonic()
                 if new:
                     ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
                 if len(self.subs) >= self.need:
@@ -208,7 +211,7 @@ class Client(threading.Thread):
         assert frame[0] == 1, f"binary opcode {frame[0]}"
         sid, log_time = struct.unpack_from("<IQ", frame, 1)
         topic = self.subs[sid]
-        msg = deserialize_message(bytes(frame[13:]), WATCHED[topic])
+        msg = deserialize_message(bytes(frame[13:]), self.types[topic])
         self.messages.setdefault(topic, []).append((time.monotonic(), log_time, msg))
 
     def run(self):
@@ -629,15 +632,21 @@ class TenClients(BridgeRun):
 
 # Only the clients that leave subscribe to it: its reader goes when they have both left.
 LEAVERS_ONLY = f"{NS}/player_{PLAYERS}/estimates"
+# What the bridge logs when it drops that reader.
+DROPPED = f"no longer reading {LEAVERS_ONLY}: no client subscribes to it"
 # When the two clients leave, once they receive messages [s since the start].
 LEAVE_AFTER = 4.0
+# How long after that reader went a latecomer subscribes to its channel again [s].
+COME_BACK_AFTER = 2.0
 
 
 class ClientsLeave(BridgeRun):
     """Mid-run, one client leaves abruptly (its TCP socket shut down, no WebSocket close frame)
     and one with a close frame, while a third keeps reading: the bridge keeps serving it, logs
     nothing at ERROR level, notices that they left (it drops the reader of the channel only they
-    subscribed to), and the run completes."""
+    subscribed to), and the run completes. Then a latecomer subscribes to that channel (and
+    /clock): the bridge reads it again, and the latecomer gets its messages, none from before
+    it came (RustDDS keeps a topic's last samples across readers)."""
 
     __test__ = True
 
@@ -651,13 +660,23 @@ class ClientsLeave(BridgeRun):
         for c in cls.clients:
             c.start()
         cls.asked_to_leave = None
+        cls.dropped_at = None
+        cls.latecomer = None
 
         def leave(t):
-            if (cls.asked_to_leave is None and t >= LEAVE_AFTER
-                    and all(c.subscribed.is_set() and c.received for c in cls.clients)):
-                cls.asked_to_leave = t
-                cls.abrupt.leave(abrupt=True)
-                cls.closing.leave(abrupt=False)
+            if cls.asked_to_leave is None:
+                if t >= LEAVE_AFTER and all(c.subscribed.is_set() and c.received for c in cls.clients):
+                    cls.asked_to_leave = t
+                    cls.abrupt.leave(abrupt=True)
+                    cls.closing.leave(abrupt=False)
+            elif cls.latecomer is None:
+                if cls.dropped_at is None and DROPPED in cls.bridge.log_path.read_text(errors="replace"):
+                    cls.dropped_at = t
+                if cls.dropped_at is not None and t >= cls.dropped_at + COME_BACK_AFTER:
+                    cls.latecomer = Client(cls.url, {LEAVERS_ONLY, "/clock"}, "read",
+                                           types={LEAVERS_ONLY: Estimates, "/clock": Clock})
+                    cls.clients.append(cls.latecomer)
+                    cls.latecomer.start()
 
         cls._monitor(tick=leave)
         cls._wait_for_the_run()
@@ -669,9 +688,13 @@ class ClientsLeave(BridgeRun):
         cls.last_left = max(left) if None not in left else None
         after = [t for t in cls.keeper.received if cls.last_left is not None and t > cls.last_left]
         cls.after = len(after)
+        late = cls.latecomer
+        got = late.messages.get(LEAVERS_ONLY, []) if late is not None else []
+        cls.late_delay = got[0][0] - late.subscribed_at if got else None
         print(f"\nclients leave, run {cls.run_id}: asked at {cls.asked_to_leave} s; the keeper got "
-              f"{cls.keeper.frames} frames, {cls.after} after both had left; exit codes {cls.returncodes}",
-              file=sys.stderr)
+              f"{cls.keeper.frames} frames, {cls.after} after both had left; the reader dropped at "
+              f"{cls.dropped_at} s; the latecomer got {len(got)} estimates (steps {[m.step for _, _, m in got[:3]]}...), "
+              f"the first {cls.late_delay} s after it subscribed; exit codes {cls.returncodes}", file=sys.stderr)
 
     def test_the_run_completes(self):
         self.assert_the_run_completes()
@@ -680,8 +703,8 @@ class ClientsLeave(BridgeRun):
         self.assertIsNotNone(self.asked_to_leave, "the clients never all subscribed and received")
         self.assertTrue(self.abrupt.left.is_set() and self.closing.left.is_set())
         self.assertIsNone(self.keeper.error)
-        # Still served: at least a second's worth of one channel after both had left, and the
-        # status to the end of the run.
+        # Still served: at least a second's worth of one channel after both had left; the
+        # status among what it got, the channel it left out not.
         self.assertGreater(self.after, RATE, f"{self.after} messages after the others left")
         self.assertGreater(self.keeper.per_topic.get(f"{NS}/status", 0), 0)
         self.assertNotIn(LEAVERS_ONLY, self.keeper.per_topic)
@@ -695,8 +718,26 @@ class ClientsLeave(BridgeRun):
 
     def test_the_reader_nobody_needs_any_more_goes(self):
         log = self.log_at_the_end_of_the_run
-        self.assertIn(f"no longer reading {LEAVERS_ONLY}: no client subscribes to it", log)
+        self.assertIn(DROPPED, log)
         # The others stay while the keeper subscribes to them; the status, the bridge reads.
         gone = re.findall(r"no longer reading (\S+):", log)
         self.assertEqual(gone, [LEAVERS_ONLY])
         self.assertNotIn(f"no longer reading {NS}/status:", self.bridge_log)
+
+    def test_a_channel_is_read_again_for_a_new_subscriber(self):
+        late = self.latecomer
+        self.assertIsNotNone(late, "the reader was never dropped, so no latecomer came")
+        self.assertIsNone(late.error)
+        self.assertEqual(self.log_at_the_end_of_the_run.count(f"reading {LEAVERS_ONLY}\n"), 2)
+        got = late.messages.get(LEAVERS_ONLY, [])
+        clock = late.messages.get("/clock", [])
+        # Half a second's worth at least, in the seconds of the run that remain.
+        self.assertGreater(len(got), RATE / 2)
+        self.assertTrue(clock)
+        # None from before it came: the first is about as recent as the first /clock (whose
+        # reader the keeper kept open), not the one left when the reader went COME_BACK_AFTER
+        # seconds earlier (COME_BACK_AFTER * REAL_TIME_FACTOR of simulated time).
+        first = got[0][2].step * DT
+        now = clock[0][2].clock.sec + clock[0][2].clock.nanosec * 1e-9
+        self.assertGreater(first, now - 0.25 * COME_BACK_AFTER * REAL_TIME_FACTOR,
+                           f"the first estimate is of t = {first}, /clock said {now}")

@@ -24,7 +24,7 @@ use nash_foxglove::demand::{Change, Demand, Subscriber};
 use nash_foxglove::topics::{self, Kind};
 use nash_foxglove::Limiter;
 use nash_msgs::ros2_client::dds::rustdds::Topic;
-use nash_msgs::ros2_client::{self, qos::Reliability, MessageTypeName, Name, QosProfile, Subscription};
+use nash_msgs::ros2_client::{self, qos::Reliability, MessageTypeName, Name, QosProfile, ROSTime, Subscription};
 use nash_msgs::{Clock, Control, Estimates, Measurement, Names, Report, RunStatus};
 use nash_ros::dds;
 use nash_ros::Usage;
@@ -105,25 +105,56 @@ enum Reader {
     Report(Subscription<Report>),
 }
 
-impl Reader {
-    /// The next sample (None: none now). A sample that does not decode is skipped and counted.
-    fn take(&self, malformed: &mut u64) -> Option<Sample> {
-        fn next<M: serde::de::DeserializeOwned + 'static>(s: &Subscription<M>, malformed: &mut u64) -> Option<M> {
+/// The samples the readers skipped.
+#[derive(Debug, Default)]
+struct Skipped {
+    /// Those that did not decode.
+    malformed: u64,
+    /// Those sent before their reader existed (see [`Open`]).
+    older: u64,
+}
+
+/// A reader, and when it was created. RustDDS keeps the samples of a topic in a cache of the
+/// participant's, which outlives a reader: a reader created again for a topic would first get
+/// the samples its predecessor left there, from seconds (or a run) ago. A sample whose source
+/// timestamp (the writer's clock, the same host's: DDS is loopback only) is before the reader's
+/// creation was not sent to it, and is skipped.
+struct Open {
+    reader: Reader,
+    since: ROSTime,
+}
+
+impl Open {
+    fn new(reader: Reader) -> Open {
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+        Open { reader, since: ROSTime::from_nanos(i64::try_from(now.as_nanos()).unwrap_or(i64::MAX)) }
+    }
+
+    /// The next sample (None: none now), skipping and counting those that do not decode and
+    /// those sent before the reader existed.
+    fn take(&self, skipped: &mut Skipped) -> Option<Sample> {
+        fn next<M: serde::de::DeserializeOwned + 'static>(
+            s: &Subscription<M>,
+            since: ROSTime,
+            skipped: &mut Skipped,
+        ) -> Option<M> {
             loop {
                 match s.take() {
+                    Ok(Some((_, info))) if info.source_timestamp().is_some_and(|t| t < since) => skipped.older += 1,
                     Ok(Some((m, _))) => return Some(m),
                     Ok(None) => return None,
-                    Err(_) => *malformed += 1,
+                    Err(_) => skipped.malformed += 1,
                 }
             }
         }
-        Some(match self {
-            Reader::Status(s) => Sample::Status(next(s, malformed)?),
-            Reader::Clock(s) => Sample::Clock(next(s, malformed)?),
-            Reader::Measurement(s) => Sample::Measurement(next(s, malformed)?),
-            Reader::Estimates(s) => Sample::Estimates(next(s, malformed)?),
-            Reader::Control(s) => Sample::Control(next(s, malformed)?),
-            Reader::Report(s) => Sample::Report(next(s, malformed)?),
+        let (since, sk) = (self.since, skipped);
+        Some(match &self.reader {
+            Reader::Status(s) => Sample::Status(next(s, since, sk)?),
+            Reader::Clock(s) => Sample::Clock(next(s, since, sk)?),
+            Reader::Measurement(s) => Sample::Measurement(next(s, since, sk)?),
+            Reader::Estimates(s) => Sample::Estimates(next(s, since, sk)?),
+            Reader::Control(s) => Sample::Control(next(s, since, sk)?),
+            Reader::Report(s) => Sample::Report(next(s, since, sk)?),
         })
     }
 }
@@ -132,7 +163,7 @@ impl Reader {
 struct Watched {
     kind: Kind,
     topic: Topic,
-    reader: Option<Reader>,
+    reader: Option<Open>,
     channel: Arc<RawChannel>,
 }
 
@@ -242,7 +273,7 @@ impl Bridge {
                     Kind::Report => subscription(node, topic, kind).map(Reader::Report),
                 }
                 .with_context(|| format!("a reader of {}", w.channel.topic()))?;
-                self.watched[k].reader = Some(reader);
+                self.watched[k].reader = Some(Open::new(reader));
                 info!("reading {}", self.watched[k].channel.topic());
             }
             Some(Change::Close(k)) => {
@@ -321,8 +352,8 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
     let outcome = rt.block_on(serve(&mut bridge, &mut events, cli.rate));
     let counts = outcome?;
     info!(
-        "{} samples read, {} sent, {} replaced by a later one (rate limit), {} malformed",
-        counts.0.offered, counts.0.sent, counts.0.replaced, counts.1
+        "{} samples read, {} sent, {} replaced by a later one (rate limit), {} malformed, {} older than their reader (skipped)",
+        counts.0.offered, counts.0.sent, counts.0.replaced, counts.1.malformed, counts.1.older
     );
     rosout.clear();
     drop(server.stop());
@@ -334,7 +365,7 @@ async fn serve(
     bridge: &mut Bridge,
     events: &mut tokio::sync::mpsc::UnboundedReceiver<Event>,
     rate: f64,
-) -> Result<(nash_foxglove::limiter::Counts, u64)> {
+) -> Result<(nash_foxglove::limiter::Counts, Skipped)> {
     let start = Instant::now();
     let now = || start.elapsed().as_secs_f64();
     // A message's log time is when the limiter let it go, on the monotonic clock from the
@@ -343,7 +374,7 @@ async fn serve(
     let epoch_ns =
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
     let mut limiter: Limiter<usize, Sample> = Limiter::new(rate);
-    let mut malformed = 0u64;
+    let mut skipped = Skipped::default();
     let mut encode_errors = 0u64;
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -354,7 +385,7 @@ async fn serve(
         let mut players = bridge.players;
         for (k, w) in bridge.watched.iter().enumerate() {
             let Some(reader) = &w.reader else { continue };
-            while let Some(s) = reader.take(&mut malformed) {
+            while let Some(s) = reader.take(&mut skipped) {
                 if let Sample::Status(st) = &s {
                     players = players.max(topics::players_of(st));
                 }
@@ -385,7 +416,7 @@ async fn serve(
             _ = tokio::time::sleep(Duration::from_secs_f64(wake - t)) => {}
             // A first subscription opens its reader at once, not at the next poll.
             Some(e) = events.recv() => bridge.handle(e)?,
-            _ = &mut ctrl_c => return Ok((limiter.counts(), malformed)),
+            _ = &mut ctrl_c => return Ok((limiter.counts(), skipped)),
         }
     }
 }
