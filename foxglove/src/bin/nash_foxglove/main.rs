@@ -3,6 +3,10 @@
 //! protocol (the SDK's server, on 127.0.0.1:8765 unless asked), at most `--rate` samples a
 //! second per channel, the latest one. It learns the players from the run's status.
 //!
+//! Every channel is advertised as soon as its topic is known, but its DDS reader exists only
+//! while some client subscribes to it (the server's subscribe and unsubscribe events, through
+//! [`Demand`]); the status is read all along, by the bridge itself.
+//!
 //! The readers are polled (every [`POLL`] and at the rate limit's deadline), not woken per
 //! sample: between two polls DDS keeps the last few samples of each topic (the depth of its
 //! traffic), older ones are overwritten, as the rate limit would drop them anyway.
@@ -14,10 +18,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context as _, Result};
 use clap::Parser;
+use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{ChannelBuilder, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use nash_foxglove::demand::{Change, Demand, Subscriber};
 use nash_foxglove::topics::{self, Kind};
 use nash_foxglove::Limiter;
-use nash_msgs::ros2_client::{self, qos::Reliability, MessageTypeName, Name, Subscription};
+use nash_msgs::ros2_client::dds::rustdds::Topic;
+use nash_msgs::ros2_client::{self, qos::Reliability, MessageTypeName, Name, QosProfile, ROSTime, Subscription};
 use nash_msgs::{Clock, Control, Estimates, Measurement, Names, Report, RunStatus};
 use nash_ros::dds;
 use nash_ros::Usage;
@@ -27,6 +34,16 @@ use tracing::{info, warn};
 const NODE: &str = "foxglove_bridge";
 /// The longest the readers go unread [s].
 const POLL: f64 = 0.002;
+
+/// The SDK logs at ERROR what a client does to its own connection: going away without a close
+/// frame ("Error receiving from client ...: Connection reset without closing handshake"), and
+/// the sends to its socket that then fail. Neither is an error of the bridge, which goes on
+/// serving the others; the SDK's `Connection closed by client ...` (INFO, same target) stays.
+const MUTED: &[nash_ros::Muted] = &[nash_ros::Muted {
+    target: "foxglove::websocket::connected_client::poller",
+    level: tracing::Level::ERROR,
+    because: "a client's own connection",
+}];
 
 #[derive(Debug, Parser)]
 #[command(name = "nash_foxglove", version, about = "A live view of a run in Foxglove: the run's topics over the Foxglove WebSocket protocol, rate-limited (a ROS 2 node)", after_help = nash_ros::HELP_ROS_AND_ENVIRONMENT)]
@@ -88,43 +105,99 @@ enum Reader {
     Report(Subscription<Report>),
 }
 
-impl Reader {
-    /// The next sample (None: none now). A sample that does not decode is skipped and counted.
-    fn take(&self, malformed: &mut u64) -> Option<Sample> {
-        fn next<M: serde::de::DeserializeOwned + 'static>(s: &Subscription<M>, malformed: &mut u64) -> Option<M> {
+/// The samples the readers skipped.
+#[derive(Debug, Default)]
+struct Skipped {
+    /// Those that did not decode.
+    malformed: u64,
+    /// Those sent before their reader existed (see [`Open`]).
+    older: u64,
+}
+
+/// A reader, and when it was created. RustDDS keeps the samples of a topic in a cache of the
+/// participant's, which outlives a reader: a reader created again for a topic would first get
+/// the samples its predecessor left there, from seconds (or a run) ago. A sample whose source
+/// timestamp (the writer's clock, the same host's: DDS is loopback only) is before the reader's
+/// creation was not sent to it, and is skipped.
+struct Open {
+    reader: Reader,
+    since: ROSTime,
+}
+
+impl Open {
+    fn new(reader: Reader) -> Open {
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+        Open { reader, since: ROSTime::from_nanos(i64::try_from(now.as_nanos()).unwrap_or(i64::MAX)) }
+    }
+
+    /// The next sample (None: none now), skipping and counting those that do not decode and
+    /// those sent before the reader existed.
+    fn take(&self, skipped: &mut Skipped) -> Option<Sample> {
+        fn next<M: serde::de::DeserializeOwned + 'static>(
+            s: &Subscription<M>,
+            since: ROSTime,
+            skipped: &mut Skipped,
+        ) -> Option<M> {
             loop {
                 match s.take() {
+                    Ok(Some((_, info))) if info.source_timestamp().is_some_and(|t| t < since) => skipped.older += 1,
                     Ok(Some((m, _))) => return Some(m),
                     Ok(None) => return None,
-                    Err(_) => *malformed += 1,
+                    Err(_) => skipped.malformed += 1,
                 }
             }
         }
-        Some(match self {
-            Reader::Status(s) => Sample::Status(next(s, malformed)?),
-            Reader::Clock(s) => Sample::Clock(next(s, malformed)?),
-            Reader::Measurement(s) => Sample::Measurement(next(s, malformed)?),
-            Reader::Estimates(s) => Sample::Estimates(next(s, malformed)?),
-            Reader::Control(s) => Sample::Control(next(s, malformed)?),
-            Reader::Report(s) => Sample::Report(next(s, malformed)?),
+        let (since, sk) = (self.since, skipped);
+        Some(match &self.reader {
+            Reader::Status(s) => Sample::Status(next(s, since, sk)?),
+            Reader::Clock(s) => Sample::Clock(next(s, since, sk)?),
+            Reader::Measurement(s) => Sample::Measurement(next(s, since, sk)?),
+            Reader::Estimates(s) => Sample::Estimates(next(s, since, sk)?),
+            Reader::Control(s) => Sample::Control(next(s, since, sk)?),
+            Reader::Report(s) => Sample::Report(next(s, since, sk)?),
         })
     }
 }
 
-/// One watched topic: its reader and its Foxglove channel.
+/// One watched topic: its Foxglove channel, and its reader while someone subscribes to it.
 struct Watched {
-    reader: Reader,
+    kind: Kind,
+    topic: Topic,
+    reader: Option<Open>,
     channel: Arc<RawChannel>,
 }
 
-/// A best-effort reader (it matches reliable and best-effort writers alike, and never holds a
-/// writer back) keeping the depth of the topic's traffic.
-fn subscription<M: 'static>(node: &mut ros2_client::Node, name: &Name, kind: Kind) -> Result<Subscription<M>> {
-    let q = nash_msgs::qos(kind.traffic()).reliability(Reliability::BestEffort);
-    let (package, ty) = kind.type_name().split_once("/msg/").expect("package/msg/Type");
-    let topic =
-        node.create_topic(name, MessageTypeName::new(package, ty), &q).map_err(|e| anyhow!("topic {name}: {e:?}"))?;
-    node.create_subscription(&topic, Some(q)).map_err(|e| anyhow!("subscription to {name}: {e:?}"))
+/// The QoS of the bridge's readers: best effort (it matches reliable and best-effort writers
+/// alike, and never holds a writer back), keeping the depth of the topic's traffic.
+fn reader_qos(kind: Kind) -> QosProfile {
+    nash_msgs::qos(kind.traffic()).reliability(Reliability::BestEffort)
+}
+
+/// A reader of `topic`.
+fn subscription<M: 'static>(node: &mut ros2_client::Node, topic: &Topic, kind: Kind) -> Result<Subscription<M>> {
+    node.create_subscription(topic, Some(reader_qos(kind))).map_err(|e| anyhow!("{e:?}"))
+}
+
+/// A client's subscription or unsubscription of a channel (by their ids), as the server reports it.
+#[derive(Debug)]
+enum Event {
+    Subscribe(u32, u64),
+    Unsubscribe(u32, u64),
+}
+
+/// The server's listener: it only passes the events on to the bridge's loop (its callbacks must
+/// not block; the readers are the loop's, with the node).
+struct Listener(tokio::sync::mpsc::UnboundedSender<Event>);
+
+impl ServerListener for Listener {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        // The receiver goes only when the bridge ends.
+        let _ = self.0.send(Event::Subscribe(client.id().into(), channel.id().into()));
+    }
+
+    fn on_unsubscribe(&self, client: Client, channel: ChannelView) {
+        let _ = self.0.send(Event::Unsubscribe(client.id().into(), channel.id().into()));
+    }
 }
 
 struct Bridge {
@@ -134,20 +207,23 @@ struct Bridge {
     foxglove: Arc<foxglove::Context>,
     metadata: std::collections::BTreeMap<String, String>,
     watched: Vec<Watched>,
+    /// The index in `watched` of each Foxglove channel id.
+    by_channel: std::collections::HashMap<u64, usize>,
+    /// Who subscribes to each of `watched`.
+    demand: Demand<usize>,
     players: usize,
 }
 
 impl Bridge {
+    /// Advertises the channel of topic `name`; its reader waits for a subscriber (the status's
+    /// is the bridge itself).
     fn watch(&mut self, kind: Kind, name: &Name) -> Result<()> {
         let name = self.args.topic(name).map_err(|e| anyhow!(e))?;
-        let reader = match kind {
-            Kind::Status => Reader::Status(subscription(&mut self.node, &name, kind)?),
-            Kind::Clock => Reader::Clock(subscription(&mut self.node, &name, kind)?),
-            Kind::MeasuredAction => Reader::Measurement(subscription(&mut self.node, &name, kind)?),
-            Kind::Estimates => Reader::Estimates(subscription(&mut self.node, &name, kind)?),
-            Kind::Control => Reader::Control(subscription(&mut self.node, &name, kind)?),
-            Kind::Report => Reader::Report(subscription(&mut self.node, &name, kind)?),
-        };
+        let (package, ty) = kind.type_name().split_once("/msg/").expect("package/msg/Type");
+        let topic = self
+            .node
+            .create_topic(&name, MessageTypeName::new(package, ty), &reader_qos(kind))
+            .map_err(|e| anyhow!("topic {name}: {e:?}"))?;
         let text = nash_msgs::ros2msg_schema(kind.type_name()).expect("every kind has a schema");
         let channel = ChannelBuilder::new(name.to_string())
             .message_encoding("cdr")
@@ -156,7 +232,55 @@ impl Bridge {
             .context(&self.foxglove)
             .build_raw()
             .with_context(|| format!("the Foxglove channel of {name}"))?;
-        self.watched.push(Watched { reader, channel });
+        let k = self.watched.len();
+        self.by_channel.insert(channel.id().into(), k);
+        self.watched.push(Watched { kind, topic, reader: None, channel });
+        if kind == Kind::Status {
+            let change = self.demand.subscribe(Subscriber::Bridge, k);
+            self.apply(change)?;
+        }
+        Ok(())
+    }
+
+    /// A client's event: opens or closes a reader if it was the channel's first or last.
+    fn handle(&mut self, event: Event) -> Result<()> {
+        let (client, channel, subscribe) = match event {
+            Event::Subscribe(c, ch) => (c, ch, true),
+            Event::Unsubscribe(c, ch) => (c, ch, false),
+        };
+        let Some(&k) = self.by_channel.get(&channel) else {
+            // Every channel of the server is one of ours, registered before it is advertised.
+            warn!("client {client}: an event for channel {channel}, not one of ours; ignored");
+            return Ok(());
+        };
+        let who = Subscriber::Client(client);
+        let change = if subscribe { self.demand.subscribe(who, k) } else { self.demand.unsubscribe(who, k) };
+        self.apply(change)
+    }
+
+    fn apply(&mut self, change: Option<Change<usize>>) -> Result<()> {
+        match change {
+            None => {}
+            Some(Change::Open(k)) => {
+                let w = &self.watched[k];
+                let (node, topic, kind) = (&mut self.node, &w.topic, w.kind);
+                let reader = match kind {
+                    Kind::Status => subscription(node, topic, kind).map(Reader::Status),
+                    Kind::Clock => subscription(node, topic, kind).map(Reader::Clock),
+                    Kind::MeasuredAction => subscription(node, topic, kind).map(Reader::Measurement),
+                    Kind::Estimates => subscription(node, topic, kind).map(Reader::Estimates),
+                    Kind::Control => subscription(node, topic, kind).map(Reader::Control),
+                    Kind::Report => subscription(node, topic, kind).map(Reader::Report),
+                }
+                .with_context(|| format!("a reader of {}", w.channel.topic()))?;
+                self.watched[k].reader = Some(Open::new(reader));
+                info!("reading {}", self.watched[k].channel.topic());
+            }
+            Some(Change::Close(k)) => {
+                self.watched[k].reader = None;
+                info!("no longer reading {}: no client subscribes to it", self.watched[k].channel.topic());
+            }
+        }
         Ok(())
     }
 
@@ -183,7 +307,7 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
     }
     let args = ros.for_node(nash_msgs::DEFAULT_NAMESPACE, NODE);
     let fqn = args.fqn();
-    let rosout = nash_ros::init_logging(&ros, &[nash_ros::rosout::logger_name(&fqn)]);
+    let rosout = nash_ros::init_logging_muting(&ros, &[nash_ros::rosout::logger_name(&fqn)], MUTED);
     let names = Names::new(&args.namespace).map_err(|e| anyhow!(Usage(e)))?;
     let domain = dds::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?;
     let ctx = dds::context(domain, &dds::Network::Loopback, &mut nash_ros::security::Security::Off)
@@ -194,12 +318,14 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
     let foxglove = foxglove::Context::new();
+    let (events_tx, mut events) = tokio::sync::mpsc::unbounded_channel();
     let server = rt
         .block_on(
             WebSocketServer::new()
                 .name("nash_foxglove")
                 .bind(cli.address.ip().to_string(), cli.address.port())
                 .message_backlog_size(cli.backlog)
+                .listener(Arc::new(Listener(events_tx)))
                 .context(&foxglove)
                 .start(),
         )
@@ -216,16 +342,18 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
         foxglove,
         metadata: topics::channel_metadata(cli.rate),
         watched: Vec::new(),
+        by_channel: Default::default(),
+        demand: Demand::default(),
         players: 0,
     };
     for (kind, name) in topics::run_topics(&names)? {
         bridge.watch(kind, &name)?;
     }
-    let outcome = rt.block_on(serve(&mut bridge, cli.rate));
+    let outcome = rt.block_on(serve(&mut bridge, &mut events, cli.rate));
     let counts = outcome?;
     info!(
-        "{} samples read, {} sent, {} replaced by a later one (rate limit), {} malformed",
-        counts.0.offered, counts.0.sent, counts.0.replaced, counts.1
+        "{} samples read, {} sent, {} replaced by a later one (rate limit), {} malformed, {} older than their reader (skipped)",
+        counts.0.offered, counts.0.sent, counts.0.replaced, counts.1.malformed, counts.1.older
     );
     rosout.clear();
     drop(server.stop());
@@ -233,7 +361,11 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
 }
 
 /// Moves samples from the readers through the rate limit to the channels until interrupted.
-async fn serve(bridge: &mut Bridge, rate: f64) -> Result<(nash_foxglove::limiter::Counts, u64)> {
+async fn serve(
+    bridge: &mut Bridge,
+    events: &mut tokio::sync::mpsc::UnboundedReceiver<Event>,
+    rate: f64,
+) -> Result<(nash_foxglove::limiter::Counts, Skipped)> {
     let start = Instant::now();
     let now = || start.elapsed().as_secs_f64();
     // A message's log time is when the limiter let it go, on the monotonic clock from the
@@ -242,14 +374,18 @@ async fn serve(bridge: &mut Bridge, rate: f64) -> Result<(nash_foxglove::limiter
     let epoch_ns =
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
     let mut limiter: Limiter<usize, Sample> = Limiter::new(rate);
-    let mut malformed = 0u64;
+    let mut skipped = Skipped::default();
     let mut encode_errors = 0u64;
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
     loop {
+        while let Ok(e) = events.try_recv() {
+            bridge.handle(e)?;
+        }
         let mut players = bridge.players;
         for (k, w) in bridge.watched.iter().enumerate() {
-            while let Some(s) = w.reader.take(&mut malformed) {
+            let Some(reader) = &w.reader else { continue };
+            while let Some(s) = reader.take(&mut skipped) {
                 if let Sample::Status(st) = &s {
                     players = players.max(topics::players_of(st));
                 }
@@ -278,7 +414,9 @@ async fn serve(bridge: &mut Bridge, rate: f64) -> Result<(nash_foxglove::limiter
         let wake = limiter.deadline().map_or(t + POLL, |d| d.min(t + POLL)).max(t);
         tokio::select! {
             _ = tokio::time::sleep(Duration::from_secs_f64(wake - t)) => {}
-            _ = &mut ctrl_c => return Ok((limiter.counts(), malformed)),
+            // A first subscription opens its reader at once, not at the next poll.
+            Some(e) = events.recv() => bridge.handle(e)?,
+            _ = &mut ctrl_c => return Ok((limiter.counts(), skipped)),
         }
     }
 }
