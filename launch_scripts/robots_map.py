@@ -18,13 +18,14 @@ import tempfile
 HERE = os.path.dirname(os.path.abspath(__file__))
 CASES = {
     "nominal": "",
+    "nominal_again": "",
+    "mass1/3": "--mass-scale 0.3333",
     "mass3": "--mass-scale 3",
     "mass10": "--mass-scale 10",
     "gain0.3": "--gain-scale 0.3",
     "gain0.1": "--gain-scale 0.1",
     "wind5": "--wind 5,0",
     "gust10": "--gust 10,1",
-    "wind5_mass3": "--wind 5,0 --mass-scale 3",
 }
 
 
@@ -52,7 +53,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for case in a.cases.split(","):
             for strategy in a.only.split(","):
-                out = os.path.join(a.out, f"{strategy}_{case}")
+                out = os.path.join(a.out, f"{strategy}_{case.replace('/', '_')}")
                 cmd = ["bash", os.path.join(HERE, "run.sh"), scenario(strategy, tmp), "--out", out]
                 if CASES[case]:
                     cmd += ["--robot-args", CASES[case]]

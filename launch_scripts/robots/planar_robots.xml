@@ -10,7 +10,7 @@
   <option timestep="0.001" gravity="0 0 0" integrator="implicitfast"/>
   <default>
     <joint type="slide" damping="1.0" frictionloss="0.3"/>
-    <geom type="cylinder" size="0.25 0.05" mass="1.0" contype="0" conaffinity="0" rgba="0.2 0.5 0.8 1"/>
+    <geom type="cylinder" size="0.25 0.05" mass="3.0" contype="0" conaffinity="0" rgba="0.2 0.5 0.8 1"/>
     <velocity kv="200" ctrllimited="true" ctrlrange="-10 10" forcelimited="true" forcerange="-500 500"/>
   </default>
   <worldbody>

@@ -1,5 +1,5 @@
 # Example 1's game (eq16, x* = -1/2 everywhere), PI observer (eq8-9), on five MuJoCo robots: docs/robots.md.
-# The same game, graph, gains and x(0) as example1_pi.yaml; the plant is physics the paper did not model (mass, damping, friction, saturated velocity actuators).
+# The same game, graph and x(0) as example1_pi.yaml, sigma 50 (not 200); the plant is physics the paper did not model (mass, damping, friction, saturated velocity actuators).
 name: example1_pi_mujoco
 players: 5
 dim: 2
@@ -24,7 +24,7 @@ plant:
 strategy:
   observer: pi
   theta: 20
-  sigma: 200
+  sigma: 50               # not example1_pi's 200: poles at sigma*k1/2 = 50 rad/s, for poses 5-10 ms old (docs/robots.md)
   k1: 2
   k2: 1
 integration:

@@ -616,7 +616,7 @@ fn robots_scenario(observer: &str, horizon: f64) -> Scenario {
 #[test]
 fn example1_converges_on_simulated_robots() {
     // Measured (seed 1, clean loopback, 12 s), the worst over the last second: RISE 1.6e-2 (its
-    // sgn term chatters on held poses), PI 3.2e-14 (no disturbance is left once the robots
+    // sgn term chatters on held poses), PI (σ = 50) 2.1e-14 (no disturbance is left once the robots
     // stand: their lag and saturation only act while they move). Tolerances about 3 times that,
     // or 1e-3; the start is 19.7 away.
     for (observer, tolerance) in [("rise", 0.05), ("pi", 1e-3)] {
@@ -666,4 +666,34 @@ fn bad_poses_are_refused_and_never_integrated() {
         "a refused pose reached the record"
     );
     assert!(max_last(&run, 1.0) < 0.05, "{}", max_last(&run, 1.0));
+}
+
+/// The observers' bandwidth against the robots' sensing delay (docs/robots.md, "Measured"):
+/// Example 1 from its own start on the simulated robots, poses and estimates 2-10 ms late.
+#[test]
+#[ignore = "a measurement: cargo test --release -p nash-tests --test it delay_map -- --ignored --nocapture"]
+fn delay_map() {
+    for (observer, gains) in [
+        ("pi", "  sigma: 200\n"),
+        ("pi", "  sigma: 50\n"),
+        ("pi", "  sigma: 20\n"),
+        ("rise", "  ks: 50\n"),
+        ("rise", "  ks: 20\n"),
+    ] {
+        for (min, max) in [(0.1e-3, 0.3e-3), (2e-3, 5e-3), (5e-3, 10e-3)] {
+            let key = gains.trim().split(':').next().unwrap();
+            let text = scenario_text(&format!("example1_{observer}_mujoco"));
+            let line = text.lines().find(|l| l.trim_start().starts_with(&format!("{key}:"))).unwrap().to_string();
+            let text = with_field(&text.replace(&format!("{line}\n"), gains), "horizon", "12");
+            let s = Scenario::from_yaml(&text, "delay").unwrap();
+            let (run, _) = Sim::new(s, 5, faults(0.0, min, max)).run(vec![]);
+            println!(
+                "{observer} {}: delay {:.1}-{:.1} ms: max over the last second {:.2e}",
+                gains.trim(),
+                min * 1e3,
+                max * 1e3,
+                max_last(&run, 1.0)
+            );
+        }
+    }
 }
