@@ -166,6 +166,8 @@ side() {
   for f in scenarios/*.yaml; do
     local n
     n=$(basename "$f" .yaml)
+    # Robot scenarios (plant.external) run on robots, not in process.
+    grep -qE '^[[:space:]]+external:' "$f" && continue
     run "$n" "$b/nash_coordinator" --scenario "../../$f" --in-process --out out --no-plots --quiet
   done
   run example1_rise_figures "$b/nash_coordinator" --scenario ../../scenarios/example1_rise.yaml --in-process --out out --quiet

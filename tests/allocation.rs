@@ -35,6 +35,8 @@ fn the_step_loop_of_every_shipped_case_allocates_nothing() {
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
+        // Robot scenarios (plant.external) run on robots, not in process.
+        .filter(|p| Scenario::load(p).unwrap().plant.external.is_none())
         .collect();
     cases.sort();
     assert_eq!(cases.len(), 8, "the paper's eight cases");

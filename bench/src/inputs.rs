@@ -9,7 +9,8 @@ pub fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// The scenario files (`*.yaml`) of `dir`, sorted.
+/// The scenario files (`*.yaml`) of `dir` whose plant is simulated (the paper's cases; robot
+/// scenarios, `plant.external`, run on robots only), sorted.
 pub fn scenario_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut names: Vec<_> = std::fs::read_dir(dir)?
         .filter_map(|e| e.ok())
@@ -17,7 +18,13 @@ pub fn scenario_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
         .collect();
     names.sort();
-    Ok(names)
+    let mut simulated = Vec::with_capacity(names.len());
+    for p in names {
+        if nash_agent::Scenario::load(&p)?.plant.external.is_none() {
+            simulated.push(p);
+        }
+    }
+    Ok(simulated)
 }
 
 /// A scratch directory of this benchmark, `<temp>/nash-bench<tag>-<pid>` (removed at its end).

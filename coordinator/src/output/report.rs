@@ -58,6 +58,8 @@ pub fn write(scenarios: &Path, out: &Path, threads: usize) -> Result<(PathBuf, V
         return Err(dir_err("no scenario files (*.yaml)".into()));
     }
     let loaded: Vec<Scenario> = files.iter().map(|f| Scenario::load(f)).collect::<Result<_, _>>()?;
+    // Robot scenarios (`plant.external`) have no plant to simulate in process.
+    let loaded: Vec<Scenario> = loaded.into_iter().filter(|s| s.plant.external.is_none()).collect();
     let write_err = |f: &Path, source| ReportError::Write { file: f.display().to_string(), source };
     std::fs::create_dir_all(out).map_err(|e| write_err(out, e))?;
     let runs = sweep::parallel_map(&loaded, threads, |_, s| {
