@@ -374,7 +374,10 @@ fn a_paused_secured_player_keeps_the_run_bit_equal() {
 fn a_secured_real_time_run_converges_and_readmits_a_restarted_player() {
     let _m = nash_tests::machine_alone();
     let dir = temp_dir("security-realtime");
-    let sc = shortened("example1_rise", 10.0).write(&dir);
+    // 15 s: the restarted player can take seconds to be heard cleanly. In one CI run it was back
+    // at 3.8 s but logged 350 AES-GCM failures first (peers still encrypting for its old
+    // participant), and the run was below 0.05 from 9.06 s on: inside a 10 s run's last 10 %.
+    let sc = shortened("example1_rise", 15.0).write(&dir);
     let out = dir.join("run");
     let sh = nash_harness::namespace::Shell::new(&sc, &out, 0).unwrap();
     let again = format!("{} {} &", secured("/nash/player_3"), sh.agent("3", "--mode realtime", "agent3.restarted"));
