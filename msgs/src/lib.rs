@@ -129,9 +129,7 @@ pub struct Clock {
 
 impl Clock {
     pub fn from_seconds(t: f64) -> Clock {
-        let sec = t.floor();
-        let nanosec = ((t - sec) * 1e9).round().min(999_999_999.0);
-        Clock { clock: Time { sec: sec as i32, nanosec: nanosec as u32 } }
+        Clock { clock: Time::from_seconds(t) }
     }
     pub fn type_name() -> MessageTypeName {
         MessageTypeName::new("rosgraph_msgs", "Clock")

@@ -317,6 +317,8 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
 
     let rt =
         tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")?;
+    // The Foxglove SDK's own context (its channels and server), not a DDS participant: that one is
+    // `ctx` above, loopback-only by nash_ros::dds::context.
     let foxglove = foxglove::Context::new();
     let (events_tx, mut events) = tokio::sync::mpsc::unbounded_channel();
     let server = rt
