@@ -2,7 +2,8 @@
 //! cases, beside a ping-pong round trip measured in the same run, with the processes' memory,
 //! CPU, context switches and UDP datagrams per round; with `--secure`, each case also secured
 //! (DDS Security, a keystore of its own), alternating, so that both are measured in the same
-//! minutes.
+//! minutes. The CPU per datagram of the running phase is quoted beside the raw UDP floor
+//! (`udp_floor`), measured before and after the cases.
 
 use std::path::{Path, PathBuf};
 
@@ -12,6 +13,7 @@ use nash_msgs::RoundReliability;
 use crate::inputs::{median, scenario_files, scratch};
 use crate::measured::{distributed_run, RunFigures};
 use crate::ping_pong::ping_pong;
+use crate::udp_floor;
 
 /// The round traffic's QoS of `--qos`, in the order compared.
 fn kinds(qos: &str) -> Vec<RoundReliability> {
@@ -45,13 +47,30 @@ fn keystore(scenario: &Path, dir: &Path) -> anyhow::Result<PathBuf> {
     Ok(ks)
 }
 
+/// The raw UDP floor's options: round trips and datagram size.
+pub struct FloorArgs {
+    pub pings: usize,
+    pub bytes: usize,
+}
+
+/// Measures the floor and prints it; `when` says which of the two.
+fn floor(args: &FloorArgs, when: &str) -> anyhow::Result<udp_floor::Floor> {
+    let f = udp_floor::measure(args.pings, args.bytes)?;
+    println!(
+        "raw UDP floor {when} (two plain sockets, 127.0.0.1, {} round trips of {} bytes): {:.1} µs of CPU per datagram, {:.2} context switches per datagram, median RTT {:.1} µs",
+        args.pings, args.bytes, f.cpu_per_datagram_us, f.switches_per_datagram, f.rtt_us
+    );
+    Ok(f)
+}
+
 fn print_header(horizon: f64) {
     println!(
         "distributed lockstep, 5 players, horizon {horizon} s; peak RSS of the coordinator and of the largest player"
     );
-    println!("and, per round, the CPU time of all six processes, their context switches and the UDP datagrams sent (start-up included)");
+    println!("and, per round, the CPU time of all six processes, their context switches and the UDP datagrams sent (start-up included);");
+    println!("CPU µs/dgram: the running phase's CPU of all processes per UDP datagram sent (every player joined to the end), × UDP: over the raw floor");
     println!(
-        "{:<20} {:>11} {:>9} {:>7} {:>9} {:>8} {:>9} {:>7} {:>7} {:>9} {:>10} {:>9} {:>9} {:>9} {:>9}",
+        "{:<20} {:>11} {:>9} {:>7} {:>9} {:>8} {:>9} {:>7} {:>7} {:>9} {:>10} {:>9} {:>9} {:>9} {:>9} {:>12} {:>6}",
         "case",
         "qos",
         "security",
@@ -66,20 +85,29 @@ fn print_header(horizon: f64) {
         "CPU µs/r",
         "switch/r",
         "UDP/r",
-        "joined s"
+        "joined s",
+        "CPU µs/dgram",
+        "× UDP"
     );
 }
 
-/// The row of one run; its rounds per second and the peak RSS of its largest player [MB].
-fn row(s: &Scenario, k: RoundReliability, secured: bool, f: &RunFigures, rtt: f64) -> (f64, f64) {
+/// CPU [µs] of all processes per UDP datagram sent, in the running phase of a run.
+pub fn cpu_per_datagram(f: &RunFigures) -> f64 {
+    f.usage.iter().map(|u| u.cpu_running).sum::<f64>() * 1e6 / f.datagrams_running.max(1) as f64
+}
+
+/// The row of one run; its rounds per second, the peak RSS of its largest player [MB] and its
+/// CPU per datagram [µs].
+fn row(s: &Scenario, k: RoundReliability, secured: bool, f: &RunFigures, rtt: f64, floor: f64) -> (f64, f64, f64) {
     let sum = &f.summary;
     let rps = sum["rounds_per_second"].as_f64().unwrap_or(f64::NAN);
     let sps = sum["steps_per_second"].as_f64().unwrap_or(f64::NAN);
     let us = 1e6 / rps;
     let player_mb = f.usage[1..].iter().map(|u| u.peak_rss_kb).max().unwrap_or(0) as f64 / 1024.0;
     let rounds = sum["rounds"].as_f64().unwrap_or(f64::NAN);
+    let per_dgram = cpu_per_datagram(f);
     println!(
-        "{:<20} {:>11} {:>9} {:>7} {:>9.0} {:>8.0} {:>9.1} {:>7.1} {:>7} {:>9.1} {:>10.1} {:>9.0} {:>9.1} {:>9.1} {:>9.2}",
+        "{:<20} {:>11} {:>9} {:>7} {:>9.0} {:>8.0} {:>9.1} {:>7.1} {:>7} {:>9.1} {:>10.1} {:>9.0} {:>9.1} {:>9.1} {:>9.2} {:>12.1} {:>6.2}",
         s.name,
         k.env_value(),
         if secured { "secured" } else { "none" },
@@ -94,9 +122,11 @@ fn row(s: &Scenario, k: RoundReliability, secured: bool, f: &RunFigures, rtt: f6
         f.cpu() * 1e6 / rounds,
         f.switches() as f64 / rounds,
         f.datagrams as f64 / rounds,
-        f.joined_seconds
+        f.joined_seconds,
+        per_dgram,
+        per_dgram / floor
     );
-    (rps, player_mb)
+    (rps, player_mb, per_dgram)
 }
 
 /// Medians of one kind of run over the cases.
@@ -105,11 +135,21 @@ struct Medians {
     rates: Vec<f64>,
     rss: Vec<f64>,
     joined: Vec<f64>,
+    per_dgram: Vec<f64>,
 }
 
-pub fn bench(dir: &Path, horizon: f64, domain: u16, pings: usize, qos: &str, secure: bool) -> anyhow::Result<()> {
+pub fn bench(
+    dir: &Path,
+    horizon: f64,
+    domain: u16,
+    pings: usize,
+    qos: &str,
+    secure: bool,
+    floor_args: FloorArgs,
+) -> anyhow::Result<()> {
     let tmp = scratch("")?;
     let kinds = kinds(qos);
+    let before = floor(&floor_args, "before the cases")?;
     let rtt = round_trips(domain, pings, &kinds)?;
     print_header(horizon);
     let securities: &[bool] = if secure { &[false, true] } else { &[false] };
@@ -124,17 +164,27 @@ pub fn bench(dir: &Path, horizon: f64, domain: u16, pings: usize, qos: &str, sec
                 let agents: Vec<String> = (1..=s.players).map(|p| p.to_string()).collect();
                 let keystore = ks.as_deref().filter(|_| secured);
                 let f = distributed_run(&file, &agents, domain, &tmp.join(&s.name), k, keystore)?;
-                let (rps, player_mb) = row(&s, k, secured, &f, rtt[q]);
+                let (rps, player_mb, per_dgram) = row(&s, k, secured, &f, rtt[q], before.cpu_per_datagram_us);
                 let c = &mut m[q * securities.len() + j];
+                c.per_dgram.push(per_dgram);
                 c.rates.push(rps);
                 c.rss.push(player_mb);
                 c.joined.push(f.joined_seconds);
             }
         }
     }
+    let after = floor(&floor_args, "after the cases")?;
+    let udp = (before.cpu_per_datagram_us + after.cpu_per_datagram_us) / 2.0;
     for (q, &k) in kinds.iter().enumerate() {
         for (j, &secured) in securities.iter().enumerate() {
             let c = &m[q * securities.len() + j];
+            let d = median(c.per_dgram.clone());
+            println!(
+                "median CPU per datagram, {}{}: {d:.1} µs = {:.2} × the raw UDP floor ({udp:.1} µs, the mean of before and after; the rows' × UDP are against the floor before)",
+                k.env_value(),
+                if secured { ", secured" } else { "" },
+                d / udp
+            );
             let r = median(c.rates.clone());
             println!(
                 "median over the cases, {}{}: {r:.0} rounds/s ({:.1} µs per round = {:.1} × the ping-pong RTT); peak RSS of a player {:.1} MB; every player joined {:.2} s after the start",

@@ -7,7 +7,8 @@
 //! cases (coordinator + five `nash_agent` processes, shortened to `--horizon`), beside the median
 //! round trip of a ping-pong between two of our nodes measured in the same run, and their ratio;
 //! the peak RSS of every process; and, per round, the CPU time of all processes, their context
-//! switches (from `wait4`) and the UDP datagrams sent (from /proc). `--qos both` compares the round traffic
+//! switches (from `wait4`) and the UDP datagrams sent (from /proc); the CPU per datagram beside
+//! the raw UDP floor (two plain sockets, `udp_floor`) measured before and after the cases. `--qos both` compares the round traffic
 //! best effort (what runs use) and reliable, case by case.
 //!
 //! `nash_bench scale`: the same for the generated ring game of N = 5, 10, 20, 50 players, one
@@ -30,6 +31,7 @@ mod measured;
 mod ping_pong;
 mod realtime;
 mod scale;
+mod udp_floor;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -66,6 +68,13 @@ enum What {
         /// alternating with the unsecured run, and print the ratios.
         #[arg(long)]
         secure: bool,
+        /// Round trips of the raw UDP floor (two plain sockets), measured before and after the cases.
+        #[arg(long, default_value_t = 20000)]
+        udp_pings: usize,
+        /// Bytes of the floor's datagrams: a round's are 164 (control), 196 (measurement) and
+        /// 220 (estimates) on the wire.
+        #[arg(long, default_value_t = 200)]
+        udp_bytes: usize,
     },
     /// Distributed rounds per second of the generated ring game for N players, one process per
     /// player and several per process; start-up, memory, CPU split, datagrams, bit-equality.
@@ -121,6 +130,12 @@ enum What {
         #[arg(long)]
         domain_id: u16,
     },
+    /// The echo side of the raw UDP floor (started by `distributed` and `scale`).
+    #[command(hide = true)]
+    UdpEcho {
+        #[arg(long)]
+        port: u16,
+    },
     /// In-process steps per second.
     InProcess {
         /// Directory of the paper's scenarios.
@@ -140,8 +155,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.what {
         What::InProcess { scenarios, repeats } => in_process::bench(&scenarios, repeats.max(1)),
-        What::Distributed { scenarios, horizon, domain_id, pings, qos, secure } => {
-            distributed::bench(&scenarios, horizon, domain_id, pings, &qos, secure)
+        What::Distributed { scenarios, horizon, domain_id, pings, qos, secure, udp_pings, udp_bytes } => {
+            let floor = distributed::FloorArgs { pings: udp_pings, bytes: udp_bytes };
+            distributed::bench(&scenarios, horizon, domain_id, pings, &qos, secure, floor)
         }
         What::Scale { players, per_process, round_budget, domain_id } => {
             if players.is_empty() || players.iter().any(|&n| n < 3) {
@@ -156,6 +172,7 @@ fn main() -> ExitCode {
             realtime_study(scenarios, cases, rates, horizon, fault_case, losses, delays, parts, figures)
         }
         What::Pong { domain_id } => ping_pong::pong(domain_id),
+        What::UdpEcho { port } => udp_floor::echo(port),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
