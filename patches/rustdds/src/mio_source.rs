@@ -3,6 +3,13 @@
 // 0.8 `Source` when that optional compatibility feature is enabled.
 //
 // The internal reactors do not use this channel.
+//
+// nash patch (PATCHES.md): the sender writes to the socketpair only while the
+// source is registered with a poll, and only when no byte is already waiting
+// to be drained; `drain` reads only when one may be. A reader taken through its
+// async stream or `take()` without a poll then costs no syscall per sample
+// (before: one write per sample, failing with EAGAIN once the buffer was full,
+// and three reads per `take()`).
 
 macro_rules! socketpair_bridge {
   ($modname:ident, $mio:ident) => {
@@ -10,7 +17,10 @@ macro_rules! socketpair_bridge {
       use std::{
         io,
         io::{Read, Write},
-        sync::{Arc, Mutex},
+        sync::{
+          atomic::{AtomicBool, Ordering},
+          Arc, Mutex,
+        },
       };
       #[cfg(not(target_os = "windows"))]
       use std::os::fd::OwnedFd;
@@ -22,13 +32,38 @@ macro_rules! socketpair_bridge {
       #[cfg(not(target_os = "windows"))]
       use socketpair::{socketpair_stream, SocketpairStream};
 
+      /// Shared by the two ends: is the source registered with a poll, and may a byte be
+      /// waiting in the socketpair?
+      #[derive(Default)]
+      struct State {
+        registered: AtomicBool,
+        pending: AtomicBool,
+      }
+
       pub struct Source {
         rec: Mutex<$mio::net::TcpStream>,
+        // The sending end, to signal what was sent before registration.
+        sender: Sender,
       }
 
       #[derive(Clone)]
       pub struct Sender {
         send: Arc<Mutex<$mio::net::TcpStream>>,
+        state: Arc<State>,
+      }
+
+      fn pair(rec: $mio::net::TcpStream, send: $mio::net::TcpStream) -> (Source, Sender) {
+        let sender = Sender {
+          send: Arc::new(Mutex::new(send)),
+          state: Arc::new(State::default()),
+        };
+        (
+          Source {
+            rec: Mutex::new(rec),
+            sender: sender.clone(),
+          },
+          sender,
+        )
       }
 
       #[cfg(not(target_os = "windows"))]
@@ -47,14 +82,7 @@ macro_rules! socketpair_bridge {
         let rec = $mio::net::TcpStream::from_std(std::net::TcpStream::from(OwnedFd::from(rec_sps)));
         let send =
           $mio::net::TcpStream::from_std(std::net::TcpStream::from(OwnedFd::from(send_sps)));
-        Ok((
-          Source {
-            rec: Mutex::new(rec),
-          },
-          Sender {
-            send: Arc::new(Mutex::new(send)),
-          },
-        ))
+        Ok(pair(rec, send))
       }
 
       #[cfg(target_os = "windows")]
@@ -69,18 +97,21 @@ macro_rules! socketpair_bridge {
         }
         let (send, _addr_send) = accepted?;
         debug!("IPC socket: {addr:#?} <-> {_addr_send:#?}");
-        Ok((
-          Source {
-            rec: Mutex::new(rec),
-          },
-          Sender {
-            send: Arc::new(Mutex::new(send)),
-          },
-        ))
+        Ok(pair(rec, send))
       }
 
       impl Sender {
         pub fn send(&self) {
+          // No poll to wake, or a byte already waiting: the event is already signalled.
+          if !self.state.registered.load(Ordering::SeqCst)
+            || self.state.pending.swap(true, Ordering::SeqCst)
+          {
+            return;
+          }
+          self.write_byte();
+        }
+
+        fn write_byte(&self) {
           match self.send.lock().unwrap().write(&[0xcc]) {
             Ok(_b) => {}
             Err(e) => info!("PollEventSender.send: {e}"),
@@ -90,6 +121,14 @@ macro_rules! socketpair_bridge {
 
       impl Source {
         pub fn drain(&self) {
+          self.drain_count();
+        }
+
+        /// Drains, and says how many bytes were waiting.
+        pub(crate) fn drain_count(&self) -> usize {
+          if !self.sender.state.pending.load(Ordering::SeqCst) {
+            return 0;
+          }
           let mut buf = Vec::with_capacity(16);
           match self.rec.lock().unwrap().read_to_end(&mut buf) {
             Ok(_) => (),
@@ -97,6 +136,20 @@ macro_rules! socketpair_bridge {
               io::ErrorKind::WouldBlock => {}
               other_kind => info!("PollEventSource.drain(): {other_kind}"),
             },
+          }
+          // Cleared after the read: a send that found it set is covered by the caller's
+          // taking of the samples after this drain.
+          self.sender.state.pending.store(false, Ordering::SeqCst);
+          buf.len()
+        }
+
+        /// Registered: from now on sends write, and one byte now stands for whatever was
+        /// sent before, as the bytes of those sends used to.
+        fn registered(&self, yes: bool) {
+          let state = &self.sender.state;
+          state.registered.store(yes, Ordering::SeqCst);
+          if yes && !state.pending.swap(true, Ordering::SeqCst) {
+            self.sender.write_byte();
           }
         }
       }
@@ -112,7 +165,9 @@ macro_rules! socketpair_bridge {
             .rec
             .lock()
             .unwrap()
-            .register(registry, token, interests)
+            .register(registry, token, interests)?;
+          self.registered(true);
+          Ok(())
         }
 
         fn reregister(
@@ -125,10 +180,13 @@ macro_rules! socketpair_bridge {
             .rec
             .lock()
             .unwrap()
-            .reregister(registry, token, interests)
+            .reregister(registry, token, interests)?;
+          self.registered(true);
+          Ok(())
         }
 
         fn deregister(&mut self, registry: &$mio::Registry) -> io::Result<()> {
+          self.registered(false);
           self.rec.lock().unwrap().deregister(registry)
         }
       }
@@ -309,5 +367,47 @@ impl mio_06::Evented for NotificationReceiver {
 
   fn deregister(&self, poll: &mio_06::Poll) -> std::io::Result<()> {
     self.legacy_receiver.deregister(poll)
+  }
+}
+
+#[cfg(test)]
+mod tests {
+  use std::time::Duration;
+
+  use mio1::{Events, Interest, Poll, Token};
+
+  use super::*;
+
+  fn woken(poll: &mut Poll, events: &mut Events) -> bool {
+    poll.poll(events, Some(Duration::from_millis(50))).unwrap();
+    !events.is_empty()
+  }
+
+  // nash patch: an unregistered source costs its sender no write, and once
+  // registered every send after a drain wakes the poll.
+  #[test]
+  fn sends_write_only_to_a_registered_source_and_always_wake_it() {
+    let (mut source, sender) = bridge_1::make().unwrap();
+    for _ in 0..100 {
+      sender.send(); // nobody polls: no byte is written
+    }
+    let mut poll = Poll::new().unwrap();
+    let mut events = Events::with_capacity(8);
+    mio1::event::Source::register(&mut source, poll.registry(), Token(3), Interest::READABLE)
+      .unwrap();
+    // The earlier sends are signalled once, at registration (before the patch,
+    // drain read the 100 bytes they wrote).
+    assert!(woken(&mut poll, &mut events));
+    assert_eq!(source.drain_count(), 1);
+    for _ in 0..20 {
+      sender.send();
+      sender.send(); // coalesced with the first: one byte waits
+      assert!(woken(&mut poll, &mut events));
+      assert_eq!(source.drain_count(), 1);
+    }
+    assert!(!woken(&mut poll, &mut events));
+    mio1::event::Source::deregister(&mut source, poll.registry()).unwrap();
+    sender.send();
+    assert_eq!(source.drain_count(), 0);
   }
 }

@@ -10,7 +10,10 @@
 
 use std::{
   collections::BTreeMap,
-  sync::{mpsc, Arc, OnceLock},
+  sync::{
+    atomic::{AtomicBool, Ordering},
+    mpsc, Arc, OnceLock,
+  },
   time::{Duration, Instant},
 };
 
@@ -21,16 +24,28 @@ use crate::structure::guid::EntityId;
 /// One waker for one `Poll`. Share clones freely. `wake` before [`install`](Self::install)
 /// is a no-op; the event loop drains its queues once after installing so anything
 /// enqueued earlier is still observed.
+///
+/// Wakes are coalesced (nash patch, PATCHES.md): once one has been sent, later ones write no
+/// eventfd until the loop calls [`rearm`](Self::rearm) after its poll returns, before it drains
+/// its queues; whatever was enqueued before the rearm is seen by that drain.
 #[derive(Clone)]
 pub(crate) struct LoopWaker {
   slot: Arc<OnceLock<Waker>>,
+  woken: Arc<AtomicBool>,
 }
 
 impl LoopWaker {
   pub(crate) fn new() -> Self {
     Self {
       slot: Arc::new(OnceLock::new()),
+      woken: Arc::new(AtomicBool::new(false)),
     }
+  }
+
+  /// The loop's poll has returned and it is about to drain every queue: the next wake must
+  /// wake it again.
+  pub(crate) fn rearm(&self) {
+    self.woken.store(false, Ordering::SeqCst);
   }
 
   /// Register the single waker of `poll` under `token`. Debug builds assert this
@@ -45,6 +60,10 @@ impl LoopWaker {
 
   pub(crate) fn wake(&self) {
     if let Some(waker) = self.slot.get() {
+      // A wake already sent and not yet taken by the loop covers this one.
+      if self.woken.swap(true, Ordering::SeqCst) {
+        return;
+      }
       if let Err(e) = waker.wake() {
         log::debug!("LoopWaker::wake: {e}");
       }
@@ -332,5 +351,66 @@ pub(crate) fn timeout_until(deadline: Option<Instant>, cap: Duration) -> Duratio
       }
     }
     None => cap,
+  }
+}
+
+#[cfg(test)]
+mod tests {
+  use mio1::{Events, Poll, Token};
+
+  use super::*;
+
+  fn woken(poll: &mut Poll, events: &mut Events) -> bool {
+    poll.poll(events, Some(Duration::from_millis(50))).unwrap();
+    !events.is_empty()
+  }
+
+  // nash patch: coalesced wakes. Every wake after a rearm wakes the poll (no
+  // wake-up is lost); wakes between two rearms write the eventfd once.
+  #[test]
+  fn a_wake_after_rearm_always_wakes_and_wakes_between_rearms_are_one() {
+    let mut poll = Poll::new().unwrap();
+    let mut events = Events::with_capacity(8);
+    let waker = LoopWaker::new();
+    waker.wake(); // before install: a no-op, and it must not block later wakes
+    waker.install(&poll, Token(7)).unwrap();
+    for _ in 0..100 {
+      waker.rearm();
+      waker.wake();
+      assert!(woken(&mut poll, &mut events));
+    }
+    waker.rearm();
+    waker.wake();
+    assert!(woken(&mut poll, &mut events));
+    // Not rearmed: the loop is taken to be still draining, and this wake is
+    // covered by the one it took.
+    waker.wake();
+    assert!(!woken(&mut poll, &mut events));
+    waker.rearm();
+    waker.wake();
+    assert!(woken(&mut poll, &mut events));
+  }
+
+  // A channel send between the loop's rearm and its drain is seen by that
+  // drain, and one after the drain wakes the loop again.
+  #[test]
+  fn a_send_is_seen_by_the_next_drain_or_wakes_the_loop() {
+    let mut poll = Poll::new().unwrap();
+    let mut events = Events::with_capacity(8);
+    let waker = LoopWaker::new();
+    waker.install(&poll, Token(7)).unwrap();
+    let (tx, rx) = ready_channel::<u32>(&waker);
+    tx.notify(1);
+    assert!(woken(&mut poll, &mut events));
+    waker.rearm();
+    tx.notify(2); // between rearm and drain
+    assert_eq!(rx.drain_unique(), vec![1, 2]);
+    assert!(woken(&mut poll, &mut events)); // the wake of 2 (harmless, spurious)
+    waker.rearm();
+    assert_eq!(rx.drain_unique(), Vec::<u32>::new());
+    tx.notify(3); // after the drain
+    assert!(woken(&mut poll, &mut events));
+    waker.rearm();
+    assert_eq!(rx.drain_unique(), vec![3]);
   }
 }

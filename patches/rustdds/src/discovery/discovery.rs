@@ -733,7 +733,8 @@ impl Discovery {
         std::time::Duration::from_millis(5000),
       );
       match self.poll.poll(&mut events, Some(poll_timeout)) {
-        Ok(_) => (),
+        // Every queue is drained below: later wakes must wake us again (nash patch).
+        Ok(_) => self.waker.rearm(),
         // EINTR after a stop signal or a handled signal: poll again (nash patch, PATCHES.md).
         Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
         Err(e) => {

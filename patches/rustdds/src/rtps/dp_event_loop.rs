@@ -304,7 +304,8 @@ impl DPEventLoop {
       };
       let poll_timeout = timeout_until(ev_wrapper.shared_timer.borrow().next_deadline(), idle_cap);
       match ev_wrapper.poll.poll(&mut events, Some(poll_timeout)) {
-        Ok(_) => {}
+        // The queues are drained below: later wakes must wake us again (nash patch).
+        Ok(_) => ev_wrapper.waker.rearm(),
         // A stop signal (SIGSTOP/SIGTSTP, then SIGCONT) or any handled signal makes
         // epoll_wait return EINTR: not a failure, poll again (nash patch, PATCHES.md).
         Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,

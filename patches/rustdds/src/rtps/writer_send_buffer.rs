@@ -73,6 +73,11 @@ struct Inner {
   // Wakers of async producers / ack-waiters parked because the window was full
   // or acknowledgements were still pending. Drained (woken) on any advance.
   wakers: Vec<Waker>,
+
+  // Threads waiting on `progress` now (nash patch, PATCHES.md): `notify_all` is a
+  // futex syscall even with no waiter, and every transmitted sample advances the
+  // sent frontier, so it is called only when someone waits.
+  waiting: usize,
 }
 
 struct Shared {
@@ -131,6 +136,7 @@ impl WriterSendBuffer {
           sent_frontier: SequenceNumber::new(0),
           max_retain: max_retain.max(1),
           wakers: Vec::new(),
+          waiting: 0,
         }),
         progress: Condvar::new(),
         writer_guid,
@@ -187,7 +193,24 @@ impl WriterSendBuffer {
     for w in inner.wakers.drain(..) {
       w.wake();
     }
-    progress.notify_all();
+    if inner.waiting > 0 {
+      progress.notify_all();
+    }
+  }
+
+  /// `progress.wait_timeout` (or `wait`, without a limit), counted in `waiting`.
+  fn wait_progress<'a>(
+    progress: &Condvar,
+    mut inner: std::sync::MutexGuard<'a, Inner>,
+    limit: Option<StdDuration>,
+  ) -> std::sync::MutexGuard<'a, Inner> {
+    inner.waiting += 1;
+    let mut inner = match limit {
+      None => progress.wait(inner).unwrap(),
+      Some(t) => progress.wait_timeout(inner, t).unwrap().0,
+    };
+    inner.waiting -= 1;
+    inner
   }
 
   // --- producer side ---
@@ -218,16 +241,14 @@ impl WriterSendBuffer {
       // Window full: wait for an acknowledgement to free up space.
       match deadline {
         None => {
-          inner = shared.progress.wait(inner).unwrap();
+          inner = Self::wait_progress(&shared.progress, inner, None);
         }
         Some(deadline) => {
           let now = Instant::now();
           if now >= deadline {
             return Admission::WouldBlock;
           }
-          let (guard, _timeout_result) =
-            shared.progress.wait_timeout(inner, deadline - now).unwrap();
-          inner = guard;
+          inner = Self::wait_progress(&shared.progress, inner, Some(deadline - now));
         }
       }
     }
@@ -418,8 +439,7 @@ impl WriterSendBuffer {
       if now >= deadline {
         return false;
       }
-      let (guard, _to) = shared.progress.wait_timeout(inner, deadline - now).unwrap();
-      inner = guard;
+      inner = Self::wait_progress(&shared.progress, inner, Some(deadline - now));
     }
   }
 
@@ -468,6 +488,47 @@ mod tests {
     WriteOptionsBuilder::new()
       .best_effort_may_block(true)
       .build()
+  }
+
+  // nash patch: `notify_all` only with a waiter. A producer blocked on a full
+  // window must still be woken by the acknowledgement that frees it, and the
+  // count of waiters returns to zero.
+  #[test]
+  fn a_blocked_producer_is_woken_by_the_acknowledgement() {
+    let buf = WriterSendBuffer::new(
+      GUID::GUID_UNKNOWN,
+      "t".to_string(),
+      /* reliable_writer */ true,
+      /* is_builtin */ false,
+      /* volatile */ true,
+      /* window_limit */ 1,
+      /* backlog_limit */ 1000,
+      /* max_retain */ 1,
+    );
+    buf.set_acked_frontier(Some(SequenceNumber::zero()));
+    assert!(admit_now(&buf, WriteOptions::default())); // seq 1 fills the window
+    let producer = {
+      let buf = buf.clone();
+      std::thread::spawn(move || {
+        let t0 = std::time::Instant::now();
+        let r = buf.admit_blocking(
+          WriteOptions::default(),
+          sample(),
+          Some(StdDuration::from_secs(10)),
+        );
+        (matches!(r, Admission::Admitted(_)), t0.elapsed())
+      })
+    };
+    // Wait until the producer is parked, then acknowledge seq 1.
+    while buf.shared.inner.lock().unwrap().waiting == 0 {
+      std::thread::sleep(StdDuration::from_millis(1));
+    }
+    buf.set_sent_frontier(SequenceNumber::new(1));
+    buf.set_acked_frontier(Some(SequenceNumber::new(2)));
+    let (admitted, waited) = producer.join().unwrap();
+    assert!(admitted);
+    assert!(waited < StdDuration::from_secs(5), "woken late: {waited:?}");
+    assert_eq!(buf.shared.inner.lock().unwrap().waiting, 0);
   }
 
   // A matched reliable reader that has not sent an ACKNACK yet reports
