@@ -6,6 +6,7 @@ use std::path::Path;
 
 use crate::inputs::scratch;
 use crate::measured::{distributed_run, in_host_network_namespace, RunFigures};
+use crate::udp_floor;
 
 /// `--player` of each `nash_agent` process: N players, `k` to a process.
 fn player_groups(n: usize, k: usize) -> Vec<String> {
@@ -21,7 +22,7 @@ fn print_header(first_n: usize) {
         println!("note: this runs in the host's network namespace, so the UDP counts include other processes; `unshare -n` gives a clean count");
     }
     println!(
-        "{:>3} {:>4} {:>5} {:>6} {:>8} {:>9} {:>6} {:>12} {:>6} {:>8} {:>8} {:>8} {:>10} {:>11} {:>7} {:>7} {:>8} {:>6}",
+        "{:>3} {:>4} {:>5} {:>6} {:>8} {:>9} {:>6} {:>12} {:>6} {:>8} {:>8} {:>8} {:>10} {:>11} {:>7} {:>7} {:>6} {:>8} {:>8} {:>6}",
         "N",
         "/pr",
         "procs",
@@ -38,6 +39,8 @@ fn print_header(first_n: usize) {
         "player µs/r",
         "UDP/r",
         "µs/UDP",
+        "× UDP",
+        "switch/r",
         "in-proc",
         "equal"
     );
@@ -69,10 +72,11 @@ struct Cost {
 
 /// The row of one run (N players, `groups` processes); `base` is the µs per round of the first
 /// N with the same hosting.
-fn row(n: usize, groups: usize, f: &RunFigures, base: f64, cost: &Cost, equal: bool) {
+fn row(n: usize, groups: usize, f: &RunFigures, base: f64, cost: &Cost, floor: f64, equal: bool) {
     let mb = |kb: u64| kb as f64 / 1024.0;
+    let per_dgram = (cost.coordinator_cpu + cost.player_cpu) / cost.udp;
     println!(
-        "{:>3} {:>4} {:>5} {:>6} {:>8.0} {:>9.0} {:>6.2} {:>5.2} ({:>4.2}) {:>6} {:>8.1} {:>8.1} {:>8.0} {:>10.0} {:>11.0} {:>7.1} {:>7.1} {:>8.1} {:>6}",
+        "{:>3} {:>4} {:>5} {:>6} {:>8.0} {:>9.0} {:>6.2} {:>5.2} ({:>4.2}) {:>6} {:>8.1} {:>8.1} {:>8.0} {:>10.0} {:>11.0} {:>7.1} {:>7.1} {:>6.2} {:>8.1} {:>8.1} {:>6}",
         n,
         cost.per_process,
         groups + 1,
@@ -89,7 +93,9 @@ fn row(n: usize, groups: usize, f: &RunFigures, base: f64, cost: &Cost, equal: b
         cost.coordinator_cpu,
         cost.player_cpu,
         cost.udp,
-        (cost.coordinator_cpu + cost.player_cpu) / cost.udp,
+        per_dgram,
+        per_dgram / floor,
+        f.switches() as f64 / f.summary["rounds"].as_f64().unwrap_or(f64::NAN),
         cost.inproc_us,
         if equal { "yes" } else { "NO" }
     );
@@ -113,7 +119,17 @@ fn print_costs(n: usize, last: &[Cost]) {
 
 pub fn bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) -> anyhow::Result<()> {
     let tmp = scratch("-scale")?;
+    let floor = |when: &str| -> anyhow::Result<f64> {
+        let f = udp_floor::measure(20_000, 200)?;
+        println!(
+            "raw UDP floor {when} (two plain sockets, 127.0.0.1, 20000 round trips of 200 bytes): {:.1} µs of CPU per datagram, median RTT {:.1} µs",
+            f.cpu_per_datagram_us, f.rtt_us
+        );
+        Ok(f.cpu_per_datagram_us)
+    };
+    let before = floor("before the runs")?;
     print_header(ns[0]);
+    println!("× UDP: µs/UDP over the raw floor measured before the runs; switch/r: context switches of all processes per round (whole run, from wait4)");
     let mut base: Vec<Option<f64>> = vec![None; per_process.len()];
     let mut all_equal = true;
     // What the largest N cost, per hosting.
@@ -146,11 +162,12 @@ pub fn bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) ->
                 inproc_us,
             };
             let b = *base[q].get_or_insert(cost.us);
-            row(n, groups.len(), &f, b, &cost, equal);
+            row(n, groups.len(), &f, b, &cost, before, equal);
             last.push(cost);
         }
     }
     print_costs(ns[ns.len() - 1], &last);
+    floor("after the runs")?;
     let _ = std::fs::remove_dir_all(&tmp);
     anyhow::ensure!(all_equal, "a distributed run differed from the in-process run (`NO` above)");
     Ok(())

@@ -11,6 +11,7 @@ mod distributed;
 mod equilibrium;
 mod generated;
 mod loss;
+mod middleware;
 mod multihost;
 mod net;
 mod paper_cases;

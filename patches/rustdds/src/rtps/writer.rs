@@ -13,6 +13,7 @@ use speedy::Endianness;
 use mio1::Token;
 
 use crate::{
+  rtps::direct_send::DirectRoute,
   dds::{
     qos::{
       policy,
@@ -775,6 +776,12 @@ impl Writer {
     // The doorbell enqueues this writer's id and then wakes. A sample admitted
     // while we are here pushes another id, so the next wake runs us again. The
     // shared buffer's `last_seq` is the source of truth.
+    // nash patch (PATCHES.md, 12): samples the DataWriter sent itself are sent.
+    let direct_sent = self.send_buffer.direct_sent_through();
+    if direct_sent > self.last_sent {
+      self.last_sent = direct_sent;
+      self.sample_cursor = SampleCursor::Fresh;
+    }
     loop {
       let last_available = self.send_buffer.last_change_sequence_number();
       if self.last_sent >= last_available {
@@ -1960,6 +1967,7 @@ impl Writer {
   /// [`Self::extra_unicast_destinations`].
   pub fn set_extra_unicast_destinations(&mut self, locators: Vec<Locator>) {
     self.extra_unicast_destinations = locators;
+    self.refresh_direct_route();
   }
 
   /// Enable/disable preferring a same-host peer's loopback locator during route
@@ -2128,6 +2136,82 @@ impl Writer {
       .map(RtpsReaderProxy::max_datagram_payload)
       .min()
       .unwrap_or(FALLBACK_MAX_AGGREGATED_DATAGRAM_SIZE);
+    // Called whenever the readers or their routes change.
+    self.refresh_direct_route();
+  }
+
+  /// nash patch (PATCHES.md, 12): publish in the send buffer whether, and to
+  /// where, the DataWriter may send its samples itself (`rtps/direct_send.rs`).
+  fn refresh_direct_route(&mut self) {
+    let route = self.direct_destinations().and_then(|destinations| {
+      let socket = self.direct_socket()?;
+      Some(DirectRoute {
+        socket,
+        destinations,
+        endianness: self.endianness,
+        max_payload: self.max_unfragmented_serialized_payload(None),
+      })
+    });
+    self.send_buffer.set_direct_route(route);
+  }
+
+  /// The unicast addresses the event loop's push path would send this writer's
+  /// samples to, or None when it would do anything else.
+  fn direct_destinations(&self) -> Option<Vec<std::net::SocketAddr>> {
+    if self.is_reliable()
+      || self.my_guid.entity_id.kind().is_built_in()
+      || self.security_plugins.is_some()
+      || !self.push_mode
+      || self.like_stateless
+      || !self.extra_unicast_destinations.is_empty()
+    {
+      return None;
+    }
+    let udp = |l: &Locator| match l {
+      Locator::UdpV4(sa) => Some(std::net::SocketAddr::from(*sa)),
+      Locator::UdpV6(sa) => Some(std::net::SocketAddr::from(*sa)),
+      _ => None,
+    };
+    let mut destinations = Vec::new();
+    for reader in self.readers.values() {
+      if reader.remote_reader_guid.prefix == self.my_guid.prefix {
+        return None; // delivered locally by the event loop
+      }
+      let route = reader.send_route();
+      if route.fallback {
+        // The legacy path: multicast when advertised, else every unicast locator.
+        if reader.multicast_locator_list.iter().any(Locator::is_udp) {
+          return None;
+        }
+        for l in reader.unicast_locator_list.iter().filter(|l| Locator::is_udp(l)) {
+          destinations.push(udp(l)?);
+        }
+      } else {
+        if route.multicast.is_some() {
+          return None;
+        }
+        destinations.push(udp(&route.unicast?)?);
+      }
+    }
+    destinations.sort();
+    destinations.dedup();
+    Some(destinations)
+  }
+
+  /// A duplicate of the participant's unicast sender socket.
+  #[cfg(unix)]
+  fn direct_socket(&self) -> Option<std::net::UdpSocket> {
+    use std::os::fd::BorrowedFd;
+    let fd = self.udp_sender.socket_raw_fd(SocketId::Unicast)?;
+    // SAFETY: the fd belongs to `udp_sender`, which outlives this call; it is
+    // only borrowed here to be duplicated.
+    let owned = unsafe { BorrowedFd::borrow_raw(fd) }.try_clone_to_owned().ok()?;
+    Some(std::net::UdpSocket::from(owned))
+  }
+
+  #[cfg(not(unix))]
+  fn direct_socket(&self) -> Option<std::net::UdpSocket> {
+    None
   }
 
   /// Refresh the [`SendRoute`](crate::rtps::transmit::SendRoute) of every

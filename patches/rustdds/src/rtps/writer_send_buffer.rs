@@ -11,6 +11,7 @@ use log::{debug, error, trace, warn};
 
 use crate::{
   dds::{ddsdata::DDSData, with_key::datawriter::WriteOptions},
+  rtps::direct_send::DirectRoute,
   structure::{cache_change::CacheChange, guid::GUID, sequence_number::SequenceNumber},
 };
 
@@ -78,6 +79,10 @@ struct Inner {
   // futex syscall even with no waiter, and every transmitted sample advances the
   // sent frontier, so it is called only when someone waits.
   waiting: usize,
+
+  // nash patch (PATCHES.md, 12): the latest sample the DataWriter sent itself
+  // (`admit_direct`); the Writer never sends it again.
+  direct_sent: SequenceNumber,
 }
 
 struct Shared {
@@ -95,6 +100,9 @@ struct Shared {
   // late-joining readers, so pre-match trimming is disabled.
   volatile: bool,
   topic_name: String,
+  // nash patch (PATCHES.md, 12): set by the Writer when the DataWriter may send
+  // its samples itself, withdrawn when not.
+  direct: Mutex<Option<Arc<DirectRoute>>>,
 }
 
 /// A shared, flow-controlled buffer of samples between a `DataWriter`
@@ -137,7 +145,9 @@ impl WriterSendBuffer {
           max_retain: max_retain.max(1),
           wakers: Vec::new(),
           waiting: 0,
+          direct_sent: SequenceNumber::new(0),
         }),
+        direct: Mutex::new(None),
         progress: Condvar::new(),
         writer_guid,
         reliable_writer,
@@ -324,6 +334,44 @@ impl WriterSendBuffer {
       }
     }
     seq
+  }
+
+  /// nash patch (PATCHES.md, 12): admission of a best-effort sample that the
+  /// DataWriter sends itself. Refused (the sample handed back) when the writer is
+  /// reliable or built-in, or when samples are still waiting for the event loop,
+  /// so that the wire keeps the order of the writes. On success the sample is
+  /// stored (for the history) and counted as sent.
+  pub fn admit_direct(
+    &self,
+    write_options: WriteOptions,
+    data: DDSData,
+  ) -> Result<CacheChange, (WriteOptions, DDSData)> {
+    let shared = &*self.shared;
+    let mut inner = shared.inner.lock().unwrap();
+    if shared.reliable_writer || shared.is_builtin || inner.sent_frontier < inner.last_seq {
+      return Err((write_options, data));
+    }
+    let seq = Self::insert_locked(shared, &mut inner, write_options, data, false);
+    inner.sent_frontier = seq;
+    inner.direct_sent = seq;
+    Self::wake_all(&mut inner, &shared.progress);
+    let cc = inner.changes.get(&seq).cloned().expect("just inserted");
+    Ok(cc)
+  }
+
+  /// The route of direct sends, if the Writer has published one.
+  pub fn direct_route(&self) -> Option<Arc<DirectRoute>> {
+    self.shared.direct.lock().unwrap().clone()
+  }
+
+  /// Published by the Writer whenever its readers or their routes change.
+  pub fn set_direct_route(&self, route: Option<DirectRoute>) {
+    *self.shared.direct.lock().unwrap() = route.map(Arc::new);
+  }
+
+  /// The latest sample the DataWriter sent itself (0 if none).
+  pub fn direct_sent_through(&self) -> SequenceNumber {
+    self.shared.inner.lock().unwrap().direct_sent
   }
 
   // --- consumer side (Writer / event loop) ---

@@ -372,10 +372,36 @@ where
       }
     };
 
-    let ddsdata = DDSData::new(SerializedPayload::new_from_bytes(
+    let mut ddsdata = DDSData::new(SerializedPayload::new_from_bytes(
       SA::output_encoding(),
       send_buffer,
     ));
+    let mut write_options = write_options;
+
+    // nash patch (PATCHES.md, 12): a best-effort sample whose readers are all
+    // reached by unicast is sent from this thread (`rtps/direct_send.rs`).
+    if let Some(route) = self.send_buffer.direct_route() {
+      if write_options.to_single_reader().is_none()
+        && !write_options.best_effort_may_block()
+        && ddsdata.payload_size() <= route.max_payload
+      {
+        match self.send_buffer.admit_direct(write_options, ddsdata) {
+          Ok(cc) => {
+            route.send(&cc, self.my_guid);
+            self.refresh_manual_liveliness();
+            return Ok(SampleIdentity {
+              writer_guid: self.my_guid,
+              sequence_number: cc.sequence_number,
+            });
+          }
+          // Samples wait for the event loop: this one follows them there.
+          Err((options, data)) => {
+            write_options = options;
+            ddsdata = data;
+          }
+        }
+      }
+    }
 
     // Admission allocates the sequence number and stores the sample only if the
     // reliable send window has room; otherwise it blocks up to
