@@ -53,13 +53,10 @@ pub struct FloorArgs {
     pub bytes: usize,
 }
 
-/// Measures the floor and prints it; `when` says which of the two.
-fn floor(args: &FloorArgs, when: &str) -> anyhow::Result<udp_floor::Floor> {
-    let f = udp_floor::measure(args.pings, args.bytes)?;
-    println!(
-        "raw UDP floor {when} (two plain sockets, 127.0.0.1, {} round trips of {} bytes): {:.1} µs of CPU per datagram, {:.2} context switches per datagram, median RTT {:.1} µs",
-        args.pings, args.bytes, f.cpu_per_datagram_us, f.switches_per_datagram, f.rtt_us
-    );
+/// Measures the floors and prints them; `when` says which of the two.
+fn floor(args: &FloorArgs, when: &str) -> anyhow::Result<udp_floor::Floors> {
+    let f = udp_floor::measure_both(args.pings, args.bytes)?;
+    udp_floor::print(&f, when, args.pings, args.bytes);
     Ok(f)
 }
 
@@ -68,7 +65,7 @@ fn print_header(horizon: f64) {
         "distributed lockstep, 5 players, horizon {horizon} s; peak RSS of the coordinator and of the largest player"
     );
     println!("and, per round, the CPU time of all six processes, their context switches and the UDP datagrams sent (start-up included);");
-    println!("CPU µs/dgram: the running phase's CPU of all processes per UDP datagram sent (every player joined to the end), × UDP: over the raw floor");
+    println!("CPU µs/dgram: the running phase's CPU of all processes per UDP datagram sent (every player joined to the end), × UDP: over the raw floor on two cores");
     println!(
         "{:<20} {:>11} {:>9} {:>7} {:>9} {:>8} {:>9} {:>7} {:>7} {:>9} {:>10} {:>9} {:>9} {:>9} {:>9} {:>12} {:>6}",
         "case",
@@ -164,7 +161,7 @@ pub fn bench(
                 let agents: Vec<String> = (1..=s.players).map(|p| p.to_string()).collect();
                 let keystore = ks.as_deref().filter(|_| secured);
                 let f = distributed_run(&file, &agents, domain, &tmp.join(&s.name), k, keystore)?;
-                let (rps, player_mb, per_dgram) = row(&s, k, secured, &f, rtt[q], before.cpu_per_datagram_us);
+                let (rps, player_mb, per_dgram) = row(&s, k, secured, &f, rtt[q], before.spread().cpu_per_datagram_us);
                 let c = &mut m[q * securities.len() + j];
                 c.per_dgram.push(per_dgram);
                 c.rates.push(rps);
@@ -174,16 +171,19 @@ pub fn bench(
         }
     }
     let after = floor(&floor_args, "after the cases")?;
-    let udp = (before.cpu_per_datagram_us + after.cpu_per_datagram_us) / 2.0;
+    let mean = |f: fn(&udp_floor::Floors) -> f64| (f(&before) + f(&after)) / 2.0;
+    let udp = mean(|f| f.spread().cpu_per_datagram_us);
+    let udp1 = mean(|f| f.one_core.cpu_per_datagram_us);
     for (q, &k) in kinds.iter().enumerate() {
         for (j, &secured) in securities.iter().enumerate() {
             let c = &m[q * securities.len() + j];
             let d = median(c.per_dgram.clone());
             println!(
-                "median CPU per datagram, {}{}: {d:.1} µs = {:.2} × the raw UDP floor ({udp:.1} µs, the mean of before and after; the rows' × UDP are against the floor before)",
+                "median CPU per datagram, {}{}: {d:.1} µs = {:.2} × the raw UDP floor on two cores ({udp:.1} µs), {:.2} × on one core ({udp1:.1} µs) (means of before and after; the rows' × UDP are against the two-core floor before)",
                 k.env_value(),
                 if secured { ", secured" } else { "" },
-                d / udp
+                d / udp,
+                d / udp1
             );
             let r = median(c.rates.clone());
             println!(

@@ -135,6 +135,8 @@ enum What {
     UdpEcho {
         #[arg(long)]
         port: u16,
+        #[arg(long)]
+        cpu: usize,
     },
     /// In-process steps per second.
     InProcess {
@@ -172,7 +174,7 @@ fn main() -> ExitCode {
             realtime_study(scenarios, cases, rates, horizon, fault_case, losses, delays, parts, figures)
         }
         What::Pong { domain_id } => ping_pong::pong(domain_id),
-        What::UdpEcho { port } => udp_floor::echo(port),
+        What::UdpEcho { port, cpu } => udp_floor::echo(port, cpu),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

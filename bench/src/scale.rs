@@ -120,16 +120,13 @@ fn print_costs(n: usize, last: &[Cost]) {
 pub fn bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) -> anyhow::Result<()> {
     let tmp = scratch("-scale")?;
     let floor = |when: &str| -> anyhow::Result<f64> {
-        let f = udp_floor::measure(20_000, 200)?;
-        println!(
-            "raw UDP floor {when} (two plain sockets, 127.0.0.1, 20000 round trips of 200 bytes): {:.1} µs of CPU per datagram, median RTT {:.1} µs",
-            f.cpu_per_datagram_us, f.rtt_us
-        );
-        Ok(f.cpu_per_datagram_us)
+        let f = udp_floor::measure_both(20_000, 200)?;
+        udp_floor::print(&f, when, 20_000, 200);
+        Ok(f.spread().cpu_per_datagram_us)
     };
     let before = floor("before the runs")?;
     print_header(ns[0]);
-    println!("× UDP: µs/UDP over the raw floor measured before the runs; switch/r: context switches of all processes per round (whole run, from wait4)");
+    println!("× UDP: µs/UDP over the raw floor on two cores measured before the runs; switch/r: context switches of all processes per round (whole run, from wait4)");
     let mut base: Vec<Option<f64>> = vec![None; per_process.len()];
     let mut all_equal = true;
     // What the largest N cost, per hosting.

@@ -2,6 +2,12 @@
 //! process and a child `nash_bench udp-echo`, blocking `send`/`recv`, datagrams of a round's
 //! size. What it costs in CPU per datagram (both sides, from `getrusage`) and its round trip: the
 //! reference beside which `distributed` and `scale` quote the middleware's cost per datagram.
+//!
+//! Where the two processes run decides the figure, so both are pinned: on one core (a wake-up is
+//! a switch on the same CPU) or on two (the wake-up of a blocked receiver crosses CPUs, as it
+//! does between the processes of a run spread over the machine's cores; on this VM a cross-core
+//! wake-up of an idle CPU costs several times a same-core one). Left free, the scheduler picks
+//! either from one measurement to the next, and the figure jumps between them.
 
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
@@ -35,14 +41,66 @@ fn thread_usage() -> (f64, u64) {
     (secs(ru.ru_utime) + secs(ru.ru_stime), (ru.ru_nvcsw + ru.ru_nivcsw) as u64)
 }
 
-/// `count` round trips of `bytes`-byte datagrams to a `udp-echo` child on 127.0.0.1.
-pub fn measure(count: usize, bytes: usize) -> anyhow::Result<Floor> {
+/// The floor on one core and, when this process may use two, on two.
+#[derive(Debug, Clone, Copy)]
+pub struct Floors {
+    pub one_core: Floor,
+    pub two_cores: Option<Floor>,
+}
+
+impl Floors {
+    /// The reference for runs spread over the cores: the two-core floor (one core if only one).
+    pub fn spread(&self) -> Floor {
+        self.two_cores.unwrap_or(self.one_core)
+    }
+}
+
+/// The CPUs this thread may run on.
+fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: sched_getaffinity writes only into `set`, which lives on this stack frame.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    if unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) } != 0 {
+        return vec![];
+    }
+    (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) }).collect()
+}
+
+/// Pins the calling thread to `cpus`.
+fn pin(cpus: &[usize]) -> anyhow::Result<()> {
+    // SAFETY: plain libc calls on a zeroed cpu_set_t of this stack frame.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in cpus {
+        unsafe { libc::CPU_SET(c, &mut set) };
+    }
+    let r = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+    anyhow::ensure!(r == 0, "sched_setaffinity({cpus:?}): {}", std::io::Error::last_os_error());
+    Ok(())
+}
+
+/// Both floors, `count` round trips each; this thread's CPU affinity is restored afterwards (the
+/// runs measured next inherit it).
+pub fn measure_both(count: usize, bytes: usize) -> anyhow::Result<Floors> {
+    let cpus = allowed_cpus();
+    anyhow::ensure!(!cpus.is_empty(), "udp floor: sched_getaffinity failed");
+    let r = (|| {
+        let one_core = measure(count, bytes, cpus[0], cpus[0])?;
+        let two_cores = if cpus.len() > 1 { Some(measure(count, bytes, cpus[0], cpus[1])?) } else { None };
+        Ok(Floors { one_core, two_cores })
+    })();
+    pin(&cpus)?;
+    r
+}
+
+/// `count` round trips of `bytes`-byte datagrams to a `udp-echo` child on 127.0.0.1; this thread
+/// pinned to CPU `ping`, the echo to CPU `echo`.
+fn measure(count: usize, bytes: usize, ping_cpu: usize, echo_cpu: usize) -> anyhow::Result<Floor> {
     anyhow::ensure!(count > 0 && (1..=65_000).contains(&bytes), "udp floor: count > 0 and 1-65000 bytes");
+    pin(&[ping_cpu])?;
     let sock = UdpSocket::bind("127.0.0.1:0")?;
     sock.set_read_timeout(Some(PATIENCE))?;
     let port = sock.local_addr()?.port();
     let mut child = Command::new(std::env::current_exe()?)
-        .args(["udp-echo", "--port", &port.to_string()])
+        .args(["udp-echo", "--port", &port.to_string(), "--cpu", &echo_cpu.to_string()])
         .stdout(Stdio::piped())
         .spawn()?;
     let r = ping(&sock, count, bytes);
@@ -94,9 +152,11 @@ fn ping(sock: &UdpSocket, count: usize, bytes: usize) -> anyhow::Result<(std::ne
     Ok((peer, rtts[rtts.len() / 2], end.0 - start.0, end.1 - start.1))
 }
 
-/// The echo side: says hello to 127.0.0.1:`port`, sends back every datagram until an empty one,
-/// and prints the CPU seconds and context switches of its echoing after the warm-up.
-pub fn echo(port: u16) -> anyhow::Result<()> {
+/// The echo side, pinned to CPU `cpu`: says hello to 127.0.0.1:`port`, sends back every datagram
+/// until an empty one, and prints the CPU seconds and context switches of its echoing after the
+/// warm-up.
+pub fn echo(port: u16, cpu: usize) -> anyhow::Result<()> {
+    pin(&[cpu])?;
     let sock = UdpSocket::bind("127.0.0.1:0")?;
     sock.set_read_timeout(Some(PATIENCE))?;
     sock.connect(("127.0.0.1", port))?;
@@ -119,4 +179,19 @@ pub fn echo(port: u16) -> anyhow::Result<()> {
     let end = thread_usage();
     println!("{} {}", end.0 - start.0, end.1 - start.1);
     Ok(())
+}
+
+/// Prints both floors, `when` saying which measurement.
+pub fn print(f: &Floors, when: &str, pings: usize, bytes: usize) {
+    let line = |name: &str, x: &Floor| {
+        println!(
+            "raw UDP floor {when}, {name} (two plain sockets, 127.0.0.1, {pings} round trips of {bytes} bytes): {:.1} µs of CPU per datagram, {:.2} context switches per datagram, median RTT {:.1} µs",
+            x.cpu_per_datagram_us, x.switches_per_datagram, x.rtt_us
+        )
+    };
+    line("one core", &f.one_core);
+    match &f.two_cores {
+        Some(t) => line("two cores", t),
+        None => println!("raw UDP floor {when}, two cores: this process may use one CPU only"),
+    }
 }
