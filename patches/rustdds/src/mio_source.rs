@@ -372,16 +372,10 @@ impl mio_06::Evented for NotificationReceiver {
 
 #[cfg(test)]
 mod tests {
-  use std::time::Duration;
-
   use mio1::{Events, Interest, Poll, Token};
 
   use super::*;
-
-  fn woken(poll: &mut Poll, events: &mut Events) -> bool {
-    poll.poll(events, Some(Duration::from_millis(50))).unwrap();
-    !events.is_empty()
-  }
+  use crate::polling::tests::woken;
 
   // nash patch: an unregistered source costs its sender no write, and once
   // registered every send after a drain wakes the poll.

@@ -355,12 +355,13 @@ pub(crate) fn timeout_until(deadline: Option<Instant>, cap: Duration) -> Duratio
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
   use mio1::{Events, Poll, Token};
 
   use super::*;
 
-  fn woken(poll: &mut Poll, events: &mut Events) -> bool {
+  /// Did `poll` report an event within 50 ms? (Also used by `mio_source`'s tests.)
+  pub(crate) fn woken(poll: &mut Poll, events: &mut Events) -> bool {
     poll.poll(events, Some(Duration::from_millis(50))).unwrap();
     !events.is_empty()
   }
