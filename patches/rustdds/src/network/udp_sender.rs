@@ -38,6 +38,10 @@ pub struct UDPSender {
   // sent immediately. Drained on write readiness by `flush_control`.
   // (see src/rtps/nonblocking_transmit_design.md)
   control_queues: RefCell<HashMap<SocketId, ControlQueue>>,
+  // nash patch (PATCHES.md, 12): whether the unicast socket has queued control,
+  // for the DataWriters that send on a duplicate of it (they drop best-effort
+  // samples then, as the bulk path does, so control keeps its priority).
+  unicast_control_backlog: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl UDPSender {
@@ -160,6 +164,7 @@ impl UDPSender {
       unicast_socket,
       multicast_sockets,
       control_queues: RefCell::new(HashMap::new()),
+      unicast_control_backlog: Default::default(),
     };
     info!("UDPSender::new() --> {sender:?}");
     Ok(sender)
@@ -237,6 +242,19 @@ impl UDPSender {
     }
   }
 
+  /// nash patch (PATCHES.md, 12): set while the unicast socket has queued control.
+  pub(crate) fn unicast_control_backlog(&self) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    std::sync::Arc::clone(&self.unicast_control_backlog)
+  }
+
+  fn note_backlog(&self, id: SocketId, backlogged: bool) {
+    if id == SocketId::Unicast {
+      self
+        .unicast_control_backlog
+        .store(backlogged, std::sync::atomic::Ordering::SeqCst);
+    }
+  }
+
   fn control_queue_nonempty(&self, id: SocketId) -> bool {
     self
       .control_queues
@@ -256,10 +274,13 @@ impl UDPSender {
     if queue.is_empty() {
       match self.raw_send(id, addr, buffer) {
         SendOutcome::Sent | SendOutcome::Dropped => {}
-        SendOutcome::WouldBlock => queue.push_back(Datagram {
-          addr,
-          bytes: buffer.to_vec(),
-        }),
+        SendOutcome::WouldBlock => {
+          queue.push_back(Datagram {
+            addr,
+            bytes: buffer.to_vec(),
+          });
+          self.note_backlog(id, true);
+        }
       }
     } else {
       queue.push_back(Datagram {
@@ -293,6 +314,7 @@ impl UDPSender {
         SendOutcome::WouldBlock => return false,
       }
     }
+    self.note_backlog(id, false);
     true
   }
 
@@ -314,6 +336,7 @@ impl UDPSender {
         addr: SocketAddr::from(([127, 0, 0, 1], 9)),
         bytes: vec![0; 4],
       });
+    self.note_backlog(id, true);
   }
 
   /// Sockets that currently have queued (undelivered) control datagrams.
@@ -540,6 +563,20 @@ impl UDPSender {
 mod tests {
   use super::*;
   use crate::network::udp_listener::*;
+
+  // nash patch 12: the flag the direct sends read follows the unicast socket's
+  // control queue.
+  #[test]
+  fn the_unicast_control_backlog_flag_follows_the_queue() {
+    use std::sync::atomic::Ordering;
+    let sender = UDPSender::new_with_random_port().unwrap();
+    let flag = sender.unicast_control_backlog();
+    assert!(!flag.load(Ordering::SeqCst));
+    sender.inject_control_backlog(SocketId::Unicast);
+    assert!(flag.load(Ordering::SeqCst));
+    assert!(sender.flush_control(SocketId::Unicast)); // to 127.0.0.1:9
+    assert!(!flag.load(Ordering::SeqCst));
+  }
 
   #[test]
   fn udps_single_send() {

@@ -190,6 +190,9 @@ pub(crate) struct Writer {
 
   // Sending mechanism
   udp_sender: Rc<UDPSender>,
+  // nash patch (PATCHES.md, 12): the duplicate of the unicast socket that direct
+  // sends use, made on the first route.
+  direct_socket: Option<std::sync::Arc<std::net::UdpSocket>>,
 
   // Extra fixed unicast destinations that every outgoing message from this
   // writer is *also* sent to, bypassing route selection. Empty for all writers
@@ -348,6 +351,7 @@ impl Writer {
       matched_readers_count_total: 0,
       requested_incompatible_qos_count: 0,
       udp_sender,
+      direct_socket: None,
       extra_unicast_destinations: Vec::new(),
       prefer_loopback_same_host: true,
       interface_observations,
@@ -776,14 +780,15 @@ impl Writer {
     // The doorbell enqueues this writer's id and then wakes. A sample admitted
     // while we are here pushes another id, so the next wake runs us again. The
     // shared buffer's `last_seq` is the source of truth.
-    // nash patch (PATCHES.md, 12): samples the DataWriter sent itself are sent.
-    let direct_sent = self.send_buffer.direct_sent_through();
-    if direct_sent > self.last_sent {
-      self.last_sent = direct_sent;
-      self.sample_cursor = SampleCursor::Fresh;
-    }
     loop {
-      let last_available = self.send_buffer.last_change_sequence_number();
+      // nash patch (PATCHES.md, 12): samples the DataWriter sent itself are sent.
+      // Read with `last_seq` under one lock: a direct admission can happen
+      // whenever everything before it has been sent, also between two turns here.
+      let (last_available, direct_sent) = self.send_buffer.last_and_direct_sent();
+      if direct_sent > self.last_sent {
+        self.last_sent = direct_sent;
+        self.sample_cursor = SampleCursor::Fresh;
+      }
       if self.last_sent >= last_available {
         break;
       }
@@ -2143,15 +2148,23 @@ impl Writer {
   /// nash patch (PATCHES.md, 12): publish in the send buffer whether, and to
   /// where, the DataWriter may send its samples itself (`rtps/direct_send.rs`).
   fn refresh_direct_route(&mut self) {
-    let route = self.direct_destinations().and_then(|destinations| {
-      let socket = self.direct_socket()?;
-      Some(DirectRoute {
-        socket,
-        destinations,
-        endianness: self.endianness,
-        max_payload: self.max_unfragmented_serialized_payload(None),
-      })
-    });
+    let route = match self.direct_destinations() {
+      None => None,
+      Some(destinations) => self.direct_socket().map(|socket| {
+        let ipv4 = socket.local_addr().map_or(true, |a| a.is_ipv4());
+        DirectRoute {
+          socket,
+          // The event loop's unicast socket sends only to its own family.
+          destinations: destinations
+            .into_iter()
+            .filter(|d| d.is_ipv4() == ipv4)
+            .collect(),
+          control_backlog: self.udp_sender.unicast_control_backlog(),
+          endianness: self.endianness,
+          max_payload: self.max_unfragmented_serialized_payload(None),
+        }
+      }),
+    };
     self.send_buffer.set_direct_route(route);
   }
 
@@ -2167,10 +2180,14 @@ impl Writer {
     {
       return None;
     }
-    let udp = |l: &Locator| match l {
-      Locator::UdpV4(sa) => Some(std::net::SocketAddr::from(*sa)),
-      Locator::UdpV6(sa) => Some(std::net::SocketAddr::from(*sa)),
-      _ => None,
+    // A multicast address in a unicast list goes out on the multicast sockets.
+    let udp = |l: &Locator| {
+      let a = match l {
+        Locator::UdpV4(sa) => std::net::SocketAddr::from(*sa),
+        Locator::UdpV6(sa) => std::net::SocketAddr::from(*sa),
+        _ => return None,
+      };
+      (!a.ip().is_multicast()).then_some(a)
     };
     let mut destinations = Vec::new();
     for reader in self.readers.values() {
@@ -2198,19 +2215,22 @@ impl Writer {
     Some(destinations)
   }
 
-  /// A duplicate of the participant's unicast sender socket.
+  /// A duplicate of the participant's unicast sender socket, made once.
   #[cfg(unix)]
-  fn direct_socket(&self) -> Option<std::net::UdpSocket> {
+  fn direct_socket(&mut self) -> Option<std::sync::Arc<std::net::UdpSocket>> {
     use std::os::fd::BorrowedFd;
-    let fd = self.udp_sender.socket_raw_fd(SocketId::Unicast)?;
-    // SAFETY: the fd belongs to `udp_sender`, which outlives this call; it is
-    // only borrowed here to be duplicated.
-    let owned = unsafe { BorrowedFd::borrow_raw(fd) }.try_clone_to_owned().ok()?;
-    Some(std::net::UdpSocket::from(owned))
+    if self.direct_socket.is_none() {
+      let fd = self.udp_sender.socket_raw_fd(SocketId::Unicast)?;
+      // SAFETY: the fd belongs to `udp_sender`, which outlives this call; it is
+      // only borrowed here to be duplicated.
+      let owned = unsafe { BorrowedFd::borrow_raw(fd) }.try_clone_to_owned().ok()?;
+      self.direct_socket = Some(std::sync::Arc::new(std::net::UdpSocket::from(owned)));
+    }
+    self.direct_socket.clone()
   }
 
   #[cfg(not(unix))]
-  fn direct_socket(&self) -> Option<std::net::UdpSocket> {
+  fn direct_socket(&mut self) -> Option<std::sync::Arc<std::net::UdpSocket>> {
     None
   }
 
@@ -2342,6 +2362,14 @@ const DATAFRAG_SUBMESSAGE_OVERHEAD: usize = 36;
 // A fifth of a finite, positive Deadline, clamped to
 // [REPAIR_INTERVAL_MIN, REPAIR_INTERVAL_MAX]. No Deadline, INFINITE, zero or
 // negative give REPAIR_INTERVAL_DEFAULT.
+// nash patch (PATCHES.md, 12): a DataWriter outliving its Writer (participant or
+// writer removed) sends nothing more on its own.
+impl Drop for Writer {
+  fn drop(&mut self) {
+    self.send_buffer.set_direct_route(None);
+  }
+}
+
 fn repair_interval_for(deadline: Option<Duration>) -> std::time::Duration {
   match deadline {
     Some(d) if d != Duration::INFINITE && d > Duration::ZERO => {

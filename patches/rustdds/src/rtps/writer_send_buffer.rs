@@ -103,6 +103,9 @@ struct Shared {
   // nash patch (PATCHES.md, 12): set by the Writer when the DataWriter may send
   // its samples itself, withdrawn when not.
   direct: Mutex<Option<Arc<DirectRoute>>>,
+  // Held by a DataWriter from admit_direct to the end of its send, so that two
+  // threads writing on one DataWriter put its samples on the wire in order.
+  direct_serial: Mutex<()>,
 }
 
 /// A shared, flow-controlled buffer of samples between a `DataWriter`
@@ -148,6 +151,7 @@ impl WriterSendBuffer {
           direct_sent: SequenceNumber::new(0),
         }),
         direct: Mutex::new(None),
+        direct_serial: Mutex::new(()),
         progress: Condvar::new(),
         writer_guid,
         reliable_writer,
@@ -369,9 +373,18 @@ impl WriterSendBuffer {
     *self.shared.direct.lock().unwrap() = route.map(Arc::new);
   }
 
-  /// The latest sample the DataWriter sent itself (0 if none).
-  pub fn direct_sent_through(&self) -> SequenceNumber {
-    self.shared.inner.lock().unwrap().direct_sent
+  /// Serialises the direct sends of this writer (held from `admit_direct` to
+  /// the end of the send).
+  pub fn direct_serial(&self) -> std::sync::MutexGuard<'_, ()> {
+    self.shared.direct_serial.lock().unwrap()
+  }
+
+  /// The latest sample allocated and the latest the DataWriter sent itself,
+  /// read together (an admission between two separate reads could make the
+  /// Writer send a direct sample again).
+  pub fn last_and_direct_sent(&self) -> (SequenceNumber, SequenceNumber) {
+    let inner = self.shared.inner.lock().unwrap();
+    (inner.last_seq, inner.direct_sent)
   }
 
   // --- consumer side (Writer / event loop) ---
@@ -577,6 +590,48 @@ mod tests {
     assert!(admitted);
     assert!(waited < StdDuration::from_secs(5), "woken late: {waited:?}");
     assert_eq!(buf.shared.inner.lock().unwrap().waiting, 0);
+  }
+
+  // nash patch 12: a direct admission waits behind samples the event loop has
+  // not sent yet (the wire keeps the order), is counted as sent, and is read
+  // together with `last_seq` by the Writer; reliable writers never take it.
+  #[test]
+  fn a_direct_admission_waits_for_the_event_loop_and_counts_as_sent() {
+    let buf = WriterSendBuffer::new(
+      GUID::GUID_UNKNOWN,
+      "t".to_string(),
+      /* reliable_writer */ false,
+      /* is_builtin */ false,
+      /* volatile */ true,
+      /* window_limit */ 8,
+      /* backlog_limit */ 1000,
+      /* max_retain */ 8,
+    );
+    assert!(admit_now(&buf, WriteOptions::default())); // seq 1, for the event loop
+    assert!(buf.admit_direct(WriteOptions::default(), sample()).is_err());
+    buf.set_sent_frontier(SequenceNumber::new(1));
+    let cc = buf
+      .admit_direct(WriteOptions::default(), sample())
+      .ok()
+      .expect("admitted once seq 1 is sent");
+    assert_eq!(cc.sequence_number, SequenceNumber::new(2));
+    assert_eq!(
+      buf.last_and_direct_sent(),
+      (SequenceNumber::new(2), SequenceNumber::new(2))
+    );
+    let reliable = WriterSendBuffer::new(
+      GUID::GUID_UNKNOWN,
+      "t".to_string(),
+      true,
+      false,
+      true,
+      8,
+      1000,
+      8,
+    );
+    assert!(reliable
+      .admit_direct(WriteOptions::default(), sample())
+      .is_err());
   }
 
   // A matched reliable reader that has not sent an ACKNACK yet reports

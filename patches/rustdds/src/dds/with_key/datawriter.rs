@@ -380,6 +380,7 @@ where
 
     // nash patch (PATCHES.md, 12): a best-effort sample whose readers are all
     // reached by unicast is sent from this thread (`rtps/direct_send.rs`).
+    let serial = self.send_buffer.direct_serial();
     if let Some(route) = self.send_buffer.direct_route() {
       if write_options.to_single_reader().is_none()
         && !write_options.best_effort_may_block()
@@ -388,6 +389,7 @@ where
         match self.send_buffer.admit_direct(write_options, ddsdata) {
           Ok(cc) => {
             route.send(&cc, self.my_guid);
+            drop(serial);
             self.refresh_manual_liveliness();
             return Ok(SampleIdentity {
               writer_guid: self.my_guid,
@@ -402,6 +404,7 @@ where
         }
       }
     }
+    drop(serial);
 
     // Admission allocates the sequence number and stores the sample only if the
     // reliable send window has room; otherwise it blocks up to

@@ -343,6 +343,10 @@ where
   where
     S: for<'de> Decode<'de, DA::Decoded, DA::DecodedKey, Error = DA::Error> + Clone,
   {
+    // nash patch (PATCHES.md, 9): the poll event is written only when none is
+    // waiting, so a take clears it (no system call unless a byte waits) and the
+    // next sample wakes a registered poll again, drained by the caller or not.
+    self.event_source.drain();
     let is_reliable = matches!(
       self.qos_policy.reliability(),
       Some(policy::Reliability::Reliable { .. })
