@@ -53,13 +53,6 @@ pub struct FloorArgs {
     pub bytes: usize,
 }
 
-/// Measures the floors and prints them; `when` says which of the two.
-fn floor(args: &FloorArgs, when: &str) -> anyhow::Result<udp_floor::Floors> {
-    let f = udp_floor::measure_both(args.pings, args.bytes)?;
-    udp_floor::print(&f, when, args.pings, args.bytes);
-    Ok(f)
-}
-
 fn print_header(horizon: f64) {
     println!(
         "distributed lockstep, 5 players, horizon {horizon} s; peak RSS of the coordinator and of the largest player"
@@ -88,11 +81,6 @@ fn print_header(horizon: f64) {
     );
 }
 
-/// CPU [µs] of all processes per UDP datagram sent, in the running phase of a run.
-pub fn cpu_per_datagram(f: &RunFigures) -> f64 {
-    f.usage.iter().map(|u| u.cpu_running).sum::<f64>() * 1e6 / f.datagrams_running.max(1) as f64
-}
-
 /// The row of one run; its rounds per second, the peak RSS of its largest player [MB] and its
 /// CPU per datagram [µs].
 fn row(s: &Scenario, k: RoundReliability, secured: bool, f: &RunFigures, rtt: f64, floor: f64) -> (f64, f64, f64) {
@@ -102,7 +90,7 @@ fn row(s: &Scenario, k: RoundReliability, secured: bool, f: &RunFigures, rtt: f6
     let us = 1e6 / rps;
     let player_mb = f.usage[1..].iter().map(|u| u.peak_rss_kb).max().unwrap_or(0) as f64 / 1024.0;
     let rounds = sum["rounds"].as_f64().unwrap_or(f64::NAN);
-    let per_dgram = cpu_per_datagram(f);
+    let per_dgram = f.cpu_per_datagram_running();
     println!(
         "{:<20} {:>11} {:>9} {:>7} {:>9.0} {:>8.0} {:>9.1} {:>7.1} {:>7} {:>9.1} {:>10.1} {:>9.0} {:>9.1} {:>9.1} {:>9.2} {:>12.1} {:>6.2}",
         s.name,
@@ -146,7 +134,8 @@ pub fn bench(
 ) -> anyhow::Result<()> {
     let tmp = scratch("")?;
     let kinds = kinds(qos);
-    let before = floor(&floor_args, "before the cases")?;
+    let floor = |when| udp_floor::measure_and_print(floor_args.pings, floor_args.bytes, when);
+    let before = floor("before the cases")?;
     let rtt = round_trips(domain, pings, &kinds)?;
     print_header(horizon);
     let securities: &[bool] = if secure { &[false, true] } else { &[false] };
@@ -170,7 +159,7 @@ pub fn bench(
             }
         }
     }
-    let after = floor(&floor_args, "after the cases")?;
+    let after = floor("after the cases")?;
     let mean = |f: fn(&udp_floor::Floors) -> f64| (f(&before) + f(&after)) / 2.0;
     let udp = mean(|f| f.spread().cpu_per_datagram_us);
     let udp1 = mean(|f| f.one_core.cpu_per_datagram_us);

@@ -69,11 +69,11 @@ enum What {
         #[arg(long)]
         secure: bool,
         /// Round trips of the raw UDP floor (two plain sockets), measured before and after the cases.
-        #[arg(long, default_value_t = 20000)]
+        #[arg(long, default_value_t = udp_floor::PINGS)]
         udp_pings: usize,
         /// Bytes of the floor's datagrams: a round's are 164 (control), 196 (measurement) and
         /// 220 (estimates) on the wire.
-        #[arg(long, default_value_t = 200)]
+        #[arg(long, default_value_t = udp_floor::BYTES)]
         udp_bytes: usize,
     },
     /// Distributed rounds per second of the generated ring game for N players, one process per

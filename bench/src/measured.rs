@@ -89,6 +89,11 @@ impl RunFigures {
     pub fn switches(&self) -> u64 {
         self.usage.iter().map(|u| u.switches).sum()
     }
+
+    /// CPU [µs] of all processes per UDP datagram sent, in the running phase.
+    pub fn cpu_per_datagram_running(&self) -> f64 {
+        self.usage.iter().map(|u| u.cpu_running).sum::<f64>() * 1e6 / self.datagrams_running.max(1) as f64
+    }
 }
 
 /// Kills (by pid) whatever child of one run is still alive when the run is abandoned; a child

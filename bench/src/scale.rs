@@ -74,7 +74,7 @@ struct Cost {
 /// N with the same hosting.
 fn row(n: usize, groups: usize, f: &RunFigures, base: f64, cost: &Cost, floor: f64, equal: bool) {
     let mb = |kb: u64| kb as f64 / 1024.0;
-    let per_dgram = (cost.coordinator_cpu + cost.player_cpu) / cost.udp;
+    let per_dgram = f.cpu_per_datagram_running();
     println!(
         "{:>3} {:>4} {:>5} {:>6} {:>8.0} {:>9.0} {:>6.2} {:>5.2} ({:>4.2}) {:>6} {:>8.1} {:>8.1} {:>8.0} {:>10.0} {:>11.0} {:>7.1} {:>7.1} {:>6.2} {:>8.1} {:>8.1} {:>6}",
         n,
@@ -119,14 +119,10 @@ fn print_costs(n: usize, last: &[Cost]) {
 
 pub fn bench(ns: &[usize], per_process: &[usize], budget: usize, domain: u16) -> anyhow::Result<()> {
     let tmp = scratch("-scale")?;
-    let floor = |when: &str| -> anyhow::Result<f64> {
-        let f = udp_floor::measure_both(20_000, 200)?;
-        udp_floor::print(&f, when, 20_000, 200);
-        Ok(f.spread().cpu_per_datagram_us)
-    };
-    let before = floor("before the runs")?;
-    print_header(ns[0]);
+    let floor = |when| udp_floor::measure_and_print(udp_floor::PINGS, udp_floor::BYTES, when);
+    let before = floor("before the runs")?.spread().cpu_per_datagram_us;
     println!("× UDP: µs/UDP over the raw floor on two cores measured before the runs; switch/r: context switches of all processes per round (whole run, from wait4)");
+    print_header(ns[0]);
     let mut base: Vec<Option<f64>> = vec![None; per_process.len()];
     let mut all_equal = true;
     // What the largest N cost, per hosting.

@@ -181,8 +181,20 @@ pub fn echo(port: u16, cpu: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Round trips and datagram bytes of the floor by default: a round's datagrams are 164
+/// (control), 196 (measurement) and 220 (estimates) bytes on the wire.
+pub const PINGS: usize = 20_000;
+pub const BYTES: usize = 200;
+
+/// Both floors, measured and printed; `when` says which measurement.
+pub fn measure_and_print(pings: usize, bytes: usize, when: &str) -> anyhow::Result<Floors> {
+    let f = measure_both(pings, bytes)?;
+    print(&f, when, pings, bytes);
+    Ok(f)
+}
+
 /// Prints both floors, `when` saying which measurement.
-pub fn print(f: &Floors, when: &str, pings: usize, bytes: usize) {
+fn print(f: &Floors, when: &str, pings: usize, bytes: usize) {
     let line = |name: &str, x: &Floor| {
         println!(
             "raw UDP floor {when}, {name} (two plain sockets, 127.0.0.1, {pings} round trips of {bytes} bytes): {:.1} µs of CPU per datagram, {:.2} context switches per datagram, median RTT {:.1} µs",

@@ -13,7 +13,6 @@ use speedy::Endianness;
 use mio1::Token;
 
 use crate::{
-  rtps::direct_send::DirectRoute,
   dds::{
     qos::{
       policy,
@@ -34,6 +33,7 @@ use crate::{
       NACK_RESPONSE_DELAY, NACK_SUPPRESSION_DURATION, REPAIR_BATCH_MAX_BYTES,
       REPAIR_INTERVAL_DEFAULT, REPAIR_INTERVAL_MAX, REPAIR_INTERVAL_MIN,
     },
+    direct_send::DirectRoute,
     outbound::{SocketId, TrafficClass},
     rtps_reader_proxy::RtpsReaderProxy,
     timed_event::DpTimerEvent,
@@ -2359,9 +2359,6 @@ const SUBMESSAGE_INFO_TS_INVALIDATE_SIZE: usize = 4;
 // than data loss.
 const DATAFRAG_SUBMESSAGE_OVERHEAD: usize = 36;
 
-// A fifth of a finite, positive Deadline, clamped to
-// [REPAIR_INTERVAL_MIN, REPAIR_INTERVAL_MAX]. No Deadline, INFINITE, zero or
-// negative give REPAIR_INTERVAL_DEFAULT.
 // nash patch (PATCHES.md, 12): a DataWriter outliving its Writer (participant or
 // writer removed) sends nothing more on its own.
 impl Drop for Writer {
@@ -2370,6 +2367,9 @@ impl Drop for Writer {
   }
 }
 
+// A fifth of a finite, positive Deadline, clamped to
+// [REPAIR_INTERVAL_MIN, REPAIR_INTERVAL_MAX]. No Deadline, INFINITE, zero or
+// negative give REPAIR_INTERVAL_DEFAULT.
 fn repair_interval_for(deadline: Option<Duration>) -> std::time::Duration {
   match deadline {
     Some(d) if d != Duration::INFINITE && d > Duration::ZERO => {

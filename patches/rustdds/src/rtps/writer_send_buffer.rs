@@ -101,11 +101,11 @@ struct Shared {
   volatile: bool,
   topic_name: String,
   // nash patch (PATCHES.md, 12): set by the Writer when the DataWriter may send
-  // its samples itself, withdrawn when not.
-  direct: Mutex<Option<Arc<DirectRoute>>>,
-  // Held by a DataWriter from admit_direct to the end of its send, so that two
-  // threads writing on one DataWriter put its samples on the wire in order.
-  direct_serial: Mutex<()>,
+  // its samples itself, withdrawn when not. A DataWriter holds the lock from
+  // `admit_direct` to the end of its send: two threads writing on one DataWriter
+  // put its samples on the wire in order, and a route change waits for a send
+  // under way.
+  direct: Mutex<Option<DirectRoute>>,
 }
 
 /// A shared, flow-controlled buffer of samples between a `DataWriter`
@@ -151,7 +151,6 @@ impl WriterSendBuffer {
           direct_sent: SequenceNumber::new(0),
         }),
         direct: Mutex::new(None),
-        direct_serial: Mutex::new(()),
         progress: Condvar::new(),
         writer_guid,
         reliable_writer,
@@ -363,20 +362,15 @@ impl WriterSendBuffer {
     Ok(cc)
   }
 
-  /// The route of direct sends, if the Writer has published one.
-  pub fn direct_route(&self) -> Option<Arc<DirectRoute>> {
-    self.shared.direct.lock().unwrap().clone()
+  /// The route of direct sends, if the Writer has published one, locked: hold
+  /// it from `admit_direct` to the end of the send.
+  pub fn direct_route(&self) -> std::sync::MutexGuard<'_, Option<DirectRoute>> {
+    self.shared.direct.lock().unwrap()
   }
 
   /// Published by the Writer whenever its readers or their routes change.
   pub fn set_direct_route(&self, route: Option<DirectRoute>) {
-    *self.shared.direct.lock().unwrap() = route.map(Arc::new);
-  }
-
-  /// Serialises the direct sends of this writer (held from `admit_direct` to
-  /// the end of the send).
-  pub fn direct_serial(&self) -> std::sync::MutexGuard<'_, ()> {
-    self.shared.direct_serial.lock().unwrap()
+    *self.shared.direct.lock().unwrap() = route;
   }
 
   /// The latest sample allocated and the latest the DataWriter sent itself,

@@ -372,39 +372,44 @@ where
       }
     };
 
-    let mut ddsdata = DDSData::new(SerializedPayload::new_from_bytes(
+    let ddsdata = DDSData::new(SerializedPayload::new_from_bytes(
       SA::output_encoding(),
       send_buffer,
     ));
-    let mut write_options = write_options;
 
     // nash patch (PATCHES.md, 12): a best-effort sample whose readers are all
-    // reached by unicast is sent from this thread (`rtps/direct_send.rs`).
-    let serial = self.send_buffer.direct_serial();
-    if let Some(route) = self.send_buffer.direct_route() {
-      if write_options.to_single_reader().is_none()
-        && !write_options.best_effort_may_block()
-        && ddsdata.payload_size() <= route.max_payload
-      {
-        match self.send_buffer.admit_direct(write_options, ddsdata) {
-          Ok(cc) => {
-            route.send(&cc, self.my_guid);
-            drop(serial);
-            self.refresh_manual_liveliness();
-            return Ok(SampleIdentity {
-              writer_guid: self.my_guid,
-              sequence_number: cc.sequence_number,
-            });
-          }
-          // Samples wait for the event loop: this one follows them there.
-          Err((options, data)) => {
-            write_options = options;
-            ddsdata = data;
-          }
+    // reached by unicast is sent from this thread (`rtps/direct_send.rs`). The
+    // route stays locked until the send is done.
+    let direct = {
+      let route = self.send_buffer.direct_route();
+      match route.as_ref() {
+        Some(r)
+          if write_options.to_single_reader().is_none()
+            && !write_options.best_effort_may_block()
+            && ddsdata.payload_size() <= r.max_payload =>
+        {
+          self
+            .send_buffer
+            .admit_direct(write_options, ddsdata)
+            .map(|cc| {
+              r.send(&cc, self.my_guid);
+              cc.sequence_number
+            })
         }
+        _ => Err((write_options, ddsdata)),
       }
-    }
-    drop(serial);
+    };
+    // Refused: samples wait for the event loop, and this one follows them there.
+    let (write_options, ddsdata) = match direct {
+      Ok(sequence_number) => {
+        self.refresh_manual_liveliness();
+        return Ok(SampleIdentity {
+          writer_guid: self.my_guid,
+          sequence_number,
+        });
+      }
+      Err(back) => back,
+    };
 
     // Admission allocates the sequence number and stores the sample only if the
     // reliable send window has room; otherwise it blocks up to
