@@ -26,12 +26,12 @@ echo "== build (release, once for all tests)"
 cargo build --release --locked --workspace --bins --tests
 echo "== Rust tests"
 cargo test --release --locked --workspace
-# The patched RustDDS's own unit tests of our patches (patches/PATCHES.md, 9-12): a crate outside
+# The patched RustDDS's own unit tests of our patches (patches/PATCHES.md, 9-13): a crate outside
 # the workspace, with its own lock file and dev-dependencies; a debug build is enough.
 echo "== RustDDS patch tests (patches/rustdds)"
 CARGO_TARGET_DIR=target/rustdds-tests cargo test --locked --manifest-path patches/rustdds/Cargo.toml \
   --features mio_1,security --lib -- polling::tests mio_source::tests writer_send_buffer direct_send \
-  udp_sender::tests::the_unicast
+  udp_sender::tests::the_unicast rtps::reader::tests::the_waker_is_woken
 if [ -x launch_scripts/python_tests.sh ]; then
   echo "== rclpy tests"
   bash launch_scripts/python_tests.sh

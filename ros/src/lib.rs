@@ -2,9 +2,11 @@
 //! ([`args`]: `--ros-args` blocks with remaps, parameter rules, params files, log levels and the
 //! logging switches), parameter values and files ([`params`]), each node's parameter table
 //! ([`parameters`]) and the services that serve it ([`services`]), logs on `/rosout`
-//! ([`rosout`]), and the precise wall-clock timer of real-time nodes ([`timer`]). The message contract stays in `nash_msgs`.
+//! ([`rosout`]), the precise wall-clock timer of real-time nodes ([`timer`]), and samples handled
+//! on the DDS thread that received them ([`arrival`]). The message contract stays in `nash_msgs`.
 
 pub mod args;
+pub mod arrival;
 pub mod dds;
 pub mod parameters;
 pub mod params;

@@ -1,12 +1,13 @@
-//! The middleware's cost per sample, counted (issue 19, RustDDS patch 12 in patches/PATCHES.md):
-//! a best-effort publish is sent from the publishing thread, so the participant's event-loop
-//! thread does not wake up for it; every sample still arrives, in order.
+//! The middleware's cost per sample, counted (issue 19): a best-effort publish is sent from the
+//! publishing thread, so the participant's event-loop thread does not wake up for it (RustDDS
+//! patch 12 in patches/PATCHES.md), and every sample still arrives, in order; a round is handled
+//! on the DDS thread that received it (`nash_ros::arrival`), so it wakes no node's own thread.
 
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use nash_msgs::{Estimates, Names, Traffic};
-use nash_tests::machine_shared;
+use nash_tests::{machine_shared, shortened, temp_dir, wait_child, DistributedRun};
 
 /// The ids of this process's RustDDS event-loop threads ("RustDDS Participant N event loop",
 /// cut to 15 characters in /proc).
@@ -24,12 +25,19 @@ fn event_loop_threads() -> BTreeSet<u32> {
 
 /// Context switches (voluntary + involuntary) of thread `tid` of this process so far.
 fn switches(tid: u32) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/self/task/{tid}/status")).expect("thread status");
-    status
+    thread_switches("self", tid).expect("thread status")
+}
+
+/// Context switches of thread `tid` of process `pid` ("self": this one) so far; None once it
+/// is gone.
+fn thread_switches(pid: &str, tid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/task/{tid}/status")).ok()?;
+    let n = status
         .lines()
         .filter(|l| l.starts_with("voluntary_ctxt_switches") || l.starts_with("nonvoluntary_ctxt_switches"))
         .filter_map(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
-        .sum()
+        .sum();
+    Some(n)
 }
 
 fn estimates(step: u64) -> Estimates {
@@ -105,4 +113,55 @@ fn a_best_effort_publish_does_not_wake_the_event_loop_and_every_sample_arrives_i
     // Before the patch each publish woke the event loop (one switch or more per sample); now it
     // wakes only for its own timers and discovery.
     assert!(woken < count as u64 / 5, "the event loop woke {woken} times for {count} publishes");
+}
+
+#[test]
+fn a_round_wakes_no_node_thread() {
+    // Each process's node runs on its main thread (a current-thread tokio runtime); the round
+    // traffic is handled on the DDS thread that received it. Before, every process's main
+    // thread woke for each round (a player for its measurement, the coordinator for each
+    // control): 4,001 rounds meant 4,000 switches or more of each. Now it wakes for its timers,
+    // the status and what the round moves earlier.
+    let _m = machine_shared();
+    let dir = temp_dir("middleware-arrival");
+    let scenario = shortened("example1_rise", 1.0).write(&dir);
+    let out = dir.join("run");
+    let mut run = DistributedRun::start(&scenario, 5, 46, &out, &["--no-plots"], &[], &|_| scenario.clone());
+    let pids: Vec<u32> = std::iter::once(&run.coordinator).chain(&run.agents).map(|c| c.id()).collect();
+    // The last count seen of each process's main thread (its tid is its pid), sampled until
+    // the process is gone.
+    let mut last = vec![0u64; pids.len()];
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(120) {
+        let mut alive = false;
+        for (i, &pid) in pids.iter().enumerate() {
+            if let Some(n) = thread_switches(&pid.to_string(), pid) {
+                last[i] = n;
+                alive = true;
+            }
+        }
+        if !alive || run.coordinator.try_wait().ok().flatten().is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let code = run.wait_coordinator(Duration::from_secs(30));
+    assert_eq!(code, Some(0), "coordinator failed:\n{}", run.coordinator_log());
+    for (p, a) in run.agents.iter_mut().enumerate() {
+        assert_eq!(wait_child(a, Duration::from_secs(10)), Some(0), "player {}:\n{}", p + 1, run.agent_log(p + 1));
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).unwrap();
+    let rounds = s["rounds"].as_u64().expect("rounds");
+    println!("{rounds} rounds: main-thread switches of the coordinator and players 1-5: {last:?}");
+    assert_eq!(rounds, 4001);
+    // What is left: start-up and status for all; the coordinator's retransmission timer, set
+    // at each round's send (an RTO of about 1 ms), which fires (stale) every RTO or so and is
+    // set again.
+    let (coordinator, players) = (last[0], &last[1..]);
+    assert!(coordinator < rounds / 2, "the coordinator's main thread switched {coordinator} times in {rounds} rounds");
+    for (i, n) in players.iter().enumerate() {
+        assert!(*n < rounds / 10, "player {}'s main thread switched {n} times in {rounds} rounds", i + 1);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -366,11 +366,6 @@ impl Machine for Player {
         }
         self.try_complete();
     }
-
-    /// Is the player holding this round's measurement, waiting only for neighbours' estimates?
-    fn waiting_for_neighbours(&self) -> bool {
-        self.measurement.is_some()
-    }
 }
 
 #[cfg(test)]

@@ -57,12 +57,6 @@ pub trait Machine {
     fn handle_malformed(&mut self, topic: &str, error: &str) {
         self.session_mut().refuse_undated(Refusal::undecodable(topic, error));
     }
-    /// Must the node wake for each neighbour's estimates? A lockstep player needs them only once
-    /// it holds the round's measurement (they travel one hop against its two, and are read when
-    /// the measurement arrives); a real-time player always.
-    fn waiting_for_neighbours(&self) -> bool {
-        true
-    }
     /// What the node logs after "player i up" (a real-time player: its rate).
     fn up_note(&self) -> String {
         String::new()

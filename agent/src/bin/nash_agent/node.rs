@@ -6,12 +6,22 @@
 //! hands it, passes on what arrives with the participant it came from, and ticks each machine
 //! when it asks, on the timer of the machines' clock ([`nash_ros::timer::Timer`]: monotonic in
 //! lockstep, the stamps' CLOCK_REALTIME in real time).
+//!
+//! The round traffic (measurements and neighbours' estimates) is handled where it arrives, on
+//! the DDS thread that received it ([`nash_ros::arrival`]), and what the machine answers is
+//! published from there: a round wakes no other thread of this process. The node's own thread
+//! serves the rest (status, parameters, a robot's pose, timers, Ctrl-C) on the same shell,
+//! behind one lock, and is woken by the round traffic only when it moves the next deadline
+//! earlier or ends a machine.
 
 use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
+use std::task::Context;
 use std::time::Duration;
 
 use anyhow::{anyhow, Result};
 use futures::stream::{select_all, StreamExt};
+use tokio::sync::Notify;
 use tracing::{error, info, warn};
 
 use nash_agent::proto::{Machine, Outcome, Transmit};
@@ -20,6 +30,7 @@ use nash_agent::scenario::PlayerSpec;
 use nash_msgs::geometry::{Odometry, PoseStamped, Twist};
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Control, Estimates, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
+use nash_ros::arrival::{drain, lock, NodeThread, OnArrival};
 use nash_ros::dds::{self, Network};
 use nash_ros::services::Request;
 use nash_ros::timer::Clock;
@@ -96,28 +107,53 @@ fn name(r: Result<Name, ros2_client::names::NameError>) -> Result<Name> {
     r.map_err(|e| anyhow!("topic name: {e}"))
 }
 
-/// One hosted player's endpoints.
+/// One hosted player's endpoints: its round traffic, used under the shell's lock from any
+/// thread, and what only the node's own thread serves.
 struct Endpoints {
+    round: RoundIo,
+    node: NodeIo,
+}
+
+/// What a hosted player publishes, and the readers of its round traffic.
+struct RoundIo {
     topics: [String; 5],
     pub_est: ros2_client::Publisher<Estimates>,
     pub_ctl: ros2_client::Publisher<Control>,
     pub_join: ros2_client::Publisher<Join>,
     pub_report: Option<ros2_client::Publisher<Report>>,
+    /// The robot's velocity command writer (`plant.external`).
+    pub_cmd: Option<ros2_client::Publisher<Twist>>,
     sub_meas: ros2_client::Subscription<Measurement>,
     /// (zero-based neighbour, its estimates).
     sub_neigh: Vec<(usize, ros2_client::Subscription<Estimates>)>,
+}
+
+/// A hosted player's parameter services and its robot's pose reader (`plant.external`).
+struct NodeIo {
     params: ParameterServices,
-    /// The robot's pose reader and velocity command writer (`plant.external`).
     sub_pose: Option<PoseReader>,
-    pub_cmd: Option<ros2_client::Publisher<Twist>>,
+}
+
+/// What the DDS thread and the node's thread share, behind one lock: the shell and the round
+/// traffic's endpoints of every hosted player.
+struct Shared<M> {
+    shell: Shell<M>,
+    round: Vec<RoundIo>,
+    /// False once the shell is done driving: what arrives later is left unread.
+    open: bool,
+    node: NodeThread,
 }
 
 /// Runs the hosted players until every machine has ended (or Ctrl-C): exit 0 when every one
 /// ended well, 130 when interrupted, an error naming each player that failed.
-pub async fn run<M: Machine>(mut cfg: Config, clocking: Clocking, make: MakeMachine<'_, M>) -> Result<ExitCode> {
+pub async fn run<M: Machine + Send + 'static>(
+    mut cfg: Config,
+    clocking: Clocking,
+    make: MakeMachine<'_, M>,
+) -> Result<ExitCode> {
     let ctx = dds::context(cfg.domain, &cfg.network, &mut cfg.security).map_err(|e| anyhow!(e))?;
     let mut nodes = Vec::with_capacity(cfg.hosted.len());
-    let mut ends = Vec::with_capacity(cfg.hosted.len());
+    let (mut round, mut node_io) = (Vec::with_capacity(cfg.hosted.len()), Vec::with_capacity(cfg.hosted.len()));
     let mut shell = Shell::<M>::new(clocking.clock);
     let mut sub_status = None;
     for h in cfg.hosted {
@@ -125,25 +161,103 @@ pub async fn run<M: Machine>(mut cfg: Config, clocking: Clocking, make: MakeMach
         let e = endpoints(&ctx, &mut node, &h, clocking.reports, &cfg.rosout, &mut sub_status)?;
         // Our participant, as the coordinator will list it: the GUID prefix of our writers.
         let mut me = [0u8; 12];
-        me.copy_from_slice(&e.pub_ctl.guid().to_bytes()[..12]);
+        me.copy_from_slice(&e.round.pub_ctl.guid().to_bytes()[..12]);
         let neighbours: Vec<usize> = h.spec.neighbours.iter().map(|&(k, _)| k + 1).collect();
         let m = make(&h, h.spec.clone(), Peer(me), clocking.clock.now());
         info!(node = %h.args.fqn(), domain = cfg.domain, ?neighbours, "player {} up{}; joining", h.spec.index + 1, m.up_note());
         shell.machines.push(m);
         shell.tables.push(h.table);
-        ends.push(e);
+        round.push(e.round);
+        node_io.push(e.node);
         nodes.push(node);
     }
     // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
     let sub_status = sub_status.expect("at least one player");
-    shell.find_local_readers(&ends);
-    let interrupted = shell.drive(&ends, &sub_status).await?;
+    shell.find_local_readers(&round);
+    let (node, notify) = NodeThread::new();
+    let shared = Arc::new(Mutex::new(Shared { shell, round, open: true, node }));
+    let interrupted = drive(&shared, &notify, &node_io, &sub_status, clocking.clock).await?;
     // The last messages (a real-time player's final report) go out before the participant closes.
-    shell.flush(&ends);
+    {
+        let mut s = lock(&shared)?;
+        s.open = false;
+        let Shared { shell, round, .. } = &mut *s;
+        shell.flush(round);
+    }
     tokio::time::sleep(clocking.linger).await;
     drop(nodes);
+    let Shared { shell, .. } = nash_ros::arrival::into_inner(shared).await?;
     shell.finish(interrupted)
+}
+
+/// Hands the round traffic of every hosted player to the shell where it arrives
+/// ([`OnArrival`]): its measurements and each neighbour's estimates.
+fn arm_round_traffic<M: Machine + Send + 'static>(shared: &Arc<Mutex<Shared<M>>>, node: &Arc<Notify>, hosted: usize) {
+    for h in 0..hosted {
+        OnArrival::arm(shared, node, move |s: &mut Shared<M>, cx: &mut Context<'_>| {
+            let Shared { shell, round, open, node } = s;
+            if *open {
+                drain(cx, round[h].sub_meas.async_stream(), |r| shell.on_measurement(h, r));
+                *open = shell.after_arrival(round, node);
+            }
+        });
+        let neighbours = lock(shared).map(|s| s.round[h].sub_neigh.len()).unwrap_or(0);
+        for j in 0..neighbours {
+            OnArrival::arm(shared, node, move |s: &mut Shared<M>, cx: &mut Context<'_>| {
+                let Shared { shell, round, open, node } = s;
+                if *open {
+                    let (k, sub) = &round[h].sub_neigh[j];
+                    drain(cx, sub.async_stream(), |r| shell.on_estimates(h, *k, r));
+                    *open = shell.after_arrival(round, node);
+                }
+            });
+        }
+    }
+}
+
+/// The node's thread: until every machine has ended (false) or Ctrl-C (true).
+async fn drive<M: Machine + Send + 'static>(
+    shared: &Arc<Mutex<Shared<M>>>,
+    notify: &Arc<Notify>,
+    node_io: &[NodeIo],
+    sub_status: &ros2_client::Subscription<RunStatus>,
+    clock: Clock,
+) -> Result<bool> {
+    arm_round_traffic(shared, notify, node_io.len());
+    let mut status_stream = sub_status.async_stream().boxed();
+    let mut pose_stream = select_all(
+        node_io.iter().enumerate().filter_map(|(h, e)| e.sub_pose.as_ref().map(|p| p.stream().map(move |r| (h, r)))),
+    );
+    let mut param_stream =
+        select_all(node_io.iter().enumerate().map(|(h, e)| e.params.requests().map(move |r| (h, r)).boxed()));
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+    let timer_error = |e| anyhow!("the machines' timer: {e}");
+    let mut timer = Timer::for_clock(clock).map_err(timer_error)?;
+    loop {
+        let deadline = {
+            let mut s = lock(shared)?;
+            let Shared { shell, round, node, .. } = &mut *s;
+            shell.flush(round);
+            let Some(d) = shell.deadline() else { return Ok(false) };
+            node.armed(d);
+            d
+        };
+        timer.set(deadline).map_err(timer_error)?;
+        tokio::select! {
+            biased;
+            Some((h, r)) = pose_stream.next() => lock(shared)?.shell.on_pose(node_io, h, r),
+            Some(r) = status_stream.next() => lock(shared)?.shell.on_status(r),
+            Some((h, req)) = param_stream.next() => lock(shared)?.shell.on_parameters(node_io, h, req),
+            _ = notify.notified() => {}
+            _ = &mut ctrl_c => return Ok(true),
+            r = timer.expired() => {
+                r.map_err(timer_error)?;
+                lock(shared)?.shell.on_timer();
+            }
+        }
+    }
 }
 
 /// Creates player `h`'s endpoints on its node, under its remapped topic names, its parameter
@@ -204,7 +318,10 @@ fn endpoints(
         cmd_topic = r.cmd_vel.clone();
     }
     let topics = [est.to_string(), ctl.to_string(), join.to_string(), report.to_string(), cmd_topic];
-    Ok(Endpoints { topics, pub_est, pub_ctl, pub_join, pub_report, sub_meas, sub_neigh, params, sub_pose, pub_cmd })
+    Ok(Endpoints {
+        round: RoundIo { topics, pub_est, pub_ctl, pub_join, pub_report, pub_cmd, sub_meas, sub_neigh },
+        node: NodeIo { params, sub_pose },
+    })
 }
 
 /// The hosted players' machines and parameters, and what the shell needs to move their messages.
@@ -235,7 +352,7 @@ impl<M: Machine> Shell<M> {
         }
     }
 
-    fn find_local_readers(&mut self, ends: &[Endpoints]) {
+    fn find_local_readers(&mut self, ends: &[RoundIo]) {
         self.hosted = self.machines.iter().map(|m| m.player_number() as usize - 1).collect();
         self.local_readers = self
             .hosted
@@ -244,49 +361,25 @@ impl<M: Machine> Shell<M> {
             .collect();
     }
 
-    /// The event loop: until every machine has ended (false) or Ctrl-C (true).
-    async fn drive(&mut self, ends: &[Endpoints], sub_status: &ros2_client::Subscription<RunStatus>) -> Result<bool> {
-        let mut meas_stream =
-            select_all(ends.iter().enumerate().map(|(h, e)| e.sub_meas.async_stream().map(move |r| (h, r)).boxed()));
-        let mut status_stream = sub_status.async_stream().boxed();
-        let mut neigh_stream = select_all(ends.iter().enumerate().flat_map(|(h, e)| {
-            e.sub_neigh.iter().map(move |(k, s)| s.async_stream().map(move |r| (h, *k, r)).boxed())
-        }));
-        let mut pose_stream = select_all(
-            ends.iter().enumerate().filter_map(|(h, e)| e.sub_pose.as_ref().map(|p| p.stream().map(move |r| (h, r)))),
-        );
-        let mut param_stream =
-            select_all(ends.iter().enumerate().map(|(h, e)| e.params.requests().map(move |r| (h, r)).boxed()));
-        let ctrl_c = tokio::signal::ctrl_c();
-        tokio::pin!(ctrl_c);
-        let timer_error = |e| anyhow!("the machines' timer: {e}");
-        let mut timer = Timer::for_clock(self.clock).map_err(timer_error)?;
-        loop {
-            self.flush(ends);
-            let Some(deadline) = self.machines.iter().filter_map(|m| m.poll_timeout()).min_by(f64::total_cmp) else {
-                return Ok(false);
-            };
-            timer.set(deadline).map_err(timer_error)?;
-            let waiting = self.machines.iter().any(|m| m.waiting_for_neighbours());
-            tokio::select! {
-                biased;
-                Some((h, r)) = meas_stream.next() => self.on_measurement(ends, h, r),
-                Some((h, r)) = pose_stream.next() => self.on_pose(ends, h, r),
-                Some((h, k, r)) = neigh_stream.next(), if waiting => self.on_estimates(h, k, r),
-                Some(r) = status_stream.next() => self.on_status(r),
-                Some((h, req)) = param_stream.next() => self.on_parameters(ends, h, req),
-                _ = &mut ctrl_c => return Ok(true),
-                r = timer.expired() => {
-                    r.map_err(timer_error)?;
-                    self.on_timer();
-                }
-            }
-        }
+    /// The earliest deadline of any machine (None: every machine ended).
+    fn deadline(&self) -> Option<f64> {
+        self.machines.iter().filter_map(|m| m.poll_timeout()).min_by(f64::total_cmp)
+    }
+
+    /// After round traffic was handled on the DDS thread: publishes what the machines answered,
+    /// and wakes the node's thread if its timer is now set too late (or every machine ended).
+    /// False once every machine has ended: nothing that arrives later is read, as the node's
+    /// thread reads nothing more.
+    fn after_arrival(&mut self, ends: &[RoundIo], node: &NodeThread) -> bool {
+        self.flush(ends);
+        let deadline = self.deadline();
+        node.wake_if_needed(deadline);
+        deadline.is_some()
     }
 
     /// Publishes what every machine hands over, and hands co-hosted neighbours their estimates,
     /// until no machine has anything more to send.
-    fn flush(&mut self, ends: &[Endpoints]) {
+    fn flush(&mut self, ends: &[RoundIo]) {
         loop {
             let mut local: Vec<(usize, Estimates)> = Vec::new();
             for (h, (m, e)) in self.machines.iter_mut().zip(ends).enumerate() {
@@ -326,37 +419,16 @@ impl<M: Machine> Shell<M> {
         }
     }
 
-    /// A measurement for hosted player `h`. The neighbours' estimates already here are read
-    /// first (a lockstep player reads them when the measurement arrives rather than wake for
-    /// each: they travel one hop against its two); bounded: at most two rounds of a neighbour
-    /// can be pending.
-    fn on_measurement<E: std::fmt::Debug>(
-        &mut self,
-        ends: &[Endpoints],
-        h: usize,
-        r: Result<(Measurement, ros2_client::MessageInfo), E>,
-    ) {
+    /// A measurement for hosted player `h`.
+    fn on_measurement<E: std::fmt::Debug>(&mut self, h: usize, r: Result<(Measurement, ros2_client::MessageInfo), E>) {
         match r {
-            Ok((msg, info)) => {
-                let now = self.clock.now();
-                for (k, sub) in &ends[h].sub_neigh {
-                    for _ in 0..2 * nash_msgs::ROUND_DEPTH {
-                        match sub.take() {
-                            Ok(Some((e, info))) => self.machines[h].handle_estimates(now, Some(Peer::of(&info)), *k, e),
-                            Ok(None) => break,
-                            Err(e) => self.machines[h]
-                                .handle_malformed(&format!("player {}'s estimates", k + 1), &format!("{e:?}")),
-                        }
-                    }
-                }
-                self.machines[h].handle_measurement(now, Peer::of(&info), msg);
-            }
+            Ok((msg, info)) => self.machines[h].handle_measurement(self.clock.now(), Peer::of(&info), msg),
             Err(e) => self.machines[h].handle_malformed("measured_action", &format!("{e:?}")),
         }
     }
 
     /// A pose of hosted player `h`'s robot (or why it could not be decoded).
-    fn on_pose(&mut self, ends: &[Endpoints], h: usize, r: Result<MeasuredPose, String>) {
+    fn on_pose(&mut self, ends: &[NodeIo], h: usize, r: Result<MeasuredPose, String>) {
         let now = self.clock.now();
         match r {
             Ok(p) => self.machines[h].handle_pose(now, &p),
@@ -398,7 +470,7 @@ impl<M: Machine> Shell<M> {
 
     /// A parameter request to hosted player `h`'s node: the table answers it (checking types and
     /// ranges); a double it changed goes to the machine, which takes it from its next tick.
-    fn on_parameters(&mut self, ends: &[Endpoints], h: usize, req: Request) {
+    fn on_parameters(&mut self, ends: &[NodeIo], h: usize, req: Request) {
         let who = format!("player {}: ", self.hosted[h] + 1);
         let (m, t) = (&mut self.machines[h], &mut self.tables[h]);
         for c in ends[h].params.answer_logged(t, req, &who) {

@@ -6,14 +6,26 @@
 //! ([`nash_ros::timer::Timer`]: monotonic in lockstep, the stamps' CLOCK_REALTIME in real time), serves the node's parameters (a set that
 //! reaches the machine goes to it), records every topic to MCAP when asked, and draws the
 //! progress line.
+//!
+//! The players' controls (and their estimates, when watched) are handled where they arrive, on
+//! the DDS thread that received them ([`nash_ros::arrival`]), and what the machine answers (the
+//! next round's measurements) is published from there: a round wakes no other thread of this
+//! process. The node's own thread serves the rest (joins, reports, parameters, timers, Ctrl-C,
+//! the progress line) on the same machine, behind one lock, and is woken by the round traffic
+//! only when the machine must act before its timer fires, or has finished.
+
+use std::sync::{Arc, Mutex};
+use std::task::Context;
 
 use anyhow::{anyhow, Result};
 use futures::stream::{select_all, StreamExt};
+use tokio::sync::Notify;
 use tracing::{error, warn};
 
 use nash_coordinator::proto::{Machine, Time, Transmit};
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
+use nash_ros::arrival::{drain, lock, NodeThread, OnArrival};
 use nash_ros::dds::{self, Network};
 use nash_ros::timer::Clock as MachineClock;
 use nash_ros::timer::Timer;
@@ -68,36 +80,62 @@ impl Bag {
     }
 }
 
-/// The node's endpoints for the whole run (the event loop's streams borrow them).
-struct Endpoints {
+/// What the machine publishes: the measurements, the status and `/clock`.
+struct Outputs {
     meas_topics: Vec<String>,
-    ctl_topics: Vec<String>,
     status_topic: String,
-    join_topic: String,
     clock_topic: String,
     pub_meas: Vec<ros2_client::Publisher<Measurement>>,
     pub_status: ros2_client::Publisher<RunStatus>,
     pub_clock: ros2_client::Publisher<Clock>,
-    sub_ctl: Vec<ros2_client::Subscription<Control>>,
+}
+
+/// The readers the node's own thread serves: joins and, in real time, every player's reports.
+struct Inputs {
+    join_topic: String,
     sub_join: ros2_client::Subscription<Join>,
-    /// Real time: every player's reports.
     sub_rep: Vec<ros2_client::Subscription<Report>>,
 }
 
-/// What changes while the node runs: its node (readers are added to it), the readers of the
-/// players' estimates, read only when the machine asks (a round overdue) or for a recording (a
-/// reader on every estimates topic would cost every player a packet per round), the recording,
-/// and the publish failures, reported once per topic.
+/// The players' estimates topics, read only when the machine asks (a round overdue) or for a
+/// recording (a reader on every estimates topic would cost every player a packet per round):
+/// the node, to add their readers to, and their names.
 struct Watch {
     node: ros2_client::Node,
     est_topics: Vec<Name>,
-    sub_est: Vec<ros2_client::Subscription<Estimates>>,
+}
+
+/// What the DDS thread and the node's thread share, behind one lock: the machine, what it
+/// publishes, the recording and the publish failures (reported once per topic), and the readers
+/// handled where their samples arrive (the players' controls; their estimates, once watched).
+struct Shared<M> {
+    m: M,
+    out: Outputs,
     bag: Bag,
     pub_errors: dds::PublishErrors,
+    ctl_topics: Vec<String>,
+    sub_ctl: Vec<ros2_client::Subscription<Control>>,
+    est_topics: Vec<String>,
+    sub_est: Vec<ros2_client::Subscription<Estimates>>,
+    node: NodeThread,
+    clock: MachineClock,
+    /// False once the machine has finished: what arrives later is left unread.
+    open: bool,
+}
+
+/// The endpoints, made on `node`: the machine's (`Shared` takes them), the node thread's, and
+/// what it needs to watch the estimates.
+struct Endpoints {
+    out: Outputs,
+    inputs: Inputs,
+    ctl_topics: Vec<String>,
+    sub_ctl: Vec<ros2_client::Subscription<Control>>,
+    watch: Watch,
+    bag: Bag,
 }
 
 impl Endpoints {
-    fn create(mut node: ros2_client::Node, cfg: &Config, players: usize, reports: bool) -> Result<(Endpoints, Watch)> {
+    fn create(mut node: ros2_client::Node, cfg: &Config, players: usize, reports: bool) -> Result<Endpoints> {
         let (args, names) = (&cfg.args, &cfg.names);
         let topic = |n| args.topic(&name(n)?).map_err(|e| anyhow!(e));
         let each = |f: &dyn Fn(usize) -> Result<Name, ros2_client::names::NameError>| {
@@ -124,40 +162,109 @@ impl Endpoints {
         let pub_clock = dds(dds::publisher(&mut node, &clock, Clock::type_name(), Traffic::Clock))?;
         let sub_join = dds(dds::subscription(&mut node, &join, Join::type_name(), Traffic::Join))?;
         let strings = |v: &[Name]| v.iter().map(|t| t.to_string()).collect::<Vec<_>>();
-        let ends = Endpoints {
+        let out = Outputs {
             meas_topics: strings(&meas),
-            ctl_topics: strings(&ctl),
             status_topic: status.to_string(),
-            join_topic: join.to_string(),
             clock_topic: clock.to_string(),
             pub_meas,
             pub_status,
             pub_clock,
-            sub_ctl,
-            sub_join,
-            sub_rep,
         };
+        let inputs = Inputs { join_topic: join.to_string(), sub_join, sub_rep };
         let bag = Bag { bag: cfg.record.as_deref().map(crate::bag::Bag::create).transpose()? };
-        let pub_errors = dds::PublishErrors::default();
-        Ok((ends, Watch { node, est_topics: est, sub_est: Vec::new(), bag, pub_errors }))
+        let watch = Watch { node, est_topics: est };
+        Ok(Endpoints { out, inputs, ctl_topics: strings(&ctl), sub_ctl, watch, bag })
     }
 }
 
 impl Watch {
-    /// Reads every player's estimates topic from now on.
-    fn watch_estimates(&mut self) -> Result<()> {
+    /// A reader on every player's estimates topic.
+    fn estimates(&mut self) -> Result<Vec<ros2_client::Subscription<Estimates>>> {
+        let mut subs = Vec::with_capacity(self.est_topics.len());
         for t in &self.est_topics {
-            let sub = dds(dds::subscription(&mut self.node, t, Estimates::type_name(), Traffic::Round))?;
-            self.sub_est.push(sub);
+            subs.push(dds(dds::subscription(&mut self.node, t, Estimates::type_name(), Traffic::Round))?);
         }
-        Ok(())
+        Ok(subs)
     }
+}
+
+impl<M: Machine> Shared<M> {
+    /// After traffic was handled on the DDS thread: publishes what the machine answered, and
+    /// wakes the node's thread if the machine must act before its timer fires, or has finished.
+    fn after_arrival(&mut self) {
+        self.flush();
+        // Finished: nothing that arrives later is read, as the node's thread reads nothing more.
+        self.open &= !self.m.is_finished();
+        let next = match self.m.is_finished() {
+            true => None,
+            false => Some(self.m.poll_timeout().unwrap_or(f64::INFINITY)),
+        };
+        self.node.wake_if_needed(next);
+    }
+
+    /// Publishes (and records) what the machine hands over.
+    fn flush(&mut self) {
+        flush(&mut self.m, &self.out, &mut self.bag, &mut self.pub_errors);
+    }
+}
+
+/// Hands player `i`'s controls to the machine where they arrive ([`OnArrival`]).
+fn arm_controls<M: Machine + Send + 'static>(shared: &Arc<Mutex<Shared<M>>>, notify: &Arc<Notify>, players: usize) {
+    for i in 0..players {
+        OnArrival::arm(shared, notify, move |s: &mut Shared<M>, cx: &mut Context<'_>| {
+            let Shared { m, bag, ctl_topics, sub_ctl, clock, open, .. } = s;
+            if !*open {
+                return;
+            }
+            drain(cx, sub_ctl[i].async_stream(), |c| match c {
+                Ok((c, info)) => {
+                    bag.record(&ctl_topics[i], "nash_msgs/msg/Control", &c);
+                    m.handle_control(clock.now(), i, Peer::of(&info), c);
+                }
+                Err(e) => m.handle_malformed(&ctl_topics[i], &format!("{e:?}")),
+            });
+            s.after_arrival();
+        });
+    }
+}
+
+/// Hands every player's estimates to the machine (and the recording) where they arrive; they
+/// only inform a diagnosis or the recording, and an undecodable one is skipped.
+fn arm_estimates<M: Machine + Send + 'static>(shared: &Arc<Mutex<Shared<M>>>, notify: &Arc<Notify>, players: usize) {
+    for i in 0..players {
+        OnArrival::arm(shared, notify, move |s: &mut Shared<M>, cx: &mut Context<'_>| {
+            let Shared { m, bag, est_topics, sub_est, clock, open, .. } = s;
+            if !*open {
+                return;
+            }
+            drain(cx, sub_est[i].async_stream(), |e| {
+                if let Ok((e, info)) = e {
+                    bag.record(&est_topics[i], "nash_msgs/msg/Estimates", &e);
+                    m.handle_estimates(clock.now(), i, Peer::of(&info), e);
+                }
+            });
+            s.after_arrival();
+        });
+    }
+}
+
+/// Starts reading every player's estimates, where they arrive.
+fn watch_estimates<M: Machine + Send + 'static>(
+    shared: &Arc<Mutex<Shared<M>>>,
+    notify: &Arc<Notify>,
+    watch: &mut Watch,
+) -> Result<()> {
+    let subs = watch.estimates()?;
+    let players = subs.len();
+    lock(shared)?.sub_est = subs;
+    arm_estimates(shared, notify, players);
+    Ok(())
 }
 
 /// Runs the node until the machine `make` builds (at the time it is given) has finished: the
 /// machine, for its account of the run, and the recording. `reports`: the players publish
 /// real-time reports.
-pub async fn run<M: Machine>(
+pub async fn run<M: Machine + Send + 'static>(
     cfg: &mut Config,
     clock: MachineClock,
     reports: bool,
@@ -169,80 +276,102 @@ pub async fn run<M: Machine>(
     let params = dds(nash_ros::ParameterServices::serve(&ctx, &mut node, &cfg.args, &cfg.table, &cfg.rosout, None))?;
     // No Spinner: ros2-client's Spinner declares /clock as builtin_interfaces/Time, which clashes
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
-    let (ends, mut watch) = Endpoints::create(node, cfg, players, reports)?;
-    if watch.bag.bag.is_some() {
-        // A recording holds every topic, the players' estimates included.
-        watch.watch_estimates()?;
-    }
+    let Endpoints { out, inputs, ctl_topics, sub_ctl, mut watch, bag } =
+        Endpoints::create(node, cfg, players, reports)?;
+    let recording = bag.bag.is_some();
     let up = if reports { "coordinator up (real time)" } else { "coordinator up" };
     tracing::info!(run_id = %cfg.protocol.common.run_id, domain = cfg.domain, namespace = %cfg.names.namespace, "{up}");
-    let mut m = make(clock.now());
-    drive(&mut m, &ends, &mut watch, &params, cfg, clock).await?;
+    let m = make(clock.now());
+    let (thread, notify) = NodeThread::new();
+    let est_topics = watch.est_topics.iter().map(|t| t.to_string()).collect();
+    let shared = Shared {
+        m,
+        out,
+        bag,
+        pub_errors: dds::PublishErrors::default(),
+        ctl_topics,
+        sub_ctl,
+        est_topics,
+        sub_est: Vec::new(),
+        node: thread,
+        clock,
+        open: true,
+    };
+    let shared = Arc::new(Mutex::new(shared));
+    if recording {
+        // A recording holds every topic, the players' estimates included.
+        watch_estimates(&shared, &notify, &mut watch)?;
+    }
+    arm_controls(&shared, &notify, players);
+    drive(&shared, &notify, &inputs, &mut watch, &params, cfg).await?;
     cfg.progress.finish();
-    Ok((m, watch.bag.finish()?))
+    // The readers (and the wakers they hold) go before the machine is taken out.
+    drop((inputs, watch));
+    let Shared { m, bag, .. } = nash_ros::arrival::into_inner(shared).await?;
+    Ok((m, bag.finish()?))
 }
 
-/// The event loop, until the machine has finished.
-async fn drive<M: Machine>(
-    m: &mut M,
-    ends: &Endpoints,
+/// The node's thread, until the machine has finished.
+async fn drive<M: Machine + Send + 'static>(
+    shared: &Arc<Mutex<Shared<M>>>,
+    notify: &Arc<Notify>,
+    inputs: &Inputs,
     watch: &mut Watch,
     params: &nash_ros::ParameterServices,
     cfg: &mut Config,
-    clock: MachineClock,
 ) -> Result<()> {
+    let clock = lock(shared)?.clock;
     let timer_error = |e| anyhow!("the machine's timer: {e}");
     let mut timer = Timer::for_clock(clock).map_err(timer_error)?;
     let mut param_stream = params.requests();
-    let mut ctl_stream =
-        select_all(ends.sub_ctl.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
-    let mut join_stream = ends.sub_join.async_stream().boxed();
+    let mut join_stream = inputs.sub_join.async_stream().boxed();
     let mut rep_stream =
-        select_all(ends.sub_rep.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
+        select_all(inputs.sub_rep.iter().enumerate().map(|(i, s)| s.async_stream().map(move |r| (i, r)).boxed()));
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
     let mut interrupted = false;
     loop {
-        flush(m, ends, &mut watch.bag, &mut watch.pub_errors);
-        if m.is_finished() {
-            return Ok(());
-        }
-        if m.watching_estimates() && watch.sub_est.is_empty() {
-            watch.watch_estimates()?;
-        }
-        // The estimates topics are drained at every turn (they only inform a diagnosis or the
-        // recording, so they need no wake-up of their own).
-        for (i, sub) in watch.sub_est.iter().enumerate() {
-            while let Ok(Some((e, info))) = sub.take() {
-                watch.bag.record(&watch.est_topics[i].to_string(), "nash_msgs/msg/Estimates", &e);
-                m.handle_estimates(clock.now(), i, Peer::of(&info), e);
+        let (deadline, watching) = {
+            let mut s = lock(shared)?;
+            s.flush();
+            if s.m.is_finished() {
+                s.open = false;
+                return Ok(());
             }
+            let now = clock.now();
+            if let Some(p) = s.m.progress(now) {
+                cfg.progress.update(&p, s.out.pub_meas.len());
+            }
+            let deadline = s.m.poll_timeout().unwrap_or(now + 0.1);
+            s.node.armed(deadline);
+            (deadline, s.m.watching_estimates() && s.sub_est.is_empty())
+        };
+        if watching {
+            watch_estimates(shared, notify, watch)?;
         }
-        if let Some(p) = m.progress(clock.now()) {
-            cfg.progress.update(&p, ends.pub_meas.len());
-        }
-        timer.set(m.poll_timeout().unwrap_or_else(|| clock.now() + 0.1)).map_err(timer_error)?;
+        timer.set(deadline).map_err(timer_error)?;
         tokio::select! {
             biased;
-            Some((i, c)) = ctl_stream.next() => match c {
-                Ok((c, info)) => {
-                    watch.bag.record(&ends.ctl_topics[i], "nash_msgs/msg/Control", &c);
-                    m.handle_control(clock.now(), i, Peer::of(&info), c);
+            Some(j) = join_stream.next() => {
+                let mut s = lock(shared)?;
+                let Shared { m, bag, .. } = &mut *s;
+                match j {
+                    Ok((j, info)) => {
+                        bag.record(&inputs.join_topic, "nash_msgs/msg/Join", &j);
+                        m.handle_join(clock.now(), Peer::of(&info), j);
+                    }
+                    Err(e) => m.handle_malformed(&inputs.join_topic, &format!("{e:?}")),
                 }
-                Err(e) => m.handle_malformed(&ends.ctl_topics[i], &format!("{e:?}")),
             },
-            Some(j) = join_stream.next() => match j {
-                Ok((j, info)) => {
-                    watch.bag.record(&ends.join_topic, "nash_msgs/msg/Join", &j);
-                    m.handle_join(clock.now(), Peer::of(&info), j);
+            Some((i, r)) = rep_stream.next() => {
+                let m = &mut lock(shared)?.m;
+                match r {
+                    Ok((r, info)) => m.handle_report(clock.now(), i, Peer::of(&info), r),
+                    Err(e) => m.handle_malformed(&format!("player {}'s report", i + 1), &format!("{e:?}")),
                 }
-                Err(e) => m.handle_malformed(&ends.join_topic, &format!("{e:?}")),
-            },
-            Some((i, r)) = rep_stream.next() => match r {
-                Ok((r, info)) => m.handle_report(clock.now(), i, Peer::of(&info), r),
-                Err(e) => m.handle_malformed(&format!("player {}'s report", i + 1), &format!("{e:?}")),
             },
             Some(req) = param_stream.next() => {
+                let m = &mut lock(shared)?.m;
                 for c in params.answer_logged(&mut cfg.table, req, "") {
                     // The table checked the type and the range.
                     if let nash_ros::Value::Double(v) = c.value {
@@ -252,33 +381,34 @@ async fn drive<M: Machine>(
                     }
                 }
             }
+            _ = notify.notified() => {}
             _ = &mut ctrl_c, if !interrupted => {
                 interrupted = true;
-                m.handle_interrupt(clock.now());
+                lock(shared)?.m.handle_interrupt(clock.now());
             }
             r = timer.expired() => {
                 r.map_err(timer_error)?;
-                m.handle_timeout(clock.now());
+                lock(shared)?.m.handle_timeout(clock.now());
             }
         }
     }
 }
 
 /// Publishes (and records) what the machine hands over.
-fn flush<M: Machine>(m: &mut M, ends: &Endpoints, bag: &mut Bag, errors: &mut dds::PublishErrors) {
+fn flush<M: Machine>(m: &mut M, out: &Outputs, bag: &mut Bag, errors: &mut dds::PublishErrors) {
     while let Some(t) = m.poll_transmit() {
         let (topic, r) = match t {
             Transmit::Measurement(i, msg) => {
-                bag.record(&ends.meas_topics[i], "nash_msgs/msg/Measurement", &msg);
-                (&ends.meas_topics[i], ends.pub_meas[i].publish(msg).map_err(|e| e.to_string()))
+                bag.record(&out.meas_topics[i], "nash_msgs/msg/Measurement", &msg);
+                (&out.meas_topics[i], out.pub_meas[i].publish(msg).map_err(|e| e.to_string()))
             }
             Transmit::Status(msg) => {
-                bag.record(&ends.status_topic, "nash_msgs/msg/RunStatus", &msg);
-                (&ends.status_topic, ends.pub_status.publish(msg).map_err(|e| e.to_string()))
+                bag.record(&out.status_topic, "nash_msgs/msg/RunStatus", &msg);
+                (&out.status_topic, out.pub_status.publish(msg).map_err(|e| e.to_string()))
             }
             Transmit::Clock(msg) => {
-                bag.record(&ends.clock_topic, "rosgraph_msgs/msg/Clock", &msg);
-                (&ends.clock_topic, ends.pub_clock.publish(msg).map_err(|e| e.to_string()))
+                bag.record(&out.clock_topic, "rosgraph_msgs/msg/Clock", &msg);
+                (&out.clock_topic, out.pub_clock.publish(msg).map_err(|e| e.to_string()))
             }
         };
         if let Some(w) = errors.check(topic, r) {

@@ -1231,12 +1231,12 @@ impl Reader {
   // this reader) likely use of mio channel
   pub fn notify_cache_change(&mut self) {
     // async notify mechanism
-    self
-      .data_reader_waker
-      .lock()
-      .unwrap() // TODO: unwrap
-      .take() // Take to nullify the reference
-      .map(|w| w.wake_by_ref()); // If Some, call wake_by_ref
+    // nash patch 13: the waker is taken under the lock and woken after it is released, so that
+    // a waker that takes samples and registers itself again on this thread does not deadlock.
+    let waker = self.data_reader_waker.lock().unwrap().take(); // TODO: unwrap
+    if let Some(w) = waker {
+      w.wake();
+    }
 
     // mio-0.8 / mio-1.2 notify for a caller-owned poll.
     self.poll_event_sender.send();
@@ -1494,6 +1494,73 @@ mod tests {
     QosPolicyBuilder,
   };
   use super::*;
+
+  // nash patch 13: a reader's waker runs with the waker slot unlocked, so that it can take the
+  // samples and register itself again on the event loop's thread.
+  #[test]
+  fn the_waker_is_woken_with_its_slot_unlocked() {
+    use std::sync::atomic::{AtomicU8, Ordering};
+    use std::task::{Wake, Waker};
+
+    struct Probe {
+      slot: Arc<Mutex<Option<Waker>>>,
+      // 0: not woken, 1: woken with the slot free, 2: woken with the slot locked
+      seen: AtomicU8,
+    }
+    impl Wake for Probe {
+      fn wake(self: Arc<Self>) {
+        self.wake_by_ref()
+      }
+      fn wake_by_ref(self: &Arc<Self>) {
+        let free = self.slot.try_lock().is_ok();
+        self.seen.store(if free { 1 } else { 2 }, Ordering::SeqCst);
+      }
+    }
+
+    let dds_cache = Arc::new(RwLock::new(DDSCache::new()));
+    let qos_policy = QosPolicies::qos_none();
+    let topic_cache_handle = dds_cache.write().unwrap().add_new_topic(
+      "waker_test".to_string(),
+      TypeDesc::new("test_type".to_string()),
+      &qos_policy,
+    );
+    let (notification_sender, _notification_receiver) = crate::mio_source::notification_channel(100);
+    let (_source, poll_event_sender) = mio_source::make_poll_channel().unwrap();
+    let data_reader_waker = Arc::new(Mutex::new(None));
+    let (status_sender, _status_receiver) = sync_status_channel::<DataReaderStatus>(4).unwrap();
+    let (participant_status_sender, _participant_status_receiver) =
+      sync_status_channel(16).unwrap();
+    let (_command_sender, command_receiver) =
+      wake_channel::<ReaderCommand>(10, &LoopWaker::new());
+    let reader_ing = ReaderIngredients {
+      guid: GUID::dummy_test_guid(EntityKind::READER_NO_KEY_USER_DEFINED),
+      notification_sender,
+      status_sender,
+      topic_name: "waker_test".to_string(),
+      topic_cache_handle,
+      like_stateless: false,
+      qos_policy,
+      data_reader_command_receiver: command_receiver,
+      data_reader_waker: data_reader_waker.clone(),
+      poll_event_sender,
+      security_plugins: None,
+      discovery_notify: None,
+    };
+    let mut reader = Reader::new(
+      reader_ing,
+      Rc::new(UDPSender::new(0).unwrap()),
+      new_shared_timer(),
+      participant_status_sender,
+    );
+    let probe = Arc::new(Probe {
+      slot: data_reader_waker.clone(),
+      seen: AtomicU8::new(0),
+    });
+    *data_reader_waker.lock().unwrap() = Some(Waker::from(probe.clone()));
+    reader.notify_cache_change();
+    assert_eq!(probe.seen.load(Ordering::SeqCst), 1, "1: woken with the slot free, 2: with it locked");
+    assert!(data_reader_waker.lock().unwrap().is_none(), "the waker is taken out of its slot");
+  }
 
   #[test]
   fn reader_sends_notification_when_receiving_data() {
