@@ -244,20 +244,29 @@ pub enum Traffic {
     RobotCommand,
 }
 
+impl Traffic {
+    /// Is it sent reliable? A reliable write may wait (up to 100 ms) for a reader's
+    /// acknowledgements, which only the participant's event loop can take in.
+    pub fn is_reliable(self) -> bool {
+        match self {
+            Traffic::Round => round_reliability() == RoundReliability::Reliable,
+            Traffic::Status | Traffic::Join | Traffic::RobotCommand => true,
+            // rclpy's time source (use_sim_time) reads /clock best effort, as simulators offer it.
+            Traffic::Clock | Traffic::RobotState => false,
+        }
+    }
+}
+
 /// The QoS of each kind of traffic: volatile, keep last `depth`; reliable except the round
 /// traffic under [`RoundReliability::BestEffort`].
 pub fn qos(traffic: Traffic) -> QosProfile {
-    let (depth, reliable) = match traffic {
-        Traffic::Round => (ROUND_DEPTH, round_reliability() == RoundReliability::Reliable),
-        Traffic::Status => (STATUS_DEPTH, true),
-        Traffic::Join => (JOIN_DEPTH, true),
-        // rclpy's time source (use_sim_time) reads /clock best effort, as simulators offer it.
-        Traffic::Clock => (STATUS_DEPTH, false),
-        Traffic::RobotState => (ROUND_DEPTH, false),
-        Traffic::RobotCommand => (ROUND_DEPTH, true),
+    let depth = match traffic {
+        Traffic::Round | Traffic::RobotState | Traffic::RobotCommand => ROUND_DEPTH,
+        Traffic::Status | Traffic::Clock => STATUS_DEPTH,
+        Traffic::Join => JOIN_DEPTH,
     };
     let q = QosProfile::subscription_default().durability(Durability::Volatile).history(History::KeepLast { depth });
-    if reliable {
+    if traffic.is_reliable() {
         q.reliability_reliable(WhenFull::Wait(std::time::Duration::from_millis(100)))
     } else {
         q.reliability(ros2_client::qos::Reliability::BestEffort)

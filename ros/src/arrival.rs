@@ -10,7 +10,11 @@
 //! the same lock.
 //!
 //! RustDDS wakes a reader's waker from its event loop only, after the sample is in the cache and
-//! with no lock of its own held (patches/PATCHES.md, patch 13). A panicking handler does not take
+//! with no lock of its own held (patches/PATCHES.md, patch 13). A drain must not wait for that
+//! event loop: a reliable write may wait up to its blocking time for acknowledgements that only
+//! the event loop takes in, so the shells leave those writes (and what follows them) to the
+//! node's thread ([`NodeThread::wake`]). A drain runs under the state's lock, so the node's
+//! thread holds that lock only to compute and publish, never around a terminal write or a wait. A panicking handler does not take
 //! the event loop down with it: the panic is caught, the state's lock is poisoned, and the
 //! node's thread is notified, so that it finds the poisoned lock and ends with an error.
 
@@ -82,6 +86,11 @@ impl NodeThread {
     /// The node's thread has set its timer to `deadline`.
     pub fn armed(&mut self, deadline: f64) {
         self.armed = Some(deadline);
+    }
+
+    /// Wakes the node's thread, e.g. to publish what must not be published on the DDS thread.
+    pub fn wake(&self) {
+        self.notify.notify_one();
     }
 
     /// After work on arrival: wakes the node's thread if it must act before its timer fires

@@ -14,6 +14,7 @@
 //! behind one lock, and is woken by the round traffic only when it moves the next deadline
 //! earlier or ends a machine.
 
+use std::collections::VecDeque;
 use std::process::ExitCode;
 use std::sync::{Arc, Mutex};
 use std::task::Context;
@@ -183,7 +184,7 @@ pub async fn run<M: Machine + Send + 'static>(
         let mut s = lock(&shared)?;
         s.open = false;
         let Shared { shell, round, .. } = &mut *s;
-        shell.flush(round);
+        shell.flush(round, Thread::Node);
     }
     tokio::time::sleep(clocking.linger).await;
     drop(nodes);
@@ -239,7 +240,7 @@ async fn drive<M: Machine + Send + 'static>(
         let deadline = {
             let mut s = lock(shared)?;
             let Shared { shell, round, node, .. } = &mut *s;
-            shell.flush(round);
+            shell.flush(round, Thread::Node);
             let Some(d) = shell.deadline() else { return Ok(false) };
             node.armed(d);
             d
@@ -337,6 +338,27 @@ struct Shell<M> {
     /// publishes them on DDS for everybody else.
     local_readers: Vec<Vec<usize>>,
     pub_errors: dds::PublishErrors,
+    /// Each hosted machine's transmits left for the node's thread by the DDS thread.
+    deferred: Vec<VecDeque<Transmit>>,
+}
+
+/// Which thread a shell's call runs on: the node's own, or the DDS thread, which must not make
+/// a write that may wait for its own event loop (a reliable one whose readers have not
+/// acknowledged: up to 100 ms, during which the participant would receive nothing).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Thread {
+    Node,
+    Dds,
+}
+
+/// The traffic a transmit is published as.
+fn traffic(t: &Transmit) -> Traffic {
+    match t {
+        Transmit::Estimates(_) | Transmit::Control(_) => Traffic::Round,
+        Transmit::Join(_) => Traffic::Join,
+        Transmit::Report(_) => Traffic::Status,
+        Transmit::Command(_) => Traffic::RobotCommand,
+    }
 }
 
 impl<M: Machine> Shell<M> {
@@ -349,11 +371,13 @@ impl<M: Machine> Shell<M> {
             hosted: Vec::new(),
             local_readers: Vec::new(),
             pub_errors,
+            deferred: Vec::new(),
         }
     }
 
     fn find_local_readers(&mut self, ends: &[RoundIo]) {
         self.hosted = self.machines.iter().map(|m| m.player_number() as usize - 1).collect();
+        self.deferred = self.machines.iter().map(|_| VecDeque::new()).collect();
         self.local_readers = self
             .hosted
             .iter()
@@ -371,19 +395,42 @@ impl<M: Machine> Shell<M> {
     /// False once every machine has ended: nothing that arrives later is read, as the node's
     /// thread reads nothing more.
     fn after_arrival(&mut self, ends: &[RoundIo], node: &NodeThread) -> bool {
-        self.flush(ends);
+        self.flush(ends, Thread::Dds);
         let deadline = self.deadline();
-        node.wake_if_needed(deadline);
+        match self.deferred.iter().any(|d| !d.is_empty()) {
+            true => node.wake(),
+            false => node.wake_if_needed(deadline),
+        }
         deadline.is_some()
     }
 
     /// Publishes what every machine hands over, and hands co-hosted neighbours their estimates,
     /// until no machine has anything more to send.
-    fn flush(&mut self, ends: &[RoundIo]) {
+    fn flush(&mut self, ends: &[RoundIo], on: Thread) {
         loop {
             let mut local: Vec<(usize, Estimates)> = Vec::new();
             for (h, (m, e)) in self.machines.iter_mut().zip(ends).enumerate() {
-                while let Some(t) = m.poll_transmit() {
+                let deferred = &mut self.deferred[h];
+                loop {
+                    let t = match on {
+                        Thread::Node => match deferred.pop_front() {
+                            Some(t) => t,
+                            None => match m.poll_transmit() {
+                                Some(t) => t,
+                                None => break,
+                            },
+                        },
+                        Thread::Dds => match m.poll_transmit() {
+                            Some(t) => t,
+                            None => break,
+                        },
+                    };
+                    // A write that may wait for the event loop is not made on it; neither is
+                    // any after it (the order of each machine's transmits is kept).
+                    if on == Thread::Dds && (!deferred.is_empty() || traffic(&t).is_reliable()) {
+                        deferred.push_back(t);
+                        continue;
+                    }
                     let (topic, r) = match t {
                         Transmit::Estimates(x) => {
                             if !self.local_readers[h].is_empty() {

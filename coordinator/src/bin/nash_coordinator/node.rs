@@ -14,6 +14,7 @@
 //! the progress line) on the same machine, behind one lock, and is woken by the round traffic
 //! only when the machine must act before its timer fires, or has finished.
 
+use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::task::Context;
 
@@ -121,6 +122,10 @@ struct Shared<M> {
     clock: MachineClock,
     /// False once the machine has finished: what arrives later is left unread.
     open: bool,
+    /// What the DDS thread left for the node's thread to publish: a reliable write (the status)
+    /// may wait up to 100 ms for the event loop's acknowledgements, so the event loop must not
+    /// make it; and every transmit after it, in order.
+    deferred: VecDeque<Transmit>,
 }
 
 /// The endpoints, made on `node`: the machine's (`Shared` takes them), the node thread's, and
@@ -192,19 +197,28 @@ impl<M: Machine> Shared<M> {
     /// After traffic was handled on the DDS thread: publishes what the machine answered, and
     /// wakes the node's thread if the machine must act before its timer fires, or has finished.
     fn after_arrival(&mut self) {
-        self.flush();
+        while let Some(t) = self.m.poll_transmit() {
+            if self.deferred.is_empty() && !traffic(&t).is_reliable() {
+                publish(t, &self.out, &mut self.bag, &mut self.pub_errors);
+            } else {
+                self.deferred.push_back(t);
+            }
+        }
         // Finished: nothing that arrives later is read, as the node's thread reads nothing more.
         self.open &= !self.m.is_finished();
-        let next = match self.m.is_finished() {
+        let next = match self.m.is_finished() || !self.deferred.is_empty() {
             true => None,
             false => Some(self.m.poll_timeout().unwrap_or(f64::INFINITY)),
         };
         self.node.wake_if_needed(next);
     }
 
-    /// Publishes (and records) what the machine hands over.
+    /// Publishes (and records) what the DDS thread left, then what the machine hands over: on
+    /// the node's thread.
     fn flush(&mut self) {
-        flush(&mut self.m, &self.out, &mut self.bag, &mut self.pub_errors);
+        while let Some(t) = self.deferred.pop_front().or_else(|| self.m.poll_transmit()) {
+            publish(t, &self.out, &mut self.bag, &mut self.pub_errors);
+        }
     }
 }
 
@@ -213,7 +227,7 @@ fn arm_controls<M: Machine + Send + 'static>(shared: &Arc<Mutex<Shared<M>>>, not
     for i in 0..players {
         OnArrival::arm(shared, notify, move |s: &mut Shared<M>, cx: &mut Context<'_>| {
             let Shared { m, bag, ctl_topics, sub_ctl, clock, open, .. } = s;
-            if !*open {
+            if !*open || m.is_finished() {
                 return;
             }
             drain(cx, sub_ctl[i].async_stream(), |c| match c {
@@ -234,7 +248,7 @@ fn arm_estimates<M: Machine + Send + 'static>(shared: &Arc<Mutex<Shared<M>>>, no
     for i in 0..players {
         OnArrival::arm(shared, notify, move |s: &mut Shared<M>, cx: &mut Context<'_>| {
             let Shared { m, bag, est_topics, sub_est, clock, open, .. } = s;
-            if !*open {
+            if !*open || m.is_finished() {
                 return;
             }
             drain(cx, sub_est[i].async_stream(), |e| {
@@ -296,6 +310,7 @@ pub async fn run<M: Machine + Send + 'static>(
         node: thread,
         clock,
         open: true,
+        deferred: VecDeque::new(),
     };
     let shared = Arc::new(Mutex::new(shared));
     if recording {
@@ -320,7 +335,10 @@ async fn drive<M: Machine + Send + 'static>(
     params: &nash_ros::ParameterServices,
     cfg: &mut Config,
 ) -> Result<()> {
-    let clock = lock(shared)?.clock;
+    let (clock, players) = {
+        let s = lock(shared)?;
+        (s.clock, s.out.pub_meas.len())
+    };
     let timer_error = |e| anyhow!("the machine's timer: {e}");
     let mut timer = Timer::for_clock(clock).map_err(timer_error)?;
     let mut param_stream = params.requests();
@@ -331,7 +349,7 @@ async fn drive<M: Machine + Send + 'static>(
     tokio::pin!(ctrl_c);
     let mut interrupted = false;
     loop {
-        let (deadline, watching) = {
+        let (deadline, watching, progress) = {
             let mut s = lock(shared)?;
             s.flush();
             if s.m.is_finished() {
@@ -339,13 +357,14 @@ async fn drive<M: Machine + Send + 'static>(
                 return Ok(());
             }
             let now = clock.now();
-            if let Some(p) = s.m.progress(now) {
-                cfg.progress.update(&p, s.out.pub_meas.len());
-            }
             let deadline = s.m.poll_timeout().unwrap_or(now + 0.1);
             s.node.armed(deadline);
-            (deadline, s.m.watching_estimates() && s.sub_est.is_empty())
+            (deadline, s.m.watching_estimates() && s.sub_est.is_empty(), s.m.progress(now))
         };
+        // Drawn with the lock released: a terminal write must not hold up the round traffic.
+        if let Some(p) = progress {
+            cfg.progress.update(&p, players);
+        }
         if watching {
             watch_estimates(shared, notify, watch)?;
         }
@@ -394,25 +413,32 @@ async fn drive<M: Machine + Send + 'static>(
     }
 }
 
-/// Publishes (and records) what the machine hands over.
-fn flush<M: Machine>(m: &mut M, out: &Outputs, bag: &mut Bag, errors: &mut dds::PublishErrors) {
-    while let Some(t) = m.poll_transmit() {
-        let (topic, r) = match t {
-            Transmit::Measurement(i, msg) => {
-                bag.record(&out.meas_topics[i], "nash_msgs/msg/Measurement", &msg);
-                (&out.meas_topics[i], out.pub_meas[i].publish(msg).map_err(|e| e.to_string()))
-            }
-            Transmit::Status(msg) => {
-                bag.record(&out.status_topic, "nash_msgs/msg/RunStatus", &msg);
-                (&out.status_topic, out.pub_status.publish(msg).map_err(|e| e.to_string()))
-            }
-            Transmit::Clock(msg) => {
-                bag.record(&out.clock_topic, "rosgraph_msgs/msg/Clock", &msg);
-                (&out.clock_topic, out.pub_clock.publish(msg).map_err(|e| e.to_string()))
-            }
-        };
-        if let Some(w) = errors.check(topic, r) {
-            warn!("{w}");
+/// The traffic a transmit is published as.
+fn traffic(t: &Transmit) -> Traffic {
+    match t {
+        Transmit::Measurement(..) => Traffic::Round,
+        Transmit::Status(_) => Traffic::Status,
+        Transmit::Clock(_) => Traffic::Clock,
+    }
+}
+
+/// Publishes (and records) one transmit of the machine.
+fn publish(t: Transmit, out: &Outputs, bag: &mut Bag, errors: &mut dds::PublishErrors) {
+    let (topic, r) = match t {
+        Transmit::Measurement(i, msg) => {
+            bag.record(&out.meas_topics[i], "nash_msgs/msg/Measurement", &msg);
+            (&out.meas_topics[i], out.pub_meas[i].publish(msg).map_err(|e| e.to_string()))
         }
+        Transmit::Status(msg) => {
+            bag.record(&out.status_topic, "nash_msgs/msg/RunStatus", &msg);
+            (&out.status_topic, out.pub_status.publish(msg).map_err(|e| e.to_string()))
+        }
+        Transmit::Clock(msg) => {
+            bag.record(&out.clock_topic, "rosgraph_msgs/msg/Clock", &msg);
+            (&out.clock_topic, out.pub_clock.publish(msg).map_err(|e| e.to_string()))
+        }
+    };
+    if let Some(w) = errors.check(topic, r) {
+        warn!("{w}");
     }
 }
