@@ -13,11 +13,12 @@
 //! with no lock of its own held (patches/PATCHES.md, patch 13). A drain must not wait for that
 //! event loop: a reliable write may wait up to its blocking time for acknowledgements that only
 //! the event loop takes in, so the shells leave those writes (and what follows them) to the
-//! node's thread ([`NodeThread::wake`]). A drain runs under the state's lock, so the node's
+//! node's thread ([`Outbox`], [`NodeThread::wake`]). A drain runs under the state's lock, so the node's
 //! thread holds that lock only to compute and publish, never around a terminal write or a wait. A panicking handler does not take
 //! the event loop down with it: the panic is caught, the state's lock is poisoned, and the
 //! node's thread is notified, so that it finds the poisoned lock and ends with an error.
 
+use std::collections::VecDeque;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::pin::pin;
 use std::sync::{Arc, Mutex, MutexGuard, Weak};
@@ -66,6 +67,56 @@ pub fn drain<T>(cx: &mut Context<'_>, stream: impl Stream<Item = T>, mut handle:
     let mut stream = pin!(stream);
     while let Poll::Ready(Some(item)) = stream.as_mut().poll_next(cx) {
         handle(item);
+    }
+}
+
+/// Which thread a shell's call runs on: the node's own, or the DDS thread, which must not make a
+/// write that may wait for its own event loop (a reliable one whose readers have not
+/// acknowledged: up to its blocking time, during which the participant would receive nothing).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Thread {
+    Node,
+    Dds,
+}
+
+/// A machine's transmits on their way out, shared by the two threads. On the DDS thread, a
+/// transmit that may wait is held for the node's thread, and so is every one after it (a
+/// machine's transmits keep their order); the node's thread sends the held ones first.
+pub struct Outbox<T> {
+    held: VecDeque<T>,
+}
+
+impl<T> Default for Outbox<T> {
+    fn default() -> Self {
+        Outbox { held: VecDeque::new() }
+    }
+}
+
+impl<T> Outbox<T> {
+    /// The next transmit to send now, on thread `on`: from `poll` (the machine's), after those
+    /// held on the node's thread; on the DDS thread, holding each for which `may_wait` is true
+    /// and all that follow it.
+    pub fn next(
+        &mut self,
+        on: Thread,
+        mut poll: impl FnMut() -> Option<T>,
+        may_wait: impl Fn(&T) -> bool,
+    ) -> Option<T> {
+        match on {
+            Thread::Node => self.held.pop_front().or_else(poll),
+            Thread::Dds => loop {
+                let t = poll()?;
+                if self.held.is_empty() && !may_wait(&t) {
+                    return Some(t);
+                }
+                self.held.push_back(t);
+            },
+        }
+    }
+
+    /// Is anything held for the node's thread?
+    pub fn holds(&self) -> bool {
+        !self.held.is_empty()
     }
 }
 
@@ -246,6 +297,25 @@ mod tests {
         assert!(woken(), "an earlier deadline");
         t.wake_if_needed(None);
         assert!(woken(), "nothing left to wait for");
+    }
+
+    #[test]
+    fn the_dds_thread_holds_what_may_wait_and_all_after_it_in_order() {
+        let mut machine: VecDeque<u32> = (1..=5).collect();
+        let mut out = Outbox::default();
+        let may_wait = |t: &u32| *t == 3;
+        let mut sent = Vec::new();
+        while let Some(t) = out.next(Thread::Dds, || machine.pop_front(), may_wait) {
+            sent.push(t);
+        }
+        assert_eq!(sent, [1, 2], "3 may wait: it and what follows are held");
+        assert!(out.holds());
+        machine.push_back(6);
+        while let Some(t) = out.next(Thread::Node, || machine.pop_front(), may_wait) {
+            sent.push(t);
+        }
+        assert_eq!(sent, [1, 2, 3, 4, 5, 6], "the node's thread sends the held ones first");
+        assert!(!out.holds());
     }
 
     #[test]

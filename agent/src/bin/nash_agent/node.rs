@@ -14,7 +14,6 @@
 //! behind one lock, and is woken by the round traffic only when it moves the next deadline
 //! earlier or ends a machine.
 
-use std::collections::VecDeque;
 use std::process::ExitCode;
 use std::sync::{Arc, Mutex};
 use std::task::Context;
@@ -31,7 +30,7 @@ use nash_agent::scenario::PlayerSpec;
 use nash_msgs::geometry::{Odometry, PoseStamped, Twist};
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Control, Estimates, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
-use nash_ros::arrival::{drain, lock, NodeThread, OnArrival};
+use nash_ros::arrival::{drain, lock, NodeThread, OnArrival, Outbox, Thread};
 use nash_ros::dds::{self, Network};
 use nash_ros::services::Request;
 use nash_ros::timer::Clock;
@@ -176,8 +175,10 @@ pub async fn run<M: Machine + Send + 'static>(
     // with the rosgraph_msgs/Clock we publish; the graph information rclpy shows is sent without it.
     let sub_status = sub_status.expect("at least one player");
     shell.find_local_readers(&round);
+    let neighbours: Vec<usize> = round.iter().map(|r| r.sub_neigh.len()).collect();
     let (node, notify) = NodeThread::new();
     let shared = Arc::new(Mutex::new(Shared { shell, round, open: true, node }));
+    arm_round_traffic(&shared, &notify, &neighbours);
     let interrupted = drive(&shared, &notify, &node_io, &sub_status, clocking.clock).await?;
     // The last messages (a real-time player's final report) go out before the participant closes.
     {
@@ -192,10 +193,14 @@ pub async fn run<M: Machine + Send + 'static>(
     shell.finish(interrupted)
 }
 
-/// Hands the round traffic of every hosted player to the shell where it arrives
-/// ([`OnArrival`]): its measurements and each neighbour's estimates.
-fn arm_round_traffic<M: Machine + Send + 'static>(shared: &Arc<Mutex<Shared<M>>>, node: &Arc<Notify>, hosted: usize) {
-    for h in 0..hosted {
+/// Hands the round traffic of every hosted player (with `neighbours[h]` neighbours) to the shell
+/// where it arrives ([`OnArrival`]): its measurements and each neighbour's estimates.
+fn arm_round_traffic<M: Machine + Send + 'static>(
+    shared: &Arc<Mutex<Shared<M>>>,
+    node: &Arc<Notify>,
+    neighbours: &[usize],
+) {
+    for (h, &neighbours) in neighbours.iter().enumerate() {
         OnArrival::arm(shared, node, move |s: &mut Shared<M>, cx: &mut Context<'_>| {
             let Shared { shell, round, open, node } = s;
             if *open {
@@ -203,7 +208,6 @@ fn arm_round_traffic<M: Machine + Send + 'static>(shared: &Arc<Mutex<Shared<M>>>
                 *open = shell.after_arrival(round, node);
             }
         });
-        let neighbours = lock(shared).map(|s| s.round[h].sub_neigh.len()).unwrap_or(0);
         for j in 0..neighbours {
             OnArrival::arm(shared, node, move |s: &mut Shared<M>, cx: &mut Context<'_>| {
                 let Shared { shell, round, open, node } = s;
@@ -225,7 +229,6 @@ async fn drive<M: Machine + Send + 'static>(
     sub_status: &ros2_client::Subscription<RunStatus>,
     clock: Clock,
 ) -> Result<bool> {
-    arm_round_traffic(shared, notify, node_io.len());
     let mut status_stream = sub_status.async_stream().boxed();
     let mut pose_stream = select_all(
         node_io.iter().enumerate().filter_map(|(h, e)| e.sub_pose.as_ref().map(|p| p.stream().map(move |r| (h, r)))),
@@ -338,17 +341,8 @@ struct Shell<M> {
     /// publishes them on DDS for everybody else.
     local_readers: Vec<Vec<usize>>,
     pub_errors: dds::PublishErrors,
-    /// Each hosted machine's transmits left for the node's thread by the DDS thread.
-    deferred: Vec<VecDeque<Transmit>>,
-}
-
-/// Which thread a shell's call runs on: the node's own, or the DDS thread, which must not make
-/// a write that may wait for its own event loop (a reliable one whose readers have not
-/// acknowledged: up to 100 ms, during which the participant would receive nothing).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Thread {
-    Node,
-    Dds,
+    /// Each hosted machine's transmits, with those the DDS thread left for the node's thread.
+    outboxes: Vec<Outbox<Transmit>>,
 }
 
 /// The traffic a transmit is published as.
@@ -371,13 +365,13 @@ impl<M: Machine> Shell<M> {
             hosted: Vec::new(),
             local_readers: Vec::new(),
             pub_errors,
-            deferred: Vec::new(),
+            outboxes: Vec::new(),
         }
     }
 
     fn find_local_readers(&mut self, ends: &[RoundIo]) {
         self.hosted = self.machines.iter().map(|m| m.player_number() as usize - 1).collect();
-        self.deferred = self.machines.iter().map(|_| VecDeque::new()).collect();
+        self.outboxes = self.machines.iter().map(|_| Outbox::default()).collect();
         self.local_readers = self
             .hosted
             .iter()
@@ -397,7 +391,7 @@ impl<M: Machine> Shell<M> {
     fn after_arrival(&mut self, ends: &[RoundIo], node: &NodeThread) -> bool {
         self.flush(ends, Thread::Dds);
         let deadline = self.deadline();
-        match self.deferred.iter().any(|d| !d.is_empty()) {
+        match self.outboxes.iter().any(Outbox::holds) {
             true => node.wake(),
             false => node.wake_if_needed(deadline),
         }
@@ -410,27 +404,8 @@ impl<M: Machine> Shell<M> {
         loop {
             let mut local: Vec<(usize, Estimates)> = Vec::new();
             for (h, (m, e)) in self.machines.iter_mut().zip(ends).enumerate() {
-                let deferred = &mut self.deferred[h];
-                loop {
-                    let t = match on {
-                        Thread::Node => match deferred.pop_front() {
-                            Some(t) => t,
-                            None => match m.poll_transmit() {
-                                Some(t) => t,
-                                None => break,
-                            },
-                        },
-                        Thread::Dds => match m.poll_transmit() {
-                            Some(t) => t,
-                            None => break,
-                        },
-                    };
-                    // A write that may wait for the event loop is not made on it; neither is
-                    // any after it (the order of each machine's transmits is kept).
-                    if on == Thread::Dds && (!deferred.is_empty() || traffic(&t).is_reliable()) {
-                        deferred.push_back(t);
-                        continue;
-                    }
+                let outbox = &mut self.outboxes[h];
+                while let Some(t) = outbox.next(on, || m.poll_transmit(), |t| traffic(t).is_reliable()) {
                     let (topic, r) = match t {
                         Transmit::Estimates(x) => {
                             if !self.local_readers[h].is_empty() {

@@ -14,7 +14,6 @@
 //! the progress line) on the same machine, behind one lock, and is woken by the round traffic
 //! only when the machine must act before its timer fires, or has finished.
 
-use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::task::Context;
 
@@ -26,7 +25,7 @@ use tracing::{error, warn};
 use nash_coordinator::proto::{Machine, Time, Transmit};
 use nash_msgs::ros2_client::{self, Name};
 use nash_msgs::{Clock, Control, Estimates, Join, Measurement, Names, Peer, Report, RunStatus, Traffic};
-use nash_ros::arrival::{drain, lock, NodeThread, OnArrival};
+use nash_ros::arrival::{drain, lock, NodeThread, OnArrival, Outbox, Thread};
 use nash_ros::dds::{self, Network};
 use nash_ros::timer::Clock as MachineClock;
 use nash_ros::timer::Timer;
@@ -122,10 +121,9 @@ struct Shared<M> {
     clock: MachineClock,
     /// False once the machine has finished: what arrives later is left unread.
     open: bool,
-    /// What the DDS thread left for the node's thread to publish: a reliable write (the status)
-    /// may wait up to 100 ms for the event loop's acknowledgements, so the event loop must not
-    /// make it; and every transmit after it, in order.
-    deferred: VecDeque<Transmit>,
+    /// The machine's transmits, with those the DDS thread left for the node's thread (the
+    /// status is reliable: its write may wait for the event loop's acknowledgements).
+    outbox: Outbox<Transmit>,
 }
 
 /// The endpoints, made on `node`: the machine's (`Shared` takes them), the node thread's, and
@@ -197,26 +195,20 @@ impl<M: Machine> Shared<M> {
     /// After traffic was handled on the DDS thread: publishes what the machine answered, and
     /// wakes the node's thread if the machine must act before its timer fires, or has finished.
     fn after_arrival(&mut self) {
-        while let Some(t) = self.m.poll_transmit() {
-            if self.deferred.is_empty() && !traffic(&t).is_reliable() {
-                publish(t, &self.out, &mut self.bag, &mut self.pub_errors);
-            } else {
-                self.deferred.push_back(t);
-            }
-        }
+        self.flush(Thread::Dds);
         // Finished: nothing that arrives later is read, as the node's thread reads nothing more.
         self.open &= !self.m.is_finished();
-        let next = match self.m.is_finished() || !self.deferred.is_empty() {
+        let next = match self.m.is_finished() || self.outbox.holds() {
             true => None,
             false => Some(self.m.poll_timeout().unwrap_or(f64::INFINITY)),
         };
         self.node.wake_if_needed(next);
     }
 
-    /// Publishes (and records) what the DDS thread left, then what the machine hands over: on
-    /// the node's thread.
-    fn flush(&mut self) {
-        while let Some(t) = self.deferred.pop_front().or_else(|| self.m.poll_transmit()) {
+    /// Publishes (and records) what the machine hands over that may be sent on thread `on`
+    /// ([`Outbox`]).
+    fn flush(&mut self, on: Thread) {
+        while let Some(t) = self.outbox.next(on, || self.m.poll_transmit(), |t| traffic(t).is_reliable()) {
             publish(t, &self.out, &mut self.bag, &mut self.pub_errors);
         }
     }
@@ -310,7 +302,7 @@ pub async fn run<M: Machine + Send + 'static>(
         node: thread,
         clock,
         open: true,
-        deferred: VecDeque::new(),
+        outbox: Outbox::default(),
     };
     let shared = Arc::new(Mutex::new(shared));
     if recording {
@@ -351,7 +343,7 @@ async fn drive<M: Machine + Send + 'static>(
     loop {
         let (deadline, watching, progress) = {
             let mut s = lock(shared)?;
-            s.flush();
+            s.flush(Thread::Node);
             if s.m.is_finished() {
                 s.open = false;
                 return Ok(());
