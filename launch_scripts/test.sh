@@ -11,6 +11,14 @@ if ! command -v iptables >/dev/null; then
   echo "== installing iptables (for tests/it/loss.rs)"
   (apt-get update -qq && apt-get install -y -qq iptables) >/dev/null 2>&1 || echo "test.sh: could not install iptables; tests/it/loss.rs will fail" >&2
 fi
+# The live view's browser test (tests/python/test_foxglove.py) drives Debian's headless Chromium;
+# with NASH_REQUIRE_CHROMIUM=1 that test fails, not skips, when there is no browser.
+if ! command -v chromium >/dev/null && ! command -v chromium-browser >/dev/null; then
+  echo "== installing chromium (for the live view's browser test, tests/python/test_foxglove.py)"
+  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) >/dev/null 2>&1 \
+    || echo "test.sh: could not install chromium (apt-get install chromium); the browser test will fail" >&2
+fi
+export NASH_REQUIRE_CHROMIUM=1
 # Habits first, before the long build: formatting (rustfmt.toml) and lints, warnings as errors.
 if ! cargo fmt --version >/dev/null 2>&1 || ! cargo clippy --version >/dev/null 2>&1; then
   echo "== installing rustfmt and clippy (rustup component add)"

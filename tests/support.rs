@@ -176,10 +176,17 @@ impl DistributedRun {
         wait_child(&mut self.coordinator, limit)
     }
 
-    /// Waits (at most 30 s) until the coordinator says the run is under way, then `settle` more.
+    /// Waits until the coordinator says the run is under way, then `settle` more. Panics, with the
+    /// coordinator's log, if it has not said so within 120 s (its start-up timeout is 60 s by
+    /// default: by then it has ended the run and said why); the limit only bounds a hang.
     pub fn wait_running(&self, settle: std::time::Duration) {
         let start = std::time::Instant::now();
-        while !self.coordinator_log().contains("running") && start.elapsed() < std::time::Duration::from_secs(30) {
+        while !self.coordinator_log().contains("running") {
+            assert!(
+                start.elapsed() < std::time::Duration::from_secs(120),
+                "the run never started:\n{}",
+                self.coordinator_log()
+            );
             std::thread::sleep(std::time::Duration::from_millis(50));
         }
         std::thread::sleep(settle);

@@ -80,6 +80,8 @@ MEAS = f"{NS}/player_1/measured_action"
 WATCHED = {MEAS: Measurement, "/clock": Clock, f"{NS}/status": RunStatus}
 # A headless browser as a client too, if there is one (Debian: apt-get install chromium).
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+# launch_scripts/test.sh installs chromium and sets this: there, a missing browser is a failure.
+REQUIRE_CHROMIUM = os.environ.get("NASH_REQUIRE_CHROMIUM") == "1"
 PAGE = Path(__file__).resolve().parent / "foxglove_count.html"
 BROWSER_SECONDS = 4.0
 # The bridge's resident memory may not grow by more than this once the clients are connected.
@@ -478,7 +480,8 @@ class FoxgloveBridge(BridgeRun):
                     f"&report={cls.report.url}")
             cls.browser_log = open(cls.tmp / "chromium.log", "wb")
             cls.browser = subprocess.Popen(
-                [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-quic",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
                  f"--user-data-dir={cls.tmp / 'chromium-profile'}", page],
                 stdin=subprocess.DEVNULL, stdout=cls.browser_log, stderr=cls.browser_log,
                 start_new_session=True)
@@ -574,8 +577,9 @@ class FoxgloveBridge(BridgeRun):
         self.assertTrue(self.slow.subscribed.is_set() and self.silent.subscribed.is_set())
         self.assert_the_bridge_stays_bounded()
 
-    @unittest.skipUnless(CHROMIUM, "no chromium (apt-get install chromium)")
+    @unittest.skipUnless(CHROMIUM or REQUIRE_CHROMIUM, "no chromium (apt-get install chromium)")
     def test_a_browser_counts_a_channel(self):
+        self.assertTrue(CHROMIUM, "NASH_REQUIRE_CHROMIUM is set (test.sh) but there is no chromium: apt-get install chromium")
         r = self.browser_result
         self.assertIsInstance(r, dict, f"no result from the page: {r!r}")
         self.assertEqual(r["subprotocol"], SUBPROTOCOL)
