@@ -262,6 +262,40 @@ pub enum ObserverGains {
     Gradient,
 }
 
+impl ObserverGains {
+    /// The observer's name (`pi`, `rise`, `gradient`), as the scenario's `strategy.observer`.
+    pub fn observer(&self) -> &'static str {
+        match self {
+            ObserverGains::Pi { .. } => "pi",
+            ObserverGains::Rise { .. } => "rise",
+            ObserverGains::Gradient => "gradient",
+        }
+    }
+
+    /// The gains by name, in the order a `Join` carries them: σ, k1, k2 (eq9); ks, c, β (eq12).
+    pub fn named(&self) -> Vec<(&'static str, f64)> {
+        match *self {
+            ObserverGains::Pi { sigma, k1, k2 } => vec![("sigma", sigma), ("k1", k1), ("k2", k2)],
+            ObserverGains::Rise { ks, c, beta } => vec![("ks", ks), ("c", c), ("beta", beta)],
+            ObserverGains::Gradient => vec![],
+        }
+    }
+
+    /// The gains of observer `observer` from their values in [`ObserverGains::named`]'s order,
+    /// each finite and positive; None if they are not that.
+    pub fn from_named(observer: &str, v: &[f64]) -> Option<ObserverGains> {
+        if !v.iter().all(|g| g.is_finite() && *g > 0.0) {
+            return None;
+        }
+        match (observer, v) {
+            ("pi", &[sigma, k1, k2]) => Some(ObserverGains::Pi { sigma, k1, k2 }),
+            ("rise", &[ks, c, beta]) => Some(ObserverGains::Rise { ks, c, beta }),
+            ("gradient", &[]) => Some(ObserverGains::Gradient),
+            _ => None,
+        }
+    }
+}
+
 /// A time window in which links are down (a_ij = 0 while `from < t < to`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Outage {
@@ -352,7 +386,8 @@ pub struct Scenario {
     pub name: String,
     /// The file it was loaded from, if any.
     pub file: Option<PathBuf>,
-    /// SHA-256 of the file's bytes, hex: the identity players confirm at start-up.
+    /// SHA-256 of what the file means ([`meaning_hash`]), hex: the identity players confirm at
+    /// start-up.
     pub hash: String,
     pub players: usize,
     pub dim: usize,
@@ -366,6 +401,9 @@ pub struct Scenario {
     /// θ̄_ij for every player i and every player j whose action it estimates (N×N).
     pub theta_bar: Vec<Vec<f64>>,
     pub gains: Vec<ObserverGains>,
+    /// θ_ij of player i where it is not θ θ̄_ij: what a player said it ran with when it joined,
+    /// after a parameter override ([`Scenario::as_ran`]); None (all, on load) is the file's.
+    pub theta_overrides: Vec<Option<Vec<f64>>>,
     pub schedule: Schedule,
     pub integration: Integration,
     pub self_estimate: SelfEstimate,
@@ -478,8 +516,7 @@ impl Scenario {
         }
         let raw: RawScenario = serde_norway::from_str(text)
             .map_err(|e| ScenarioError::Syntax { file: file.to_string(), message: e.to_string() })?;
-        let hash = hex(&Sha256::digest(text.as_bytes()));
-        Validator { file }.scenario(raw, hash)
+        Validator { file }.scenario(raw, meaning_hash(text))
     }
 
     /// The variable names of coordinate `c` (zero-based, player-major), canonical first.
@@ -495,7 +532,7 @@ impl Scenario {
             dim: self.dim,
             cost: self.costs[index].clone(),
             neighbours: self.graph.neighbours(index).to_vec(),
-            theta: self.theta_bar[index].iter().map(|tb| self.theta * tb).collect(),
+            theta: self.theta_of(index),
             gains: self.gains[index],
             initial_action: self.initial_action[index * self.dim..(index + 1) * self.dim].to_vec(),
             initial_estimates: self.initial_estimates[index].clone(),
@@ -505,6 +542,44 @@ impl Scenario {
             dt: self.integration.dt,
             external: self.plant.external.clone(),
         }
+    }
+
+    /// The Join of player `index` (zero-based) as a player of this scenario sends it: its
+    /// observer, gains and θ_ij (for tests and tools that join as a player).
+    pub fn join(&self, index: usize, run_id: &str, node_name: &str) -> nash_msgs::Join {
+        nash_msgs::Join {
+            run_id: run_id.to_string(),
+            player: index as u32 + 1,
+            scenario_hash: self.hash.clone(),
+            node_name: node_name.to_string(),
+            observer: self.gains[index].observer().to_string(),
+            gains: self.gains[index].named().iter().map(|&(_, v)| v).collect(),
+            theta: self.theta_of(index),
+        }
+    }
+
+    /// θ_ij of player `index` (zero-based) for every j: θ θ̄_ij, or what overrides it.
+    pub fn theta_of(&self, index: usize) -> Vec<f64> {
+        match &self.theta_overrides[index] {
+            Some(t) => t.clone(),
+            None => self.theta_bar[index].iter().map(|tb| self.theta * tb).collect(),
+        }
+    }
+
+    /// This scenario with the gains and θ_ij each player says it ran with (`gains[i]`,
+    /// `theta[i]`, zero-based), where they differ from the file's: what a run that overrode them
+    /// (`--ros-args -p gains.beta:=20`) is to be summarised, titled and compared as.
+    pub fn as_ran(&self, gains: &[ObserverGains], theta: &[Vec<f64>]) -> Scenario {
+        let mut s = self.clone();
+        for i in 0..self.players {
+            if let Some(g) = gains.get(i) {
+                s.gains[i] = *g;
+            }
+            if let Some(t) = theta.get(i).filter(|t| **t != self.theta_of(i)) {
+                s.theta_overrides[i] = Some(t.clone());
+            }
+        }
+        s
     }
 
     /// A short description of the gains, for titles and summaries.
@@ -517,7 +592,63 @@ impl Scenario {
             ObserverGains::Gradient => "no observer".to_string(),
         };
         let body = if uniform { body } else { format!("{body} (player 1; gains differ per player)") };
-        format!("θ={} {}", self.theta, body)
+        let theta = if self.theta_overrides.iter().all(Option::is_none) {
+            format!("θ={}", self.theta)
+        } else {
+            format!("θ={} (overridden for players {:?})", self.theta, self.overridden_theta_players())
+        };
+        format!("{theta} {body}")
+    }
+
+    /// The 1-based players whose θ_ij is overridden.
+    fn overridden_theta_players(&self) -> Vec<usize> {
+        (0..self.players).filter(|&i| self.theta_overrides[i].is_some()).map(|i| i + 1).collect()
+    }
+}
+
+/// SHA-256 (hex) of what scenario text means: its YAML parsed and written again as JSON with
+/// the keys of every mapping sorted. Comments, blank lines, indentation, quoting and the order
+/// of keys change nothing; a changed value does (so does `30` for `30.0`: an integer and a
+/// float parse differently). The bytes' hash if the YAML does not map to JSON (a mapping with
+/// keys that are not strings, which no valid scenario has).
+pub fn meaning_hash(text: &str) -> String {
+    /// JSON text of `v` with sorted keys (whatever order serde_json's map keeps).
+    fn canonical(v: &serde_json::Value, out: &mut String) {
+        match v {
+            serde_json::Value::Object(m) => {
+                let mut keys: Vec<&String> = m.keys().collect();
+                keys.sort();
+                out.push('{');
+                for (k, key) in keys.into_iter().enumerate() {
+                    if k > 0 {
+                        out.push(',');
+                    }
+                    out.push_str(&serde_json::Value::String(key.clone()).to_string());
+                    out.push(':');
+                    canonical(&m[key], out);
+                }
+                out.push('}');
+            }
+            serde_json::Value::Array(a) => {
+                out.push('[');
+                for (k, v) in a.iter().enumerate() {
+                    if k > 0 {
+                        out.push(',');
+                    }
+                    canonical(v, out);
+                }
+                out.push(']');
+            }
+            v => out.push_str(&v.to_string()),
+        }
+    }
+    match serde_norway::from_str::<serde_json::Value>(text) {
+        Ok(v) => {
+            let mut s = String::new();
+            canonical(&v, &mut s);
+            hex(&Sha256::digest(s.as_bytes()))
+        }
+        Err(_) => hex(&Sha256::digest(text.as_bytes())),
     }
 }
 
@@ -705,6 +836,7 @@ impl Validator<'_> {
             theta,
             theta_bar,
             gains,
+            theta_overrides: vec![None; n],
             schedule,
             integration,
             self_estimate: raw.self_estimate,
@@ -1160,6 +1292,19 @@ impl Validator<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_hash_is_of_what_the_file_means_not_of_its_bytes() {
+        let text = include_str!("../../launch_scripts/scenarios/example1_rise.yaml");
+        let hash = |t: &str| Scenario::from_yaml(t, "example1_rise (test)").unwrap().hash;
+        let h = hash(text);
+        // Comments, blank lines and a quoted string mean the same.
+        assert_eq!(hash(&format!("# a comment\n\n{text}\n# another\n")), h);
+        assert_eq!(hash(&text.replace("method: rk4", "method: \"rk4\"")), h);
+        // A changed value does not.
+        assert_ne!(hash(&text.replace("beta: 30", "beta: 31")), h);
+        assert_eq!(h.len(), 64);
+    }
 
     #[test]
     fn variable_names() {

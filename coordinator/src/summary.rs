@@ -26,7 +26,11 @@ pub struct Summary {
     pub scenario_hash: String,
     pub mode: String,
     pub strategy: String,
+    /// The gains that ran, in one line: the players' own (after their parameter overrides).
     pub gains: String,
+    /// Each player's observer gains and θ_ij as it ran them.
+    #[serde(default)]
+    pub player_gains: Vec<PlayerGains>,
     pub players: usize,
     pub dim: usize,
     pub integrator: String,
@@ -95,6 +99,39 @@ pub struct Summary {
     pub failure: Option<String>,
 }
 
+/// `summary.json`'s `player_gains[]`: one player's gains as it ran them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlayerGains {
+    /// 1-based.
+    pub player: usize,
+    pub observer: String,
+    /// By name: σ, k1, k2 (eq9); ks, c, β (eq12); none for the gradient.
+    pub gains: BTreeMap<String, f64>,
+    /// θ_ij for every j (eq9/eq12).
+    pub theta: Vec<f64>,
+    /// They differ from the scenario file's (a parameter override).
+    pub overridden: bool,
+}
+
+impl PlayerGains {
+    /// Each player's gains in `ran` (the scenario as the players ran it), marked where they
+    /// differ from `file`'s.
+    pub fn of(file: &Scenario, ran: &Scenario) -> Vec<PlayerGains> {
+        (0..ran.players)
+            .map(|i| {
+                let theta = ran.theta_of(i);
+                PlayerGains {
+                    player: i + 1,
+                    observer: ran.gains[i].observer().to_string(),
+                    gains: ran.gains[i].named().into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+                    overridden: ran.gains[i] != file.gains[i] || theta != file.theta_of(i),
+                    theta,
+                }
+            })
+            .collect()
+    }
+}
+
 /// Why a `summary.json` could not be read: the file, and what is wrong with it.
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {problem}", path.display())]
@@ -135,16 +172,35 @@ impl Summary {
         let fmt_t = |t: Option<f64>| t.map_or("never".to_string(), |t| format!("{t:.3} s"));
         let fmt_v = |v: &[f64]| v.iter().map(|x| format!("{x:.4}")).collect::<Vec<_>>().join(", ");
         let mut s = String::new();
+        // A failed run says so first, before any number that could pass for a result.
+        if let Some(f) = &self.failure {
+            s += &format!("FAILED: {f}\n");
+        }
         s += &format!(
             "scenario {} ({}, {} players, n = {}, {} dt = {} s, T = {} s, {})\n",
             self.scenario, self.strategy, self.players, self.dim, self.integrator, self.dt, self.horizon, self.mode
         );
         s += &format!("  gains         {}\n", self.gains);
+        let overridden: Vec<String> =
+            self.player_gains.iter().filter(|g| g.overridden).map(|g| g.player.to_string()).collect();
+        if !overridden.is_empty() {
+            s += &format!(
+                "                (as the players ran them: players {} overrode the scenario file's)\n",
+                overridden.join(", ")
+            );
+        }
         s += &format!(
             "  x*            [{}]{}\n",
             fmt_v(&self.nash_equilibrium),
             if self.strongly_monotone { "" } else { "  (WARNING: not strongly monotone here)" }
         );
+        if self.steps_completed == 0 && self.ne_error_final.is_nan() {
+            s += &format!(
+                "  no step integrated: no x(T), no error, no settling time, no figure (0 of {} steps)",
+                self.steps
+            );
+            return self.human_tail(s);
+        }
         s += &format!("  x(T)          [{}]\n", fmt_v(&self.final_action));
         s += &format!(
             "  ||x(T) - x*|| {:.3e}   max over last 10%: {:.3e}",
@@ -169,6 +225,12 @@ impl Summary {
             "  {} of {} steps in {:.3} s wall ({:.0} steps/s)",
             self.steps_completed, self.steps, self.wall_seconds, self.steps_per_second
         );
+        self.human_tail(s)
+    }
+
+    /// The lines after the metrics of the records: rounds, pace, security, robots, messages,
+    /// the reference and the failure.
+    fn human_tail(&self, mut s: String) -> String {
         if let (Some(r), Some(rps)) = (self.rounds, self.rounds_per_second) {
             s += &format!(
                 "\n  {r} lockstep rounds ({rps:.0} rounds/s, {} retransmitted)",
@@ -197,7 +259,7 @@ impl Summary {
             s += &format!("\n  messages: {} sent, {} received, {} refused{}", m.sent, m.received, m.refused, m.kinds());
         }
         if let Some(r) = &self.reference {
-            s += &format!("\n  {}", r.human());
+            s += &format!("\n  {}", r.human_beside(&self.gains));
         }
         if let Some(f) = &self.failure {
             s += &format!("\n  FAILED: {f}");
@@ -395,6 +457,9 @@ pub struct Comparison {
     /// reference's.
     #[serde(deserialize_with = "number")]
     pub band_ratio: f64,
+    /// The gains the reference ran with (the run's own when it was run in process after it).
+    #[serde(default)]
+    pub gains: String,
     pub failure: Option<String>,
 }
 
@@ -403,10 +468,26 @@ impl Comparison {
     pub fn human(&self) -> String {
         let t = self.time_to_0_05.map_or("never".to_string(), |t| format!("{t:.3} s"));
         let failed = self.failure.as_ref().map_or(String::new(), |f| format!(" (FAILED: {f})"));
+        // NaN where a ratio has no meaning (`Reference::compare`): not printed.
+        let ratio = if self.band_ratio.is_nan() {
+            String::new()
+        } else {
+            format!("; real-time band {:.2} times the reference's", self.band_ratio)
+        };
         format!(
-            "lockstep reference ({}): ||x(T) - x*|| {:.3e}, max over last 10% {:.3e}, below 0.05 at {t}; real-time band {:.2} times the reference's{failed}",
-            self.source, self.ne_error_final, self.ne_error_max_last_10pct, self.band_ratio
+            "lockstep reference ({}): ||x(T) - x*|| {:.3e}, max over last 10% {:.3e}, below 0.05 at {t}{ratio}{failed}",
+            self.source, self.ne_error_final, self.ne_error_max_last_10pct
         )
+    }
+
+    /// The comparison's line, with a warning when the reference ran other gains than the run
+    /// (`run_gains`).
+    pub fn human_beside(&self, run_gains: &str) -> String {
+        let line = self.human();
+        if self.gains.is_empty() || self.gains == run_gains {
+            return line;
+        }
+        format!("{line}\n  WARNING: the reference ran other gains ({}) than this run ({run_gains})", self.gains)
     }
 }
 
@@ -415,6 +496,10 @@ impl Recorder {
     /// The first time after which `series` stays below `v` until the end; None if it ends at or
     /// above v.
     fn settle_time(&self, series: &[f64], v: f64) -> Option<f64> {
+        if series.is_empty() {
+            // No record at all (a run that never started) settles nowhere.
+            return None;
+        }
         match series.iter().rposition(|&e| e >= v) {
             None => Some(0.0),
             Some(k) if k + 1 == series.len() => None,
@@ -422,9 +507,11 @@ impl Recorder {
         }
     }
 
-    /// The largest value of `series` (one per step) from step `first` on.
+    /// The largest value of `series` (one per step) from step `first` on; NaN (null in
+    /// `summary.json`) when there is none, as for a run that ended before `first`.
     fn max_from(series: &[f64], first: u64) -> f64 {
-        series.iter().skip(first as usize).copied().fold(0.0, f64::max)
+        // f64::max ignores NaN, so the fold's start only shows when the range is empty.
+        series.iter().skip(first as usize).copied().fold(f64::NAN, f64::max)
     }
 
     /// The first step at or after time t0 (on the grid: t0 = 18 s with dt = 1 ms is step 18000).
@@ -451,6 +538,7 @@ impl Recorder {
             mode: mode.to_string(),
             strategy: s.observer.name().to_string(),
             gains: s.gains_label(),
+            player_gains: PlayerGains::of(s, s),
             players: s.players,
             dim: s.dim,
             integrator: s.integration.method.name().to_string(),

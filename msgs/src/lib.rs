@@ -41,7 +41,12 @@ macro_rules! wire_message {
 
 wire_message!(
     /// `nash_msgs/msg/Join`: a player announces itself.
-    Join: "Join" { run_id: String, player: u32, scenario_hash: String, node_name: String }
+    Join: "Join" {
+        run_id: String, player: u32, scenario_hash: String, node_name: String,
+        /// The observer and gains the player runs with (after its parameter overrides), in
+        /// docs/protocol.md's order, and its θ_ij for every j: what the coordinator reports.
+        observer: String, gains: Vec<f64>, theta: Vec<f64>,
+    }
 );
 wire_message!(
     /// `nash_msgs/msg/RunStatus`: the coordinator's view of the run.
@@ -437,6 +442,9 @@ mod tests {
                 player: 2,
                 scenario_hash: "ab".repeat(32),
                 node_name: "/nash/player_2".into(),
+                observer: "rise".into(),
+                gains: vec![50.0, 50.0, 30.0],
+                theta: vec![20.0; 5],
             })
             .unwrap(),
             to_vec::<_, Le>(&RunStatus {

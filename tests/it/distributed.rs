@@ -119,8 +119,13 @@ fn a_killed_player_ends_the_run_within_the_timeout_naming_it() {
     run.wait_running(Duration::from_millis(1500));
     run.agents[2].kill().unwrap();
     let killed = Instant::now();
-    let code = run.wait_coordinator(Duration::from_secs(30));
+    // When the coordinator says so (its log), not when it has exited: the figures and files it
+    // writes after that take what the machine gives them. The exit's limit only bounds a hang.
+    while !run.coordinator_log().contains("stopped answering") && killed.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
     let waited = killed.elapsed();
+    let code = run.wait_coordinator(Duration::from_secs(60));
     let log = run.coordinator_log();
     assert_eq!(code, Some(1), "{log}");
     assert!(waited < Duration::from_secs(6), "the coordinator took {waited:?} to notice (timeout 2 s)");
@@ -146,23 +151,38 @@ fn an_agent_with_another_scenario_is_refused() {
     let scenario = shortened("example1_rise", HORIZON).write(&dir);
     let other = dir.join("other.yaml");
     std::fs::write(&other, std::fs::read_to_string(&scenario).unwrap().replace("beta: 30", "beta: 31")).unwrap();
+    // A copy that differs only in a comment and blank lines is the same scenario (its hash is
+    // of what it means): player 4 starts with it and is admitted.
+    let commented = dir.join("commented.yaml");
+    std::fs::write(&commented, format!("# a comment\n\n{}", std::fs::read_to_string(&scenario).unwrap())).unwrap();
     let out = dir.join("run");
-    let mut run =
-        DistributedRun::start(&scenario, 5, 22, &out, &["--startup-timeout", "4"], &["--startup-timeout", "6"], &|p| {
-            if p == 2 {
-                other.clone()
-            } else {
-                scenario.clone()
-            }
-        });
-    let code = run.wait_coordinator(Duration::from_secs(30));
+    // The start-up timeouts are the defaults (60 s): what ends the start-up is the refusal, which
+    // waiting cannot cure, and both ends say why.
+    let mut run = DistributedRun::start(&scenario, 5, 22, &out, &[], &[], &|p| match p {
+        2 => other.clone(),
+        4 => commented.clone(),
+        _ => scenario.clone(),
+    });
+    let code = run.wait_coordinator(Duration::from_secs(120));
     let log = run.coordinator_log();
     assert_eq!(code, Some(1), "{log}");
     assert!(
         log.contains("join of player 2") && log.contains("refused") && log.contains("another scenario file"),
         "{log}"
     );
-    assert!(log.contains("players [2] did not join"), "{log}");
+    assert!(log.contains("player 4 joined"), "the commented copy was not admitted: {log}");
+    assert!(
+        log.contains("player 2 (`/nash/player_2`) was started with another scenario file")
+            && log.contains(&format!("nash_agent --scenario {} --player 2", scenario.display())),
+        "the coordinator does not say the cause and its cure: {log}"
+    );
+    assert!(!log.contains("did not join within"), "the start-up waited for its timeout: {log}");
+    assert_eq!(wait_child(&mut run.agents[1], Duration::from_secs(60)), Some(1), "{}", run.agent_log(2));
+    let said = run.agent_log(2);
+    assert!(
+        said.contains("refused this player and ended its start-up") && said.contains("another scenario file"),
+        "{said}"
+    );
     let s = summary(&out);
     assert!(s["messages"]["refused"].as_u64().unwrap() > 0);
     assert_eq!(s["steps"], 2500);
@@ -388,9 +408,11 @@ fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let s2 = stop.clone();
     let flood = std::thread::spawn(move || rogue(27, s2));
+    let flooding = Instant::now();
     let mut run = DistributedRun::start(&scenario, 5, 27, &dist, &["--timeout", "10"], &[], &|_| scenario.clone());
     let code = run.wait_coordinator(Duration::from_secs(240));
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let seconds = flooding.elapsed().as_secs_f64();
     flood.join().unwrap();
     assert_eq!(code, Some(0), "{}", run.coordinator_log());
     for p in 0..5 {
@@ -405,13 +427,19 @@ fn malformed_and_foreign_messages_are_refused_and_never_mixed_in() {
     let refused = summary(&dist)["messages"]["refused"].as_u64().unwrap();
     assert!(refused > 0, "the coordinator saw none of the rogue control inputs");
     // A flood is logged by kind, once in full, then at most a line a second (RefusalLog), never
-    // a line per message.
+    // a line per message. The flood lasts as long as the run, which a slow machine makes
+    // longer: the bound is per second of flood, for at most KINDS kinds of refusal a process
+    // can see from this flood (the coordinator's and each player's are fewer).
+    const KINDS: f64 = 10.0;
+    let limit = (KINDS * (2.0 + seconds)) as usize;
     let lines = run.coordinator_log().lines().filter(|l| l.contains("refused")).count();
-    println!("the coordinator refused {refused} messages and wrote {lines} lines about them");
-    assert!(lines <= 40, "{lines} log lines for {refused} refused messages:\n{}", run.coordinator_log());
+    println!(
+        "the coordinator refused {refused} messages and wrote {lines} lines about them in {seconds:.1} s of flood"
+    );
+    assert!(lines <= limit, "{lines} log lines for {refused} refused messages:\n{}", run.coordinator_log());
     for p in 1..=5 {
         let lines = run.agent_log(p).lines().filter(|l| l.contains("refused")).count();
-        assert!(lines <= 40, "player {p}: {lines} log lines about refused messages:\n{}", run.agent_log(p));
+        assert!(lines <= limit, "player {p}: {lines} log lines about refused messages:\n{}", run.agent_log(p));
     }
     // The players say what they refused.
     assert!(run.agent_log(2).contains("refused"), "{}", run.agent_log(2));

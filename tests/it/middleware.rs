@@ -23,18 +23,20 @@ fn event_loop_threads() -> BTreeSet<u32> {
         .collect()
 }
 
-/// Context switches (voluntary + involuntary) of thread `tid` of this process so far.
+/// Voluntary context switches of thread `tid` of this process so far: the times it went to
+/// sleep, so the times it was woken (the involuntary ones are preemptions, which count how busy
+/// the machine is, not what woke the thread).
 fn switches(tid: u32) -> u64 {
     thread_switches("self", tid).expect("thread status")
 }
 
-/// Context switches of thread `tid` of process `pid` ("self": this one) so far; None once it
-/// is gone.
+/// Voluntary context switches of thread `tid` of process `pid` ("self": this one) so far; None
+/// once it is gone.
 fn thread_switches(pid: &str, tid: u32) -> Option<u64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/task/{tid}/status")).ok()?;
     let n = status
         .lines()
-        .filter(|l| l.starts_with("voluntary_ctxt_switches") || l.starts_with("nonvoluntary_ctxt_switches"))
+        .filter(|l| l.starts_with("voluntary_ctxt_switches"))
         .filter_map(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
         .sum();
     Some(n)
@@ -157,9 +159,12 @@ fn a_round_wakes_no_node_thread() {
     assert_eq!(rounds, 4001);
     // What is left: start-up and status for all; the coordinator's retransmission timer, set
     // at each round's send (an RTO of about 1 ms), which fires (stale) every RTO or so and is
-    // set again.
+    // set again. Its fires grow with the run's wall time, but the RTO is at least the smoothed
+    // round time (RFC 6298), so they stay below about one per round at any speed: the bound is
+    // per round (1,259 were measured on an idle machine; the old shell woke 11,423 times,
+    // 2.9 per round, for each control).
     let (coordinator, players) = (last[0], &last[1..]);
-    assert!(coordinator < rounds / 2, "the coordinator's main thread switched {coordinator} times in {rounds} rounds");
+    assert!(coordinator < 2 * rounds, "the coordinator's main thread switched {coordinator} times in {rounds} rounds");
     for (i, n) in players.iter().enumerate() {
         assert!(*n < rounds / 10, "player {}'s main thread switched {n} times in {rounds} rounds", i + 1);
     }

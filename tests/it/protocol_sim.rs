@@ -454,7 +454,7 @@ fn a_crashed_coordinator_ends_every_player_within_the_timeout() {
                     assert!(ended <= at + 5.0 + 1e-3, "{what}: ended {} s after", ended - at)
                 }
                 // Crashed before the run began: the start-up timeout.
-                PlayerOutcome::NotAdmitted(_) => {}
+                PlayerOutcome::NotAdmitted { .. } => {}
                 other => panic!("{what}: {other:?}"),
             }
         }
@@ -553,6 +553,7 @@ fn random_foreign_messages_never_panic_nor_change_the_run() {
                             player,
                             scenario_hash: if g.chance(0.5) { s.hash.clone() } else { "x".into() },
                             node_name: "rogue".into(),
+                            ..s.join(0, "", "")
                         },
                     ),
                     1 => sim.coordinator.handle_control(

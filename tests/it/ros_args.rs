@@ -239,5 +239,19 @@ fn ros_args_blocks_remaps_and_a_gain_override_reproduce_the_overridden_scenario(
     );
     in_process_reference(&scenario, &dir.join("beta30"));
     assert!(dt != std::fs::read(dir.join("beta30").join("trajectory.csv")).unwrap(), "the override changed nothing");
+    // What the run reports is what ran: β = 20, as each player said when it joined, overridden.
+    let read = |d: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap()
+    };
+    let (s, s20) = (read(&dist), read(&local));
+    assert_eq!(s["gains"], s20["gains"], "the summary's gains are not those that ran");
+    assert!(s["gains"].as_str().unwrap().contains("β=20"), "{}", s["gains"]);
+    let players = s["player_gains"].as_array().unwrap();
+    assert_eq!(players.len(), 5);
+    for g in players {
+        assert_eq!(g["gains"]["beta"].as_f64(), Some(20.0), "{g}");
+        assert_eq!(g["overridden"], true, "{g}");
+    }
+    assert!(s20["player_gains"].as_array().unwrap().iter().all(|g| g["overridden"] == false));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -58,6 +58,7 @@ fn secured_samples_of_every_length_arrive() {
         player: 1,
         scenario_hash: String::new(),
         node_name: "n".repeat(len),
+        ..Join::default()
     };
     let deadline = Instant::now() + Duration::from_secs(40);
     let mut missing: Vec<usize> = (1..=16).collect();
@@ -93,6 +94,8 @@ struct Extras {
     impostor: bool,
     /// Options of every node (`--mode realtime`).
     args: &'static str,
+    /// Options of the coordinator only (`--real-time-factor`).
+    coordinator_args: &'static str,
     /// Script lines run once the run is under way (the players' pids are `$P1`..`$P5`).
     during: String,
 }
@@ -116,7 +119,8 @@ fn run(scenario: &Path, out: &Path, x: &Extras) -> std::process::Output {
             wire.display()
         );
     }
-    let coordinator = sh.coordinator(&format!("--timeout 30 --run-id secret-run-4711 {}", x.args));
+    let coordinator =
+        sh.coordinator(&format!("--timeout 30 --run-id secret-run-4711 {} {}", x.args, x.coordinator_args));
     script += &format!("{} {coordinator} &\nC=$!\n", env("/nash/coordinator"));
     let agent = sh.agent("$p", x.args, "agent$p");
     script += &format!("for p in 1 2 3 4 5; do {} {agent} & eval P$p=$!; done\n", env("/nash/player_$p"));
@@ -351,19 +355,31 @@ fn enforce_permissive_and_access_control() {
 }
 
 /// A secured player paused for 2 s (SIGSTOP, SIGCONT) mid-run: the run goes on, bit-equal.
+/// The run is paced (`--real-time-factor 0.1`: T = 0.5 s lasts at least 5 s), so the pause falls
+/// inside it however fast the machine; the script records that the player was stopped (its
+/// state in /proc) and that the coordinator was still running when it was continued.
 #[test]
 fn a_paused_secured_player_keeps_the_run_bit_equal() {
     let _m = machine_shared();
     let (dir, sc, reference) = example1("security-pause");
     let out = dir.join("paused");
-    let during = "sleep 0.3; kill -STOP $P2; sleep 2; kill -CONT $P2".to_string();
-    let st = run(&sc, &out, &Extras { secure: true, during, ..Extras::default() });
+    let marker = out.with_extension("paused");
+    let during = format!(
+        "sleep 0.3; kill -STOP $P2; sleep 2; s=$(cut -d' ' -f3 /proc/$P2/stat); kill -CONT $P2; kill -0 $C && echo \"$s\" > \"{}\"",
+        marker.display()
+    );
+    let x = Extras { secure: true, during, coordinator_args: "--real-time-factor 0.1", ..Extras::default() };
+    let st = run(&sc, &out, &x);
     assert!(st.status.success(), "{}\n{}", String::from_utf8_lossy(&st.stderr), log(&out, "coordinator"));
     assert!(log(&out, "coordinator").contains("all 5 players present"), "{}", log(&out, "coordinator"));
     let same = std::fs::read(out.join("trajectory.csv")).unwrap() == reference;
     assert!(same, "the paused secured run differs from the in-process run");
-    let s = summary(&out);
-    assert!(s["wall_seconds"].as_f64().unwrap() > 2.0, "the pause did not fall within the run: {}", s["wall_seconds"]);
+    let paused = std::fs::read_to_string(&marker).unwrap_or_default();
+    assert_eq!(
+        paused.trim(),
+        "T",
+        "player 2 was not stopped inside the run (its state, if the run was still on: `{paused}`)"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

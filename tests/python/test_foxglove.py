@@ -29,8 +29,8 @@ the first after they left, logs no error of its own or of the WebSocket server, 
 reader of the one channel only the two leaving clients subscribed to (the bridge reads a topic
 only while a client subscribes to it), and the run completes.
 
-The scenario is example1_rise with its horizon shortened (NASH_TEST_HORIZON, default 2 s) and
-paced (NASH_TEST_REAL_TIME_FACTOR, default 0.2: about ten seconds of wall time). Other knobs:
+The scenario is example1_rise with its horizon shortened (NASH_TEST_HORIZON, default 0.75 s) and
+paced (NASH_TEST_REAL_TIME_FACTOR, default 0.05: about fifteen seconds of wall time). Other knobs:
 NASH_BIN_DIR, NASH_TEST_DOMAIN_ID (default 150 + pid % 50), NASH_TEST_FOXGLOVE_RATE (default
 30 Hz, below the run's message rates so the limit bites), NASH_TEST_TIMEOUT. Every process
 started here is ended in all cases. DDS stays on loopback.
@@ -70,8 +70,11 @@ BIN_DIR = Path(os.environ.get("NASH_BIN_DIR", REPO / "target" / "release"))
 PLAYERS = 5
 DT = 0.001
 OUTPUT_EVERY = 10  # steps between rows of trajectory.csv (output_every: 0.01 s)
-HORIZON = float(os.environ.get("NASH_TEST_HORIZON", "2"))
-REAL_TIME_FACTOR = float(os.environ.get("NASH_TEST_REAL_TIME_FACTOR", "0.2"))
+# A run paced to last 15 s of wall time (the clients, the browser and the rate limits need wall
+# time) for few rounds (750 steps, 3,000 rounds: 200 rounds/s), so that its pace is bounded by
+# the bridge, not by how busy the machine is.
+HORIZON = float(os.environ.get("NASH_TEST_HORIZON", "0.75"))
+REAL_TIME_FACTOR = float(os.environ.get("NASH_TEST_REAL_TIME_FACTOR", "0.05"))
 RATE = float(os.environ.get("NASH_TEST_FOXGLOVE_RATE", "30"))
 RUN_TIMEOUT = float(os.environ.get("NASH_TEST_TIMEOUT", "180"))
 NS = "/nash"
@@ -88,7 +91,8 @@ BROWSER_SECONDS = 4.0
 RSS_GROWTH_LIMIT_KB = 64 * 1024
 # The run's speed with clients of the bridge: at least this fraction of the real-time factor
 # asked for (the pacing is the run's speed limit, the bridge must not become it). Not closer:
-# on two shared cores another build alone took a run to 0.62 of its pace.
+# on two shared cores another build alone took a run at 0.2 (800 rounds/s) to 0.62 of its pace;
+# at 0.05 the run needs a quarter of that.
 PACE_FRACTION = 0.5
 
 
@@ -567,9 +571,10 @@ class FoxgloveBridge(BridgeRun):
             # one period (1 µs: the nanosecond rounding).
             self.assertTrue(all(g >= period - 1e-6 for g in gaps), f"{topic}: gap {min(gaps, default=None)}")
             if len(got) > 10:
-                span = got[-1][0] - got[0][0]
-                # As received (a little jitter on the way): at most the rate, with 10 % slack.
-                self.assertLessEqual((len(got) - 1) / span, RATE * 1.1, topic)
+                # Over the bridge's own log times (a reader that stalls receives a burst: its
+                # receipt times would measure this process, not the limiter).
+                span = times[-1] - times[0]
+                self.assertLessEqual((len(got) - 1) / span, RATE * 1.001, topic)
         n = len(self.reader.messages.get(MEAS, []))
         print(f"\nplayer 1's measured_action: {n} messages at most {RATE:g} Hz", file=sys.stderr)
 

@@ -323,6 +323,9 @@ impl Machine for Player {
         if self.phase == Phase::Ended {
             return;
         }
+        if self.session.is_early_measurement(&m) {
+            return;
+        }
         if let Err(r) = self.session.check_measurement(from, &m, self.stages) {
             return self.session.refuse(now, r);
         }

@@ -88,8 +88,12 @@ pub enum Outcome {
     Done { run_id: String, t: f64, ne_error: f64 },
     #[error("the coordinator ended the run: {0}")]
     CoordinatorFailed(String),
-    #[error("no coordinator admitted this player within {0}")]
-    NotAdmitted(Span),
+    #[error("no coordinator admitted this player within {within}{}", .why.as_ref().map_or(String::new(), |w| format!(": {w}")))]
+    NotAdmitted { within: Span, why: Option<String> },
+    /// A coordinator of another scenario, which this player asked to join, ended its start-up
+    /// because of it: its message says why (this player was started with another file).
+    #[error("the coordinator of run {run_id} refused this player and ended its start-up: {message}")]
+    Refused { run_id: String, message: String },
     /// `round`: the lockstep round waited for; `suspended`: this process itself was suspended
     /// longer than the timeout before (so the coordinator ended the run without it).
     #[error("the coordinator has been silent for {silent}{}; it is gone{}",

@@ -478,6 +478,9 @@ impl Machine for Player {
             let why = format!("a measurement from {from}: this player's robot is its plant (plant.external)");
             return self.session.refuse(now, Refusal::new("measurement in a run of robots", why));
         }
+        if self.session.is_early_measurement(&m) {
+            return;
+        }
         if let Err(r) = self.session.check_measurement(from, &m, 1) {
             return self.session.refuse(now, r);
         }

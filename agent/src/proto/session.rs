@@ -13,7 +13,7 @@ use nash_msgs::{phase, Estimates as EstimatesMsg, Join, Measurement, Peer, RunSt
 use tracing::{debug, info, warn};
 
 use super::{Config, Counts, Outcome, Refusal, RefusalLog, Span, Time, Transmit};
-use crate::scenario::PlayerSpec;
+use crate::scenario::{ObserverGains, PlayerSpec};
 
 /// The clock-independent state of one player's membership of a run.
 #[derive(Debug, Clone)]
@@ -45,6 +45,12 @@ pub struct Session {
     pub out: VecDeque<Transmit>,
     /// A lockstep player's (its outcomes' durations print as lockstep ones always have).
     lockstep: bool,
+    /// A coordinator of another scenario that ended its start-up because of this player: its
+    /// run id and message (the outcome at the next joining tick).
+    refused: Option<(String, String)>,
+    /// The observer, gains and θ_ij it runs with, said in every Join.
+    gains: ObserverGains,
+    theta: Vec<f64>,
 }
 
 /// Why an estimates message was not taken.
@@ -82,6 +88,9 @@ impl Session {
             refusals: RefusalLog::new(now),
             out: VecDeque::new(),
             lockstep,
+            refused: None,
+            gains: spec.gains,
+            theta: spec.theta.clone(),
         }
     }
 
@@ -137,7 +146,17 @@ impl Session {
     /// is over.
     pub fn joining_tick(&mut self, now: Time) -> Option<Outcome> {
         if now >= self.began + self.cfg.startup_timeout {
-            return Some(Outcome::NotAdmitted(self.span(self.cfg.startup_timeout)));
+            let why = (!self.other_runs.is_empty()).then(|| {
+                let runs: Vec<&str> = self.other_runs.iter().map(String::as_str).collect();
+                format!(
+                    "the only coordinators heard of ({}) have another scenario file: start this player with the coordinator's file",
+                    runs.join(", ")
+                )
+            });
+            return Some(Outcome::NotAdmitted { within: self.span(self.cfg.startup_timeout), why });
+        }
+        if let Some((run_id, message)) = self.refused.take() {
+            return Some(Outcome::Refused { run_id, message });
         }
         if now >= self.next_join {
             // Join our run; before we know it, ask every waiting coordinator we have heard of
@@ -152,6 +171,9 @@ impl Session {
                     player: self.me,
                     scenario_hash: self.cfg.scenario_hash.clone(),
                     node_name: self.cfg.node_name.clone(),
+                    observer: self.gains.observer().to_string(),
+                    gains: self.gains.named().iter().map(|&(_, v)| v).collect(),
+                    theta: self.theta.clone(),
                 }));
             }
             self.next_join = now + self.cfg.join_interval;
@@ -164,6 +186,14 @@ impl Session {
     /// True when the machine is to act on its phase.
     pub fn accept_status(&mut self, now: Time, from: Peer, st: &RunStatus) -> bool {
         if st.scenario_hash != self.cfg.scenario_hash {
+            // A run we asked, with another scenario, that ended its start-up naming us.
+            if self.run_id.is_none()
+                && st.phase == phase::FAILED
+                && st.missing.contains(&self.me)
+                && self.other_runs.contains(&st.run_id)
+            {
+                self.refused = Some((st.run_id.clone(), st.message.clone()));
+            }
             if self.run_id.is_none()
                 && st.phase == phase::WAITING
                 && self.other_runs.len() < 16
@@ -212,6 +242,17 @@ impl Session {
         true
     }
 
+    /// A measurement of our run (we were given its id) that arrives before the first status of
+    /// it: the status is reliable and the measurement best effort, so at the start it can
+    /// overtake it. Dropped, not counted as refused (the coordinator sends the round again).
+    pub fn is_early_measurement(&self, m: &Measurement) -> bool {
+        let early = self.coordinator.is_none() && self.run_id.as_deref() == Some(m.run_id.as_str());
+        if early {
+            debug!("player {}: a measurement of run {} before its first status: dropped", self.me, m.run_id);
+        }
+        early
+    }
+
     /// Checks a measurement: our run, from our coordinator, for us, of the sizes of our action
     /// and our neighbours' (in graph order), every value finite, stage below `stages`.
     pub fn check_measurement(&self, from: Peer, m: &Measurement, stages: u8) -> Result<(), Refusal> {
@@ -220,10 +261,10 @@ impl Session {
             return Err(Refusal::new("measurement of another run", why));
         }
         if self.coordinator != Some(from) {
-            let why = format!(
-                "measurement from participant {from} refused: the coordinator is {:?}",
-                self.coordinator.map(|c| c.to_string())
-            );
+            let why = match self.coordinator {
+                Some(c) => format!("measurement from participant {from} refused: the coordinator is participant {c}"),
+                None => format!("measurement from participant {from} refused: no status of this run heard yet"),
+            };
             return Err(Refusal::new("measurement from an unpinned participant", why));
         }
         let (n, k) = (self.dim, self.neighbours.len());

@@ -55,11 +55,25 @@ pub fn write_figures(
     reference: Option<&[Sample]>,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, PlotError> {
-    register_font();
     let mut figures = vec![("actions", Kind::Actions), ("ne_error", Kind::Error), ("observer_error", Kind::Observer)];
     if s.dim >= 2 {
         figures.push(("paths", Kind::Paths));
     }
+    if rec.samples.is_empty() {
+        // A run that integrated no step has nothing to draw: no figure, and none of an earlier
+        // run in this directory left to pass for this one's.
+        for (stem, _) in figures {
+            for ext in ["png", "svg"] {
+                let f = dir.join(format!("{stem}.{ext}"));
+                if f.exists() {
+                    std::fs::remove_file(&f)
+                        .map_err(|e| PlotError { file: f.display().to_string(), message: e.to_string() })?;
+                }
+            }
+        }
+        return Ok(Vec::new());
+    }
+    register_font();
     let mut out = Vec::new();
     for (stem, kind) in figures {
         let size = if matches!(kind, Kind::Paths) { PATHS_SIZE } else { SIZE };

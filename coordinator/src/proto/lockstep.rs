@@ -17,8 +17,8 @@ use tracing::{debug, info, warn};
 
 use super::{
     ended_as, joined, refuse, tick_refusals, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Refusal,
-    RefusalLog, Roster, Span, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, SUSPENSION,
-    TWO_CLAIMS,
+    RefusalLog, Roster, Span, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, OTHER_SCENARIO,
+    SUSPENSION, TWO_CLAIMS,
 };
 use crate::record::distance;
 use crate::sim::rounds::Lockstep;
@@ -56,6 +56,15 @@ pub struct Run {
     /// Simulated seconds per wall second.
     pub real_time_factor_achieved: f64,
     pub pacing: Option<Pacing>,
+    /// The gains and θ_ij each player said it runs with when it joined.
+    pub gains: super::JoinedGains,
+}
+
+impl Run {
+    /// The scenario as the players ran it ([`super::as_ran`]).
+    pub fn as_ran(&self, s: &Scenario) -> Scenario {
+        super::as_ran(s, &self.gains)
+    }
 }
 
 /// The round in flight: when it was sent, when it is sent again, and its adaptive timer.
@@ -139,7 +148,7 @@ impl Coordinator {
             lockstep: Lockstep::new(s, x_star),
             phase: Phase::Waiting,
             began: now,
-            roster: Roster::new(&cfg.common.run_id, &s.hash, players),
+            roster: Roster::new(&cfg.common.run_id, s),
             controls: vec![None; players],
             estimates: vec![None; players],
             published: vec![None; players],
@@ -202,6 +211,7 @@ impl Coordinator {
             interrupted: self.interrupted,
             real_time_factor_achieved,
             pacing: self.pacing,
+            gains: self.roster.gains,
         }
     }
 
@@ -592,7 +602,16 @@ impl Machine for Coordinator {
     fn handle_join(&mut self, now: Time, from: Peer, j: Join) {
         let i = match self.roster.check_join(&j) {
             Ok(i) => i,
-            Err(r) => return self.refuse(now, r),
+            Err(r) => {
+                let incurable = (r.kind == OTHER_SCENARIO && self.phase == Phase::Waiting)
+                    .then(|| self.roster.other_scenario(now, &j))
+                    .flatten();
+                self.refuse(now, r);
+                if let Some(m) = incurable {
+                    self.fail(now, m, vec![j.player]);
+                }
+                return;
+            }
         };
         let p = i + 1;
         match self.roster.claim(i, from) {
@@ -612,7 +631,7 @@ impl Machine for Coordinator {
             Claim::Free if self.phase == Phase::Waiting => {
                 self.counts.received += 1;
                 joined(i, &j.node_name, from);
-                self.roster.pin(i, from, j.node_name);
+                self.roster.pin(i, from, &j);
                 if self.roster.all_pinned() {
                     self.start(now);
                 }

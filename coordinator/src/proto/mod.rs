@@ -22,6 +22,8 @@ use tracing::{info, warn};
 
 pub use nash_agent::proto::{InvalidSetting, Refusal, RefusalLog, Span, Time, SUSPENSION};
 
+use nash_agent::scenario::{ObserverGains, Scenario};
+
 use crate::summary::MessageCounts;
 
 /// Something to publish.
@@ -118,8 +120,17 @@ pub trait Machine {
 pub struct Roster {
     run_id: String,
     hash: String,
+    /// The scenario's observer (`strategy.observer`): a player must run that one.
+    observer: &'static str,
     pub pins: Vec<Option<Peer>>,
     pub node_names: Vec<String>,
+    /// The gains and θ_ij each player said it runs with when it joined (its parameter
+    /// overrides applied).
+    pub gains: JoinedGains,
+    /// The scenario file, for the message that says how to start a player.
+    file: Option<String>,
+    /// When a missing player was first refused for having another scenario file.
+    other_scenario_since: Vec<Option<Time>>,
 }
 
 /// What a join that passed [`Roster::check_join`] is to the roster.
@@ -134,12 +145,54 @@ pub enum Claim {
 }
 
 impl Roster {
-    pub fn new(run_id: &str, hash: &str, players: usize) -> Roster {
+    pub fn new(run_id: &str, s: &Scenario) -> Roster {
         Roster {
             run_id: run_id.to_string(),
-            hash: hash.to_string(),
-            pins: vec![None; players],
-            node_names: vec![String::new(); players],
+            hash: s.hash.clone(),
+            observer: s.observer.name(),
+            pins: vec![None; s.players],
+            node_names: vec![String::new(); s.players],
+            gains: vec![None; s.players],
+            file: s.file.as_ref().map(|f| f.display().to_string()),
+            other_scenario_since: vec![None; s.players],
+        }
+    }
+
+    /// A join refused for another scenario file ([`Roster::check_join`]'s [`OTHER_SCENARIO`]):
+    /// the failure that ends the start-up, once player `j.player` has asked this run with
+    /// another file for [`OTHER_SCENARIO_PATIENCE`] and is still missing. Waiting cannot cure
+    /// that; a player that asked this run only while it had not yet heard of its own run (a
+    /// second run of its file on the domain) stops asking within a status interval, and is
+    /// never blamed.
+    pub fn other_scenario(&mut self, now: Time, j: &Join) -> Option<String> {
+        let i = (j.player as usize).checked_sub(1).filter(|&i| i < self.players())?;
+        if self.pins[i].is_some() || j.run_id != self.run_id {
+            return None;
+        }
+        let since = *self.other_scenario_since[i].get_or_insert(now);
+        (now - since >= OTHER_SCENARIO_PATIENCE).then(|| {
+            let file = self.file.as_deref().unwrap_or("this run's scenario file");
+            format!(
+                "player {} (`{}`) was started with another scenario file: its scenario has hash {}, this run's is {}; waiting cannot cure that, so the run does not start. Start it with this run's file: nash_agent --scenario {file} --player {}",
+                j.player, j.node_name, j.scenario_hash, self.hash, j.player
+            )
+        })
+    }
+
+    /// The gains and θ_ij that joined player `j` says it runs with, or why they are refused:
+    /// the scenario's observer, its gains finite and positive, one θ_ij per player.
+    fn joined_gains(&self, j: &Join) -> Result<(ObserverGains, Vec<f64>), Refusal> {
+        let gains = ObserverGains::from_named(&j.observer, &j.gains).filter(|g| g.observer() == self.observer);
+        let theta_ok = j.theta.len() == self.players() && j.theta.iter().all(|t| t.is_finite() && *t > 0.0);
+        match gains {
+            Some(g) if theta_ok => Ok((g, j.theta.clone())),
+            _ => Err(Refusal::new(
+                "join with malformed gains",
+                format!(
+                    "join of player {} (`{}`) refused: it says it runs observer `{}` with gains {:?} and θ {:?}; this run's observer is `{}` (docs/protocol.md: its gains in order, finite and positive, and one θ_ij per player, {} here)",
+                    j.player, j.node_name, j.observer, j.gains, j.theta, self.observer, self.players()
+                ),
+            )),
         }
     }
 
@@ -172,8 +225,9 @@ impl Roster {
                 "join of player {p} (`{}`) refused: its scenario has hash {}, this run's is {} — it was started with another scenario file",
                 j.node_name, j.scenario_hash, self.hash
             );
-            return Err(Refusal::new("join with another scenario", why));
+            return Err(Refusal::new(OTHER_SCENARIO, why));
         }
+        self.joined_gains(j)?;
         Ok(p - 1)
     }
 
@@ -186,10 +240,12 @@ impl Roster {
         }
     }
 
-    /// Pins player `i` (zero-based) to `from`.
-    pub fn pin(&mut self, i: usize, from: Peer, node_name: String) {
+    /// Pins player `i` (zero-based) to `from`, with the gains its join says (checked by
+    /// [`Roster::check_join`]).
+    pub fn pin(&mut self, i: usize, from: Peer, j: &Join) {
         self.pins[i] = Some(from);
-        self.node_names[i] = node_name;
+        self.node_names[i] = j.node_name.clone();
+        self.gains[i] = self.joined_gains(j).ok();
     }
 
     pub fn all_pinned(&self) -> bool {
@@ -210,6 +266,27 @@ impl Roster {
         self.pins.iter().map(|p| p.map(|p| p.to_string()).unwrap_or_default()).collect()
     }
 }
+
+/// The gains and θ_ij each player said it runs with when it joined (None: it never joined).
+pub type JoinedGains = Vec<Option<(ObserverGains, Vec<f64>)>>;
+
+/// Scenario `s` as its players ran it: the gains and θ_ij they said when they joined, where
+/// they differ from the file's ([`Scenario::as_ran`]); the file's for a player that never joined.
+pub fn as_ran(s: &Scenario, joined: &JoinedGains) -> Scenario {
+    let gains: Vec<ObserverGains> =
+        (0..s.players).map(|i| joined.get(i).and_then(Option::as_ref).map_or(s.gains[i], |g| g.0)).collect();
+    let theta: Vec<Vec<f64>> = (0..s.players)
+        .map(|i| joined.get(i).and_then(Option::as_ref).map_or_else(|| s.theta_of(i), |g| g.1.clone()))
+        .collect();
+    s.as_ran(&gains, &theta)
+}
+
+/// A join with another scenario's hash ([`Roster::check_join`]).
+pub(crate) const OTHER_SCENARIO: &str = "join with another scenario";
+/// How long a missing player may keep asking this run with another scenario file before the
+/// start-up ends [s]: ten status intervals, far longer than a player of another run of the
+/// same domain asks before it hears its own run's status.
+pub const OTHER_SCENARIO_PATIENCE: Time = 2.0;
 
 /// Kinds of refused message ([`Refusal::kind`]) that both machines count.
 pub(crate) const CONTROL_OF_ANOTHER: &str = "control of another run or player";

@@ -22,7 +22,8 @@ use tracing::{info, warn};
 
 use super::{
     ended_as, joined, refuse, tick_refusals, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Refusal,
-    RefusalLog, Roster, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, SUSPENSION, TWO_CLAIMS,
+    RefusalLog, Roster, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, OTHER_SCENARIO, SUSPENSION,
+    TWO_CLAIMS,
 };
 use crate::record::{distance, grid_time, Recorder};
 use crate::sim::plant::Plant;
@@ -109,6 +110,15 @@ pub struct Run {
     pub failure: Option<String>,
     pub interrupted: bool,
     pub summary: RealtimeSummary,
+    /// The gains and θ_ij each player said it runs with when it joined.
+    pub gains: super::JoinedGains,
+}
+
+impl Run {
+    /// The scenario as the players ran it ([`super::as_ran`]).
+    pub fn as_ran(&self, s: &Scenario) -> Scenario {
+        super::as_ran(s, &self.gains)
+    }
 }
 
 /// The coordinator's real-time machine.
@@ -198,7 +208,7 @@ impl Coordinator {
                 Some(_) => Physics::Robots(Robots::new(s)),
             },
             recorder: Recorder::new(s, x_star),
-            roster: Roster::new(&cfg.common.run_id, &s.hash, np),
+            roster: Roster::new(&cfg.common.run_id, s),
             phase: Phase::Waiting,
             began: now,
             start: now,
@@ -542,6 +552,7 @@ impl Coordinator {
             failure: self.failure,
             interrupted: self.interrupted,
             summary,
+            gains: self.roster.gains,
         }
     }
 }
@@ -659,7 +670,16 @@ impl Machine for Coordinator {
         self.notice(now);
         let i = match self.roster.check_join(&j) {
             Ok(i) => i,
-            Err(r) => return self.refuse(now, r),
+            Err(r) => {
+                let incurable = (r.kind == OTHER_SCENARIO && self.phase == Phase::Waiting)
+                    .then(|| self.roster.other_scenario(now, &j))
+                    .flatten();
+                self.refuse(now, r);
+                if let Some(m) = incurable {
+                    self.end(now, Some(m));
+                }
+                return;
+            }
         };
         let p = i + 1;
         let t = self.t_and_error().0;
@@ -673,7 +693,7 @@ impl Machine for Coordinator {
             (Phase::Waiting, _, Claim::Free) => {
                 self.counts.received += 1;
                 joined(i, &j.node_name, from);
-                self.roster.pin(i, from, j.node_name);
+                self.roster.pin(i, from, &j);
                 self.slots[i].presence = Presence::Live;
                 if self.roster.all_pinned() {
                     self.start(now);
@@ -682,7 +702,7 @@ impl Machine for Coordinator {
             (Phase::Running, Presence::Silent, _) => {
                 self.counts.received += 1;
                 info!("player {p} rejoined at t = {t:.3} s (`{}`, participant {from})", j.node_name);
-                self.roster.pin(i, from, j.node_name);
+                self.roster.pin(i, from, &j);
                 let s = &mut self.slots[i];
                 s.presence = Presence::Live;
                 s.last_heard = now;
@@ -815,12 +835,7 @@ pub(crate) mod tests {
     pub(crate) fn started_with(s: &Scenario, x_star: Vec<f64>, cfg: Config) -> Coordinator {
         let mut m = Coordinator::new(s, x_star, cfg, 0.0);
         for p in 1..=s.players {
-            let j = Join {
-                run_id: "r".into(),
-                player: p as u32,
-                scenario_hash: s.hash.clone(),
-                node_name: format!("/nash/player_{p}"),
-            };
+            let j = s.join(p - 1, "r", &format!("/nash/player_{p}"));
             m.handle_join(0.0, Peer([p as u8; 12]), j);
         }
         m
@@ -916,7 +931,8 @@ pub(crate) mod tests {
             if i % per_tick == 0 {
                 run_until(&mut m, now);
             }
-            let j = Join { run_id: "r".into(), player: 2, scenario_hash: m.hash.clone(), node_name: "/forged".into() };
+            let j =
+                Join { scenario_hash: m.hash.clone(), ..crate::fixtures::example1_rise(1.0).join(1, "r", "/forged") };
             m.handle_join(now, forger, j);
             let c = Control { run_id: "r".into(), player: 3, stamp: now, ..Control::default() };
             m.handle_control(now, 2, forger, c);

@@ -25,6 +25,8 @@ pub struct Reference {
     pub ne_error_final: f64,
     pub ne_error_max_last_10pct: f64,
     pub time_to_0_05: Option<f64>,
+    /// The gains it ran with (`summary.json`'s `gains`).
+    pub gains: String,
     /// Why the reference run ended early.
     pub failure: Option<String>,
 }
@@ -48,6 +50,7 @@ impl Reference {
             ne_error_final: summary.ne_error_final,
             ne_error_max_last_10pct: summary.ne_error_max_last_10pct,
             time_to_0_05: summary.time_to_0_05,
+            gains: summary.gains,
             failure: done.failure.map(|e| e.to_string()),
         }
     }
@@ -81,22 +84,39 @@ impl Reference {
             ne_error_final: summary.ne_error_final,
             ne_error_max_last_10pct: summary.ne_error_max_last_10pct,
             time_to_0_05: summary.time_to_0_05,
+            gains: summary.gains,
             failure: summary.failure,
         })
     }
 
-    /// The reference beside the run's summary.
+    /// The reference beside the run's summary. The band ratio is NaN (null, and not printed)
+    /// where it means nothing: when the run's plant is robots (the reference is the game on ideal
+    /// robots, another plant), or when the reference's band is at round-off (or not a number),
+    /// so that any real band would be "10^13 times" it.
     pub fn compare(&self, run: &Summary) -> Comparison {
+        let scale = run.nash_equilibrium.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
+        let band = self.ne_error_max_last_10pct;
+        let at_round_off = band.is_nan() || band <= ROUND_OFF_BANDS * f64::EPSILON * scale;
+        let band_ratio = if run.robots.is_some() || at_round_off {
+            f64::NAN
+        } else {
+            run.ne_error_max_last_10pct / self.ne_error_max_last_10pct
+        };
         Comparison {
             source: self.source.clone(),
             ne_error_final: self.ne_error_final,
             ne_error_max_last_10pct: self.ne_error_max_last_10pct,
             time_to_0_05: self.time_to_0_05,
-            band_ratio: run.ne_error_max_last_10pct / self.ne_error_max_last_10pct,
+            band_ratio,
+            gains: self.gains.clone(),
             failure: self.failure.clone(),
         }
     }
 }
+
+/// A reference band below this many machine epsilons of the equilibrium's scale is round-off:
+/// a ratio against it has no meaning.
+const ROUND_OFF_BANDS: f64 = 1e3;
 
 #[cfg(test)]
 mod tests {
@@ -115,6 +135,29 @@ mod tests {
         done.lockstep.recorder.write_csv(s, &dir.join("trajectory.csv")).unwrap();
         std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&summary).unwrap()).unwrap();
         dir
+    }
+
+    #[test]
+    fn a_band_ratio_without_meaning_is_null_and_not_printed() {
+        let s = scenario(0.5);
+        let nash = crate::fixtures::nash(&s);
+        let (summary, _) = crate::sim::in_process::run_scenario(&s).unwrap();
+        let mut r = Reference::in_process(&s, &nash);
+        assert!(r.compare(&summary).band_ratio == 1.0, "the same run: ratio 1");
+        // A reference at round-off: any band is "10^13 times" it.
+        r.ne_error_max_last_10pct = 1e-16;
+        let c = r.compare(&summary);
+        assert!(c.band_ratio.is_nan() && !c.human().contains("times the reference"), "{}", c.human());
+        // Robots: the reference is another plant.
+        let r = Reference::in_process(&s, &nash);
+        let robots = Scenario::from_yaml(
+            include_str!("../../../launch_scripts/scenarios/example1_pi_mujoco.yaml"),
+            "example1_pi_mujoco (test)",
+        )
+        .unwrap();
+        let mut on_robots = summary.clone();
+        on_robots.robots = robots.plant.external.clone();
+        assert!(r.compare(&on_robots).band_ratio.is_nan());
     }
 
     #[test]

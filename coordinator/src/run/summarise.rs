@@ -9,11 +9,15 @@ use nash_agent::{NashEquilibrium, Scenario};
 
 use crate::proto::{lockstep, realtime};
 use crate::run::reference::Reference;
-use crate::summary::Summary;
+use crate::summary::{PlayerGains, Summary};
 
 /// The summary of a distributed lockstep run (`mode` `distributed`).
+///
+/// Summarised as the players ran it: with the gains they said when they joined.
 pub fn distributed(s: &Scenario, nash: &NashEquilibrium, run: &lockstep::Run) -> Summary {
-    let mut summary = run.lockstep.recorder.summary(s, "distributed", run.wall_seconds, nash);
+    let ran = run.as_ran(s);
+    let mut summary = run.lockstep.recorder.summary(&ran, "distributed", run.wall_seconds, nash);
+    summary.player_gains = PlayerGains::of(s, &ran);
     summary.messages = Some(run.messages.clone());
     summary.rounds = Some(run.rounds);
     summary.rounds_per_second = Some(run.rounds as f64 / run.wall_seconds.max(1e-9));
@@ -26,8 +30,12 @@ pub fn distributed(s: &Scenario, nash: &NashEquilibrium, run: &lockstep::Run) ->
 
 /// The summary of a real-time run (`mode` `realtime`), compared with its lockstep `reference`
 /// if it has one. Its real-time factor is the plant's time over the wall time.
+/// Summarised as the players ran it: with the gains they said when they joined (the reference
+/// must have run the same ones: [`Reference::compare`] says when it did not).
 pub fn realtime(s: &Scenario, nash: &NashEquilibrium, run: &realtime::Run, reference: Option<&Reference>) -> Summary {
-    let mut summary = run.recorder.summary(s, "realtime", run.wall_seconds, nash);
+    let ran = run.as_ran(s);
+    let mut summary = run.recorder.summary(&ran, "realtime", run.wall_seconds, nash);
+    summary.player_gains = PlayerGains::of(s, &ran);
     summary.messages = Some(run.messages.clone());
     summary.real_time_factor_achieved =
         Some(summary.steps_completed as f64 * s.integration.dt / run.wall_seconds.max(1e-9));
@@ -73,6 +81,7 @@ pub(crate) mod tests {
             interrupted: false,
             real_time_factor_achieved: 0.8,
             pacing: Some(Pacing { requested: 1.0, overruns: 3, max_lag_seconds: 0.25, warned: true }),
+            gains: vec![None; s.players],
         }
     }
 
@@ -163,7 +172,20 @@ pub(crate) mod tests {
         assert!(failure.contains("did not join"), "{failure}");
         assert_eq!((summary.steps_completed, summary.wall_seconds, summary.rounds), (0, 0.0, Some(0)));
         assert!(summary.ne_error_final.is_nan() && summary.consensus_error_final.is_nan());
-        assert!(summary.human().contains("FAILED: players [1, 2, 3, 4, 5] did not join"), "{}", summary.human());
+        // No figure of merit that looks settled: null, and said first that it failed.
+        assert_eq!((summary.time_to_0_05, summary.time_to_0_01), (None, None));
+        assert!(summary.ne_error_max_last_10pct.is_nan() && summary.observer_error_max_last_10pct.is_nan());
+        let human = summary.human();
+        assert!(human.starts_with("FAILED: players [1, 2, 3, 4, 5] did not join"), "{human}");
+        assert!(human.contains("no step integrated") && !human.contains("settles"), "{human}");
+        // And no figure: none drawn, and an earlier run's in the directory removed.
+        let dir = std::env::temp_dir().join(format!("nash-unjoined-figures-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("ne_error.png"), b"an earlier run's").unwrap();
+        let run = unjoined_run(&s, &nash);
+        let figures = crate::output::plot::write_figures(&s, &run.lockstep.recorder, None, &dir).unwrap();
+        assert!(figures.is_empty() && std::fs::read_dir(&dir).unwrap().next().is_none());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
@@ -216,6 +238,61 @@ pub(crate) mod tests {
         let nash =
             nash_agent::Game { players: s.players, dim: s.dim, costs: &s.costs }.solve_nash(&s.initial_action).unwrap();
         (s, nash)
+    }
+
+    /// Every key of `summary.json` as a path: `messages.sent`, `realtime.players[].ticks`. The
+    /// keys of `refused_by_kind` are data (kinds of refusal), not fields.
+    pub(crate) fn key_paths(v: &serde_json::Value, prefix: &str, out: &mut std::collections::BTreeSet<String>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, v) in m {
+                    let path = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                    out.insert(path.clone());
+                    if k != "refused_by_kind" {
+                        key_paths(v, &path, out);
+                    }
+                }
+            }
+            serde_json::Value::Array(a) => a.iter().for_each(|v| key_paths(v, &format!("{prefix}[]"), out)),
+            _ => {}
+        }
+    }
+
+    /// The keys of `summary.json` that docs/outputs.md does not name (each must appear there in
+    /// backquotes, as its path: `messages.sent`).
+    pub(crate) fn undocumented(summary: &Summary) -> Vec<String> {
+        let docs = include_str!("../../../docs/outputs.md");
+        let mut keys = std::collections::BTreeSet::new();
+        key_paths(&serde_json::to_value(summary).unwrap(), "", &mut keys);
+        keys.into_iter().filter(|k| !docs.contains(&format!("`{k}`"))).collect()
+    }
+
+    #[test]
+    fn every_key_of_every_kind_of_summary_json_is_in_the_docs() {
+        let (s, nash) = scenario(0.5);
+        let reference = Reference::in_process(&s, &nash);
+        let mut rt = realtime(&s, &nash, &realtime_run(&s, &nash, 0.1), Some(&reference));
+        let secured = Some(crate::summary::Secured { enclave: "/nash/coordinator".into(), strategy: "Enforce".into() });
+        rt.security = secured.clone();
+        let robots = Scenario::from_yaml(
+            include_str!("../../../launch_scripts/scenarios/example1_pi_mujoco.yaml"),
+            "example1_pi_mujoco (test)",
+        )
+        .unwrap();
+        rt.robots = robots.plant.external.clone();
+        let rs = rt.realtime.as_mut().unwrap();
+        rs.silences.push(crate::summary::Silence { player: 2, zeroed_at: 0.2, back_at: Some(0.3) });
+        rs.suspensions.push(crate::summary::Suspension { at: 0.1, seconds: 1.5 });
+        let mut missing = std::collections::BTreeSet::new();
+        for summary in [
+            in_process::run_scenario(&s).unwrap().0,
+            distributed(&s, &nash, &distributed_run(&s, &nash)),
+            distributed(&s, &nash, &unjoined_run(&s, &nash)),
+            rt,
+        ] {
+            missing.extend(undocumented(&summary));
+        }
+        assert!(missing.is_empty(), "summary.json keys that docs/outputs.md does not describe: {missing:?}");
     }
 
     #[test]

@@ -81,7 +81,7 @@ fn declare_identity(t: &mut ParameterTable, spec: &PlayerSpec, scenario: &str, h
         Declaration::new(
             "scenario",
             Value::String(scenario.into()),
-            "the scenario file (the coordinator's, byte for byte)",
+            "the scenario file (the coordinator's, or one that means the same: comments and layout do not count)",
         )
         .fixed(),
     );
@@ -89,7 +89,7 @@ fn declare_identity(t: &mut ParameterTable, spec: &PlayerSpec, scenario: &str, h
         Declaration::new(
             "scenario_hash",
             Value::String(hash.into()),
-            "SHA-256 of the scenario file, confirmed to the coordinator",
+            "SHA-256 of what the scenario file means (parsed, keys sorted), confirmed to the coordinator",
         )
         .fixed(),
     );

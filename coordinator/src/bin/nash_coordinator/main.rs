@@ -256,7 +256,8 @@ fn run_lockstep(out: &Outputs, scenario: &Scenario, nash: &NashEquilibrium, mut 
     let run = &m.finish(Clock::Monotonic.now());
     let mut summary = summarise::distributed(scenario, nash, run);
     summary.security = outputs::secured(&cfg.security);
-    out.write(scenario, &run.lockstep.recorder, None, &summary)?;
+    // The figures' titles say the gains the players ran with (their overrides), as the summary.
+    out.write(&run.as_ran(scenario), &run.lockstep.recorder, None, &summary)?;
     if let Some((path, n)) = &recording {
         println!("  recorded {n} messages to {}", path.display());
     }

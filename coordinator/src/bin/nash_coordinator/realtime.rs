@@ -46,14 +46,17 @@ pub fn run(
     let make = |now| realtime::Coordinator::new(s, nash.x.clone(), pcfg, now);
     let (m, _) = rt.block_on(crate::node::run(&mut cfg, Clock::Realtime, true, make))?;
     let run = m.finish(Clock::Realtime.now());
+    // The gains the players ran with (their overrides), for the reference, the figures and the
+    // summary alike.
+    let ran = run.as_ran(s);
     let reference = match reference {
         ReferenceRun::None => None,
         ReferenceRun::Read(r) => Some(r),
-        ReferenceRun::InProcessAfter => Some(Reference::in_process(s, nash)),
+        ReferenceRun::InProcessAfter => Some(Reference::in_process(&ran, nash)),
     };
     let mut summary = summarise::realtime(s, nash, &run, reference.as_ref());
     summary.security = crate::outputs::secured(&cfg.security);
-    out.write(s, &run.recorder, reference.as_ref(), &summary)?;
+    out.write(&ran, &run.recorder, reference.as_ref(), &summary)?;
     if !out.quiet {
         println!("{}", run.summary.human());
     }
