@@ -37,8 +37,9 @@ impl Rng {
     }
 }
 
-/// The machine (two cores on CI) as the tests of the one test binary share it: they run on
-/// parallel threads. A test whose outcome depends on how promptly its processes run on the wall
+/// The machine (two cores on CI) as the tests share it: the tests of the one test binary run on
+/// parallel threads, and other processes (the rclpy tests' `machine.py`, another `cargo test`)
+/// may run beside them. A test whose outcome depends on how promptly its processes run on the wall
 /// clock (the real-time runs of `it/realtime.rs`, whose error band grows with every delay) holds
 /// it [`machine_alone`]; every other test that starts processes holds it [`machine_shared`], so
 /// that these wait while a real-time run goes and run beside each other otherwise. Without
@@ -46,17 +47,57 @@ impl Rng {
 /// beside other runs of real processes diverged (band 4e4, tolerance 0.05). Tests that only
 /// compute in this process take nothing: with two busy loops beside it a real-time run stayed
 /// at 1.1e-2 (`it/realtime.rs`).
+///
+/// Within this binary the lock is this RwLock (which lets a waiting `machine_alone` go before
+/// new shared holders); across processes, an flock(2) on [`machine_lock_path`] taken after it
+/// (exclusive or shared alike), which `tests/python/machine.py` takes too.
 static MACHINE: RwLock<()> = RwLock::new(());
 
+/// The file whose flock(2) holds the machine across processes: `NASH_MACHINE_LOCK`, else
+/// `nash-machine.lock` in the temporary directory.
+pub fn machine_lock_path() -> PathBuf {
+    std::env::var_os("NASH_MACHINE_LOCK")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| std::env::temp_dir().join("nash-machine.lock"))
+}
+
+/// A hold on the machine, released when dropped: the in-process guard and the file locked.
+pub struct MachineHold<G> {
+    _file: std::fs::File,
+    _guard: G,
+}
+
+/// flock(2)s the machine's lock file with `op` (`LOCK_EX` or `LOCK_SH`), waiting as long as it
+/// takes (another process's test holds it).
+fn lock_file(op: libc::c_int) -> std::fs::File {
+    use std::os::fd::AsRawFd;
+    let path = machine_lock_path();
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .unwrap_or_else(|e| panic!("{}: cannot open the machine's lock file: {e}", path.display()));
+    loop {
+        // SAFETY: flock(2) on a descriptor this function owns.
+        if unsafe { libc::flock(f.as_raw_fd(), op) } == 0 {
+            return f;
+        }
+        let e = std::io::Error::last_os_error();
+        assert!(e.kind() == std::io::ErrorKind::Interrupted, "{}: flock: {e}", path.display());
+    }
+}
+
 /// Holds the machine for this test alone (see [`MACHINE`]) until the guard is dropped.
-pub fn machine_alone() -> RwLockWriteGuard<'static, ()> {
-    MACHINE.write().unwrap_or_else(PoisonError::into_inner)
+pub fn machine_alone() -> MachineHold<RwLockWriteGuard<'static, ()>> {
+    let guard = MACHINE.write().unwrap_or_else(PoisonError::into_inner);
+    MachineHold { _file: lock_file(libc::LOCK_EX), _guard: guard }
 }
 
 /// Holds the machine beside other process-starting tests (see [`MACHINE`]) until the guard is
 /// dropped.
-pub fn machine_shared() -> RwLockReadGuard<'static, ()> {
-    MACHINE.read().unwrap_or_else(PoisonError::into_inner)
+pub fn machine_shared() -> MachineHold<RwLockReadGuard<'static, ()>> {
+    let guard = MACHINE.read().unwrap_or_else(PoisonError::into_inner);
+    MachineHold { _file: lock_file(libc::LOCK_SH), _guard: guard }
 }
 
 /// The repository root.

@@ -146,12 +146,20 @@ mod tests {
         let p = pids.display();
         let script = format!("sleep 1000 &\necho $! >> \"{p}\"\nsleep 1000 &\necho $! >> \"{p}\"\nwait");
         let mut shell = command(&script).spawn().expect("unshare");
+        // Until both sleeps have started (however long the machine takes to start them; the
+        // limit only bounds a hang), then the wait that must end the overstaying run.
+        let t = std::time::Instant::now();
+        while std::fs::read_to_string(&pids).map_or(0, |s| s.lines().count()) < 2
+            && t.elapsed() < Duration::from_secs(60)
+        {
+            std::thread::sleep(Duration::from_millis(20));
+        }
         assert!(wait(&mut shell, Duration::from_millis(500), Duration::from_millis(20)).is_none());
         let started: Vec<String> = std::fs::read_to_string(&pids).unwrap().lines().map(str::to_string).collect();
         assert_eq!(started.len(), 2, "{started:?}");
         let alive = |pid: &str| std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "));
         let t = std::time::Instant::now();
-        while started.iter().any(|p| alive(p)) && t.elapsed() < Duration::from_secs(5) {
+        while started.iter().any(|p| alive(p)) && t.elapsed() < Duration::from_secs(60) {
             std::thread::sleep(Duration::from_millis(20));
         }
         assert!(!started.iter().any(|p| alive(p)), "still running: {started:?}");

@@ -491,7 +491,9 @@ fn peak_rss_kb(pid: u32) -> u64 {
 /// run (issue 8, §3): the run must finish bit-equal, and the players' memory stay bounded.
 #[test]
 fn a_flood_of_oversized_messages_costs_bounded_memory_and_changes_nothing() {
-    let _machine = machine_shared();
+    // Alone: the peak memory is how far a player's DDS thread falls behind the flood, which grows
+    // with what else the machine runs (75-155 MB idle, 226 MB under CI load).
+    let _machine = nash_tests::machine_alone();
     use nash_msgs::{Estimates, Names};
     let dir = temp_dir("flood");
     let scenario = shortened("example2_rise", 1.5).write(&dir);

@@ -56,7 +56,8 @@ fn estimates(step: u64) -> Estimates {
 
 #[test]
 fn a_best_effort_publish_does_not_wake_the_event_loop_and_every_sample_arrives_in_order() {
-    let _m = machine_shared();
+    // Alone: a reader descheduled for four publishes (its history depth) loses one.
+    let _m = nash_tests::machine_alone();
     let domain = 44;
     let net = nash_ros::dds::Network::Loopback;
     let off = &mut nash_ros::security::Security::Off;

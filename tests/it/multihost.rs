@@ -167,7 +167,7 @@ fn by_default_dds_does_not_leave_loopback() {
         "6",
         &[(0, "1"), (1, "2,3"), (2, "4"), (2, "5")],
         false,
-        "4",
+        "10",
     );
     assert_eq!(end.coordinator, Some(1), "{}", end.log);
     assert!(
@@ -177,7 +177,8 @@ fn by_default_dds_does_not_leave_loopback() {
     );
     assert!(end.log.contains("players [2, 3, 4, 5] did not join"), "{}", end.log);
     assert!(end.players.iter().all(|c| *c == Some(1)), "a player did not fail cleanly: {:?}", end.players);
-    // Ended by the 4 s start-up timeout, not by the test's limits.
-    assert!(start.elapsed() < Duration::from_secs(20), "took {:?}", start.elapsed());
+    // Ended by the 10 s start-up timeout (which a loaded machine's discovery fits in many times
+    // over), not by the test's limits.
+    assert!(start.elapsed() < Duration::from_secs(60), "took {:?}", start.elapsed());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -66,10 +66,17 @@ fn idle_participants_are_quiet_once_discovered() {
         r#"udp() {{ awk '/^Udp:/ {{ getline; print $5; exit }}' /proc/net/snmp; }}
 pids=""
 for p in $(seq 1 10); do "{a}" --scenario "{s}" --player $p --domain-id 6 --startup-timeout 30 2>/dev/null & pids="$pids $!"; done
-sleep 4
-u0=$(udp); sleep 2; u1=$(udp)
+# Discovery first, however long the machine takes: 2 s windows until one sends no more than the
+# one before it (+10 % and 200 datagrams), at most ten; the last window is the idle traffic.
+sleep 2
+prev=0; u0=$(udp)
+for w in $(seq 1 10); do
+  sleep 2; u1=$(udp); n=$((u1 - u0)); u0=$u1
+  [ "$w" -gt 1 ] && [ $((n * 10)) -le $((prev * 11 + 2000)) ] && break
+  prev=$n
+done
 kill $pids; wait
-echo $((u1 - u0))"#,
+echo $n"#,
         a = nash_tests::binary("nash_agent").display(),
         s = scenario.display()
     );
@@ -78,7 +85,7 @@ echo $((u1 - u0))"#,
         .trim()
         .parse()
         .unwrap_or_else(|_| panic!("no count: {}", String::from_utf8_lossy(&out.stderr)));
-    println!("ten idle players, seconds 4-6 after start: {sent} UDP datagrams");
+    println!("ten idle players, once discovered, in 2 s: {sent} UDP datagrams");
     // SPDP: at most 10 × 120 in two seconds; the heartbeat storm sent about 10,600.
     assert!(sent < 2000, "ten idle participants sent {sent} UDP datagrams in 2 s");
     let _ = std::fs::remove_dir_all(&dir);

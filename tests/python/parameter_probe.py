@@ -26,9 +26,10 @@ REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "launch_scripts" / "scenarios" / "example1_rise.yaml"
 BIN_DIR = Path(os.environ.get("NASH_BIN_DIR", REPO / "target" / "release"))
 PLAYERS = 5
-# Seconds between starting the Rust processes and starting rclpy: a Fast DDS participant that is
-# up *before* RustDDS ones start sometimes never matches some of them (docs/limits.md).
-STARTUP = 2.0
+# Seconds after every Rust process has said it is up (`wait_up`) before rclpy starts: a Fast DDS
+# participant that is up *before* RustDDS ones start sometimes never matches some of them
+# (docs/limits.md).
+STARTUP = 0.5
 
 
 class RunProbe(unittest.TestCase):
@@ -72,6 +73,25 @@ class RunProbe(unittest.TestCase):
         self.logs.append(log)
         self.procs.append(subprocess.Popen([str(BIN_DIR / args[0])] + args[1:], env=env,
                                            stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT))
+
+    def wait_up(self, names, limit=120.0):
+        """Waits until the log of each process in `names` says it is up (its DDS participant
+        exists: `coordinator up`, `player <i> up`), then STARTUP more. `limit` only bounds a hang."""
+        end = time.monotonic() + limit
+        for name in names:
+            path = self.tmp / f"{name}.log"
+            while " up" not in path.read_text(errors="replace"):
+                self.assertLess(time.monotonic(), end, f"{name} never said it was up:\n{self.log_tail(name)}")
+                time.sleep(0.05)
+        time.sleep(STARTUP)
+
+    def spin_until(self, what, done, limit):
+        """Spins the probe until `done()`; fails after `limit` s (which only bounds a hang)."""
+        end = time.monotonic() + limit
+        while not done():
+            self.assertLess(time.monotonic(), end, f"{what}: not within {limit} s; coordinator log:\n"
+                            + self.log_tail("coordinator"))
+            rclpy.spin_once(self.node, timeout_sec=0.05)
 
     def log_tail(self, name):
         return (self.tmp / f"{name}.log").read_text(errors="replace")[-2000:]

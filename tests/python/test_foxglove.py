@@ -62,6 +62,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from websockets.exceptions import ConnectionClosed  # noqa: E402
 from websockets.sync.client import connect  # noqa: E402
 
+import machine  # noqa: E402
 from nash_msgs.msg import Estimates, Measurement, RunStatus  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -319,7 +320,9 @@ class BridgeRun(unittest.TestCase):
         cls.failed = True
         previous = signal.signal(signal.SIGTERM, _terminate)
         try:
-            cls._run()
+            # The first run's pace is bounded: the machine alone (tests/python/machine.py).
+            with machine.alone():
+                cls._run()
             cls.failed = False
         except BaseException:
             print(f"\n(the run failed; logs kept in {cls.tmp})", file=sys.stderr)

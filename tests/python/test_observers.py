@@ -51,13 +51,14 @@ class Observers(unittest.TestCase):
         self.assertEqual(line.strip(), "observer up", "the observer did not start")
         return p
 
-    def run_once(self, tag, during=None):
-        """One distributed run; `during(coordinator)` is called once it runs. Returns wall seconds."""
+    def run_once(self, tag, during=None, coordinator_args=()):
+        """One distributed run; `during(coordinator, its log's path)` is called once the processes
+        are started. Returns wall seconds."""
         out = self.tmp / tag
         e = env(self.domain)
         t0 = time.monotonic()
         coord = subprocess.Popen([str(BIN_DIR / "nash_coordinator"), "--scenario", str(self.scenario), "--out", str(out),
-                                  "--domain-id", str(self.domain), "--quiet", "--no-plots"],
+                                  "--domain-id", str(self.domain), "--quiet", "--no-plots", *coordinator_args],
                                  env=e, stdout=subprocess.DEVNULL, stderr=open(self.tmp / f"{tag}.coordinator.log", "wb"))
         agents = [subprocess.Popen([str(BIN_DIR / "nash_agent"), "--scenario", str(self.scenario), "--player", str(i),
                                     "--domain-id", str(self.domain)],
@@ -65,7 +66,7 @@ class Observers(unittest.TestCase):
                   for i in range(1, 6)]
         try:
             if during:
-                during(coord)
+                during(coord, self.tmp / f"{tag}.coordinator.log")
             rc = coord.wait(timeout=RUN_TIMEOUT)
             rcs = [a.wait(timeout=20) for a in agents]
         finally:
@@ -97,16 +98,25 @@ class Observers(unittest.TestCase):
     def test_a_frozen_observer_of_every_topic_never_stalls_the_run(self):
         obs = self.start_observer("all")
 
-        def freeze_halfway(coord):
-            time.sleep(2.5)
+        frozen_while_running = []
+
+        def freeze_halfway(coord, log):
+            # Once the run is under way (its log says so), in a run paced to last at least
+            # HORIZON / 0.25 s whatever the machine's speed: the freeze falls inside it.
+            limit = time.monotonic() + 120
+            while "running" not in log.read_text(errors="replace") and time.monotonic() < limit:
+                time.sleep(0.05)
+            time.sleep(1.0)
             os.kill(obs.pid, signal.SIGSTOP)
+            frozen_while_running.append(coord.poll() is None)
 
         try:
-            wall, rps = self.run_once("frozen", during=freeze_halfway)
+            wall, rps = self.run_once("frozen", during=freeze_halfway, coordinator_args=("--real-time-factor", "0.25"))
         finally:
             os.kill(obs.pid, signal.SIGCONT)
             obs.kill()
             obs.wait()
+        self.assertEqual(frozen_while_running, [True], "the observer was not frozen while the run went on")
         print(f"\n  observer of every topic, frozen halfway: {wall:.1f} s wall, {rps:.0f} rounds/s")
 
 

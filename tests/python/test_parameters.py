@@ -27,7 +27,7 @@ import time
 import unittest
 
 # First: it sets the environment of DDS before rclpy is imported.
-from parameter_probe import PLAYERS, STARTUP, RunProbe
+from parameter_probe import PLAYERS, RunProbe
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -47,14 +47,18 @@ class ParametersOfARun(RunProbe):
                           "/nash/player_2:\n  ros__parameters:\n    gains:\n      beta: 25.0\n")
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()))
         out = self.tmp / "out"
-        for i in range(1, PLAYERS + 1):
+        # Players 1-4 and the coordinator: the run waits for player 5 (up to the coordinator's
+        # start-up timeout, 60 s), so every check below is made on a live node however long the
+        # machine takes; player 5 starts the run after them.
+        def player(i):
             self.start(f"player_{i}", ["nash_agent", "--scenario", str(scenario), "--player", str(i),
                                        "--ros-args", "--params-file", str(params)], env)
+        for i in range(1, PLAYERS):
+            player(i)
         self.start("coordinator", ["nash_coordinator", "--scenario", str(scenario), "--out", str(out),
                                    "--quiet", "--no-plots", "--ros-args", "-p", "real_time_factor:=0.25",
                                    "--params-file", str(params)], env)
-        # rclpy joins once the Rust participants are up (STARTUP).
-        time.sleep(STARTUP)
+        self.wait_up([f"player_{i}" for i in range(1, PLAYERS)] + ["coordinator"])
         rosout, events = self.probe("nash_param_probe", env)
         p1 = AsyncParameterClient(self.node, "/nash/player_1")
         p2 = AsyncParameterClient(self.node, "/nash/player_2")
@@ -102,14 +106,20 @@ class ParametersOfARun(RunProbe):
         self.assertTrue(r[0].successful, r[0].reason)
         self.assertEqual(self.call(coord.get_parameters(["timeout"]), "get").values[0].double_value, 9.5)
         self.assertEqual(self.call(p1.get_parameters(["timeout"]), "get").values[0].double_value, 8.0)
-        self.spin_for(1.0)
 
-        changed = {(e.node, p.name, p.value.double_value) for e in events for p in e.changed_parameters}
-        self.assertIn(("/nash/coordinator", "timeout", 9.5), changed)
-        self.assertIn(("/nash/player_1", "timeout", 8.0), changed)
-        said = {(m.name, m.msg) for m in rosout}
-        self.assertIn(("nash.coordinator", "parameter timeout set to 9.5"), said, sorted(said)[:20])
-        self.assertIn(("nash.player_1", "player 1: parameter timeout set to 8.0"), said, sorted(said)[:20])
+        def changed():
+            return {(e.node, p.name, p.value.double_value) for e in events for p in e.changed_parameters}
+
+        def said():
+            return {(m.name, m.msg) for m in rosout}
+
+        want_changed = {("/nash/coordinator", "timeout", 9.5), ("/nash/player_1", "timeout", 8.0)}
+        want_said = {("nash.coordinator", "parameter timeout set to 9.5"),
+                     ("nash.player_1", "player 1: parameter timeout set to 8.0")}
+        self.spin_until("the parameter events and /rosout lines of the sets",
+                        lambda: want_changed <= changed() and want_said <= said(), 30)
+        # The run: player 5 joins, and the run goes on to its end.
+        player(PLAYERS)
 
         deadline = time.monotonic() + 120
         for p in self.procs:

@@ -60,7 +60,10 @@ DIM = 2
 DT = 0.001
 RK4_STAGES = 4
 HORIZON = float(os.environ.get("NASH_TEST_HORIZON", "1"))
-REAL_TIME_FACTOR = float(os.environ.get("NASH_TEST_REAL_TIME_FACTOR", "0.1"))
+# Paced to last 20 s of wall time (200 rounds/s): the observer and the three user tools started
+# after it (each discovers the run, then reads it) must find the run still going however slow
+# their discovery is on a loaded machine.
+REAL_TIME_FACTOR = float(os.environ.get("NASH_TEST_REAL_TIME_FACTOR", "0.05"))
 OBSERVER_DELAY = float(os.environ.get("NASH_TEST_OBSERVER_DELAY", "0.5"))
 RUN_TIMEOUT = float(os.environ.get("NASH_TEST_TIMEOUT", "240"))
 STEPS = round(HORIZON / DT)
@@ -323,9 +326,15 @@ class FivePlayerRun(unittest.TestCase):
         cls.procs.append(cls.coordinator)
 
         started = time.monotonic()
-        # The observer joins after the Rust participants exist, as a user's tool would. (An rclpy
-        # participant that is up *before* the ros2-client ones start has been seen to miss one
-        # of them, or its node name, for a whole run, in about one run of 16 or 20.)
+        # The observer joins after the Rust participants exist, as a user's tool would: once each
+        # process's log says it is up (its participant exists), then OBSERVER_DELAY more. (An
+        # rclpy participant that is up *before* the ros2-client ones start has been seen to miss
+        # one of them, or its node name, for a whole run, in about one run of 16 or 20.)
+        for p in cls.procs:
+            while " up" not in p.log_path.read_text(errors="replace"):
+                if time.monotonic() > started + 120 or p.popen.poll() is not None:
+                    raise AssertionError(f"{p.name} never said it was up:\n{p.log_path.read_text(errors='replace')[-2000:]}")
+                time.sleep(0.05)
         time.sleep(OBSERVER_DELAY)
         cls._observer()
         deadline = started + RUN_TIMEOUT
@@ -337,7 +346,7 @@ class FivePlayerRun(unittest.TestCase):
         d = ["--domain-id", str(cls.domain)]
         running_since = None
         inspect_queue = [
-            ("list", ["list", "--json", "--wait", "4"]),
+            ("list", ["list", "--json", "--wait", "8"]),
             ("echo", ["echo", f"{NS}/player_3/estimates", "--count", "3", "--json", "--wait", "15",
                       "--timeout", "20"]),
             ("unknown", ["echo", f"{NS}/player_9/estimates", "--wait", "3"]),

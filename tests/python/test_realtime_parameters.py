@@ -8,7 +8,7 @@ the Rust participants are up) with rclpy's own parameter client checks that:
   (read-only while it runs) and `realtime.hold` (settable);
 - a set of `realtime.rate` to 0 is refused with the range as the reason, one of the coordinator's
   `realtime.measurement_rate` as read-only; a set of its `realtime.hold` succeeds and reads back.
-Then player 5 starts and the run goes (Example 1 RISE shortened to T = 4 s). rclpy reads player
+Then player 5 starts and the run goes (Example 1 RISE shortened to T = 10 s). rclpy reads player
 1's reports (`/nash/player_1/report`, nash_msgs/Report) and, after two of them, sets player 1's
 `realtime.rate` to 50 Hz while the run goes. The change takes effect in the machine, not only in
 the table:
@@ -30,7 +30,7 @@ import time
 import unittest
 
 # First: it sets the environment of DDS before rclpy is imported.
-from parameter_probe import PLAYERS, STARTUP, RunProbe
+from parameter_probe import PLAYERS, RunProbe
 import rclpy
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
@@ -39,7 +39,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from nash_msgs.msg import Report
 
-HORIZON = 4
+# A real-time run cannot be held back, only made long: 10 s, so that two reports at 500 Hz, a
+# service round trip and three reports at the new rate (about 2 s idle) fit with room for a
+# loaded machine's slow discovery and calls.
+HORIZON = 10
 NEW_RATE = 50.0
 
 
@@ -50,13 +53,6 @@ def domain_id():
 class RealtimeParametersOfARun(RunProbe):
     TMP_PREFIX = "nash_rt_params_"
 
-    def spin_until(self, what, done, limit):
-        end = time.monotonic() + limit
-        while not done():
-            self.assertLess(time.monotonic(), end, f"{what}: not within {limit} s; coordinator log:\n"
-                            + self.log_tail("coordinator"))
-            rclpy.spin_once(self.node, timeout_sec=0.05)
-
     def test_realtime_parameters_of_a_run(self):
         scenario = self.shortened(HORIZON)
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()))
@@ -65,7 +61,7 @@ class RealtimeParametersOfARun(RunProbe):
         self.start("coordinator", ["nash_coordinator", *common, "--out", str(out), "--quiet", "--no-plots"], env)
         for i in range(1, PLAYERS):
             self.start(f"player_{i}", ["nash_agent", *common, "--player", str(i)], env)
-        time.sleep(STARTUP)
+        self.wait_up(["coordinator"] + [f"player_{i}" for i in range(1, PLAYERS)])
         rosout, events = self.probe("nash_rt_param_probe", env)
         reports = []
         self.node.create_subscription(Report, "/nash/player_1/report", reports.append, QoSProfile(

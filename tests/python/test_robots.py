@@ -34,6 +34,8 @@ import subprocess  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import unittest  # noqa: E402
+
+import machine  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import rclpy  # noqa: E402
@@ -103,7 +105,9 @@ class MujocoRobots(unittest.TestCase):
     def converges(self, name, domain):
         scenario = shortened(name, self.tmp, HORIZON, **{X0: NEAR_START})
         out = Path(self.tmp) / "out"
-        r = run_sh(scenario, out, domain_id(domain))
+        # A band on the wall clock: the machine alone (tests/python/machine.py).
+        with machine.alone():
+            r = run_sh(scenario, out, domain_id(domain))
         self.assertEqual(r.returncode, 0, r.stdout[-2000:] + r.stderr[-2000:])
         s = json.loads((out / "summary.json").read_text())
         robots = json.loads((out / "robots.json").read_text())
@@ -179,6 +183,11 @@ class Fake:
 
 class ByHand(unittest.TestCase):
     def test_rclpy_robots_drive_the_players_and_bad_poses_are_refused(self):
+        # A band on the wall clock: the machine alone (tests/python/machine.py).
+        with machine.alone():
+            self.drive_by_hand()
+
+    def drive_by_hand(self):
         tmp = tempfile.mkdtemp(prefix="nash-robots-")
         procs = []
         try:
