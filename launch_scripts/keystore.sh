@@ -37,6 +37,13 @@ while [ $# -gt 0 ]; do
   esac
 done
 [ -n "$keystore" ] && [ -n "$scenario" ] || bad_usage "KEYSTORE and SCENARIO are required"
+# A keystore holds private keys: say so when it is written inside a git work tree and git would
+# not ignore it (the repository's .gitignore ignores ks/ and keystore/ at its root).
+ks_parent=$(dirname -- "$keystore")
+if [ -d "$ks_parent" ] && git -C "$ks_parent" rev-parse --is-inside-work-tree >/dev/null 2>&1 \
+  && ! git -C "$ks_parent" check-ignore -q -- "$(cd "$ks_parent" && pwd)/$(basename -- "$keystore")/"; then
+  echo "$prog: warning: $keystore is inside a git work tree and not ignored: it will hold private keys; add it to .gitignore (or make it elsewhere)" >&2
+fi
 command -v openssl >/dev/null || die "openssl not found"
 date -u -d "Jan  1 00:00:00 2030 GMT" +%s >/dev/null 2>&1 || die "needs GNU date (coreutils) to convert certificate dates"
 

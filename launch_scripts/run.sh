@@ -55,7 +55,13 @@ while [ $# -gt 0 ]; do
 done
 # A bare name (example2_pi_loss) means one of the shipped scenarios.
 if [ ! -f "$scenario" ] && [ -f "$here/scenarios/$scenario.yaml" ]; then scenario="$here/scenarios/$scenario.yaml"; fi
-[ -f "$scenario" ] || { echo "run.sh: no scenario file $scenario (nor $here/scenarios/$scenario.yaml)" >&2; exit 2; }
+if [ ! -f "$scenario" ]; then
+  shipped=$(cd "$here/scenarios" && ls -1 -- *.yaml | sed 's/\.yaml$//')
+  nearest=$(printf '%s\n' "$shipped" | python3 -c 'import difflib, sys; m = difflib.get_close_matches(sys.argv[1], sys.stdin.read().split(), 1); print(m[0] if m else "")' "$(basename "$scenario" .yaml)" 2>/dev/null || true)
+  echo "run.sh: no scenario file $scenario (nor $here/scenarios/$scenario.yaml)${nearest:+; did you mean $nearest?}" >&2
+  echo "run.sh: the shipped scenarios are: $(printf '%s\n' "$shipped" | paste -sd' ' | sed 's/ /, /g')" >&2
+  exit 2
+fi
 players=$(awk '/^players:/ {print $2; exit}' "$scenario")
 case "$players" in ''|*[!0-9]*) echo "run.sh: $scenario: no 'players: N' line" >&2; exit 2 ;; esac
 name=$(awk '/^name:/ {print $2; exit}' "$scenario"); name=${name:-$(basename "$scenario" .yaml)}

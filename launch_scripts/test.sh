@@ -39,7 +39,8 @@ cargo test --release --locked --workspace
 echo "== RustDDS patch tests (patches/rustdds)"
 CARGO_TARGET_DIR=target/rustdds-tests cargo test --locked --manifest-path patches/rustdds/Cargo.toml \
   --features mio_1,security --lib -- polling::tests mio_source::tests writer_send_buffer direct_send \
-  udp_sender::tests::the_unicast rtps::reader::tests::the_waker_is_woken
+  udp_sender::tests::the_unicast rtps::reader::tests::the_waker_is_woken \
+  udp_listener::tests::a_multicast_group_joined_on_loopback
 if [ -x launch_scripts/python_tests.sh ]; then
   echo "== rclpy tests"
   bash launch_scripts/python_tests.sh

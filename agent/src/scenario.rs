@@ -32,6 +32,10 @@ pub enum ScenarioError {
     Syntax { file: String, message: String },
     #[error("{file}: field `{field}`: {message}")]
     Invalid { file: String, field: String, message: String },
+    /// `--scenario NAME` that is neither a file nor a shipped scenario.
+    #[error("--scenario {name}: no such file, and no shipped scenario of that name{}; the shipped scenarios are: {}",
+        .nearest.as_ref().map_or(String::new(), |n| format!(" (did you mean {n}?)")), .shipped.join(", "))]
+    Unknown { name: String, nearest: Option<String>, shipped: Vec<String> },
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -663,13 +667,85 @@ pub fn resolve_path(arg: &Path) -> PathBuf {
         return arg.to_path_buf();
     }
     let file = format!("{}.yaml", arg.display());
+    shipped_dirs().into_iter().map(|d| d.join(&file)).find(|p| p.exists()).unwrap_or_else(|| arg.to_path_buf())
+}
+
+/// The directories where shipped scenarios are looked up: under the current directory and
+/// under the repository the running binary was built in (target/<profile>/..).
+fn shipped_dirs() -> Vec<PathBuf> {
     let mut roots = vec![PathBuf::from(".")];
     if let Ok(exe) = std::env::current_exe() {
         if let Some(repo) = exe.parent().and_then(|d| d.parent()).and_then(|d| d.parent()) {
             roots.push(repo.to_path_buf());
         }
     }
-    roots.into_iter().map(|r| r.join(SHIPPED_DIR).join(&file)).find(|p| p.exists()).unwrap_or_else(|| arg.to_path_buf())
+    roots.into_iter().map(|r| r.join(SHIPPED_DIR)).collect()
+}
+
+/// The shipped scenarios' names (sorted, each once).
+pub fn shipped_names() -> Vec<String> {
+    names_in(&shipped_dirs())
+}
+
+/// The names of the scenario files in `dirs` (sorted, each once).
+fn names_in(dirs: &[PathBuf]) -> Vec<String> {
+    let mut names: Vec<String> = dirs
+        .iter()
+        .filter_map(|d| std::fs::read_dir(d).ok())
+        .flatten()
+        .filter_map(|e| {
+            let p = e.ok()?.path();
+            (p.extension()? == "yaml").then(|| p.file_stem()?.to_str().map(str::to_string))?
+        })
+        .collect();
+    names.sort();
+    names.dedup();
+    names
+}
+
+/// Loads `--scenario ARG`: a file, or the name of a shipped scenario ([`resolve_path`]). A bare
+/// name that is neither is [`ScenarioError::Unknown`], with the shipped names and the nearest.
+pub fn load_named(arg: &Path) -> Result<Scenario, ScenarioError> {
+    load_named_from(arg, &shipped_dirs())
+}
+
+/// [`load_named`] with the shipped scenarios in `dirs`.
+fn load_named_from(arg: &Path, dirs: &[PathBuf]) -> Result<Scenario, ScenarioError> {
+    let bare = !arg.exists() && arg.components().count() == 1 && arg.extension().is_none();
+    let path = if bare {
+        let file = format!("{}.yaml", arg.display());
+        dirs.iter().map(|d| d.join(&file)).find(|p| p.exists()).unwrap_or_else(|| arg.to_path_buf())
+    } else {
+        arg.to_path_buf()
+    };
+    if bare && !path.exists() {
+        let name = arg.display().to_string();
+        let shipped = names_in(dirs);
+        let nearest = shipped
+            .iter()
+            .map(|s| (edit_distance(&name, s), s))
+            .filter(|(d, s)| *d <= s.len().max(name.len()) / 3)
+            .min()
+            .map(|(_, s)| s.clone());
+        return Err(ScenarioError::Unknown { name, nearest, shipped });
+    }
+    Scenario::load(&path)
+}
+
+/// The Levenshtein distance between `a` and `b` (characters).
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for j in 0..b.len() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != b[j])).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
 }
 
 /// The canonical name of coordinate `c`: `x{i}_{k}`, or `x{i}` when n = 1.
@@ -1292,6 +1368,18 @@ impl Validator<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_misspelled_scenario_name_lists_the_shipped_ones_and_the_nearest() {
+        let dirs = [Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(SHIPPED_DIR)];
+        let load_named = |name: &str| load_named_from(Path::new(name), &dirs);
+        let e = load_named("example1_rsie").unwrap_err().to_string();
+        assert!(e.starts_with("--scenario example1_rsie: no such file"), "{e}");
+        assert!(e.contains("(did you mean example1_rise?)") && e.contains("example2_pi_loss"), "{e}");
+        let e = load_named("nothing_like_it_at_all").unwrap_err().to_string();
+        assert!(!e.contains("did you mean") && e.contains("example1_rise"), "{e}");
+        assert!(load_named("example1_rise").is_ok());
+    }
 
     #[test]
     fn the_hash_is_of_what_the_file_means_not_of_its_bytes() {

@@ -11,7 +11,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use nash_tests::{
-    binary, in_process_reference, machine_shared, shortened, temp_dir, wait_child, with_field, DistributedRun,
+    binary, in_process_reference, machine_shared, root, shortened, temp_dir, wait_child, with_field, DistributedRun,
 };
 
 fn run(bin: &str, args: &[&str]) -> (Option<i32>, String) {
@@ -187,6 +187,17 @@ fn a_params_file_override_changes_what_the_coordinator_does() {
     assert_eq!(code, Some(1), "{log}");
     assert!(start.elapsed() < Duration::from_secs(20), "the override did not apply: {:?}\n{log}", start.elapsed());
     assert!(log.contains("did not join within 1s"), "{log}");
+    // It says how to start each missing player: this run's agent, file and domain.
+    let agent = binary("nash_agent");
+    let file = root().join("launch_scripts/scenarios/example1_rise.yaml").canonicalize().unwrap();
+    for p in 1..=5 {
+        let how = format!("{} --scenario {} --domain-id 211 --player {p}", agent.display(), file.display());
+        assert!(log.contains(&how), "no `{how}` in\n{log}");
+    }
+    // And the summary says first that the run failed, with no figure of merit that looks settled.
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap()).unwrap();
+    assert!(s["time_to_0_05"].is_null() && s["ne_error_max_last_10pct"].is_null(), "{s}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

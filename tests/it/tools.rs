@@ -49,13 +49,18 @@ fn the_start_up_of_a_whole_run_has_its_own_panel() {
     assert_figures(&out);
     // Example 1 settles in about 1.5 s of 20: the start-up panel ends well before T/2, and the
     // panel beside it has the rest on its own scale.
-    for stem in ["actions", "observer_error"] {
+    for stem in ["actions"] {
         let svg = std::fs::read_to_string(out.join(format!("{stem}.svg"))).unwrap();
         let at = svg.find("start-up, 0 to ").unwrap_or_else(|| panic!("{stem}.svg: no start-up panel"));
         let end: f64 = svg[at + 15..].split(' ').next().unwrap().parse().unwrap();
         assert!(end > 0.0 && end <= 5.0, "{stem}: start-up panel to {end} s");
         assert!(svg.contains(&format!("the rest, {end} to 20 s")), "{stem}.svg: no panel for the rest");
     }
+    // The observer error: one line per player, on a log axis that shows the start-up and the
+    // residual at once.
+    let svg = std::fs::read_to_string(out.join("observer_error.svg")).unwrap();
+    assert!(svg.contains("0 to 20 s") && !svg.contains("start-up, 0 to"), "observer_error.svg: one panel");
+    assert!((1..=5).all(|i| svg.contains(&format!("\nplayer {i}\n"))), "observer_error.svg: a line per player");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -231,7 +236,12 @@ fn the_paper_cases_run_by_name_from_any_directory() {
         .output()
         .unwrap();
     assert_eq!(bad.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("example9: cannot read the scenario"));
+    let said = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        said.contains("--scenario example9: no such file, and no shipped scenario of that name")
+            && said.contains("the shipped scenarios are: example1_pi, "),
+        "{said}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -250,4 +260,37 @@ fn nash_netem_refuses_bad_arguments_naming_them() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(names), "{args:?}: {err}");
     }
+}
+
+/// The main job, as `run.sh` starts it (shortened to T = 2.5 s): a clean run logs no ERROR and no
+/// WARN line in any of its processes' logs, nor on the script's own output, so that a line that
+/// is there means something is wrong.
+#[test]
+fn the_main_job_logs_no_error_and_no_warning() {
+    let _machine = machine_shared();
+    let dir = temp_dir("main-job-logs");
+    let scenario = shortened("example1_rise", 2.5).write(&dir);
+    let out = dir.join("out");
+    let o = Command::new("bash")
+        .arg(root().join("launch_scripts/run.sh"))
+        .args([scenario.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .env("ROS_DOMAIN_ID", "61")
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "run.sh failed:\n{stdout}\n{stderr}");
+    let noisy = |text: &str| -> Vec<String> {
+        text.lines().filter(|l| l.contains(" ERROR ") || l.contains(" WARN ")).map(str::to_string).collect()
+    };
+    let mut logs = 0;
+    for e in std::fs::read_dir(out.join("logs")).unwrap() {
+        let path = e.unwrap().path();
+        let lines = noisy(&std::fs::read_to_string(&path).unwrap());
+        assert!(lines.is_empty(), "{}: a clean run logged\n{}", path.display(), lines.join("\n"));
+        logs += 1;
+    }
+    assert_eq!(logs, 6, "the coordinator's and five players' logs");
+    let lines = noisy(&format!("{stdout}\n{stderr}"));
+    assert!(lines.is_empty(), "run.sh printed\n{}", lines.join("\n"));
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -425,17 +425,21 @@ fn draw<DB: DrawingBackend>(
     let what = match kind {
         Kind::Actions => "actions x(t), x* dashed",
         Kind::Error => "distance to the Nash equilibrium",
-        _ => "observation errors z - ẑ",
+        _ => "observation error of each player, ‖z_i − ẑ_i‖",
     };
     let title = format!("{} — {}: {} ({})", s.name, s.observer.name(), what, s.gains_label());
     let series_from = |smp: &[Sample]| -> Vec<(String, Vec<(f64, f64)>)> {
         match kind {
             Kind::Actions => (0..nd).map(|c| (s.coordinate_name(c), series_of(smp, |p| p.x[c]))).collect(),
             Kind::Error => vec![("‖x − x*‖".to_string(), series_of(smp, |p| p.ne_error.max(1e-300)))],
-            _ => (0..nd)
-                .map(|c| {
-                    let ik = &s.coordinate_name(c)[1..];
-                    (format!("z{ik} − ẑ{ik}"), series_of(smp, |p| p.z[c] - p.z_hat[c]))
+            // One line per player, its norm on a log axis: the N·n signed coordinates of a run
+            // with loss or RISE's chatter overlap into one band where only the envelope reads.
+            _ => (0..s.players)
+                .map(|i| {
+                    let norm = |p: &Sample| {
+                        (0..s.dim).map(|k| (p.z[i * s.dim + k] - p.z_hat[i * s.dim + k]).powi(2)).sum::<f64>().sqrt()
+                    };
+                    (format!("player {}", i + 1), series_of(smp, |p| norm(p).max(1e-300)))
                 })
                 .collect(),
         }
@@ -473,7 +477,7 @@ fn draw<DB: DrawingBackend>(
     let (y_desc, log) = match kind {
         Kind::Actions => ("action x_ik", false),
         Kind::Error => ("‖x − x*‖ (log)", true),
-        _ => ("z_ik − ẑ_ik", false),
+        _ => ("‖z_i − ẑ_i‖ (log)", true),
     };
     let panel = |caption: String, from: f64, to: f64, width: u32| Panel {
         caption,

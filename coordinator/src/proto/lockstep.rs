@@ -572,10 +572,8 @@ impl Machine for Coordinator {
             Phase::Waiting => {
                 let missing = self.missing();
                 if now >= self.began + self.cfg.common.startup_timeout {
-                    let m = format!(
-                        "players {missing:?} did not join within {}",
-                        Span { seconds: self.cfg.common.startup_timeout, lockstep: true }
-                    );
+                    let within = Span { seconds: self.cfg.common.startup_timeout, lockstep: true };
+                    let m = self.cfg.common.not_joined(&missing, within);
                     return self.fail(now, m, missing);
                 }
                 if now >= self.next_status {

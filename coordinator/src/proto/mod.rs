@@ -46,12 +46,27 @@ pub struct Config {
     pub startup_timeout: Time,
     /// Status period while waiting and while running [s].
     pub status_interval: Time,
+    /// The command line that starts a player of this run, without `--player` (the shell knows
+    /// the binary, the file and the domain): what a start-up that timed out tells the user.
+    pub agent_command: String,
 }
 
 impl Config {
     /// The defaults of `nash_coordinator` (docs/scenarios.md, "Defaults, and why").
     pub fn new(run_id: String) -> Config {
-        Config { run_id, timeout: 5.0, startup_timeout: 60.0, status_interval: 0.2 }
+        Config {
+            run_id,
+            timeout: 5.0,
+            startup_timeout: 60.0,
+            status_interval: 0.2,
+            agent_command: "nash_agent --scenario <this run's scenario file>".to_string(),
+        }
+    }
+
+    /// The failure of a start-up that timed out with players `missing`, and how to start each.
+    pub fn not_joined(&self, missing: &[u32], within: Span) -> String {
+        let how: Vec<String> = missing.iter().map(|p| format!("{} --player {p}", self.agent_command)).collect();
+        format!("players {missing:?} did not join within {within}; start each missing player: {}", how.join("; "))
     }
 }
 

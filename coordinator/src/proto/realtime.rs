@@ -22,8 +22,8 @@ use tracing::{info, warn};
 
 use super::{
     ended_as, joined, refuse, tick_refusals, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Refusal,
-    RefusalLog, Roster, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, OTHER_SCENARIO, SUSPENSION,
-    TWO_CLAIMS,
+    RefusalLog, Roster, Span, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, OTHER_SCENARIO,
+    SUSPENSION, TWO_CLAIMS,
 };
 use crate::record::{distance, grid_time, Recorder};
 use crate::sim::plant::Plant;
@@ -631,7 +631,11 @@ impl Machine for Coordinator {
                     let m = self.missing();
                     return self.end(
                         now,
-                        Some(format!("players {m:?} did not join within {} s", self.cfg.common.startup_timeout)),
+                        Some(
+                            self.cfg
+                                .common
+                                .not_joined(&m, Span { seconds: self.cfg.common.startup_timeout, lockstep: false }),
+                        ),
                     );
                 }
                 if now >= self.next_status {

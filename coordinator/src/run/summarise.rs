@@ -177,6 +177,7 @@ pub(crate) mod tests {
         assert!(summary.ne_error_max_last_10pct.is_nan() && summary.observer_error_max_last_10pct.is_nan());
         let human = summary.human();
         assert!(human.starts_with("FAILED: players [1, 2, 3, 4, 5] did not join"), "{human}");
+        assert!(failure.contains("start each missing player: nash_agent --scenario"), "{failure}");
         assert!(human.contains("no step integrated") && !human.contains("settles"), "{human}");
         // And no figure: none drawn, and an earlier run's in the directory removed.
         let dir = std::env::temp_dir().join(format!("nash-unjoined-figures-{}", std::process::id()));

@@ -115,7 +115,7 @@ fn run(cli: Cli, ros: nash_ros::RosArgs) -> Result<ExitCode> {
     let loggers: Vec<String> = node_args.iter().map(|n| nash_ros::rosout::logger_name(&n.fqn())).collect();
     let rosout = nash_ros::init_logging(&ros, &loggers);
 
-    let scenario = Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
+    let scenario = nash_agent::scenario::load_named(&cli.scenario)?;
     check_options(&cli, &scenario)?;
     let domain = nash_ros::dds::domain_id(cli.domain_id).map_err(anyhow::Error::msg)?;
     let network = nash_ros::dds::Network::parse(&cli.dds_network).map_err(|e| anyhow::anyhow!("--dds-network: {e}"))?;

@@ -106,7 +106,7 @@ fn main() -> ExitCode {
 fn run(cli: &Cli, ros: &nash_ros::RosArgs) -> Result<ExitCode> {
     let node_args = ros.for_node(nash_msgs::DEFAULT_NAMESPACE, nash_msgs::Names::COORDINATOR_NODE);
     let rosout = nash_ros::init_logging(ros, &[nash_ros::rosout::logger_name(&node_args.fqn())]);
-    let scenario = Scenario::load(&nash_agent::scenario::resolve_path(&cli.scenario))?;
+    let scenario = nash_agent::scenario::load_named(&cli.scenario)?;
     let nash = solve(cli, &scenario)?;
     if scenario.plant.external.is_some() && (cli.in_process || cli.mode != Mode::Realtime) {
         anyhow::bail!(
@@ -228,6 +228,7 @@ fn node_config(
     let unused = table.apply_overrides(&fqn, &ros.overrides).map_err(|e| Usage(e.to_string()))?;
     nash_ros::warn_unused(&fqn, &unused, elsewhere);
     let mut protocol = lockstep::Config::new(table.string("run_id").to_string());
+    protocol.common.agent_command = agent_command(cli, scenario);
     protocol.common.timeout = table.double("timeout");
     protocol.common.startup_timeout = table.double("startup_timeout");
     protocol.retransmit = table.integer("retransmit_ms") as f64 * 1e-3;
@@ -244,6 +245,22 @@ fn node_config(
         progress: progress::Progress::new(cli.quiet, cli.progress),
         record: cli.record.clone(),
     })
+}
+
+/// The command line that starts a player of this run (without `--player`): the `nash_agent`
+/// beside this binary, this run's scenario file, domain, namespace and, in real time, the mode.
+fn agent_command(cli: &Cli, scenario: &Scenario) -> String {
+    let exe = std::env::current_exe().ok().and_then(|e| Some(e.parent()?.join("nash_agent")));
+    let agent = exe.filter(|p| p.exists()).map_or("nash_agent".to_string(), |p| p.display().to_string());
+    let file = scenario.file.as_ref().map_or(cli.scenario.display().to_string(), |f| {
+        std::fs::canonicalize(f).unwrap_or_else(|_| f.clone()).display().to_string()
+    });
+    let domain = nash_ros::dds::domain_id(cli.domain_id).unwrap_or(0);
+    let mut cmd = format!("{agent} --scenario {file} --domain-id {domain}");
+    if cli.mode == Mode::Realtime {
+        cmd += " --mode realtime";
+    }
+    cmd
 }
 
 /// A distributed lockstep run: the node, its outputs and its exit code.

@@ -52,6 +52,8 @@ pub struct UDPListener {
   receive_buffer: BytesMut,
   multicast_group: Option<Ipv4Addr>,
   has_multicast_join: bool,
+  // nash patch 14: the IPv4 interfaces the group was joined on, left on each at drop.
+  joined_v4: Vec<Ipv4Addr>,
   // Cached OS interface-index -> local interface map, used to resolve the
   // receiving interface reported by IP_PKTINFO. Built once at construction.
   ifindex_map: HashMap<u32, InterfaceSelector>,
@@ -59,13 +61,8 @@ pub struct UDPListener {
 
 impl Drop for UDPListener {
   fn drop(&mut self) {
-    if let Some(mcg) = self.multicast_group {
-      self
-        .socket
-        .leave_multicast_v4(&mcg, &Ipv4Addr::UNSPECIFIED)
-        .unwrap_or_else(|e| {
-          error!("leave_multicast_group: {e:?}");
-        });
+    for e in self.leave_multicast_groups() {
+      error!("leave_multicast_group: {e:?}");
     }
   }
 }
@@ -196,6 +193,7 @@ impl UDPListener {
       receive_buffer: BytesMut::with_capacity(MESSAGE_BUFFER_ALLOCATION_CHUNK),
       multicast_group: None,
       has_multicast_join: false,
+      joined_v4: Vec::new(),
       ifindex_map: build_ifindex_to_interface_map(),
     })
   }
@@ -218,6 +216,7 @@ impl UDPListener {
 
     let mio_socket = Self::new_listening_socket(host, port, true, recv_buffer_size)?;
     let mut joined_multicast = false;
+    let mut joined_v4 = Vec::new();
 
     for multicast_if_ipaddr in get_local_multicast_ip_addrs_filtered(only_networks)? {
       match multicast_if_ipaddr {
@@ -225,6 +224,7 @@ impl UDPListener {
           .join_multicast_v4(&multicast_group, &a)
           .map(|()| {
             joined_multicast = true;
+            joined_v4.push(a);
           })
           .unwrap_or_else(|e| {
             warn!(
@@ -261,6 +261,7 @@ impl UDPListener {
       receive_buffer: BytesMut::with_capacity(MESSAGE_BUFFER_ALLOCATION_CHUNK),
       multicast_group: Some(multicast_group),
       has_multicast_join: joined_multicast,
+      joined_v4,
       ifindex_map: build_ifindex_to_interface_map(),
     })
   }
@@ -467,6 +468,22 @@ impl UDPListener {
     }
   }
 
+  /// nash patch 14: leaves the multicast group on every IPv4 interface it was joined on (it used to
+  /// leave on INADDR_ANY, which asks the routing table for an interface; with no multicast route,
+  /// as on a loopback-only host, that is EADDRNOTAVAIL, logged as an ERROR by every participant
+  /// at its end, although the join, on 127.0.0.1, had worked). The errors, if any.
+  fn leave_multicast_groups(&mut self) -> Vec<io::Error> {
+    let Some(mcg) = self.multicast_group else {
+      return Vec::new();
+    };
+    let socket = &self.socket;
+    self
+      .joined_v4
+      .drain(..)
+      .filter_map(|a| socket.leave_multicast_v4(&mcg, &a).err())
+      .collect()
+  }
+
   #[cfg(test)] // normally done in .drop()
   pub fn leave_multicast(&self, address: &Ipv4Addr) -> io::Result<()> {
     if address.is_multicast() {
@@ -504,6 +521,22 @@ mod tests {
 
   use super::*;
   use crate::network::udp_sender::*;
+
+  #[test]
+  fn a_multicast_group_joined_on_loopback_is_left_on_loopback() {
+    // A participant restricted to loopback joins the group on 127.0.0.1 if lo has the MULTICAST
+    // flag, and nowhere if it has not (Linux's default): either way leaving must not fail. It
+    // left on INADDR_ANY, which fails wherever no route leads 239.255.0.1 anywhere (a
+    // loopback-only host, a namespace): one ERROR line per participant at its end.
+    let lo = [IpAddr::V4(Ipv4Addr::LOCALHOST)];
+    let mut listener =
+      UDPListener::new_multicast_with_buf_size("0.0.0.0", 0, Ipv4Addr::new(239, 255, 0, 1), 0, Some(&lo))
+        .unwrap();
+    assert!(listener.joined_v4.iter().all(|a| *a == Ipv4Addr::LOCALHOST), "{:?}", listener.joined_v4);
+    let errors = listener.leave_multicast_groups();
+    assert!(errors.is_empty(), "{errors:?}");
+    assert!(listener.joined_v4.is_empty(), "left once, not again at drop");
+  }
 
   #[test]
   fn udpl_single_address() {
