@@ -49,13 +49,11 @@ fn the_start_up_of_a_whole_run_has_its_own_panel() {
     assert_figures(&out);
     // Example 1 settles in about 1.5 s of 20: the start-up panel ends well before T/2, and the
     // panel beside it has the rest on its own scale.
-    for stem in ["actions"] {
-        let svg = std::fs::read_to_string(out.join(format!("{stem}.svg"))).unwrap();
-        let at = svg.find("start-up, 0 to ").unwrap_or_else(|| panic!("{stem}.svg: no start-up panel"));
-        let end: f64 = svg[at + 15..].split(' ').next().unwrap().parse().unwrap();
-        assert!(end > 0.0 && end <= 5.0, "{stem}: start-up panel to {end} s");
-        assert!(svg.contains(&format!("the rest, {end} to 20 s")), "{stem}.svg: no panel for the rest");
-    }
+    let svg = std::fs::read_to_string(out.join("actions.svg")).unwrap();
+    let at = svg.find("start-up, 0 to ").expect("actions.svg: no start-up panel");
+    let end: f64 = svg[at + 15..].split(' ').next().unwrap().parse().unwrap();
+    assert!(end > 0.0 && end <= 5.0, "actions: start-up panel to {end} s");
+    assert!(svg.contains(&format!("the rest, {end} to 20 s")), "actions.svg: no panel for the rest");
     // The observer error: one line per player, on a log axis that shows the start-up and the
     // residual at once.
     let svg = std::fs::read_to_string(out.join("observer_error.svg")).unwrap();

@@ -17,8 +17,8 @@ use tracing::{debug, info, warn};
 
 use super::{
     ended_as, joined, refuse, tick_refusals, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Refusal,
-    RefusalLog, Roster, Span, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, OTHER_SCENARIO,
-    SUSPENSION, TWO_CLAIMS,
+    RefusalLog, Roster, Span, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, SUSPENSION,
+    TWO_CLAIMS,
 };
 use crate::record::distance;
 use crate::sim::rounds::Lockstep;
@@ -601,14 +601,9 @@ impl Machine for Coordinator {
         let i = match self.roster.check_join(&j) {
             Ok(i) => i,
             Err(r) => {
-                let incurable = (r.kind == OTHER_SCENARIO && self.phase == Phase::Waiting)
-                    .then(|| self.roster.other_scenario(now, &j))
-                    .flatten();
+                let incurable = self.roster.incurable(now, &r, &j, self.phase == Phase::Waiting);
                 self.refuse(now, r);
-                if let Some(m) = incurable {
-                    self.fail(now, m, vec![j.player]);
-                }
-                return;
+                return incurable.into_iter().for_each(|m| self.fail(now, m, vec![j.player]));
             }
         };
         let p = i + 1;

@@ -179,7 +179,13 @@ impl Roster {
     /// that; a player that asked this run only while it had not yet heard of its own run (a
     /// second run of its file on the domain) stops asking within a status interval, and is
     /// never blamed.
-    pub fn other_scenario(&mut self, now: Time, j: &Join) -> Option<String> {
+    /// A join refused by [`Roster::check_join`] (`r`): the failure that ends the start-up while
+    /// `waiting`, when waiting cannot cure it ([`Roster::other_scenario`]).
+    pub fn incurable(&mut self, now: Time, r: &Refusal, j: &Join, waiting: bool) -> Option<String> {
+        (waiting && r.kind == OTHER_SCENARIO).then(|| self.other_scenario(now, j)).flatten()
+    }
+
+    fn other_scenario(&mut self, now: Time, j: &Join) -> Option<String> {
         let i = (j.player as usize).checked_sub(1).filter(|&i| i < self.players())?;
         if self.pins[i].is_some() || j.run_id != self.run_id {
             return None;

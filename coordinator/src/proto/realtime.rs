@@ -22,8 +22,8 @@ use tracing::{info, warn};
 
 use super::{
     ended_as, joined, refuse, tick_refusals, Claim, Ending, InvalidSetting, Machine, Phase, Progress, Rate, Refusal,
-    RefusalLog, Roster, Span, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, OTHER_SCENARIO,
-    SUSPENSION, TWO_CLAIMS,
+    RefusalLog, Roster, Span, Time, Transmit, BAD_CONTROL, CONTROL_OF_ANOTHER, CONTROL_UNPINNED, SUSPENSION,
+    TWO_CLAIMS,
 };
 use crate::record::{distance, grid_time, Recorder};
 use crate::sim::plant::Plant;
@@ -675,14 +675,9 @@ impl Machine for Coordinator {
         let i = match self.roster.check_join(&j) {
             Ok(i) => i,
             Err(r) => {
-                let incurable = (r.kind == OTHER_SCENARIO && self.phase == Phase::Waiting)
-                    .then(|| self.roster.other_scenario(now, &j))
-                    .flatten();
+                let incurable = self.roster.incurable(now, &r, &j, self.phase == Phase::Waiting);
                 self.refuse(now, r);
-                if let Some(m) = incurable {
-                    self.end(now, Some(m));
-                }
-                return;
+                return incurable.into_iter().for_each(|m| self.end(now, Some(m)));
             }
         };
         let p = i + 1;
