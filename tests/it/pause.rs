@@ -142,7 +142,14 @@ fn a_pause_longer_than_the_timeout_blames_the_paused_process() {
     assert_eq!(code, Some(1), "{}", run.coordinator_log());
     let log = run.coordinator_log();
     assert!(log.contains("player 3 stopped answering"), "{log}");
-    assert!(!log.contains("player 1 stopped") && !log.contains("player 2,"), "only the paused player is blamed: {log}");
+    // The culprits are listed before "stopped answering" (`...: player 2, player 3 stopped
+    // answering: ...`); the players that waited for them may follow in parentheses, as many as
+    // the timing makes, and are not blamed.
+    for line in log.lines().filter(|l| l.contains(" stopped answering")) {
+        let before = &line[..line.find(" stopped answering").unwrap()];
+        let culprits = before.rsplit(": ").next().unwrap_or(before);
+        assert_eq!(culprits, "player 3", "only the paused player is blamed: {log}");
+    }
     for p in [0, 1, 3, 4] {
         assert_eq!(wait_child(&mut run.agents[p], Duration::from_secs(60)), Some(1));
         assert!(run.agent_log(p + 1).contains("player 3 stopped answering"), "{}", run.agent_log(p + 1));
