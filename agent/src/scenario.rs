@@ -659,15 +659,15 @@ pub fn meaning_hash(text: &str) -> String {
 /// Where the shipped scenarios live, relative to the repository root.
 pub const SHIPPED_DIR: &str = "launch_scripts/scenarios";
 
-/// Resolves a `--scenario` argument: an existing path as it is; otherwise a bare name such as
-/// `example1_rise` is looked up as `launch_scripts/scenarios/<name>.yaml` under the current
-/// directory and under the repository the running binary was built in (target/<profile>/..).
-pub fn resolve_path(arg: &Path) -> PathBuf {
+/// Resolves a `--scenario` argument against the shipped scenarios in `dirs`: an existing path
+/// as it is; otherwise a bare name such as `example1_rise` is looked up as `<dir>/<name>.yaml`.
+/// Also whether it was a bare name.
+fn resolve_in(arg: &Path, dirs: &[PathBuf]) -> (PathBuf, bool) {
     if arg.exists() || arg.components().count() > 1 || arg.extension().is_some() {
-        return arg.to_path_buf();
+        return (arg.to_path_buf(), false);
     }
     let file = format!("{}.yaml", arg.display());
-    shipped_dirs().into_iter().map(|d| d.join(&file)).find(|p| p.exists()).unwrap_or_else(|| arg.to_path_buf())
+    (dirs.iter().map(|d| d.join(&file)).find(|p| p.exists()).unwrap_or_else(|| arg.to_path_buf()), true)
 }
 
 /// The directories where shipped scenarios are looked up: under the current directory and
@@ -703,7 +703,8 @@ fn names_in(dirs: &[PathBuf]) -> Vec<String> {
     names
 }
 
-/// Loads `--scenario ARG`: a file, or the name of a shipped scenario ([`resolve_path`]). A bare
+/// Loads `--scenario ARG`: a file, or the name of a shipped scenario, looked up under the
+/// current directory and under the repository the running binary was built in. A bare
 /// name that is neither is [`ScenarioError::Unknown`], with the shipped names and the nearest.
 pub fn load_named(arg: &Path) -> Result<Scenario, ScenarioError> {
     load_named_from(arg, &shipped_dirs())
@@ -711,13 +712,7 @@ pub fn load_named(arg: &Path) -> Result<Scenario, ScenarioError> {
 
 /// [`load_named`] with the shipped scenarios in `dirs`.
 fn load_named_from(arg: &Path, dirs: &[PathBuf]) -> Result<Scenario, ScenarioError> {
-    let bare = !arg.exists() && arg.components().count() == 1 && arg.extension().is_none();
-    let path = if bare {
-        let file = format!("{}.yaml", arg.display());
-        dirs.iter().map(|d| d.join(&file)).find(|p| p.exists()).unwrap_or_else(|| arg.to_path_buf())
-    } else {
-        arg.to_path_buf()
-    };
+    let (path, bare) = resolve_in(arg, dirs);
     if bare && !path.exists() {
         let name = arg.display().to_string();
         let shipped = names_in(dirs);
